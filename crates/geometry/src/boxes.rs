@@ -1,0 +1,336 @@
+//! Axis-aligned 2D boxes `[x1, y1, x2, y2]` in pixels: IoU, clipping,
+//! non-maximum suppression, and tiling of a large image into fixed-size
+//! tiles with the detections mapped back and merged by a global NMS (the
+//! UAV detector's 960×1280 frames in 300×300 tiles; seed-000-spec §3.1).
+//!
+//! Boxes are continuous: `x1 ≤ x2`, `y1 ≤ y2`, area `(x2 − x1)(y2 − y1)`
+//! (no "+1" pixel convention). A box covering pixel columns `a..=b` is
+//! `[a − ½, …, b + ½, …]` under the pixel-centre convention.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{GeometryError, Result};
+
+/// A box `[x1, y1, x2, y2]`, pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BBox {
+    /// Left edge.
+    pub x1: f64,
+    /// Top edge.
+    pub y1: f64,
+    /// Right edge.
+    pub x2: f64,
+    /// Bottom edge.
+    pub y2: f64,
+}
+
+impl BBox {
+    /// A box from its corners; it must be finite with `x1 ≤ x2` and `y1 ≤ y2`.
+    pub fn new(x1: f64, y1: f64, x2: f64, y2: f64) -> Result<Self> {
+        let b = Self { x1, y1, x2, y2 };
+        if !b.is_valid() {
+            return Err(GeometryError::InvalidParameter {
+                name: "box",
+                reason: format!("[{x1}, {y1}, {x2}, {y2}] is not finite with x1 ≤ x2, y1 ≤ y2"),
+            });
+        }
+        Ok(b)
+    }
+
+    /// From `[x1, y1, x2, y2]`.
+    pub fn from_array(a: [f64; 4]) -> Result<Self> {
+        Self::new(a[0], a[1], a[2], a[3])
+    }
+
+    /// As `[x1, y1, x2, y2]`.
+    pub fn to_array(&self) -> [f64; 4] {
+        [self.x1, self.y1, self.x2, self.y2]
+    }
+
+    /// From centre and size.
+    pub fn from_center_size(cx: f64, cy: f64, w: f64, h: f64) -> Result<Self> {
+        Self::new(cx - w / 2.0, cy - h / 2.0, cx + w / 2.0, cy + h / 2.0)
+    }
+
+    /// Finite with non-negative extent.
+    pub fn is_valid(&self) -> bool {
+        self.to_array().iter().all(|c| c.is_finite()) && self.x1 <= self.x2 && self.y1 <= self.y2
+    }
+
+    /// Width.
+    pub fn width(&self) -> f64 {
+        self.x2 - self.x1
+    }
+
+    /// Height.
+    pub fn height(&self) -> f64 {
+        self.y2 - self.y1
+    }
+
+    /// Area (zero for an empty box).
+    pub fn area(&self) -> f64 {
+        self.width().max(0.0) * self.height().max(0.0)
+    }
+
+    /// Centre `(x, y)`.
+    pub fn center(&self) -> (f64, f64) {
+        ((self.x1 + self.x2) / 2.0, (self.y1 + self.y2) / 2.0)
+    }
+
+    /// Whether the box has zero area.
+    pub fn is_empty(&self) -> bool {
+        self.area() <= 0.0
+    }
+
+    /// Area of the intersection with `other`.
+    pub fn intersection_area(&self, other: &BBox) -> f64 {
+        let w = (self.x2.min(other.x2) - self.x1.max(other.x1)).max(0.0);
+        let h = (self.y2.min(other.y2) - self.y1.max(other.y1)).max(0.0);
+        w * h
+    }
+
+    /// Intersection over union; 0 when both boxes are empty.
+    pub fn iou(&self, other: &BBox) -> f64 {
+        let inter = self.intersection_area(other);
+        let union = self.area() + other.area() - inter;
+        if union > 0.0 { inter / union } else { 0.0 }
+    }
+
+    /// The box clipped to the image `[0, width] × [0, height]` (may become empty).
+    pub fn clip(&self, width: f64, height: f64) -> BBox {
+        let cx = |v: f64| v.clamp(0.0, width);
+        let cy = |v: f64| v.clamp(0.0, height);
+        BBox { x1: cx(self.x1), y1: cy(self.y1), x2: cx(self.x2), y2: cy(self.y2) }
+    }
+
+    /// The box shifted by `(dx, dy)`.
+    pub fn translate(&self, dx: f64, dy: f64) -> BBox {
+        BBox { x1: self.x1 + dx, y1: self.y1 + dy, x2: self.x2 + dx, y2: self.y2 + dy }
+    }
+
+    /// The box scaled about its centre by `factor` (the tracker's "expand
+    /// twice" is `factor = 2`).
+    pub fn scale_about_center(&self, factor: f64) -> BBox {
+        let (cx, cy) = self.center();
+        let (hw, hh) = (self.width() * factor / 2.0, self.height() * factor / 2.0);
+        BBox { x1: cx - hw, y1: cy - hh, x2: cx + hw, y2: cy + hh }
+    }
+}
+
+/// A scored, classified box.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Detection {
+    /// The box, pixels.
+    pub bbox: BBox,
+    /// Confidence.
+    pub score: f64,
+    /// Class index.
+    pub class_id: usize,
+}
+
+/// Greedy non-maximum suppression. Returns the indices of the kept
+/// detections in decreasing score order (ties keep the input order). A
+/// detection is suppressed by a kept one with IoU > `iou_threshold`; with
+/// `class_aware`, only by one of its own class. Detections with a non-finite
+/// score or an invalid box are dropped.
+pub fn nms(detections: &[Detection], iou_threshold: f64, class_aware: bool) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..detections.len())
+        .filter(|&i| detections[i].score.is_finite() && detections[i].bbox.is_valid())
+        .collect();
+    order.sort_by(|&a, &b| detections[b].score.total_cmp(&detections[a].score));
+    let mut kept: Vec<usize> = Vec::new();
+    for i in order {
+        let d = &detections[i];
+        let suppressed = kept.iter().any(|&k| {
+            let o = &detections[k];
+            (!class_aware || o.class_id == d.class_id) && o.bbox.iou(&d.bbox) > iou_threshold
+        });
+        if !suppressed {
+            kept.push(i);
+        }
+    }
+    kept
+}
+
+/// One tile of a [`TileGrid`]: its top-left pixel and size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Tile {
+    /// Left column.
+    pub x0: usize,
+    /// Top row.
+    pub y0: usize,
+    /// Width (the tile size, or the image width if smaller).
+    pub width: usize,
+    /// Height.
+    pub height: usize,
+}
+
+/// A cover of an image by fixed-size, evenly spread, overlapping tiles.
+///
+/// Along each axis the grid uses the fewest tiles whose overlaps are all at
+/// least `min_overlap`, spread evenly with the first tile at 0 and the last
+/// flush with the far edge. A 1280×960 frame in 300×300 tiles with a 32 px
+/// minimum overlap gives a 5×4 grid (x at 0, 245, 490, 735, 980; y at 0,
+/// 220, 440, 660). The overlap is a [GAP] of seed 000 (its §3.1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TileGrid {
+    /// Image width.
+    pub image_width: usize,
+    /// Image height.
+    pub image_height: usize,
+    /// Tile width.
+    pub tile_width: usize,
+    /// Tile height.
+    pub tile_height: usize,
+    /// Minimum overlap between neighbouring tiles, pixels.
+    pub min_overlap: usize,
+}
+
+impl TileGrid {
+    /// A grid; sizes must be positive and the overlap smaller than the tile.
+    pub fn new(
+        image_width: usize,
+        image_height: usize,
+        tile_width: usize,
+        tile_height: usize,
+        min_overlap: usize,
+    ) -> Result<Self> {
+        if image_width == 0 || image_height == 0 || tile_width == 0 || tile_height == 0 {
+            return Err(GeometryError::InvalidParameter {
+                name: "tile grid",
+                reason: "image and tile sizes must be positive".into(),
+            });
+        }
+        if min_overlap >= tile_width.min(tile_height) {
+            return Err(GeometryError::InvalidParameter {
+                name: "tile grid",
+                reason: format!("overlap {min_overlap} must be smaller than the tile"),
+            });
+        }
+        Ok(Self { image_width, image_height, tile_width, tile_height, min_overlap })
+    }
+
+    fn positions(size: usize, tile: usize, overlap: usize) -> Vec<usize> {
+        if size <= tile {
+            return vec![0];
+        }
+        let stride = tile - overlap;
+        let count = (size - overlap).div_ceil(stride);
+        let span = size - tile;
+        (0..count)
+            .map(|i| ((i * span) as f64 / (count - 1) as f64).round() as usize)
+            .collect()
+    }
+
+    /// The tiles, row by row.
+    pub fn tiles(&self) -> Vec<Tile> {
+        let xs = Self::positions(self.image_width, self.tile_width, self.min_overlap);
+        let ys = Self::positions(self.image_height, self.tile_height, self.min_overlap);
+        let (w, h) = (self.tile_width.min(self.image_width), self.tile_height.min(self.image_height));
+        ys.iter()
+            .flat_map(|&y0| xs.iter().map(move |&x0| Tile { x0, y0, width: w, height: h }))
+            .collect()
+    }
+}
+
+/// Maps per-tile detections (in tile pixels) back to the image and merges
+/// them with a class-aware global NMS at `iou_threshold`. Returns the
+/// kept detections, highest score first.
+pub fn merge_tile_detections(
+    per_tile: &[(Tile, Vec<Detection>)],
+    iou_threshold: f64,
+) -> Vec<Detection> {
+    let all: Vec<Detection> = per_tile
+        .iter()
+        .flat_map(|(tile, dets)| {
+            dets.iter().map(move |d| Detection {
+                bbox: d.bbox.translate(tile.x0 as f64, tile.y0 as f64),
+                ..*d
+            })
+        })
+        .collect();
+    nms(&all, iou_threshold, true).into_iter().map(|i| all[i]).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn b(x1: f64, y1: f64, x2: f64, y2: f64) -> BBox {
+        BBox::new(x1, y1, x2, y2).unwrap()
+    }
+
+    #[test]
+    fn iou_of_hand_made_boxes() {
+        // [0,0,2,2] ∩ [1,1,3,3] = 1; union = 4 + 4 − 1 = 7.
+        assert!((b(0.0, 0.0, 2.0, 2.0).iou(&b(1.0, 1.0, 3.0, 3.0)) - 1.0 / 7.0).abs() < 1e-15);
+        assert_eq!(b(0.0, 0.0, 1.0, 1.0).iou(&b(2.0, 2.0, 3.0, 3.0)), 0.0);
+        assert_eq!(b(0.0, 0.0, 1.0, 1.0).iou(&b(0.0, 0.0, 1.0, 1.0)), 1.0);
+        assert_eq!(b(1.0, 1.0, 1.0, 1.0).iou(&b(1.0, 1.0, 1.0, 1.0)), 0.0);
+        assert!(BBox::new(2.0, 0.0, 1.0, 1.0).is_err());
+        assert!(BBox::new(f64::NAN, 0.0, 1.0, 1.0).is_err());
+    }
+
+    #[test]
+    fn clip_and_scale() {
+        let c = b(-5.0, 10.0, 50.0, 700.0).clip(40.0, 480.0);
+        assert_eq!(c.to_array(), [0.0, 10.0, 40.0, 480.0]);
+        let s = b(10.0, 10.0, 20.0, 30.0).scale_about_center(2.0);
+        assert_eq!(s.to_array(), [5.0, 0.0, 25.0, 40.0]);
+    }
+
+    #[test]
+    fn nms_keeps_the_best_of_each_cluster() {
+        let d = |x: f64, score: f64, class_id: usize| Detection {
+            bbox: b(x, 0.0, x + 10.0, 10.0),
+            score,
+            class_id,
+        };
+        // 0 and 1 overlap with IoU 9/11 ≈ 0.82; 2 is elsewhere; 3 overlaps 0 but is another class.
+        let dets = [d(0.0, 0.9, 0), d(1.0, 0.95, 0), d(50.0, 0.5, 0), d(0.5, 0.8, 1)];
+        assert_eq!(nms(&dets, 0.5, true), vec![1, 3, 2]);
+        assert_eq!(nms(&dets, 0.5, false), vec![1, 2]);
+        assert_eq!(nms(&dets, 0.85, true), vec![1, 0, 3, 2]);
+        let bad = [Detection { score: f64::NAN, ..dets[0] }];
+        assert!(nms(&bad, 0.5, true).is_empty());
+    }
+
+    #[test]
+    fn uav_frame_tiles_into_a_5_by_4_grid() {
+        let grid = TileGrid::new(1280, 960, 300, 300, 32).unwrap();
+        let tiles = grid.tiles();
+        assert_eq!(tiles.len(), 20);
+        let xs: Vec<_> = tiles[..5].iter().map(|t| t.x0).collect();
+        let ys: Vec<_> = tiles.iter().step_by(5).map(|t| t.y0).collect();
+        assert_eq!(xs, vec![0, 245, 490, 735, 980]);
+        assert_eq!(ys, vec![0, 220, 440, 660]);
+        // Every pixel is covered.
+        for y in (0..960).step_by(7) {
+            for x in (0..1280).step_by(7) {
+                assert!(tiles.iter().any(|t| (t.x0..t.x0 + 300).contains(&x)
+                    && (t.y0..t.y0 + 300).contains(&y)));
+            }
+        }
+        // A small image is one (truncated) tile.
+        assert_eq!(
+            TileGrid::new(200, 100, 300, 300, 32).unwrap().tiles(),
+            vec![Tile { x0: 0, y0: 0, width: 200, height: 100 }]
+        );
+        assert!(TileGrid::new(1280, 960, 300, 300, 300).is_err());
+    }
+
+    #[test]
+    fn tile_detections_map_back_and_merge() {
+        // An object at image [230, 20, 290, 80] seen by tile 0 (x0 = 0) and
+        // tile 1 (x0 = 245, where it is at [−15, 20, 45, 80] clipped to [0, …]).
+        let t0 = Tile { x0: 0, y0: 0, width: 300, height: 300 };
+        let t1 = Tile { x0: 245, y0: 0, width: 300, height: 300 };
+        let det = |bbox, score| Detection { bbox, score, class_id: 2 };
+        let merged = merge_tile_detections(
+            &[(t0, vec![det(b(230.0, 20.0, 290.0, 80.0), 0.9)]), (t1, vec![det(b(0.0, 20.0, 45.0, 80.0), 0.7)])],
+            0.5,
+        );
+        assert_eq!(merged.len(), 1);
+        assert_eq!(merged[0].bbox.to_array(), [230.0, 20.0, 290.0, 80.0]);
+    }
+}

@@ -1,0 +1,43 @@
+//! # posekit-geometry
+//!
+//! All pose geometry of posekit, in `f64` on the CPU with nalgebra and no
+//! deep-learning dependency: rotations and poses, pinhole cameras and depth
+//! back-projection, point-set utilities (farthest point sampling, exact
+//! nearest neighbours, diameters), PnP (EPnP, Levenberg–Marquardt,
+//! RANSAC-PnP), PVNet-style dense RANSAC voting, weighted quaternion RANSAC
+//! and averaging, and 2D boxes (IoU, NMS, tiling).
+//!
+//! Conventions are fixed once, in `docs/conventions.md`:
+//! - a [`Pose`] maps object to camera coordinates, translation in metres;
+//! - quaternions are `[w, x, y, z]`, `q ≡ −q`;
+//! - pixels are `(x = column, y = row)` with integer coordinates at pixel
+//!   centres;
+//! - boxes are `[x1, y1, x2, y2]` in pixels.
+//!
+//! Everything random takes an explicit `rand::Rng`, so results are
+//! reproducible from a seed. Degenerate input gives a [`GeometryError`];
+//! nothing here panics on user data.
+//!
+//! ## Measured speed
+//! `cargo bench -p posekit-geometry` on the project's 2-core machine
+//! (AVX-512, December 2026); see `docs/performance.md` for the table.
+#![warn(missing_docs)]
+
+pub mod boxes;
+pub mod camera;
+pub mod error;
+pub mod kabsch;
+pub mod pnp;
+pub mod points;
+pub mod pose;
+pub mod rotation;
+pub mod rotation_voting;
+pub mod units;
+pub mod voting;
+
+pub use camera::{DepthCloud, DepthScale, Intrinsics, depth_to_cloud};
+pub use error::GeometryError;
+pub use pose::Pose;
+pub use units::LengthUnit;
+
+pub use nalgebra;
