@@ -100,12 +100,22 @@ impl BBox {
     pub fn clip(&self, width: f64, height: f64) -> BBox {
         let cx = |v: f64| v.clamp(0.0, width);
         let cy = |v: f64| v.clamp(0.0, height);
-        BBox { x1: cx(self.x1), y1: cy(self.y1), x2: cx(self.x2), y2: cy(self.y2) }
+        BBox {
+            x1: cx(self.x1),
+            y1: cy(self.y1),
+            x2: cx(self.x2),
+            y2: cy(self.y2),
+        }
     }
 
     /// The box shifted by `(dx, dy)`.
     pub fn translate(&self, dx: f64, dy: f64) -> BBox {
-        BBox { x1: self.x1 + dx, y1: self.y1 + dy, x2: self.x2 + dx, y2: self.y2 + dy }
+        BBox {
+            x1: self.x1 + dx,
+            y1: self.y1 + dy,
+            x2: self.x2 + dx,
+            y2: self.y2 + dy,
+        }
     }
 
     /// The box scaled about its centre by `factor` (the tracker's "expand
@@ -113,7 +123,12 @@ impl BBox {
     pub fn scale_about_center(&self, factor: f64) -> BBox {
         let (cx, cy) = self.center();
         let (hw, hh) = (self.width() * factor / 2.0, self.height() * factor / 2.0);
-        BBox { x1: cx - hw, y1: cy - hh, x2: cx + hw, y2: cy + hh }
+        BBox {
+            x1: cx - hw,
+            y1: cy - hh,
+            x2: cx + hw,
+            y2: cy + hh,
+        }
     }
 }
 
@@ -207,7 +222,13 @@ impl TileGrid {
                 reason: format!("overlap {min_overlap} must be smaller than the tile"),
             });
         }
-        Ok(Self { image_width, image_height, tile_width, tile_height, min_overlap })
+        Ok(Self {
+            image_width,
+            image_height,
+            tile_width,
+            tile_height,
+            min_overlap,
+        })
     }
 
     fn positions(size: usize, tile: usize, overlap: usize) -> Vec<usize> {
@@ -226,9 +247,19 @@ impl TileGrid {
     pub fn tiles(&self) -> Vec<Tile> {
         let xs = Self::positions(self.image_width, self.tile_width, self.min_overlap);
         let ys = Self::positions(self.image_height, self.tile_height, self.min_overlap);
-        let (w, h) = (self.tile_width.min(self.image_width), self.tile_height.min(self.image_height));
+        let (w, h) = (
+            self.tile_width.min(self.image_width),
+            self.tile_height.min(self.image_height),
+        );
         ys.iter()
-            .flat_map(|&y0| xs.iter().map(move |&x0| Tile { x0, y0, width: w, height: h }))
+            .flat_map(|&y0| {
+                xs.iter().map(move |&x0| Tile {
+                    x0,
+                    y0,
+                    width: w,
+                    height: h,
+                })
+            })
             .collect()
     }
 }
@@ -249,7 +280,10 @@ pub fn merge_tile_detections(
             })
         })
         .collect();
-    nms(&all, iou_threshold, true).into_iter().map(|i| all[i]).collect()
+    nms(&all, iou_threshold, true)
+        .into_iter()
+        .map(|i| all[i])
+        .collect()
 }
 
 #[cfg(test)]
@@ -287,11 +321,19 @@ mod tests {
             class_id,
         };
         // 0 and 1 overlap with IoU 9/11 ≈ 0.82; 2 is elsewhere; 3 overlaps 0 but is another class.
-        let dets = [d(0.0, 0.9, 0), d(1.0, 0.95, 0), d(50.0, 0.5, 0), d(0.5, 0.8, 1)];
+        let dets = [
+            d(0.0, 0.9, 0),
+            d(1.0, 0.95, 0),
+            d(50.0, 0.5, 0),
+            d(0.5, 0.8, 1),
+        ];
         assert_eq!(nms(&dets, 0.5, true), vec![1, 3, 2]);
         assert_eq!(nms(&dets, 0.5, false), vec![1, 2]);
         assert_eq!(nms(&dets, 0.85, true), vec![1, 0, 3, 2]);
-        let bad = [Detection { score: f64::NAN, ..dets[0] }];
+        let bad = [Detection {
+            score: f64::NAN,
+            ..dets[0]
+        }];
         assert!(nms(&bad, 0.5, true).is_empty());
     }
 
@@ -314,7 +356,12 @@ mod tests {
         // A small image is one (truncated) tile.
         assert_eq!(
             TileGrid::new(200, 100, 300, 300, 32).unwrap().tiles(),
-            vec![Tile { x0: 0, y0: 0, width: 200, height: 100 }]
+            vec![Tile {
+                x0: 0,
+                y0: 0,
+                width: 200,
+                height: 100
+            }]
         );
         assert!(TileGrid::new(1280, 960, 300, 300, 300).is_err());
     }
@@ -323,11 +370,28 @@ mod tests {
     fn tile_detections_map_back_and_merge() {
         // An object at image [230, 20, 290, 80] seen by tile 0 (x0 = 0) and
         // tile 1 (x0 = 245, where it is at [−15, 20, 45, 80] clipped to [0, …]).
-        let t0 = Tile { x0: 0, y0: 0, width: 300, height: 300 };
-        let t1 = Tile { x0: 245, y0: 0, width: 300, height: 300 };
-        let det = |bbox, score| Detection { bbox, score, class_id: 2 };
+        let t0 = Tile {
+            x0: 0,
+            y0: 0,
+            width: 300,
+            height: 300,
+        };
+        let t1 = Tile {
+            x0: 245,
+            y0: 0,
+            width: 300,
+            height: 300,
+        };
+        let det = |bbox, score| Detection {
+            bbox,
+            score,
+            class_id: 2,
+        };
         let merged = merge_tile_detections(
-            &[(t0, vec![det(b(230.0, 20.0, 290.0, 80.0), 0.9)]), (t1, vec![det(b(0.0, 20.0, 45.0, 80.0), 0.7)])],
+            &[
+                (t0, vec![det(b(230.0, 20.0, 290.0, 80.0), 0.9)]),
+                (t1, vec![det(b(0.0, 20.0, 45.0, 80.0), 0.7)]),
+            ],
             0.5,
         );
         assert_eq!(merged.len(), 1);

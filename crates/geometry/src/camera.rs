@@ -50,7 +50,13 @@ impl Intrinsics {
                 });
             }
         }
-        Ok(Self { fx, fy, cx, cy, skew })
+        Ok(Self {
+            fx,
+            fy,
+            cx,
+            cy,
+            skew,
+        })
     }
 
     /// Reads a 3×3 camera matrix; its last row must be `[0, 0, 1]` and
@@ -175,7 +181,8 @@ impl Intrinsics {
 
     /// Whether the principal point lies inside a `width × height` image.
     pub fn principal_point_inside(&self, width: usize, height: usize) -> bool {
-        (-0.5..width as f64 - 0.5).contains(&self.cx) && (-0.5..height as f64 - 0.5).contains(&self.cy)
+        (-0.5..width as f64 - 0.5).contains(&self.cx)
+            && (-0.5..height as f64 - 0.5).contains(&self.cy)
     }
 }
 
@@ -230,10 +237,12 @@ pub fn depth_to_cloud<T: Copy + Into<f64>>(
     intrinsics: &Intrinsics,
     mask: Option<&[bool]>,
 ) -> Result<DepthCloud> {
-    let expected = width.checked_mul(height).ok_or(GeometryError::InvalidParameter {
-        name: "depth image size",
-        reason: format!("{width} × {height} overflows"),
-    })?;
+    let expected = width
+        .checked_mul(height)
+        .ok_or(GeometryError::InvalidParameter {
+            name: "depth image size",
+            reason: format!("{width} × {height} overflows"),
+        })?;
     if depth.len() != expected {
         return Err(GeometryError::LengthMismatch {
             what: "depth image (values vs width·height)",
@@ -345,7 +354,8 @@ mod tests {
         // pixel (2, 0) at 1.0 m: x = (2 − 1)/2 · 1 = 0.5, y = (0 − 0.5)/2 · 1 = −0.25
         assert!((cloud.points[1] - Point3::new(0.5, -0.25, 1.0)).norm() < 1e-15);
         let float_depth = [f32::NAN, 0.5, -1.0, 0.25];
-        let c = depth_to_cloud(&float_depth, 2, 2, DepthScale::new(1.0).unwrap(), &k, None).unwrap();
+        let c =
+            depth_to_cloud(&float_depth, 2, 2, DepthScale::new(1.0).unwrap(), &k, None).unwrap();
         assert_eq!(c.pixels, vec![(1, 0), (1, 1)]);
         assert!(depth_to_cloud(&depth, 4, 2, scale, &k, None).is_err());
         assert!(depth_to_cloud(&depth, 3, 2, scale, &k, Some(&mask[..5])).is_err());

@@ -82,7 +82,10 @@ pub(crate) fn check_finite<const D: usize>(
     what: &'static str,
     points: &[nalgebra::Point<f64, D>],
 ) -> Result<()> {
-    match points.iter().position(|p| p.coords.iter().any(|c| !c.is_finite())) {
+    match points
+        .iter()
+        .position(|p| p.coords.iter().any(|c| !c.is_finite()))
+    {
         Some(index) => Err(GeometryError::NonFinite { what, index }),
         None => Ok(()),
     }

@@ -42,7 +42,10 @@ pub fn rigid_transform(
                 });
             }
             if let Some(index) = w.iter().position(|x| !x.is_finite() || *x < 0.0) {
-                return Err(GeometryError::NonFinite { what: "rigid_transform weights", index });
+                return Err(GeometryError::NonFinite {
+                    what: "rigid_transform weights",
+                    index,
+                });
             }
             w
         }
@@ -59,7 +62,11 @@ pub fn rigid_transform(
         });
     }
     let mean = |pts: &[Point3<f64>]| -> Vector3<f64> {
-        pts.iter().zip(w).map(|(p, wi)| p.coords * *wi).sum::<Vector3<f64>>() / total
+        pts.iter()
+            .zip(w)
+            .map(|(p, wi)| p.coords * *wi)
+            .sum::<Vector3<f64>>()
+            / total
     };
     let (mu_s, mu_d) = (mean(src), mean(dst));
     let mut cov = Matrix3::zeros();
@@ -114,7 +121,11 @@ mod tests {
     fn planar_points_give_a_proper_rotation() {
         // Three points in the z = 0 plane: the reflection ambiguity is
         // resolved to det(R) = +1.
-        let src = [Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 0.0, 0.0), Point3::new(0.0, 1.0, 0.0)];
+        let src = [
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(0.0, 1.0, 0.0),
+        ];
         let est = rigid_transform(&src, &src, None).unwrap();
         assert!(est.rotation_error_deg(&Pose::identity()) < 1e-12);
     }

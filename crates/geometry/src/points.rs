@@ -79,7 +79,11 @@ pub fn farthest_point_sampling(
 /// The mean of a non-empty point set.
 pub fn centroid(points: &[Point3<f64>]) -> Result<Point3<f64>> {
     if points.is_empty() {
-        return Err(GeometryError::TooFewPoints { what: "centroid", needed: 1, got: 0 });
+        return Err(GeometryError::TooFewPoints {
+            what: "centroid",
+            needed: 1,
+            got: 0,
+        });
     }
     let sum: Vector3<f64> = points.iter().map(|p| p.coords).sum();
     Ok(Point3::from(sum / points.len() as f64))
@@ -103,7 +107,10 @@ impl Aabb {
             needed: 1,
             got: 0,
         })?;
-        let mut b = Aabb { min: *first, max: *first };
+        let mut b = Aabb {
+            min: *first,
+            max: *first,
+        };
         for p in points {
             b.min = b.min.inf(p);
             b.max = b.max.sup(p);
@@ -183,7 +190,9 @@ pub struct PointIndex {
 
 impl std::fmt::Debug for PointIndex {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("PointIndex").field("len", &self.len).finish()
+        f.debug_struct("PointIndex")
+            .field("len", &self.len)
+            .finish()
     }
 }
 
@@ -193,7 +202,11 @@ impl PointIndex {
     pub fn new(points: &[Point3<f64>]) -> Result<Self> {
         check_finite("PointIndex points", points)?;
         if points.is_empty() {
-            return Err(GeometryError::TooFewPoints { what: "PointIndex", needed: 1, got: 0 });
+            return Err(GeometryError::TooFewPoints {
+                what: "PointIndex",
+                needed: 1,
+                got: 0,
+            });
         }
         if u32::try_from(points.len()).is_err() {
             return Err(GeometryError::InvalidParameter {
@@ -202,7 +215,10 @@ impl PointIndex {
             });
         }
         let coords: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
-        Ok(Self { tree: ImmutableKdTree::new_from_slice(&coords), len: points.len() })
+        Ok(Self {
+            tree: ImmutableKdTree::new_from_slice(&coords),
+            len: points.len(),
+        })
     }
 
     /// Number of indexed points.
@@ -217,7 +233,9 @@ impl PointIndex {
 
     /// Index of and Euclidean distance to the nearest indexed point.
     pub fn nearest(&self, query: &Point3<f64>) -> (usize, f64) {
-        let n = self.tree.nearest_one::<SquaredEuclidean>(&[query.x, query.y, query.z]);
+        let n = self
+            .tree
+            .nearest_one::<SquaredEuclidean>(&[query.x, query.y, query.z]);
         (n.item as usize, n.distance.sqrt())
     }
 }
@@ -274,7 +292,11 @@ mod tests {
             assert_eq!(diameter(&pts).unwrap(), brute);
         }
         // Unit cube corners: diameter √3.
-        let cube = Aabb { min: Point3::origin(), max: Point3::new(1.0, 1.0, 1.0) }.corners();
+        let cube = Aabb {
+            min: Point3::origin(),
+            max: Point3::new(1.0, 1.0, 1.0),
+        }
+        .corners();
         assert!((diameter(&cube).unwrap() - 3f64.sqrt()).abs() < 1e-15);
     }
 
@@ -300,7 +322,10 @@ mod tests {
         let index = PointIndex::new(&pts).unwrap();
         for q in random_cloud(200, 10) {
             let (i, d) = index.nearest(&q);
-            let brute = pts.iter().map(|p| (p - q).norm()).fold(f64::INFINITY, f64::min);
+            let brute = pts
+                .iter()
+                .map(|p| (p - q).norm())
+                .fold(f64::INFINITY, f64::min);
             assert!((d - brute).abs() < 1e-15);
             assert!(((pts[i] - q).norm() - brute).abs() < 1e-15);
         }

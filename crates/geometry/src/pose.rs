@@ -37,7 +37,10 @@ impl Default for Pose {
 impl Pose {
     /// A pose from a rotation and a translation in metres.
     pub fn new(rotation: Rotation3<f64>, translation: Vector3<f64>) -> Self {
-        Self { rotation, translation }
+        Self {
+            rotation,
+            translation,
+        }
     }
 
     /// The identity transform.
@@ -53,7 +56,10 @@ impl Pose {
         unit: LengthUnit,
     ) -> Result<Self> {
         if translation.iter().any(|c| !c.is_finite()) {
-            return Err(GeometryError::NonFinite { what: "translation", index: 0 });
+            return Err(GeometryError::NonFinite {
+                what: "translation",
+                index: 0,
+            });
         }
         Ok(Self::new(
             checked_rotation(rotation)?,
@@ -70,7 +76,10 @@ impl Pose {
     /// a translation in metres.
     pub fn from_quat_translation(quat: QuatWxyz, translation: Vector3<f64>) -> Result<Self> {
         if translation.iter().any(|c| !c.is_finite()) {
-            return Err(GeometryError::NonFinite { what: "translation", index: 0 });
+            return Err(GeometryError::NonFinite {
+                what: "translation",
+                index: 0,
+            });
         }
         Ok(Self::new(quat_to_matrix(quat)?, translation))
     }
@@ -98,10 +107,17 @@ impl Pose {
     /// within [`ROTATION_REPAIR_TOLERANCE`] (it is then re-orthonormalised).
     pub fn from_matrix4(matrix: &Matrix4<f64>) -> Result<Self> {
         if matrix.iter().any(|c| !c.is_finite()) {
-            return Err(GeometryError::NonFinite { what: "pose matrix", index: 0 });
+            return Err(GeometryError::NonFinite {
+                what: "pose matrix",
+                index: 0,
+            });
         }
         let bottom = matrix.fixed_view::<1, 4>(3, 0);
-        if (bottom - nalgebra::RowVector4::new(0.0, 0.0, 0.0, 1.0)).abs().max() > 1e-9 {
+        if (bottom - nalgebra::RowVector4::new(0.0, 0.0, 0.0, 1.0))
+            .abs()
+            .max()
+            > 1e-9
+        {
             return Err(GeometryError::InvalidParameter {
                 name: "pose matrix",
                 reason: format!("bottom row must be [0, 0, 0, 1], got {bottom}"),
@@ -115,7 +131,8 @@ impl Pose {
     /// The homogeneous 4×4 matrix `[R t; 0 0 0 1]` (translation in metres).
     pub fn to_matrix4(&self) -> Matrix4<f64> {
         let mut m = Matrix4::identity();
-        m.fixed_view_mut::<3, 3>(0, 0).copy_from(self.rotation.matrix());
+        m.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(self.rotation.matrix());
         m.fixed_view_mut::<3, 1>(0, 3).copy_from(&self.translation);
         m
     }
@@ -165,7 +182,10 @@ impl Pose {
 /// Accepts an exact rotation, repairs a nearly orthonormal one, rejects the rest.
 fn checked_rotation(matrix: &Matrix3<f64>) -> Result<Rotation3<f64>> {
     if matrix.iter().any(|c| !c.is_finite()) {
-        return Err(GeometryError::NonFinite { what: "rotation matrix", index: 0 });
+        return Err(GeometryError::NonFinite {
+            what: "rotation matrix",
+            index: 0,
+        });
     }
     if !is_rotation(matrix, ROTATION_REPAIR_TOLERANCE) {
         let det = matrix.determinant();
@@ -173,7 +193,9 @@ fn checked_rotation(matrix: &Matrix3<f64>) -> Result<Rotation3<f64>> {
             name: "rotation matrix",
             reason: format!(
                 "not a rotation (det {det:.6}, |RᵀR − I| {:.2e})",
-                (matrix.transpose() * matrix - Matrix3::identity()).abs().max()
+                (matrix.transpose() * matrix - Matrix3::identity())
+                    .abs()
+                    .max()
             ),
         });
     }

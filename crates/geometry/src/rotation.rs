@@ -20,7 +20,10 @@ const MIN_QUAT_NORM: f64 = 1e-12;
 /// Normalises a quaternion, rejecting NaN and near-zero input.
 pub fn normalize_quat(q: QuatWxyz) -> Result<QuatWxyz> {
     if q.iter().any(|c| !c.is_finite()) {
-        return Err(GeometryError::NonFinite { what: "quaternion", index: 0 });
+        return Err(GeometryError::NonFinite {
+            what: "quaternion",
+            index: 0,
+        });
     }
     let norm = q.iter().map(|c| c * c).sum::<f64>().sqrt();
     if norm < MIN_QUAT_NORM {
@@ -130,7 +133,10 @@ pub fn canonical_quat(q: QuatWxyz) -> QuatWxyz {
 /// matrices of rank below 2, which have no unique nearest rotation.
 pub fn orthonormalize(matrix: &Matrix3<f64>) -> Result<Rotation3<f64>> {
     if matrix.iter().any(|c| !c.is_finite()) {
-        return Err(GeometryError::NonFinite { what: "rotation matrix", index: 0 });
+        return Err(GeometryError::NonFinite {
+            what: "rotation matrix",
+            index: 0,
+        });
     }
     let svd = matrix.svd(true, true);
     let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
@@ -160,7 +166,10 @@ pub fn orthonormalize(matrix: &Matrix3<f64>) -> Result<Rotation3<f64>> {
 /// `RᵀR` from identity, and determinant within `tolerance` of 1).
 pub fn is_rotation(matrix: &Matrix3<f64>, tolerance: f64) -> bool {
     matrix.iter().all(|c| c.is_finite())
-        && (matrix.transpose() * matrix - Matrix3::identity()).abs().max() <= tolerance
+        && (matrix.transpose() * matrix - Matrix3::identity())
+            .abs()
+            .max()
+            <= tolerance
         && (matrix.determinant() - 1.0).abs() <= tolerance
 }
 
@@ -168,7 +177,10 @@ pub fn is_rotation(matrix: &Matrix3<f64>, tolerance: f64) -> bool {
 /// radians), by Rodrigues' formula. The zero vector is the identity.
 pub fn axis_angle_to_matrix(axis_angle: &Vector3<f64>) -> Result<Rotation3<f64>> {
     if axis_angle.iter().any(|c| !c.is_finite()) {
-        return Err(GeometryError::NonFinite { what: "axis-angle", index: 0 });
+        return Err(GeometryError::NonFinite {
+            what: "axis-angle",
+            index: 0,
+        });
     }
     Ok(Rotation3::new(*axis_angle))
 }
@@ -272,7 +284,10 @@ mod tests {
             let q = matrix_to_quat(&r);
             assert!(q[0] >= 0.0);
             let back = quat_to_matrix(q).unwrap();
-            assert!((back.matrix() - r.matrix()).abs().max() < 1e-12, "iteration {i}");
+            assert!(
+                (back.matrix() - r.matrix()).abs().max() < 1e-12,
+                "iteration {i}"
+            );
         }
     }
 

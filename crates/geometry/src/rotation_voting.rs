@@ -34,7 +34,11 @@ pub struct QuaternionRansacConfig {
 
 impl Default for QuaternionRansacConfig {
     fn default() -> Self {
-        Self { iterations: 100, inlier_angle_rad: 10f64.to_radians(), average_inliers: false }
+        Self {
+            iterations: 100,
+            inlier_angle_rad: 10f64.to_radians(),
+            average_inliers: false,
+        }
     }
 }
 
@@ -59,12 +63,19 @@ fn prepare(quats: &[QuatWxyz], weights: &[f64]) -> Result<(Vec<QuatWxyz>, f64)> 
         });
     }
     if quats.is_empty() {
-        return Err(GeometryError::TooFewPoints { what: "quaternion set", needed: 1, got: 0 });
+        return Err(GeometryError::TooFewPoints {
+            what: "quaternion set",
+            needed: 1,
+            got: 0,
+        });
     }
     if let Some(index) = weights.iter().position(|w| !w.is_finite() || *w < 0.0) {
         return Err(GeometryError::InvalidParameter {
             name: "quaternion weights",
-            reason: format!("weight {index} is {} (must be finite and ≥ 0)", weights[index]),
+            reason: format!(
+                "weight {index} is {} (must be finite and ≥ 0)",
+                weights[index]
+            ),
         });
     }
     let total: f64 = weights.iter().sum();
@@ -79,7 +90,10 @@ fn prepare(quats: &[QuatWxyz], weights: &[f64]) -> Result<(Vec<QuatWxyz>, f64)> 
         .enumerate()
         .map(|(index, q)| {
             normalize_quat(*q).map_err(|e| match e {
-                GeometryError::NonFinite { .. } => GeometryError::NonFinite { what: "quaternion set", index },
+                GeometryError::NonFinite { .. } => GeometryError::NonFinite {
+                    what: "quaternion set",
+                    index,
+                },
                 other => other,
             })
         })
@@ -95,7 +109,12 @@ pub fn weighted_quaternion_ransac<R: Rng + ?Sized>(
     config: &QuaternionRansacConfig,
     rng: &mut R,
 ) -> Result<QuaternionRansacResult> {
-    check_range("inlier_angle_rad", config.inlier_angle_rad, 0.0, std::f64::consts::PI)?;
+    check_range(
+        "inlier_angle_rad",
+        config.inlier_angle_rad,
+        0.0,
+        std::f64::consts::PI,
+    )?;
     if config.iterations == 0 {
         return Err(GeometryError::InvalidParameter {
             name: "iterations",
@@ -148,7 +167,11 @@ pub fn weighted_quaternion_ransac<R: Rng + ?Sized>(
     } else {
         canonical_quat(winner)
     };
-    Ok(QuaternionRansacResult { quat, inliers, weight_fraction: best.0 / total })
+    Ok(QuaternionRansacResult {
+        quat,
+        inliers,
+        weight_fraction: best.0 / total,
+    })
 }
 
 /// The weighted average rotation: the unit eigenvector of the largest
@@ -194,8 +217,12 @@ mod tests {
 
     /// `q` perturbed by a random rotation of at most `max_angle` radians.
     fn perturb(q: QuatWxyz, max_angle: f64, rng: &mut StdRng) -> QuatWxyz {
-        let axis = Vector3::new(rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5)
-            .normalize();
+        let axis = Vector3::new(
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+        )
+        .normalize();
         let angle = rng.random::<f64>() * max_angle;
         let r = Rotation3::new(axis * angle) * quat_to_matrix(q).unwrap();
         matrix_to_quat(&r)
@@ -235,9 +262,14 @@ mod tests {
     fn averaging_the_inliers_is_closer_than_the_winner() {
         let mut rng = StdRng::seed_from_u64(4);
         let truth = matrix_to_quat(&random_rotation(&mut rng));
-        let quats: Vec<_> = (0..400).map(|_| perturb(truth, 4f64.to_radians(), &mut rng)).collect();
+        let quats: Vec<_> = (0..400)
+            .map(|_| perturb(truth, 4f64.to_radians(), &mut rng))
+            .collect();
         let weights = vec![1.0; quats.len()];
-        let config = QuaternionRansacConfig { average_inliers: true, ..Default::default() };
+        let config = QuaternionRansacConfig {
+            average_inliers: true,
+            ..Default::default()
+        };
         let res = weighted_quaternion_ransac(&quats, &weights, &config, &mut rng).unwrap();
         assert!(angular_distance(&res.quat, &truth).to_degrees() < 0.5);
     }
@@ -251,7 +283,12 @@ mod tests {
         // Two rotations 90° apart about z with weights 1:1 average to 45°.
         let h = std::f64::consts::FRAC_PI_8;
         let a = [1.0, 0.0, 0.0, 0.0];
-        let b = [std::f64::consts::FRAC_1_SQRT_2, 0.0, 0.0, std::f64::consts::FRAC_1_SQRT_2];
+        let b = [
+            std::f64::consts::FRAC_1_SQRT_2,
+            0.0,
+            0.0,
+            std::f64::consts::FRAC_1_SQRT_2,
+        ];
         let avg = average_quaternions(&[a, b], &[1.0, 1.0]).unwrap();
         assert!((avg[0] - h.cos()).abs() < 1e-12 && (avg[3] - h.sin()).abs() < 1e-12);
     }
@@ -262,7 +299,9 @@ mod tests {
         let c = QuaternionRansacConfig::default();
         assert!(weighted_quaternion_ransac(&[], &[], &c, &mut rng).is_err());
         assert!(weighted_quaternion_ransac(&[[1.0, 0.0, 0.0, 0.0]], &[0.0], &c, &mut rng).is_err());
-        assert!(weighted_quaternion_ransac(&[[1.0, 0.0, 0.0, 0.0]], &[f64::NAN], &c, &mut rng).is_err());
+        assert!(
+            weighted_quaternion_ransac(&[[1.0, 0.0, 0.0, 0.0]], &[f64::NAN], &c, &mut rng).is_err()
+        );
         assert!(matches!(
             weighted_quaternion_ransac(&[[f64::NAN, 0.0, 0.0, 0.0]], &[1.0], &c, &mut rng),
             Err(GeometryError::NonFinite { index: 0, .. })

@@ -167,34 +167,91 @@ impl DirectionField {
     /// Whether pixel `i` votes for `h` under cosine threshold `cos`.
     #[inline]
     fn votes(&self, i: usize, h: &Point2<f64>, cos_sq: f64) -> bool {
-        let diff = h - self.pixels[i];
-        let dot = diff.dot(&self.directions[i]);
-        dot > 0.0 && dot * dot >= cos_sq * diff.norm_squared()
+        let (p, d) = (self.pixels[i], self.directions[i]);
+        is_vote(h.x - p.x, h.y - p.y, d.x, d.y, cos_sq)
     }
 
     /// Indices of the pixels voting for `h`.
     pub fn inliers(&self, h: &Point2<f64>, inlier_cos_threshold: f64) -> Vec<usize> {
         let cos_sq = inlier_cos_threshold * inlier_cos_threshold;
-        (0..self.len()).filter(|&i| self.votes(i, h, cos_sq)).collect()
+        (0..self.len())
+            .filter(|&i| self.votes(i, h, cos_sq))
+            .collect()
+    }
+}
+
+/// Whether a pixel with unit direction `(dx, dy)` and offset `(ex, ey)` to
+/// a hypothesis votes for it: `cos ∠ ≥ θ`, written without a square root
+/// or branch as `e·d > 0 ∧ (e·d)² ≥ θ²|e|²` (a pixel on the hypothesis has
+/// `e = 0` and does not vote).
+#[inline(always)]
+fn is_vote(ex: f64, ey: f64, dx: f64, dy: f64, cos_sq: f64) -> bool {
+    let dot = ex * dx + ey * dy;
+    (dot > 0.0) & (dot * dot >= cos_sq * (ex * ex + ey * ey))
+}
+
+/// The pixels that score hypotheses, as contiguous coordinate arrays so the
+/// vote count over them compiles to a branch-free vector loop.
+struct ScoringSet {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    dx: Vec<f64>,
+    dy: Vec<f64>,
+}
+
+impl ScoringSet {
+    fn gather(field: &DirectionField, subset: &[usize]) -> Self {
+        Self {
+            x: subset.iter().map(|&i| field.pixels[i].x).collect(),
+            y: subset.iter().map(|&i| field.pixels[i].y).collect(),
+            dx: subset.iter().map(|&i| field.directions[i].x).collect(),
+            dy: subset.iter().map(|&i| field.directions[i].y).collect(),
+        }
     }
 
-    fn count_votes(&self, subset: &[usize], h: &Point2<f64>, cos_sq: f64) -> usize {
-        subset.iter().filter(|&&i| self.votes(i, h, cos_sq)).count()
+    fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Number of pixels voting for `h` (same test as [`DirectionField::inliers`]).
+    fn count(&self, h: &Point2<f64>, cos_sq: f64) -> usize {
+        let mut total = 0usize;
+        for i in 0..self.x.len() {
+            total += is_vote(
+                h.x - self.x[i],
+                h.y - self.y[i],
+                self.dx[i],
+                self.dy[i],
+                cos_sq,
+            ) as usize;
+        }
+        total
     }
 
     /// The intersection of the rays of pixels `a` and `b`, if they meet in
     /// front of both.
     fn intersect(&self, a: usize, b: usize) -> Option<Point2<f64>> {
-        let (pa, da) = (self.pixels[a], self.directions[a]);
-        let (pb, db) = (self.pixels[b], self.directions[b]);
-        let den = da.x * db.y - da.y * db.x;
+        let (ax, ay, adx, ady) = (self.x[a], self.y[a], self.dx[a], self.dy[a]);
+        let (bdx, bdy) = (self.dx[b], self.dy[b]);
+        let den = adx * bdy - ady * bdx;
         if den.abs() < 1e-6 {
             return None;
         }
-        let w = pb - pa;
-        let t = (w.x * db.y - w.y * db.x) / den;
-        let s = (w.x * da.y - w.y * da.x) / den;
-        (t > 0.0 && s > 0.0).then(|| pa + da * t)
+        let (wx, wy) = (self.x[b] - ax, self.y[b] - ay);
+        let t = (wx * bdy - wy * bdx) / den;
+        let s = (wx * ady - wy * adx) / den;
+        (t > 0.0 && s > 0.0).then(|| Point2::new(ax + adx * t, ay + ady * t))
+    }
+
+    /// The intersection of the rays of two distinct random pixels.
+    fn random_hypothesis<R: Rng + ?Sized>(&self, rng: &mut R) -> Option<Point2<f64>> {
+        let m = self.len();
+        let a = rng.random_range(0..m);
+        let mut b = rng.random_range(0..m - 1);
+        if b >= a {
+            b += 1;
+        }
+        self.intersect(a, b)
     }
 }
 
@@ -238,7 +295,8 @@ pub fn vote_point<R: Rng + ?Sized>(
     } else {
         (0..n).collect()
     };
-    let m = subset.len();
+    let scoring = ScoringSet::gather(field, &subset);
+    let m = scoring.len();
 
     let mut best: Option<(usize, Point2<f64>)> = None;
     let mut hypotheses_total = 0usize;
@@ -247,10 +305,10 @@ pub fn vote_point<R: Rng + ?Sized>(
         rounds += 1;
         for _ in 0..config.hypotheses_per_round {
             hypotheses_total += 1;
-            let Some(h) = random_hypothesis(field, &subset, rng) else {
+            let Some(h) = scoring.random_hypothesis(rng) else {
                 continue;
             };
-            let votes = field.count_votes(&subset, &h, cos_sq);
+            let votes = scoring.count(&h, cos_sq);
             if best.is_none_or(|(v, _)| votes > v) {
                 best = Some((votes, h));
             }
@@ -288,7 +346,7 @@ pub fn vote_point<R: Rng + ?Sized>(
         }
     }
     let covariance = if config.covariance_hypotheses > 0 {
-        vote_covariance(field, &subset, &point, config.covariance_hypotheses, cos_sq, rng)
+        vote_covariance(&scoring, &point, config.covariance_hypotheses, cos_sq, rng)
     } else {
         None
     };
@@ -301,24 +359,12 @@ pub fn vote_point<R: Rng + ?Sized>(
     })
 }
 
-/// The intersection of the rays of two distinct random pixels of `subset`.
-fn random_hypothesis<R: Rng + ?Sized>(
-    field: &DirectionField,
-    subset: &[usize],
-    rng: &mut R,
-) -> Option<Point2<f64>> {
-    let m = subset.len();
-    let a = rng.random_range(0..m);
-    let mut b = rng.random_range(0..m - 1);
-    if b >= a {
-        b += 1;
-    }
-    field.intersect(subset[a], subset[b])
-}
-
 /// The point minimising `Σ ((I − v vᵀ)(h − p))²` over the given pixels:
 /// `(Σ I − v vᵀ) h = Σ (I − v vᵀ) p`. `None` if the rays are all parallel.
-pub fn least_squares_intersection(field: &DirectionField, indices: &[usize]) -> Option<Point2<f64>> {
+pub fn least_squares_intersection(
+    field: &DirectionField,
+    indices: &[usize],
+) -> Option<Point2<f64>> {
     let mut a = Matrix2::zeros();
     let mut b = Vector2::zeros();
     for &i in indices {
@@ -338,8 +384,7 @@ pub fn least_squares_intersection(field: &DirectionField, indices: &[usize]) -> 
 /// clean-pvnet's `estimate_voting_distribution_with_mean`: covariance of
 /// random hypotheses around `mean`, weighted by their vote counts.
 fn vote_covariance<R: Rng + ?Sized>(
-    field: &DirectionField,
-    subset: &[usize],
+    scoring: &ScoringSet,
     mean: &Point2<f64>,
     count: usize,
     cos_sq: f64,
@@ -348,10 +393,10 @@ fn vote_covariance<R: Rng + ?Sized>(
     let mut cov = Matrix2::zeros();
     let mut total = 0.0;
     for _ in 0..count {
-        let Some(h) = random_hypothesis(field, subset, rng) else {
+        let Some(h) = scoring.random_hypothesis(rng) else {
             continue;
         };
-        let w = field.count_votes(subset, &h, cos_sq) as f64;
+        let w = scoring.count(&h, cos_sq) as f64;
         let d = h - mean;
         cov += d * d.transpose() * w;
         total += w;
@@ -373,7 +418,11 @@ pub struct MultiInstanceConfig {
 
 impl Default for MultiInstanceConfig {
     fn default() -> Self {
-        Self { max_instances: 10, min_inliers: 20, min_inlier_fraction: 0.1 }
+        Self {
+            max_instances: 10,
+            min_inliers: 20,
+            min_inlier_fraction: 0.1,
+        }
     }
 }
 
@@ -387,7 +436,12 @@ pub fn vote_instances<R: Rng + ?Sized>(
     instances: &MultiInstanceConfig,
     rng: &mut R,
 ) -> Result<Vec<VotedPoint>> {
-    check_range("min_inlier_fraction", instances.min_inlier_fraction, 0.0, 1.0)?;
+    check_range(
+        "min_inlier_fraction",
+        instances.min_inlier_fraction,
+        0.0,
+        1.0,
+    )?;
     let mut remaining: Vec<usize> = (0..field.len()).collect();
     let mut found = Vec::new();
     while found.len() < instances.max_instances && remaining.len() >= config.min_pixels {
@@ -480,7 +534,11 @@ mod tests {
         }
         let v = vote_point(&field, &VotingConfig::default(), &mut rng).unwrap();
         assert!((v.point - target).norm() < 0.5, "{:?}", v.point);
-        assert!(v.inlier_ratio > 0.65 && v.inlier_ratio < 0.8, "{}", v.inlier_ratio);
+        assert!(
+            v.inlier_ratio > 0.65 && v.inlier_ratio < 0.8,
+            "{}",
+            v.inlier_ratio
+        );
     }
 
     #[test]
@@ -492,7 +550,9 @@ mod tests {
             Err(GeometryError::TooFewPoints { .. })
         ));
         // All directions parallel: no intersection.
-        let pixels: Vec<_> = (0..50).map(|i| Point2::new(i as f64, (i % 7) as f64)).collect();
+        let pixels: Vec<_> = (0..50)
+            .map(|i| Point2::new(i as f64, (i % 7) as f64))
+            .collect();
         let dirs = vec![Vector2::new(1.0, 0.0); 50];
         let parallel = DirectionField::new(&pixels, &dirs).unwrap();
         assert!(matches!(
@@ -501,8 +561,16 @@ mod tests {
         ));
         // NaN and zero directions are dropped, not voted with.
         let f = DirectionField::new(
-            &[Point2::new(0.0, 0.0), Point2::new(1.0, 0.0), Point2::new(2.0, 0.0)],
-            &[Vector2::new(f64::NAN, 0.0), Vector2::zeros(), Vector2::new(0.0, 1.0)],
+            &[
+                Point2::new(0.0, 0.0),
+                Point2::new(1.0, 0.0),
+                Point2::new(2.0, 0.0),
+            ],
+            &[
+                Vector2::new(f64::NAN, 0.0),
+                Vector2::zeros(),
+                Vector2::new(0.0, 1.0),
+            ],
         )
         .unwrap();
         assert_eq!(f.len(), 1);
@@ -516,7 +584,10 @@ mod tests {
         let dy = [0.0, 4.0, 0.0, 0.0, 0.0, -2.0];
         let f = DirectionField::from_dense(3, 2, &mask, &dx, &dy).unwrap();
         assert_eq!(f.pixels, vec![Point2::new(1.0, 0.0), Point2::new(2.0, 1.0)]);
-        assert_eq!(f.directions, vec![Vector2::new(0.6, 0.8), Vector2::new(0.0, -1.0)]);
+        assert_eq!(
+            f.directions,
+            vec![Vector2::new(0.6, 0.8), Vector2::new(0.0, -1.0)]
+        );
         assert!(DirectionField::from_dense(3, 2, &mask[..5], &dx, &dy).is_err());
     }
 

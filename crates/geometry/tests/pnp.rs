@@ -17,7 +17,11 @@ fn camera() -> Intrinsics {
 fn random_pose(rng: &mut StdRng) -> Pose {
     Pose::new(
         random_rotation(rng),
-        Vector3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1), rng.random_range(0.5..1.2)),
+        Vector3::new(
+            rng.random_range(-0.1..0.1),
+            rng.random_range(-0.1..0.1),
+            rng.random_range(0.5..1.2),
+        ),
     )
 }
 
@@ -28,14 +32,20 @@ fn object_points(n: usize, planar: bool, rng: &mut StdRng) -> Vec<Point3<f64>> {
             Point3::new(
                 rng.random_range(-0.1..0.1),
                 rng.random_range(-0.1..0.1),
-                if planar { 0.0 } else { rng.random_range(-0.1..0.1) },
+                if planar {
+                    0.0
+                } else {
+                    rng.random_range(-0.1..0.1)
+                },
             )
         })
         .collect()
 }
 
 fn project(pose: &Pose, pts: &[Point3<f64>]) -> Vec<Point2<f64>> {
-    camera().project_points(&pose.transform_points(pts)).unwrap()
+    camera()
+        .project_points(&pose.transform_points(pts))
+        .unwrap()
 }
 
 /// Standard normal sample (Box–Muller).
@@ -60,7 +70,10 @@ fn epnp_recovers_random_poses_from_exact_correspondences() {
             let est = epnp(&pts, &uv, &camera()).unwrap();
             let rot = est.rotation_error_deg(&pose).to_radians();
             let trans = est.translation_error_m(&pose);
-            assert!(rot < 1e-6 && trans < 1e-6, "n {n} trial {trial}: {rot} rad, {trans} m");
+            assert!(
+                rot < 1e-6 && trans < 1e-6,
+                "n {n} trial {trial}: {rot} rad, {trans} m"
+            );
         }
     }
 }
@@ -73,7 +86,10 @@ fn epnp_handles_planar_targets() {
         let pts = object_points(12, true, &mut rng);
         let uv = project(&pose, &pts);
         let est = solve_pnp(&pts, &uv, &camera(), &LmConfig::default()).unwrap();
-        assert!(est.rotation_error_deg(&pose).to_radians() < 1e-6, "trial {trial}");
+        assert!(
+            est.rotation_error_deg(&pose).to_radians() < 1e-6,
+            "trial {trial}"
+        );
         assert!(est.translation_error_m(&pose) < 1e-6, "trial {trial}");
     }
 }
@@ -84,16 +100,20 @@ fn refinement_reaches_machine_precision_from_a_perturbed_start() {
     let pose = random_pose(&mut rng);
     let pts = object_points(30, false, &mut rng);
     let uv = project(&pose, &pts);
-    let start = Pose::from_axis_angle_translation(&Vector3::new(0.03, -0.02, 0.01), Vector3::new(0.01, 0.0, -0.02))
-        .unwrap()
-        .compose(&pose);
+    let start = Pose::from_axis_angle_translation(
+        &Vector3::new(0.03, -0.02, 0.01),
+        Vector3::new(0.01, 0.0, -0.02),
+    )
+    .unwrap()
+    .compose(&pose);
     let res = refine_pose(&start, &pts, &uv, &camera(), None, &LmConfig::default()).unwrap();
     assert!(res.initial_rms_px > 5.0, "{}", res.initial_rms_px);
     assert!(res.final_rms_px < 1e-8, "{}", res.final_rms_px);
     assert!(res.pose.rotation_error_deg(&pose) < 1e-8);
     // With identity information matrices the weighted form is the same problem.
     let w = vec![Matrix2::identity(); pts.len()];
-    let weighted = refine_pose(&start, &pts, &uv, &camera(), Some(&w), &LmConfig::default()).unwrap();
+    let weighted =
+        refine_pose(&start, &pts, &uv, &camera(), Some(&w), &LmConfig::default()).unwrap();
     assert!(weighted.pose.translation_error_m(&res.pose) < 1e-10);
 }
 
@@ -109,8 +129,12 @@ fn covariance_weights_downweight_a_bad_keypoint() {
     let mut w = vec![Matrix2::identity(); 8];
     w[3] = Matrix2::identity() * 1e-8;
     let lm = LmConfig::default();
-    let weighted = refine_pose(&pose, &pts, &uv, &camera(), Some(&w), &lm).unwrap().pose;
-    let plain = refine_pose(&pose, &pts, &uv, &camera(), None, &lm).unwrap().pose;
+    let weighted = refine_pose(&pose, &pts, &uv, &camera(), Some(&w), &lm)
+        .unwrap()
+        .pose;
+    let plain = refine_pose(&pose, &pts, &uv, &camera(), None, &lm)
+        .unwrap()
+        .pose;
     assert!(weighted.rotation_error_deg(&pose) < 0.01);
     assert!(plain.rotation_error_deg(&pose) > 10.0 * weighted.rotation_error_deg(&pose));
 }
@@ -138,7 +162,8 @@ fn ransac_pnp_median_rotation_error_under_1_degree_with_noise_and_outliers() {
                 p.y += gaussian(&mut rng);
             }
         }
-        let res = solve_pnp_ransac(&pts, &uv, &camera(), &PnpRansacConfig::default(), &mut rng).unwrap();
+        let res =
+            solve_pnp_ransac(&pts, &uv, &camera(), &PnpRansacConfig::default(), &mut rng).unwrap();
         assert!(res.inliers.len() >= 35, "{}", res.inliers.len());
         rot_errors.push(res.pose.rotation_error_deg(&pose));
         trans_errors.push(res.pose.translation_error_m(&pose));
@@ -147,7 +172,11 @@ fn ransac_pnp_median_rotation_error_under_1_degree_with_noise_and_outliers() {
     trans_errors.sort_by(f64::total_cmp);
     let median_rot = rot_errors[50];
     assert!(median_rot < 1.0, "median rotation error {median_rot}°");
-    assert!(trans_errors[50] < 0.01, "median translation error {} m", trans_errors[50]);
+    assert!(
+        trans_errors[50] < 0.01,
+        "median translation error {} m",
+        trans_errors[50]
+    );
 }
 
 #[test]
@@ -171,22 +200,42 @@ fn degenerate_inputs_are_error_values() {
     let pose = random_pose(&mut rng);
     let pts = object_points(6, false, &mut rng);
     let uv = project(&pose, &pts);
-    assert!(matches!(epnp(&pts[..3], &uv[..3], &k), Err(GeometryError::TooFewPoints { .. })));
-    assert!(matches!(epnp(&pts, &uv[..5], &k), Err(GeometryError::LengthMismatch { .. })));
-    let line: Vec<_> = (0..6).map(|i| Point3::new(0.01 * i as f64, 0.0, 0.0)).collect();
+    assert!(matches!(
+        epnp(&pts[..3], &uv[..3], &k),
+        Err(GeometryError::TooFewPoints { .. })
+    ));
+    assert!(matches!(
+        epnp(&pts, &uv[..5], &k),
+        Err(GeometryError::LengthMismatch { .. })
+    ));
+    let line: Vec<_> = (0..6)
+        .map(|i| Point3::new(0.01 * i as f64, 0.0, 0.0))
+        .collect();
     let uv_line = project(&pose, &line);
-    assert!(matches!(epnp(&line, &uv_line, &k), Err(GeometryError::Degenerate { .. })));
+    assert!(matches!(
+        epnp(&line, &uv_line, &k),
+        Err(GeometryError::Degenerate { .. })
+    ));
     let same = vec![Point3::new(0.0, 0.0, 0.0); 6];
-    assert!(matches!(epnp(&same, &uv, &k), Err(GeometryError::Degenerate { .. })));
+    assert!(matches!(
+        epnp(&same, &uv, &k),
+        Err(GeometryError::Degenerate { .. })
+    ));
     let mut nan = uv.clone();
     nan[2].y = f64::NAN;
-    assert!(matches!(epnp(&pts, &nan, &k), Err(GeometryError::NonFinite { .. })));
+    assert!(matches!(
+        epnp(&pts, &nan, &k),
+        Err(GeometryError::NonFinite { .. })
+    ));
     // Pure noise: RANSAC reports no consensus instead of a made-up pose.
     let noise_3d = object_points(30, false, &mut rng);
     let noise_2d: Vec<_> = (0..30)
         .map(|_| Point2::new(rng.random_range(0.0..640.0), rng.random_range(0.0..480.0)))
         .collect();
-    let config = PnpRansacConfig { reprojection_threshold_px: 0.5, ..Default::default() };
+    let config = PnpRansacConfig {
+        reprojection_threshold_px: 0.5,
+        ..Default::default()
+    };
     assert!(matches!(
         solve_pnp_ransac(&noise_3d, &noise_2d, &k, &config, &mut rng),
         Err(GeometryError::NoConsensus { .. })

@@ -29,7 +29,10 @@ impl ConfusionMatrix {
                 reason: "must be ≥ 1".into(),
             });
         }
-        Ok(Self { num_classes, counts: vec![0; num_classes * num_classes] })
+        Ok(Self {
+            num_classes,
+            counts: vec![0; num_classes * num_classes],
+        })
     }
 
     /// Number of classes.
@@ -61,7 +64,12 @@ impl ConfusionMatrix {
     /// Adds a label map (or a batch of class labels). Positions whose ground
     /// truth equals `ignore_label` are skipped. Nothing is added if any label
     /// is out of range.
-    pub fn update(&mut self, gt: &[usize], pred: &[usize], ignore_label: Option<usize>) -> Result<()> {
+    pub fn update(
+        &mut self,
+        gt: &[usize],
+        pred: &[usize],
+        ignore_label: Option<usize>,
+    ) -> Result<()> {
         if gt.len() != pred.len() {
             return Err(MetricsError::LengthMismatch {
                 what: "confusion matrix (ground truth vs prediction)",
@@ -75,10 +83,20 @@ impl ConfusionMatrix {
                 continue;
             }
             if g >= c {
-                return Err(MetricsError::LabelOutOfRange { what: "ground truth", label: g, index, num_classes: c });
+                return Err(MetricsError::LabelOutOfRange {
+                    what: "ground truth",
+                    label: g,
+                    index,
+                    num_classes: c,
+                });
             }
             if p >= c {
-                return Err(MetricsError::LabelOutOfRange { what: "prediction", label: p, index, num_classes: c });
+                return Err(MetricsError::LabelOutOfRange {
+                    what: "prediction",
+                    label: p,
+                    index,
+                    num_classes: c,
+                });
             }
         }
         for (&g, &p) in gt.iter().zip(pred) {
@@ -143,7 +161,9 @@ impl ConfusionMatrix {
     /// Overall accuracy: `trace / total` (`None` for an empty matrix).
     pub fn overall_accuracy(&self) -> Option<f64> {
         let total = self.total();
-        (total > 0).then(|| (0..self.num_classes).map(|k| self.count(k, k)).sum::<u64>() as f64 / total as f64)
+        (total > 0).then(|| {
+            (0..self.num_classes).map(|k| self.count(k, k)).sum::<u64>() as f64 / total as f64
+        })
     }
 
     /// A segmentation report with class names (`class_names` may be empty,
@@ -204,7 +224,14 @@ impl SegmentationReport {
         let pct = |v: Option<f64>| v.map_or("—".to_string(), |x| format!("{:.2}", 100.0 * x));
         let mut s = String::from("| class | IoU | PA | GT samples |\n|---|---:|---:|---:|\n");
         for r in &self.classes {
-            let _ = writeln!(s, "| {} | {} | {} | {} |", r.name, pct(r.iou), pct(r.accuracy), r.ground_truth);
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} |",
+                r.name,
+                pct(r.iou),
+                pct(r.accuracy),
+                r.ground_truth
+            );
         }
         let _ = writeln!(
             s,
@@ -234,7 +261,8 @@ mod tests {
         // class 1: TP 1, FN 1 (→2), FP 1 (0→1) → IoU 1/3, PA 1/2
         // class 2: TP 1, FN 0, FP 1 (1→2) → IoU 1/2, PA 1
         let mut m = ConfusionMatrix::new(4).unwrap();
-        m.update(&[0, 0, 0, 1, 1, 2], &[0, 0, 1, 1, 2, 2], None).unwrap();
+        m.update(&[0, 0, 0, 1, 1, 2], &[0, 0, 1, 1, 2, 2], None)
+            .unwrap();
         let iou = m.iou_per_class();
         assert_eq!(iou[3], None);
         assert!((iou[0].unwrap() - 2.0 / 3.0).abs() < 1e-15);
@@ -256,7 +284,11 @@ mod tests {
         assert_eq!(m.total(), 2);
         assert!(matches!(
             m.update(&[0, 2], &[0, 0], None),
-            Err(MetricsError::LabelOutOfRange { label: 2, index: 1, .. })
+            Err(MetricsError::LabelOutOfRange {
+                label: 2,
+                index: 1,
+                ..
+            })
         ));
         assert_eq!(m.total(), 2, "a failed update adds nothing");
         assert!(m.update(&[0], &[0, 1], None).is_err());

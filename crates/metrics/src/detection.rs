@@ -59,28 +59,49 @@ impl DetectionEvaluator {
     /// Adds one image's detections and ground truth. Detections with a
     /// non-finite score or invalid box are rejected with an error, as are
     /// class ids outside `0..num_classes`.
-    pub fn update(&mut self, detections: &[Detection], ground_truth: &[GroundTruthBox]) -> Result<()> {
+    pub fn update(
+        &mut self,
+        detections: &[Detection],
+        ground_truth: &[GroundTruthBox],
+    ) -> Result<()> {
         let c = self.num_classes;
         for (index, d) in detections.iter().enumerate() {
             if d.class_id >= c {
-                return Err(MetricsError::LabelOutOfRange { what: "detection class", label: d.class_id, index, num_classes: c });
+                return Err(MetricsError::LabelOutOfRange {
+                    what: "detection class",
+                    label: d.class_id,
+                    index,
+                    num_classes: c,
+                });
             }
             if !d.score.is_finite() || !d.bbox.is_valid() {
                 return Err(MetricsError::InvalidParameter {
                     name: "detection",
-                    reason: format!("detection {index} has score {} and box {:?}", d.score, d.bbox),
+                    reason: format!(
+                        "detection {index} has score {} and box {:?}",
+                        d.score, d.bbox
+                    ),
                 });
             }
         }
         for (index, g) in ground_truth.iter().enumerate() {
             if g.class_id >= c {
-                return Err(MetricsError::LabelOutOfRange { what: "ground-truth class", label: g.class_id, index, num_classes: c });
+                return Err(MetricsError::LabelOutOfRange {
+                    what: "ground-truth class",
+                    label: g.class_id,
+                    index,
+                    num_classes: c,
+                });
             }
         }
         for class in 0..c {
-            let gts: Vec<&GroundTruthBox> = ground_truth.iter().filter(|g| g.class_id == class).collect();
+            let gts: Vec<&GroundTruthBox> = ground_truth
+                .iter()
+                .filter(|g| g.class_id == class)
+                .collect();
             self.positives[class] += gts.iter().filter(|g| !g.difficult).count();
-            let mut dets: Vec<&Detection> = detections.iter().filter(|d| d.class_id == class).collect();
+            let mut dets: Vec<&Detection> =
+                detections.iter().filter(|d| d.class_id == class).collect();
             dets.sort_by(|a, b| b.score.total_cmp(&a.score));
             let mut taken = vec![false; gts.len()];
             for d in dets {
@@ -108,12 +129,16 @@ impl DetectionEvaluator {
     /// AP per class (`None` for classes without ground truth) and their mean.
     pub fn compute(&self) -> DetectionReport {
         let per_class: Vec<Option<f64>> = (0..self.num_classes)
-            .map(|k| (self.positives[k] > 0).then(|| average_precision(&self.scored[k], self.positives[k])))
+            .map(|k| {
+                (self.positives[k] > 0)
+                    .then(|| average_precision(&self.scored[k], self.positives[k]))
+            })
             .collect();
         let defined: Vec<f64> = per_class.iter().flatten().copied().collect();
         DetectionReport {
             iou_threshold: self.iou_threshold,
-            mean_ap: (!defined.is_empty()).then(|| defined.iter().sum::<f64>() / defined.len() as f64),
+            mean_ap: (!defined.is_empty())
+                .then(|| defined.iter().sum::<f64>() / defined.len() as f64),
             per_class,
         }
     }
@@ -203,22 +228,55 @@ mod tests {
     fn matching_duplicates_and_difficult_boxes() {
         let mut ev = DetectionEvaluator::new(2, 0.5).unwrap();
         let gt = [
-            GroundTruthBox { bbox: b(0.0), class_id: 0, difficult: false },
-            GroundTruthBox { bbox: b(100.0), class_id: 0, difficult: false },
-            GroundTruthBox { bbox: b(200.0), class_id: 0, difficult: true },
+            GroundTruthBox {
+                bbox: b(0.0),
+                class_id: 0,
+                difficult: false,
+            },
+            GroundTruthBox {
+                bbox: b(100.0),
+                class_id: 0,
+                difficult: false,
+            },
+            GroundTruthBox {
+                bbox: b(200.0),
+                class_id: 0,
+                difficult: true,
+            },
         ];
-        let det = |x: f64, score: f64| Detection { bbox: b(x), score, class_id: 0 };
+        let det = |x: f64, score: f64| Detection {
+            bbox: b(x),
+            score,
+            class_id: 0,
+        };
         // 0.9 matches gt 0; 0.8 duplicates it (FP); 0.7 on the difficult box
         // is ignored; 0.6 matches gt 1 at IoU 9/11 > 0.5.
-        ev.update(&[det(0.0, 0.9), det(0.5, 0.8), det(200.0, 0.7), det(101.0, 0.6)], &gt)
-            .unwrap();
+        ev.update(
+            &[
+                det(0.0, 0.9),
+                det(0.5, 0.8),
+                det(200.0, 0.7),
+                det(101.0, 0.6),
+            ],
+            &gt,
+        )
+        .unwrap();
         let r = ev.compute();
         // Ranked TP, FP, TP over 2 positives: recall 1/2, 1/2, 1; precision 1, 1/2, 2/3.
         // AP = 1/2·1 + 1/2·2/3 = 5/6.
         assert!((r.per_class[0].unwrap() - 5.0 / 6.0).abs() < 1e-15);
         assert_eq!(r.per_class[1], None);
         assert!((r.mean_ap.unwrap() - 5.0 / 6.0).abs() < 1e-15);
-        assert!(ev.update(&[Detection { class_id: 7, ..det(0.0, 0.1) }], &[]).is_err());
+        assert!(
+            ev.update(
+                &[Detection {
+                    class_id: 7,
+                    ..det(0.0, 0.1)
+                }],
+                &[]
+            )
+            .is_err()
+        );
         assert!(ev.update(&[det(0.0, f64::NAN)], &[]).is_err());
         assert!(DetectionEvaluator::new(2, 1.5).is_err());
     }

@@ -39,6 +39,9 @@ pub use confusion::{ConfusionMatrix, SegmentationReport};
 pub use detection::{DetectionEvaluator, DetectionReport, GroundTruthBox};
 pub use error::MetricsError;
 pub use model::ObjectModel;
-pub use pose_errors::{add_m, add_or_add_s_m, add_s_m, proj_2d_px, rotation_error_deg, translation_error_m, within_deg_cm};
+pub use pose_errors::{
+    add_m, add_or_add_s_m, add_s_m, proj_2d_px, rotation_error_deg, translation_error_m,
+    within_deg_cm,
+};
 pub use pose_eval::{InstanceErrors, PoseEvaluator, PoseMetricsConfig};
 pub use report::{PoseReport, PoseRow};

@@ -32,7 +32,13 @@ impl ObjectModel {
         let points_m: Vec<Point3<f64>> = points.iter().map(|p| p * scale).collect();
         let index = PointIndex::new(&points_m)?;
         let diameter_m = diameter(&points_m)?;
-        Ok(Self { name: name.into(), points_m, index, diameter_m, symmetric })
+        Ok(Self {
+            name: name.into(),
+            points_m,
+            index,
+            diameter_m,
+            symmetric,
+        })
     }
 
     /// Replaces the computed diameter by a published one (BOP

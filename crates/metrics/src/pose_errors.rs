@@ -46,12 +46,21 @@ pub fn add_s_m(pred: &Pose, gt: &Pose, model: &ObjectModel) -> f64 {
 
 /// ADD-S for symmetric objects, ADD otherwise (the "ADD(-S)" of LINEMOD tables).
 pub fn add_or_add_s_m(pred: &Pose, gt: &Pose, model: &ObjectModel) -> f64 {
-    if model.symmetric() { add_s_m(pred, gt, model) } else { add_m(pred, gt, model) }
+    if model.symmetric() {
+        add_s_m(pred, gt, model)
+    } else {
+        add_m(pred, gt, model)
+    }
 }
 
 /// Mean 2D projection error in pixels. Fails if a model point lies at or
 /// behind the camera under either pose.
-pub fn proj_2d_px(pred: &Pose, gt: &Pose, model: &ObjectModel, intrinsics: &Intrinsics) -> Result<f64> {
+pub fn proj_2d_px(
+    pred: &Pose,
+    gt: &Pose,
+    model: &ObjectModel,
+    intrinsics: &Intrinsics,
+) -> Result<f64> {
     let pts = model.points_m();
     let a = intrinsics.project_points(&gt.transform_points(pts))?;
     let b = intrinsics.project_points(&pred.transform_points(pts))?;

@@ -112,7 +112,11 @@ pub struct PoseEvaluator {
 impl PoseEvaluator {
     /// An evaluator with no objects yet.
     pub fn new(config: PoseMetricsConfig) -> Self {
-        Self { config, models: BTreeMap::new(), errors: BTreeMap::new() }
+        Self {
+            config,
+            models: BTreeMap::new(),
+            errors: BTreeMap::new(),
+        }
     }
 
     /// Registers the model of object `id`.
@@ -127,8 +131,17 @@ impl PoseEvaluator {
 
     /// Records one instance of object `id`: `pred = None` is a missed
     /// detection (a failure under every metric).
-    pub fn update(&mut self, id: u32, pred: Option<&Pose>, gt: &Pose, intrinsics: &Intrinsics) -> Result<InstanceErrors> {
-        let model = self.models.get(&id).ok_or(MetricsError::UnknownObject(id))?;
+    pub fn update(
+        &mut self,
+        id: u32,
+        pred: Option<&Pose>,
+        gt: &Pose,
+        intrinsics: &Intrinsics,
+    ) -> Result<InstanceErrors> {
+        let model = self
+            .models
+            .get(&id)
+            .ok_or(MetricsError::UnknownObject(id))?;
         let e = match pred {
             Some(p) => InstanceErrors::compute(p, gt, model, intrinsics),
             None => InstanceErrors::MISSED,
@@ -165,15 +178,30 @@ impl PoseEvaluator {
         }
         let mean = PoseRow::mean_of("MEAN (per object)", &rows);
         let all = self.row("ALL (pooled)", None, &pooled)?;
-        Ok(PoseReport { config: self.config, objects: rows, mean, all })
+        Ok(PoseReport {
+            config: self.config,
+            objects: rows,
+            mean,
+            all,
+        })
     }
 
-    fn row(&self, name: &str, object_id: Option<u32>, errs: &[(InstanceErrors, f64)]) -> Result<PoseRow> {
+    fn row(
+        &self,
+        name: &str,
+        object_id: Option<u32>,
+        errs: &[(InstanceErrors, f64)],
+    ) -> Result<PoseRow> {
         let c = &self.config;
         let n = errs.len();
-        let col = |f: fn(&InstanceErrors) -> f64| errs.iter().map(|(e, _)| f(e)).collect::<Vec<f64>>();
+        let col =
+            |f: fn(&InstanceErrors) -> f64| errs.iter().map(|(e, _)| f(e)).collect::<Vec<f64>>();
         let share = |pred: &dyn Fn(&(InstanceErrors, f64)) -> bool| {
-            if n == 0 { 0.0 } else { errs.iter().filter(|x| pred(x)).count() as f64 / n as f64 }
+            if n == 0 {
+                0.0
+            } else {
+                errs.iter().filter(|x| pred(x)).count() as f64 / n as f64
+            }
         };
         let add_s = col(|e| e.add_s_m);
         let add_or = col(|e| e.add_or_add_s_m);
@@ -186,11 +214,13 @@ impl PoseEvaluator {
             add_s_below_threshold: 100.0 * accuracy_below(&add_s, c.add_s_threshold_m),
             add_or_add_s_below_diameter_fraction: 100.0
                 * share(&|(e, d)| e.add_or_add_s_m < c.add_diameter_fraction * d),
-            add_below_diameter_fraction: 100.0 * share(&|(e, d)| e.add_m < c.add_diameter_fraction * d),
+            add_below_diameter_fraction: 100.0
+                * share(&|(e, d)| e.add_m < c.add_diameter_fraction * d),
             proj_2d_below_threshold: 100.0 * share(&|(e, _)| e.proj_2d_px < c.proj_2d_threshold_px),
             deg_cm: 100.0
                 * share(&|(e, _)| {
-                    e.rotation_deg < c.max_rotation_deg && e.translation_m < c.max_translation_cm / 100.0
+                    e.rotation_deg < c.max_rotation_deg
+                        && e.translation_m < c.max_translation_cm / 100.0
                 }),
             median_add_s_m: median(&add_s),
             median_rotation_deg: median(&col(|e| e.rotation_deg)),
@@ -207,5 +237,9 @@ fn median(values: &[f64]) -> f64 {
     let mut v = values.to_vec();
     v.sort_by(f64::total_cmp);
     let m = v.len() / 2;
-    if v.len() % 2 == 1 { v[m] } else { 0.5 * (v[m - 1] + v[m]) }
+    if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        0.5 * (v[m - 1] + v[m])
+    }
 }

@@ -58,7 +58,11 @@ impl PoseRow {
     pub fn mean_of(name: &str, rows: &[PoseRow]) -> PoseRow {
         let k = rows.len().max(1) as f64;
         let avg = |f: fn(&PoseRow) -> f64| {
-            if rows.is_empty() { f64::NAN } else { rows.iter().map(f).sum::<f64>() / k }
+            if rows.is_empty() {
+                f64::NAN
+            } else {
+                rows.iter().map(f).sum::<f64>() / k
+            }
         };
         PoseRow {
             name: name.to_string(),
@@ -169,7 +173,9 @@ pub mod json_float {
             Repr::Text(t) => match t.as_str() {
                 "inf" => Ok(f64::INFINITY),
                 "-inf" => Ok(f64::NEG_INFINITY),
-                other => Err(serde::de::Error::custom(format!("expected a number, \"inf\" or \"-inf\", got \"{other}\""))),
+                other => Err(serde::de::Error::custom(format!(
+                    "expected a number, \"inf\" or \"-inf\", got \"{other}\""
+                ))),
             },
         }
     }

@@ -35,7 +35,11 @@ fn ycb_camera() -> Intrinsics {
 fn random_pose(rng: &mut StdRng) -> Pose {
     Pose::new(
         random_rotation(rng),
-        Vector3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1), rng.random_range(0.6..1.2)),
+        Vector3::new(
+            rng.random_range(-0.1..0.1),
+            rng.random_range(-0.1..0.1),
+            rng.random_range(0.6..1.2),
+        ),
     )
 }
 
@@ -53,7 +57,11 @@ fn every_ycb_model_has_zero_error_at_the_ground_truth() {
         assert_eq!(pts.len(), 2621, "{name}");
         let model = ObjectModel::new(name.clone(), &pts, LengthUnit::Metre, false).unwrap();
         // YCB objects are 5–50 cm across.
-        assert!((0.05..0.5).contains(&model.diameter_m()), "{name}: {}", model.diameter_m());
+        assert!(
+            (0.05..0.5).contains(&model.diameter_m()),
+            "{name}: {}",
+            model.diameter_m()
+        );
         let gt = random_pose(&mut rng);
         assert_eq!(add_m(&gt, &gt, &model), 0.0);
         assert!(add_s_m(&gt, &gt, &model) < 1e-12);
@@ -73,7 +81,11 @@ fn add_s_matches_brute_force_nearest_neighbours() {
         let b = pred.transform_points(&pts);
         let brute: f64 = a
             .iter()
-            .map(|p| b.iter().map(|q| (p - q).norm()).fold(f64::INFINITY, f64::min))
+            .map(|p| {
+                b.iter()
+                    .map(|q| (p - q).norm())
+                    .fold(f64::INFINITY, f64::min)
+            })
             .sum::<f64>()
             / pts.len() as f64;
         assert!((add_s_m(&pred, &gt, &model) - brute).abs() < 1e-12);
@@ -127,7 +139,10 @@ fn metrics_do_not_change_between_millimetres_and_metres() {
         let a = InstanceErrors::compute(&pred, &gt, &in_m, &ycb_camera());
         let b = InstanceErrors::compute(&pred_mm, &gt_mm, &in_mm, &ycb_camera());
         let close = |x: f64, y: f64| (x - y).abs() <= 1e-12 * (1.0 + x.abs());
-        assert!(close(a.add_m, b.add_m) && close(a.add_s_m, b.add_s_m), "{a:?} vs {b:?}");
+        assert!(
+            close(a.add_m, b.add_m) && close(a.add_s_m, b.add_s_m),
+            "{a:?} vs {b:?}"
+        );
         assert!(close(a.proj_2d_px, b.proj_2d_px) && close(a.translation_m, b.translation_m));
     }
     // A diameter from models_info.json in mm lands in metres.
@@ -172,8 +187,14 @@ proptest! {
 
 fn two_object_evaluator() -> PoseEvaluator {
     let mut ev = PoseEvaluator::new(PoseMetricsConfig::default());
-    ev.add_object(1, ObjectModel::new("a", &read_xyz("009_gelatin_box"), LengthUnit::Metre, false).unwrap());
-    ev.add_object(2, ObjectModel::new("b", &read_xyz("025_mug"), LengthUnit::Metre, true).unwrap());
+    ev.add_object(
+        1,
+        ObjectModel::new("a", &read_xyz("009_gelatin_box"), LengthUnit::Metre, false).unwrap(),
+    );
+    ev.add_object(
+        2,
+        ObjectModel::new("b", &read_xyz("025_mug"), LengthUnit::Metre, true).unwrap(),
+    );
     ev
 }
 
@@ -199,7 +220,11 @@ fn pooled_auc_differs_from_the_mean_of_objects() {
     }
     let r = ev.compute().unwrap();
     // Object a: d = [.01, .03], acc = [.5, 1]; area = .01·.5 + .02·1 + .07·1 = .095 → 95%.
-    assert!((r.objects[0].auc_add_s - 95.0).abs() < 1e-9, "{}", r.objects[0].auc_add_s);
+    assert!(
+        (r.objects[0].auc_add_s - 95.0).abs() < 1e-9,
+        "{}",
+        r.objects[0].auc_add_s
+    );
     // Object b: n = 3, finite d = [0, .05], acc = [1/3, 2/3];
     // area = 0·1/3 + .05·2/3 + .05·2/3 = 1/15 → 66.67%.
     assert!((r.objects[1].auc_add_s - 200.0 / 3.0).abs() < 1e-9);
@@ -227,12 +252,25 @@ fn missed_detections_fail_every_metric_and_reports_serialise() {
     // (about 1066.778 · 0.001 / 0.8 = 1.33 px), Z = 0.8 + z of the point.
     let pts = ev.model(1).unwrap().points_m();
     let expected = pts.iter().map(|p| k.fx * 0.001 / (0.8 + p.z)).sum::<f64>() / pts.len() as f64;
-    assert!((e.proj_2d_px - expected).abs() < 1e-9, "{} vs {expected}", e.proj_2d_px);
+    assert!(
+        (e.proj_2d_px - expected).abs() < 1e-9,
+        "{} vs {expected}",
+        e.proj_2d_px
+    );
     assert!((expected - 1.3335).abs() < 0.01);
     ev.update(1, None, &gt, &k).unwrap();
-    let nan_pose = Pose::new(Rotation3::from_matrix_unchecked(Matrix3::from_element(f64::NAN)), gt.translation);
-    assert_eq!(ev.update(1, Some(&nan_pose), &gt, &k).unwrap(), InstanceErrors::MISSED);
-    assert!(ev.update(9, Some(&gt), &gt, &k).is_err(), "unknown object id");
+    let nan_pose = Pose::new(
+        Rotation3::from_matrix_unchecked(Matrix3::from_element(f64::NAN)),
+        gt.translation,
+    );
+    assert_eq!(
+        ev.update(1, Some(&nan_pose), &gt, &k).unwrap(),
+        InstanceErrors::MISSED
+    );
+    assert!(
+        ev.update(9, Some(&gt), &gt, &k).is_err(),
+        "unknown object id"
+    );
     let r = ev.compute().unwrap();
     let row = &r.objects[0];
     assert_eq!(row.instances, 3);

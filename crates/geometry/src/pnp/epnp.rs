@@ -77,11 +77,7 @@ pub fn epnp(
     for j in 0..3 {
         controls[j + 1] = c0 + axes[j] * (lambda[j] / n as f64).sqrt();
     }
-    let basis = Matrix3::from_columns(&[
-        controls[1] - c0,
-        controls[2] - c0,
-        controls[3] - c0,
-    ]);
+    let basis = Matrix3::from_columns(&[controls[1] - c0, controls[2] - c0, controls[3] - c0]);
     let basis_inv = basis.try_inverse().ok_or(GeometryError::Degenerate {
         what: "epnp",
         reason: "control points are singular".into(),
@@ -110,7 +106,8 @@ pub fn epnp(
     let eig = SymmetricEigen::new(mtm);
     let mut idx: Vec<usize> = (0..12).collect();
     idx.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-    let kernel: [SVector<f64, 12>; 4] = std::array::from_fn(|k| eig.eigenvectors.column(idx[k]).into_owned());
+    let kernel: [SVector<f64, 12>; 4] =
+        std::array::from_fn(|k| eig.eigenvectors.column(idx[k]).into_owned());
 
     // L (6 × 10) and ρ: |c_a − c_b|² in the camera equals that in the world.
     // Columns: β11 β12 β22 β13 β23 β33 β14 β24 β34 β44.
@@ -159,7 +156,11 @@ pub fn epnp(
 }
 
 /// Least-squares solution of `L[:, cols]·x = ρ`.
-fn solve_columns(l: &SMatrix<f64, 6, 10>, rho: &SVector<f64, 6>, cols: &[usize]) -> Option<DVector<f64>> {
+fn solve_columns(
+    l: &SMatrix<f64, 6, 10>,
+    rho: &SVector<f64, 6>,
+    cols: &[usize],
+) -> Option<DVector<f64>> {
     let sub = DMatrix::from_fn(6, cols.len(), |r, c| l[(r, cols[c])]);
     let rhs = DVector::from_column_slice(rho.as_slice());
     sub.svd(true, true).solve(&rhs, 1e-12).ok()
@@ -168,7 +169,11 @@ fn solve_columns(l: &SMatrix<f64, 6, 10>, rho: &SVector<f64, 6>, cols: &[usize])
 /// The paper's N = 4 linearisation: unknowns β11, β12, β13, β14.
 fn betas_n4(l: &SMatrix<f64, 6, 10>, rho: &SVector<f64, 6>) -> Option<[f64; 4]> {
     let b = solve_columns(l, rho, &[0, 1, 3, 6])?;
-    let (b1, sign) = if b[0] < 0.0 { ((-b[0]).sqrt(), -1.0) } else { (b[0].sqrt(), 1.0) };
+    let (b1, sign) = if b[0] < 0.0 {
+        ((-b[0]).sqrt(), -1.0)
+    } else {
+        (b[0].sqrt(), 1.0)
+    };
     if b1 == 0.0 {
         return None;
     }
@@ -210,7 +215,16 @@ fn gauss_newton(l: &SMatrix<f64, 6, 10>, rho: &SVector<f64, 6>, mut beta: [f64; 
     for _ in 0..GAUSS_NEWTON_ITERATIONS {
         let [b1, b2, b3, b4] = beta;
         let products = SVector::<f64, 10>::from([
-            b1 * b1, b1 * b2, b2 * b2, b1 * b3, b2 * b3, b3 * b3, b1 * b4, b2 * b4, b3 * b4, b4 * b4,
+            b1 * b1,
+            b1 * b2,
+            b2 * b2,
+            b1 * b3,
+            b2 * b3,
+            b3 * b3,
+            b1 * b4,
+            b2 * b4,
+            b3 * b4,
+            b4 * b4,
         ]);
         // ∂b/∂β, one column per beta.
         let d = SMatrix::<f64, 10, 4>::from_columns(&[
@@ -262,7 +276,11 @@ fn pose_from_betas(
 
 /// Sum of squared reprojection errors in normalised coordinates; infinite
 /// when a point is not in front of the camera.
-fn normalized_reprojection_error(pose: &Pose, points_3d: &[Point3<f64>], normalized: &[Point2<f64>]) -> f64 {
+fn normalized_reprojection_error(
+    pose: &Pose,
+    points_3d: &[Point3<f64>],
+    normalized: &[Point2<f64>],
+) -> f64 {
     let mut total = 0.0;
     for (p, uv) in points_3d.iter().zip(normalized) {
         let c = pose.transform_point(p);
@@ -314,7 +332,11 @@ fn planar_pose(
 /// Hartley's similarity normalisation (centroid to 0, mean distance √2).
 fn hartley(points: &[Point2<f64>]) -> Result<Matrix3<f64>> {
     let n = points.len() as f64;
-    let mean = points.iter().map(|p| p.coords).sum::<nalgebra::Vector2<f64>>() / n;
+    let mean = points
+        .iter()
+        .map(|p| p.coords)
+        .sum::<nalgebra::Vector2<f64>>()
+        / n;
     let spread = points.iter().map(|p| (p.coords - mean).norm()).sum::<f64>() / n;
     if spread <= f64::MIN_POSITIVE {
         return Err(GeometryError::Degenerate {
@@ -323,7 +345,17 @@ fn hartley(points: &[Point2<f64>]) -> Result<Matrix3<f64>> {
         });
     }
     let s = std::f64::consts::SQRT_2 / spread;
-    Ok(Matrix3::new(s, 0.0, -s * mean.x, 0.0, s, -s * mean.y, 0.0, 0.0, 1.0))
+    Ok(Matrix3::new(
+        s,
+        0.0,
+        -s * mean.x,
+        0.0,
+        s,
+        -s * mean.y,
+        0.0,
+        0.0,
+        1.0,
+    ))
 }
 
 /// The homography `dst ≃ H·src` from n ≥ 4 correspondences.

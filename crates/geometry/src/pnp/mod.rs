@@ -42,7 +42,11 @@ pub(crate) fn check_correspondences(
         });
     }
     if points_3d.len() < needed {
-        return Err(GeometryError::TooFewPoints { what, needed, got: points_3d.len() });
+        return Err(GeometryError::TooFewPoints {
+            what,
+            needed,
+            got: points_3d.len(),
+        });
     }
     check_finite(what, points_3d)?;
     check_finite(what, points_2d)

@@ -5,7 +5,7 @@
 use nalgebra::{Point2, Point3};
 use rand::Rng;
 
-use super::{check_correspondences, epnp, refine_pose, reprojection_errors_px, LmConfig};
+use super::{LmConfig, check_correspondences, epnp, refine_pose, reprojection_errors_px};
 use crate::camera::Intrinsics;
 use crate::error::{GeometryError, Result, check_positive, check_range};
 use crate::pose::Pose;
@@ -65,7 +65,10 @@ pub fn solve_pnp_ransac<R: Rng + ?Sized>(
             reason: format!("EPnP needs at least 4 points, got {}", config.sample_size),
         });
     }
-    check_positive("reprojection_threshold_px", config.reprojection_threshold_px)?;
+    check_positive(
+        "reprojection_threshold_px",
+        config.reprojection_threshold_px,
+    )?;
     check_range("confidence", config.confidence, 0.0, 1.0 - f64::EPSILON)?;
     check_correspondences("solve_pnp_ransac", points_3d, points_2d, config.sample_size)?;
     let n = points_3d.len();
@@ -116,7 +119,11 @@ pub fn solve_pnp_ransac<R: Rng + ?Sized>(
         pose = refit(&inliers, points_3d, points_2d, intrinsics, &config.lm)?;
     }
     let inliers = inliers_of(&pose);
-    Ok(PnpRansacResult { pose, inliers, iterations })
+    Ok(PnpRansacResult {
+        pose,
+        inliers,
+        iterations,
+    })
 }
 
 fn refit(
@@ -143,5 +150,9 @@ pub(crate) fn adaptive_iterations(w: f64, s: usize, confidence: f64) -> usize {
         return usize::MAX;
     }
     let k = (1.0 - confidence).ln() / (1.0 - all_inlier).ln();
-    if k.is_finite() { k.ceil().max(1.0) as usize } else { usize::MAX }
+    if k.is_finite() {
+        k.ceil().max(1.0) as usize
+    } else {
+        usize::MAX
+    }
 }

@@ -5,7 +5,9 @@
 //! keypoint's covariance gives PVNet's uncertainty-driven PnP; identity by
 //! default). Updates are `R ← exp([ω]×)·R`, `t ← t + δ`.
 
-use nalgebra::{Matrix2, Matrix2x3, Matrix3, Matrix3x6, Matrix6, Point2, Point3, Rotation3, Vector6};
+use nalgebra::{
+    Matrix2, Matrix2x3, Matrix3, Matrix3x6, Matrix6, Point2, Point3, Rotation3, Vector6,
+};
 
 use super::check_correspondences;
 use crate::camera::{Intrinsics, MIN_PROJECTION_DEPTH_M};
@@ -25,7 +27,11 @@ pub struct LmConfig {
 
 impl Default for LmConfig {
     fn default() -> Self {
-        Self { max_iterations: 50, relative_tolerance: 1e-14, initial_damping: 1e-3 }
+        Self {
+            max_iterations: 50,
+            relative_tolerance: 1e-14,
+            initial_damping: 1e-3,
+        }
     }
 }
 
@@ -63,7 +69,10 @@ pub fn refine_pose(
             });
         }
         if let Some(index) = w.iter().position(|m| {
-            m.iter().any(|c| !c.is_finite()) || m[(0, 1)] != m[(1, 0)] || m[(0, 0)] < 0.0 || m.determinant() < 0.0
+            m.iter().any(|c| !c.is_finite())
+                || m[(0, 1)] != m[(1, 0)]
+                || m[(0, 0)] < 0.0
+                || m.determinant() < 0.0
         }) {
             return Err(GeometryError::InvalidParameter {
                 name: "refine_pose weights",
@@ -72,7 +81,10 @@ pub fn refine_pose(
         }
     }
     if !initial.is_finite() {
-        return Err(GeometryError::NonFinite { what: "refine_pose initial pose", index: 0 });
+        return Err(GeometryError::NonFinite {
+            what: "refine_pose initial pose",
+            index: 0,
+        });
     }
     let weight = |i: usize| weights.map_or(Matrix2::identity(), |w| w[i]);
     let cost_of = |pose: &Pose| -> f64 {
@@ -179,7 +191,9 @@ fn normal_equations(
         d_point
             .fixed_view_mut::<3, 3>(0, 0)
             .copy_from(&(-skew(&rotated.coords)));
-        d_point.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
+        d_point
+            .fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&Matrix3::identity());
         let j = d_proj * d_point;
         let w = weight(i);
         let jt_w = j.transpose() * w;
