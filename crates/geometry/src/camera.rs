@@ -16,7 +16,11 @@ use crate::error::{GeometryError, Result, check_positive};
 pub const MIN_PROJECTION_DEPTH_M: f64 = 1e-9;
 
 /// Pinhole intrinsics `K = [[fx, skew, cx], [0, fy, cy], [0, 0, 1]]`, pixels.
+///
+/// Deserialisation validates like [`Intrinsics::with_skew`]; code that
+/// fills the public fields directly should call [`Intrinsics::validate`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "RawIntrinsics")]
 pub struct Intrinsics {
     /// Focal length along x (columns), pixels.
     pub fx: f64,
@@ -27,11 +31,34 @@ pub struct Intrinsics {
     /// Principal point, row, pixels.
     pub cy: f64,
     /// Axis skew (`K[0][1]`); zero for every common dataset.
-    #[serde(default)]
     pub skew: f64,
 }
 
+/// The unvalidated serde form of [`Intrinsics`].
+#[derive(Deserialize)]
+struct RawIntrinsics {
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    #[serde(default)]
+    skew: f64,
+}
+
+impl TryFrom<RawIntrinsics> for Intrinsics {
+    type Error = GeometryError;
+
+    fn try_from(r: RawIntrinsics) -> Result<Self> {
+        Intrinsics::with_skew(r.fx, r.fy, r.cx, r.cy, r.skew)
+    }
+}
+
 impl Intrinsics {
+    /// Checks the invariants of [`Intrinsics::with_skew`].
+    pub fn validate(&self) -> Result<()> {
+        Self::with_skew(self.fx, self.fy, self.cx, self.cy, self.skew).map(|_| ())
+    }
+
     /// Intrinsics without skew. Focal lengths must be finite and positive,
     /// the principal point finite.
     pub fn new(fx: f64, fy: f64, cx: f64, cy: f64) -> Result<Self> {
@@ -359,6 +386,18 @@ mod tests {
         assert_eq!(c.pixels, vec![(1, 0), (1, 1)]);
         assert!(depth_to_cloud(&depth, 4, 2, scale, &k, None).is_err());
         assert!(depth_to_cloud(&depth, 3, 2, scale, &k, Some(&mask[..5])).is_err());
+    }
+
+    #[test]
+    fn deserialisation_validates() {
+        let k: Intrinsics =
+            serde_json::from_str(r#"{"fx": 500, "fy": 501, "cx": 320, "cy": 240}"#).unwrap();
+        assert_eq!(k, Intrinsics::new(500.0, 501.0, 320.0, 240.0).unwrap());
+        let bad =
+            serde_json::from_str::<Intrinsics>(r#"{"fx": -500, "fy": 501, "cx": 320, "cy": 240}"#);
+        assert!(bad.unwrap_err().to_string().contains("fx"));
+        let round: Intrinsics = serde_json::from_str(&serde_json::to_string(&k).unwrap()).unwrap();
+        assert_eq!(round, k);
     }
 
     #[test]

@@ -123,7 +123,12 @@ impl DirectionField {
         dx: &[f32],
         dy: &[f32],
     ) -> Result<Self> {
-        let n = width * height;
+        let n = width
+            .checked_mul(height)
+            .ok_or(GeometryError::InvalidParameter {
+                name: "DirectionField::from_dense size",
+                reason: format!("{width} × {height} overflows"),
+            })?;
         for (what, len) in [("mask", mask.len()), ("dx", dx.len()), ("dy", dy.len())] {
             if len != n {
                 return Err(GeometryError::LengthMismatch {
@@ -156,8 +161,8 @@ impl DirectionField {
         self.pixels.is_empty()
     }
 
-    /// The field restricted to the given indices.
-    pub fn subset(&self, indices: &[usize]) -> Self {
+    /// The field restricted to the given indices (all in range).
+    fn subset(&self, indices: &[usize]) -> Self {
         Self {
             pixels: indices.iter().map(|&i| self.pixels[i]).collect(),
             directions: indices.iter().map(|&i| self.directions[i]).collect(),

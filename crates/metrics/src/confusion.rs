@@ -40,8 +40,13 @@ impl ConfusionMatrix {
         self.num_classes
     }
 
-    /// The count of samples with ground truth `gt` predicted as `pred`.
-    pub fn count(&self, gt: usize, pred: usize) -> u64 {
+    /// The count of samples with ground truth `gt` predicted as `pred`
+    /// (`None` if either is not a class).
+    pub fn get(&self, gt: usize, pred: usize) -> Option<u64> {
+        (gt < self.num_classes && pred < self.num_classes).then(|| self.count(gt, pred))
+    }
+
+    fn count(&self, gt: usize, pred: usize) -> u64 {
         self.counts[gt * self.num_classes + pred]
     }
 
@@ -294,6 +299,8 @@ mod tests {
         assert!(m.update(&[0], &[0, 1], None).is_err());
         assert!(m.update_one(0, 5).is_err());
         assert!(ConfusionMatrix::new(0).is_err());
+        assert_eq!(m.get(1, 1), Some(1));
+        assert_eq!(m.get(2, 0), None);
         m.reset();
         assert_eq!(m.overall_accuracy(), None);
     }
