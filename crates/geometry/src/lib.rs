@@ -19,8 +19,17 @@
 //! nothing here panics on user data.
 //!
 //! ## Measured speed
-//! `cargo bench -p posekit-geometry` on the project's 2-core machine
-//! (AVX-512, December 2026); see `docs/performance.md` for the table.
+//! `cargo bench -p posekit-geometry --bench geometry` on the project's 2-core
+//! machine (AVX-512, December 2026, criterion medians; `docs/performance.md`
+//! has the full table):
+//!
+//! | operation | median |
+//! |---|---:|
+//! | EPnP, 8 points | 20.5 µs |
+//! | EPnP, 100 points | 39.2 µs |
+//! | RANSAC-PnP, 100 points, 20% outliers | 0.70 ms |
+//! | RANSAC voting, one keypoint, 10k pixels (with covariance) | 3.1 ms |
+//! | RANSAC voting, one keypoint, 100k pixels (30k scored) | 11.6 ms |
 #![warn(missing_docs)]
 
 pub mod boxes;

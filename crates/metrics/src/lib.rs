@@ -22,7 +22,10 @@
 //! with their unit stated, in [`ObjectModel::new`].
 //!
 //! ## Measured speed
-//! `cargo bench -p posekit-metrics`: see `docs/performance.md`.
+//! `cargo bench -p posekit-metrics --bench metrics` on the project's 2-core
+//! machine (December 2026), 2621-point YCB-Video model: ADD 14.5 µs, ADD-S
+//! 0.72 ms (exact, k-d tree), building the [`ObjectModel`] 0.22 ms
+//! (`docs/performance.md`).
 #![warn(missing_docs)]
 
 pub mod auc;
