@@ -186,7 +186,7 @@ pub struct Tile {
 /// least `min_overlap`, spread evenly with the first tile at 0 and the last
 /// flush with the far edge. A 1280×960 frame in 300×300 tiles with a 32 px
 /// minimum overlap gives a 5×4 grid (x at 0, 245, 490, 735, 980; y at 0,
-/// 220, 440, 660). The overlap is a [GAP] of seed 000 (its §3.1).
+/// 220, 440, 660). The overlap is a \[GAP\] of seed 000 (its §3.1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct TileGrid {
     /// Image width.

@@ -20,15 +20,15 @@ use crate::rotation::{QuatWxyz, canonical_quat, normalize_quat, unit_quat_angula
 /// Settings of weighted quaternion RANSAC.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct QuaternionRansacConfig {
-    /// Candidates drawn. [GAP] the paper gives none; the spec suggests
+    /// Candidates drawn. \[GAP\] the paper gives none; the spec suggests
     /// 50–100. When the set has at most this many quaternions every one is
     /// tried instead, deterministically.
     pub iterations: usize,
-    /// Inlier angular distance θ, radians. [GAP] placeholder 10°, to tune on
+    /// Inlier angular distance θ, radians. \[GAP\] placeholder 10°, to tune on
     /// validation data.
     pub inlier_angle_rad: f64,
     /// Return the weighted average of the winner's inliers instead of the
-    /// winner itself. [GAP] off to follow the paper.
+    /// winner itself. \[GAP\] off to follow the paper.
     pub average_inliers: bool,
 }
 

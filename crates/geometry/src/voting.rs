@@ -30,21 +30,21 @@ use crate::error::{GeometryError, Result, check_range};
 /// Settings of RANSAC voting. The defaults follow clean-pvnet.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VotingConfig {
-    /// Hypotheses per round. [EXT] PVNet inference: 128.
+    /// Hypotheses per round. \[EXT\] PVNet inference: 128.
     pub hypotheses_per_round: usize,
-    /// Cosine threshold θ for a vote. [EXT] PVNet inference: 0.99.
+    /// Cosine threshold θ for a vote. \[EXT\] PVNet inference: 0.99.
     pub inlier_cos_threshold: f64,
-    /// Stopping confidence. [EXT] PVNet: 0.99.
+    /// Stopping confidence. \[EXT\] PVNet: 0.99.
     pub confidence: f64,
-    /// Maximum rounds. [EXT] PVNet: 20.
+    /// Maximum rounds. \[EXT\] PVNet: 20.
     pub max_rounds: usize,
-    /// Fewer valid pixels than this is a degenerate result. [EXT] PVNet: 5.
+    /// Fewer valid pixels than this is a degenerate result. \[EXT\] PVNet: 5.
     pub min_pixels: usize,
     /// Hypotheses are scored on at most this many randomly kept pixels
-    /// (the final inlier set and refinement use all pixels). [EXT] PVNet's
+    /// (the final inlier set and refinement use all pixels). \[EXT\] PVNet's
     /// signature default, 30000.
     pub max_pixels: usize,
-    /// Hypotheses for the covariance estimate; 0 skips it. [EXT] PVNet's
+    /// Hypotheses for the covariance estimate; 0 skips it. \[EXT\] PVNet's
     /// uncertainty-PnP setting, 512.
     pub covariance_hypotheses: usize,
 }
@@ -412,7 +412,7 @@ fn vote_covariance<R: Rng + ?Sized>(
 /// When sequential multi-instance voting stops.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MultiInstanceConfig {
-    /// At most this many instances. [PROPOSAL] seed-004-spec §3.2; 1 is
+    /// At most this many instances. \[PROPOSAL\] seed-004-spec §3.2; 1 is
     /// enough for LINEMOD.
     pub max_instances: usize,
     /// An instance needs at least this many inlier pixels…

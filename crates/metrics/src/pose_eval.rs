@@ -20,17 +20,17 @@ use crate::report::{PoseReport, PoseRow, json_float};
 /// Thresholds of the pose metrics.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PoseMetricsConfig {
-    /// AUC threshold cap, metres. [PAPER] YCB-Video: 0.1 m.
+    /// AUC threshold cap, metres. \[PAPER\] YCB-Video: 0.1 m.
     pub auc_max_threshold_m: f64,
-    /// ADD-S accuracy threshold, metres. [PAPER] YCB-Video: 2 cm.
+    /// ADD-S accuracy threshold, metres. \[PAPER\] YCB-Video: 2 cm.
     pub add_s_threshold_m: f64,
-    /// ADD(-S) threshold as a fraction of the diameter. [PAPER] LINEMOD: 10%.
+    /// ADD(-S) threshold as a fraction of the diameter. \[PAPER\] LINEMOD: 10%.
     pub add_diameter_fraction: f64,
-    /// 2D projection threshold, pixels. [PAPER] 5 px.
+    /// 2D projection threshold, pixels. \[PAPER\] 5 px.
     pub proj_2d_threshold_px: f64,
-    /// n°/n cm rotation threshold, degrees. [BACKGROUND] 5°.
+    /// n°/n cm rotation threshold, degrees. \[BACKGROUND\] 5°.
     pub max_rotation_deg: f64,
-    /// n°/n cm translation threshold, centimetres. [BACKGROUND] 5 cm.
+    /// n°/n cm translation threshold, centimetres. \[BACKGROUND\] 5 cm.
     pub max_translation_cm: f64,
 }
 

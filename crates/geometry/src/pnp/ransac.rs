@@ -13,15 +13,15 @@ use crate::pose::Pose;
 /// RANSAC-PnP settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PnpRansacConfig {
-    /// Points per hypothesis; at least 4. [EXT] OpenCV's `solvePnPRansac`
+    /// Points per hypothesis; at least 4. \[EXT\] OpenCV's `solvePnPRansac`
     /// uses 5 for EPnP, which is markedly stabler under noise than 4.
     pub sample_size: usize,
-    /// Inlier threshold on the reprojection error, pixels. [EXT] OpenCV's
+    /// Inlier threshold on the reprojection error, pixels. \[EXT\] OpenCV's
     /// default, 8 px.
     pub reprojection_threshold_px: f64,
     /// Stop once an all-inlier sample has been drawn with this probability.
     pub confidence: f64,
-    /// Hard cap on hypotheses. [EXT] OpenCV's default, 100.
+    /// Hard cap on hypotheses. \[EXT\] OpenCV's default, 100.
     pub max_iterations: usize,
     /// Refinement of the final pose on the inliers.
     pub lm: LmConfig,
