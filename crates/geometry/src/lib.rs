@@ -14,6 +14,23 @@
 //!   centres;
 //! - boxes are `[x1, y1, x2, y2]` in pixels.
 //!
+//! ```
+//! use posekit_geometry::nalgebra::{Point3, Vector3};
+//! use posekit_geometry::{Intrinsics, Pose};
+//!
+//! // A pose 0.8 m in front of the camera, rotated 90° about the optical axis.
+//! let pose = Pose::from_axis_angle_translation(
+//!     &Vector3::new(0.0, 0.0, std::f64::consts::FRAC_PI_2),
+//!     Vector3::new(0.0, 0.0, 0.8),
+//! )?;
+//! let k = Intrinsics::new(600.0, 600.0, 320.0, 240.0)?;
+//! // The object's +x axis tip (10 cm) lands on the camera's +y axis:
+//! // v = 600 · 0.1 / 0.8 + 240 = 315.
+//! let uv = k.project(&pose.transform_point(&Point3::new(0.1, 0.0, 0.0)))?;
+//! assert!((uv.x - 320.0).abs() < 1e-9 && (uv.y - 315.0).abs() < 1e-9);
+//! # Ok::<(), posekit_geometry::GeometryError>(())
+//! ```
+//!
 //! Everything random takes an explicit `rand::Rng`, so results are
 //! reproducible from a seed. Degenerate input gives a [`GeometryError`];
 //! nothing here panics on user data.

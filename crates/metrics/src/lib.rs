@@ -17,6 +17,25 @@
 //! - report types that print as Markdown tables and serialise to JSON
 //!   ([`report`]).
 //!
+//! ```
+//! use posekit_geometry::nalgebra::{Point3, Rotation3, Vector3};
+//! use posekit_geometry::{LengthUnit, Pose};
+//! use posekit_metrics::{ObjectModel, add_m, ycb_auc};
+//!
+//! // Model points given in millimetres, converted once.
+//! let points = [Point3::new(50.0, 0.0, 0.0), Point3::new(-50.0, 0.0, 0.0), Point3::new(0.0, 30.0, 0.0)];
+//! let model = ObjectModel::new("toy", &points, LengthUnit::Millimetre, false)?;
+//! let gt = Pose::new(Rotation3::identity(), Vector3::new(0.0, 0.0, 0.7));
+//! let pred = Pose::new(Rotation3::identity(), Vector3::new(0.0, 0.004, 0.7));
+//! assert!((add_m(&pred, &gt, &model) - 0.004).abs() < 1e-15); // 4 mm
+//! // VOCap credits each interval with the accuracy at its right end, so a
+//! // single instance at 4 mm scores (0.004 · 1 + 0.096 · 1) / 0.1 = 1 (the
+//! // plain integral would be 0.96); a second one at 20 cm halves it.
+//! assert!((ycb_auc(&[0.004], 0.1)? - 1.0).abs() < 1e-12);
+//! assert!((ycb_auc(&[0.004, 0.2], 0.1)? - 0.5).abs() < 1e-12);
+//! # Ok::<(), posekit_metrics::MetricsError>(())
+//! ```
+//!
 //! Poses are object→camera with translations in metres
 //! (`posekit_geometry::Pose`); model points are converted to metres once,
 //! with their unit stated, in [`ObjectModel::new`].
