@@ -1,0 +1,720 @@
+//! The BOP format (Hodaň et al., <https://bop.felk.cvut.cz/datasets/>, and
+//! `bop_toolkit_lib/inout.py`), read and written. Field-by-field
+//! documentation with units: `datasets-spec/bop.md`.
+//!
+//! ```text
+//! ROOT/models/models_info.json          {obj_id: ModelInfo}, lengths in mm
+//! ROOT/models/obj_OBJID.ply             meshes in mm
+//! ROOT/SPLIT/SCENE/scene_camera.json    {im_id: {cam_K, depth_scale, …}}
+//! ROOT/SPLIT/SCENE/scene_gt.json        {im_id: [{obj_id, cam_R_m2c, cam_t_m2c (mm)}]}
+//! ROOT/SPLIT/SCENE/scene_gt_info.json   {im_id: [{bbox_obj, bbox_visib, px_count_*, visib_fract}]}
+//! ROOT/SPLIT/SCENE/rgb/IMID.png|jpg     colour
+//! ROOT/SPLIT/SCENE/depth/IMID.png       16-bit depth, mm = value · depth_scale
+//! ROOT/SPLIT/SCENE/mask[_visib]/IMID_GTIDX.png
+//! ```
+//! Ids are zero-padded to six digits. Poses are converted to posekit's
+//! metres on reading and back to millimetres on writing.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Matrix3, Vector3};
+use posekit_geometry::{DepthScale, Intrinsics, LengthUnit, Pose};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{DatasetError, Result, read_bytes, read_text, write_atomic};
+use crate::image_io::{
+    DepthImage, Mask, RgbImage, read_depth, read_mask, read_rgb, write_depth, write_mask, write_rgb,
+};
+use crate::ply::{Mesh, PlyEncoding, read_ply, write_ply};
+
+/// A continuous symmetry: rotation about `axis` through `offset` (mm).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ContinuousSymmetry {
+    /// Rotation axis (unit vector) in the model frame.
+    pub axis: [f64; 3],
+    /// A point on the axis, mm.
+    pub offset: [f64; 3],
+}
+
+/// One entry of `models_info.json`. Lengths in millimetres.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelInfo {
+    /// Largest distance between two model vertices, mm.
+    pub diameter: f64,
+    /// Bounding-box minimum x, mm.
+    pub min_x: f64,
+    /// Bounding-box minimum y, mm.
+    pub min_y: f64,
+    /// Bounding-box minimum z, mm.
+    pub min_z: f64,
+    /// Bounding-box extent along x, mm.
+    pub size_x: f64,
+    /// Bounding-box extent along y, mm.
+    pub size_y: f64,
+    /// Bounding-box extent along z, mm.
+    pub size_z: f64,
+    /// Discrete symmetries as row-major 4×4 matrices (translation in mm),
+    /// identity excluded.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub symmetries_discrete: Vec<Vec<f64>>,
+    /// Continuous symmetries.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub symmetries_continuous: Vec<ContinuousSymmetry>,
+}
+
+impl ModelInfo {
+    /// Whether the object has any symmetry (then ADD-S is used for it).
+    pub fn is_symmetric(&self) -> bool {
+        !self.symmetries_discrete.is_empty() || !self.symmetries_continuous.is_empty()
+    }
+
+    /// The discrete symmetries as poses (translations converted to metres).
+    pub fn discrete_symmetries(&self) -> std::result::Result<Vec<Pose>, String> {
+        self.symmetries_discrete
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                if m.len() != 16 {
+                    return Err(format!(
+                        "symmetries_discrete[{i}] has {} values, expected 16",
+                        m.len()
+                    ));
+                }
+                let r = Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
+                Pose::from_rotation_translation_in(
+                    &r,
+                    &Vector3::new(m[3], m[7], m[11]),
+                    LengthUnit::Millimetre,
+                )
+                .map_err(|e| format!("symmetries_discrete[{i}]: {e}"))
+            })
+            .collect()
+    }
+
+    fn validate(&self, obj_id: u32) -> std::result::Result<(), String> {
+        let lengths = [
+            self.diameter,
+            self.min_x,
+            self.min_y,
+            self.min_z,
+            self.size_x,
+            self.size_y,
+            self.size_z,
+        ];
+        if lengths.iter().any(|v| !v.is_finite()) || self.diameter <= 0.0 {
+            return Err(format!(
+                "object {obj_id}: diameter and bounds must be finite, diameter > 0"
+            ));
+        }
+        self.discrete_symmetries()
+            .map_err(|e| format!("object {obj_id}: {e}"))?;
+        for (i, s) in self.symmetries_continuous.iter().enumerate() {
+            let n = (s.axis[0].powi(2) + s.axis[1].powi(2) + s.axis[2].powi(2)).sqrt();
+            if !n.is_finite() || (n - 1.0).abs() > 1e-3 || s.offset.iter().any(|v| !v.is_finite()) {
+                return Err(format!(
+                    "object {obj_id}: symmetries_continuous[{i}] needs a unit axis and a finite offset"
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `models_info.json`: model information by object id.
+pub type ModelsInfo = BTreeMap<u32, ModelInfo>;
+
+/// One entry of `scene_camera.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(non_snake_case)]
+pub struct SceneCamera {
+    /// Row-major 3×3 intrinsics, pixels.
+    pub cam_K: [f64; 9],
+    /// Depth unit: mm = raw · depth_scale.
+    pub depth_scale: f64,
+    /// World→camera rotation, row-major (optional).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cam_R_w2c: Option<[f64; 9]>,
+    /// World→camera translation, mm (optional).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cam_t_w2c: Option<[f64; 3]>,
+}
+
+impl SceneCamera {
+    /// The intrinsics.
+    pub fn intrinsics(&self) -> std::result::Result<Intrinsics, String> {
+        let k = Matrix3::from_row_slice(&self.cam_K);
+        Intrinsics::from_matrix(&k).map_err(|e| e.to_string())
+    }
+
+    /// The depth scale in metres per raw unit.
+    pub fn depth(&self) -> std::result::Result<DepthScale, String> {
+        DepthScale::from_bop_depth_scale(self.depth_scale).map_err(|e| e.to_string())
+    }
+}
+
+/// One object instance of `scene_gt.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(non_snake_case)]
+pub struct SceneGtEntry {
+    /// Model→camera rotation, row-major.
+    pub cam_R_m2c: [f64; 9],
+    /// Model→camera translation, mm.
+    pub cam_t_m2c: [f64; 3],
+    /// Object id.
+    pub obj_id: u32,
+}
+
+impl SceneGtEntry {
+    /// The pose in posekit's convention (metres).
+    pub fn pose(&self) -> std::result::Result<Pose, String> {
+        Pose::from_rotation_translation_in(
+            &Matrix3::from_row_slice(&self.cam_R_m2c),
+            &Vector3::from_row_slice(&self.cam_t_m2c),
+            LengthUnit::Millimetre,
+        )
+        .map_err(|e| e.to_string())
+    }
+
+    /// The BOP entry of a pose.
+    pub fn from_pose(obj_id: u32, pose: &Pose) -> Self {
+        let r = pose.rotation.matrix();
+        let t = pose.translation_in(LengthUnit::Millimetre);
+        Self {
+            cam_R_m2c: [
+                r[(0, 0)],
+                r[(0, 1)],
+                r[(0, 2)],
+                r[(1, 0)],
+                r[(1, 1)],
+                r[(1, 2)],
+                r[(2, 0)],
+                r[(2, 1)],
+                r[(2, 2)],
+            ],
+            cam_t_m2c: [t.x, t.y, t.z],
+            obj_id,
+        }
+    }
+}
+
+/// One object instance of `scene_gt_info.json`. Boxes are `[x, y, w, h]`
+/// in integer pixels (BOP's convention).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GtInfo {
+    /// Box of the full (unoccluded) silhouette.
+    pub bbox_obj: [i64; 4],
+    /// Box of the visible part.
+    pub bbox_visib: [i64; 4],
+    /// Pixels of the full silhouette.
+    pub px_count_all: u64,
+    /// Silhouette pixels with valid depth.
+    pub px_count_valid: u64,
+    /// Visible pixels.
+    pub px_count_visib: u64,
+    /// `px_count_visib / px_count_all`.
+    pub visib_fract: f64,
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let bytes = read_bytes(path)?;
+    serde_json::from_slice(&bytes)
+        .map_err(|e| DatasetError::format(path, format!("invalid JSON: {e}")))
+}
+
+fn write_json<T: Serialize>(value: &T, path: &Path) -> Result<()> {
+    let text = serde_json::to_string_pretty(value)
+        .map_err(|e| DatasetError::format(path, e.to_string()))?;
+    write_atomic(path, text.as_bytes())
+}
+
+/// Reads and validates `models_info.json`.
+pub fn read_models_info(path: &Path) -> Result<ModelsInfo> {
+    let info: ModelsInfo = read_json(path)?;
+    for (id, m) in &info {
+        m.validate(*id).map_err(|r| DatasetError::format(path, r))?;
+    }
+    Ok(info)
+}
+
+/// A BOP dataset on disk.
+#[derive(Debug, Clone)]
+pub struct BopDataset {
+    root: PathBuf,
+    models_info: ModelsInfo,
+}
+
+impl BopDataset {
+    /// Opens a dataset: reads and validates `models/models_info.json`.
+    pub fn open(root: impl AsRef<Path>) -> Result<Self> {
+        let root = root.as_ref().to_path_buf();
+        let models_info = read_models_info(&root.join("models/models_info.json"))?;
+        Ok(Self { root, models_info })
+    }
+
+    /// The dataset root.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// Model information by object id.
+    pub fn models_info(&self) -> &ModelsInfo {
+        &self.models_info
+    }
+
+    /// Path of an object's mesh.
+    pub fn model_path(&self, obj_id: u32) -> PathBuf {
+        self.root.join(format!("models/obj_{obj_id:06}.ply"))
+    }
+
+    /// Reads an object's mesh (mm).
+    pub fn load_model(&self, obj_id: u32) -> Result<Mesh> {
+        let path = self.model_path(obj_id);
+        if !self.models_info.contains_key(&obj_id) {
+            return Err(DatasetError::UnknownObject {
+                path: self.root.join("models/models_info.json"),
+                obj_id,
+            });
+        }
+        read_ply(&path)
+    }
+
+    /// The splits: sub-folders other than `models*`.
+    pub fn splits(&self) -> Result<Vec<String>> {
+        let mut out: Vec<String> = list_dir(&self.root)?
+            .into_iter()
+            .filter(|(name, is_dir)| *is_dir && !name.starts_with("models"))
+            .map(|(name, _)| name)
+            .collect();
+        out.sort();
+        Ok(out)
+    }
+
+    /// Scene ids of a split (numeric sub-folders).
+    pub fn scene_ids(&self, split: &str) -> Result<Vec<u32>> {
+        let mut ids: Vec<u32> = list_dir(&self.root.join(split))?
+            .into_iter()
+            .filter(|(_, is_dir)| *is_dir)
+            .filter_map(|(name, _)| name.parse().ok())
+            .collect();
+        ids.sort();
+        Ok(ids)
+    }
+
+    /// Opens one scene: reads its three JSON files and checks that every
+    /// object id is known.
+    pub fn scene(&self, split: &str, scene_id: u32) -> Result<BopScene> {
+        let dir = self.root.join(split).join(format!("{scene_id:06}"));
+        let camera: BTreeMap<u32, SceneCamera> = read_json(&dir.join("scene_camera.json"))?;
+        let gt_path = dir.join("scene_gt.json");
+        let gt: BTreeMap<u32, Vec<SceneGtEntry>> = read_json(&gt_path)?;
+        for entry in gt.values().flatten() {
+            if !self.models_info.contains_key(&entry.obj_id) {
+                return Err(DatasetError::UnknownObject {
+                    path: gt_path,
+                    obj_id: entry.obj_id,
+                });
+            }
+        }
+        let info_path = dir.join("scene_gt_info.json");
+        let gt_info = if info_path.exists() {
+            Some(read_json(&info_path)?)
+        } else {
+            None
+        };
+        Ok(BopScene {
+            scene_id,
+            dir,
+            camera,
+            gt,
+            gt_info,
+        })
+    }
+}
+
+fn list_dir(dir: &Path) -> Result<Vec<(String, bool)>> {
+    let io = |source| DatasetError::Io {
+        path: dir.to_path_buf(),
+        source,
+    };
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(io)? {
+        let entry = entry.map_err(io)?;
+        let is_dir = entry.file_type().map_err(io)?.is_dir();
+        out.push((entry.file_name().to_string_lossy().into_owned(), is_dir));
+    }
+    Ok(out)
+}
+
+/// One scene of a split.
+#[derive(Debug, Clone)]
+pub struct BopScene {
+    /// Scene id.
+    pub scene_id: u32,
+    /// Its folder.
+    pub dir: PathBuf,
+    /// `scene_camera.json`.
+    pub camera: BTreeMap<u32, SceneCamera>,
+    /// `scene_gt.json`.
+    pub gt: BTreeMap<u32, Vec<SceneGtEntry>>,
+    /// `scene_gt_info.json`, if present.
+    pub gt_info: Option<BTreeMap<u32, Vec<GtInfo>>>,
+}
+
+/// An annotated object instance of a frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Instance {
+    /// Object id.
+    pub obj_id: u32,
+    /// Object→camera pose, metres.
+    pub pose: Pose,
+    /// Full silhouette, if the dataset has it.
+    pub mask: Option<Mask>,
+    /// Visible silhouette, if the dataset has it.
+    pub mask_visib: Option<Mask>,
+    /// `scene_gt_info` entry, if present.
+    pub info: Option<GtInfo>,
+}
+
+/// One loaded frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// Scene id.
+    pub scene_id: u32,
+    /// Image id.
+    pub im_id: u32,
+    /// Colour image.
+    pub rgb: RgbImage,
+    /// Raw depth.
+    pub depth: DepthImage,
+    /// Raw depth → metres.
+    pub depth_scale: DepthScale,
+    /// Camera intrinsics.
+    pub intrinsics: Intrinsics,
+    /// Annotated instances, in `scene_gt.json` order.
+    pub instances: Vec<Instance>,
+}
+
+impl Frame {
+    /// Image width.
+    pub fn width(&self) -> usize {
+        self.depth.width
+    }
+
+    /// Image height.
+    pub fn height(&self) -> usize {
+        self.depth.height
+    }
+}
+
+impl BopScene {
+    /// Image ids with camera and ground-truth entries.
+    pub fn image_ids(&self) -> Vec<u32> {
+        self.camera
+            .keys()
+            .copied()
+            .filter(|id| self.gt.contains_key(id))
+            .collect()
+    }
+
+    fn image_path(&self, folder: &str, im_id: u32) -> Option<PathBuf> {
+        ["png", "jpg", "tif"]
+            .iter()
+            .map(|ext| self.dir.join(folder).join(format!("{im_id:06}.{ext}")))
+            .find(|p| p.exists())
+    }
+
+    /// Loads a frame with its masks (where present). Fails on missing or
+    /// corrupt files, mismatched image sizes, invalid intrinsics or poses.
+    pub fn load_frame(&self, im_id: u32) -> Result<Frame> {
+        let cam_path = self.dir.join("scene_camera.json");
+        let gt_path = self.dir.join("scene_gt.json");
+        let camera = self
+            .camera
+            .get(&im_id)
+            .ok_or_else(|| DatasetError::missing(&cam_path, format!("image {im_id}")))?;
+        let intrinsics = camera
+            .intrinsics()
+            .map_err(|r| DatasetError::format(&cam_path, format!("image {im_id}: {r}")))?;
+        let depth_scale = camera
+            .depth()
+            .map_err(|r| DatasetError::format(&cam_path, format!("image {im_id}: {r}")))?;
+        let rgb_path = self.image_path("rgb", im_id).ok_or_else(|| {
+            DatasetError::missing(self.dir.join("rgb"), format!("{im_id:06}.png or .jpg"))
+        })?;
+        let rgb = read_rgb(&rgb_path)?;
+        let depth_path = self.dir.join("depth").join(format!("{im_id:06}.png"));
+        let depth = read_depth(&depth_path)?;
+        if (rgb.width() as usize, rgb.height() as usize) != (depth.width, depth.height) {
+            return Err(DatasetError::format(
+                &depth_path,
+                format!(
+                    "depth is {}×{}, colour image {} is {}×{}",
+                    depth.width,
+                    depth.height,
+                    rgb_path.display(),
+                    rgb.width(),
+                    rgb.height()
+                ),
+            ));
+        }
+        let entries = self
+            .gt
+            .get(&im_id)
+            .ok_or_else(|| DatasetError::missing(&gt_path, format!("image {im_id}")))?;
+        let infos = self.gt_info.as_ref().and_then(|g| g.get(&im_id));
+        let mut instances = Vec::with_capacity(entries.len());
+        for (k, e) in entries.iter().enumerate() {
+            let pose = e.pose().map_err(|r| {
+                DatasetError::format(&gt_path, format!("image {im_id}, instance {k}: {r}"))
+            })?;
+            let load = |folder: &str| -> Result<Option<Mask>> {
+                let p = self.dir.join(folder).join(format!("{im_id:06}_{k:06}.png"));
+                if !p.exists() {
+                    return Ok(None);
+                }
+                let m = read_mask(&p)?;
+                if (m.width, m.height) != (depth.width, depth.height) {
+                    return Err(DatasetError::format(
+                        &p,
+                        format!(
+                            "mask is {}×{}, image is {}×{}",
+                            m.width, m.height, depth.width, depth.height
+                        ),
+                    ));
+                }
+                Ok(Some(m))
+            };
+            instances.push(Instance {
+                obj_id: e.obj_id,
+                pose,
+                mask: load("mask")?,
+                mask_visib: load("mask_visib")?,
+                info: infos.and_then(|v| v.get(k)).cloned(),
+            });
+        }
+        Ok(Frame {
+            scene_id: self.scene_id,
+            im_id,
+            rgb,
+            depth,
+            depth_scale,
+            intrinsics,
+            instances,
+        })
+    }
+}
+
+/// Writes a BOP dataset.
+#[derive(Debug, Clone)]
+pub struct BopWriter {
+    root: PathBuf,
+}
+
+impl BopWriter {
+    /// A writer rooted at `root` (created on first write).
+    pub fn new(root: impl AsRef<Path>) -> Self {
+        Self {
+            root: root.as_ref().to_path_buf(),
+        }
+    }
+
+    /// Writes `models/models_info.json`.
+    pub fn write_models_info(&self, info: &ModelsInfo) -> Result<()> {
+        write_json(info, &self.root.join("models/models_info.json"))
+    }
+
+    /// Writes `models/obj_OBJID.ply` (binary, mm).
+    pub fn write_model(&self, obj_id: u32, mesh: &Mesh) -> Result<()> {
+        write_ply(
+            mesh,
+            &self.root.join(format!("models/obj_{obj_id:06}.ply")),
+            PlyEncoding::BinaryLittleEndian,
+        )
+    }
+
+    /// Starts a scene of a split.
+    pub fn scene(&self, split: &str, scene_id: u32) -> SceneWriter {
+        SceneWriter {
+            dir: self.root.join(split).join(format!("{scene_id:06}")),
+            camera: BTreeMap::new(),
+            gt: BTreeMap::new(),
+            gt_info: BTreeMap::new(),
+        }
+    }
+}
+
+/// Accumulates a scene's frames; [`SceneWriter::finish`] writes the JSON files.
+#[derive(Debug)]
+pub struct SceneWriter {
+    dir: PathBuf,
+    camera: BTreeMap<u32, SceneCamera>,
+    gt: BTreeMap<u32, Vec<SceneGtEntry>>,
+    gt_info: BTreeMap<u32, Vec<GtInfo>>,
+}
+
+impl SceneWriter {
+    /// Writes a frame's images and masks and records its annotations.
+    pub fn add_frame(&mut self, frame: &Frame) -> Result<()> {
+        let im = frame.im_id;
+        write_rgb(&frame.rgb, &self.dir.join(format!("rgb/{im:06}.png")))?;
+        write_depth(&frame.depth, &self.dir.join(format!("depth/{im:06}.png")))?;
+        let k = frame.intrinsics.matrix();
+        self.camera.insert(
+            im,
+            SceneCamera {
+                cam_K: [
+                    k[(0, 0)],
+                    k[(0, 1)],
+                    k[(0, 2)],
+                    k[(1, 0)],
+                    k[(1, 1)],
+                    k[(1, 2)],
+                    k[(2, 0)],
+                    k[(2, 1)],
+                    k[(2, 2)],
+                ],
+                depth_scale: frame.depth_scale.metres_per_unit * 1000.0,
+                cam_R_w2c: None,
+                cam_t_w2c: None,
+            },
+        );
+        let mut entries = Vec::new();
+        let mut infos = Vec::new();
+        for (g, inst) in frame.instances.iter().enumerate() {
+            entries.push(SceneGtEntry::from_pose(inst.obj_id, &inst.pose));
+            if let Some(m) = &inst.mask {
+                write_mask(m, &self.dir.join(format!("mask/{im:06}_{g:06}.png")))?;
+            }
+            if let Some(m) = &inst.mask_visib {
+                write_mask(m, &self.dir.join(format!("mask_visib/{im:06}_{g:06}.png")))?;
+            }
+            if let Some(i) = &inst.info {
+                infos.push(i.clone());
+            }
+        }
+        if infos.len() == entries.len() && !infos.is_empty() {
+            self.gt_info.insert(im, infos);
+        }
+        self.gt.insert(im, entries);
+        Ok(())
+    }
+
+    /// Writes `scene_camera.json`, `scene_gt.json` and (if every instance
+    /// had one) `scene_gt_info.json`.
+    pub fn finish(self) -> Result<()> {
+        write_json(&self.camera, &self.dir.join("scene_camera.json"))?;
+        write_json(&self.gt, &self.dir.join("scene_gt.json"))?;
+        if !self.gt_info.is_empty() {
+            write_json(&self.gt_info, &self.dir.join("scene_gt_info.json"))?;
+        }
+        Ok(())
+    }
+}
+
+/// One row of a BOP results CSV (`scene_id,im_id,obj_id,score,R,t,time`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BopResult {
+    /// Scene id.
+    pub scene_id: u32,
+    /// Image id.
+    pub im_id: u32,
+    /// Object id.
+    pub obj_id: u32,
+    /// Confidence.
+    pub score: f64,
+    /// Estimated pose (metres; the file stores mm).
+    pub pose: Pose,
+    /// Run time for the image, seconds (−1 if unknown).
+    pub time_s: f64,
+}
+
+const RESULTS_HEADER: &str = "scene_id,im_id,obj_id,score,R,t,time";
+
+/// Parses a BOP results CSV.
+pub fn read_results_csv(path: &Path) -> Result<Vec<BopResult>> {
+    let text = read_text(path)?;
+    let mut out = Vec::new();
+    for (lineno, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || (lineno == 0 && line.starts_with("scene_id")) {
+            continue;
+        }
+        let err = |r: String| DatasetError::format(path, format!("line {}: {r}", lineno + 1));
+        let cols: Vec<&str> = line.split(',').collect();
+        if cols.len() != 7 {
+            return Err(err(format!("expected 7 columns, got {}", cols.len())));
+        }
+        let int = |s: &str, what: &str| {
+            s.trim()
+                .parse::<u32>()
+                .map_err(|_| err(format!("{what} '{s}' is not an integer")))
+        };
+        let float = |s: &str, what: &str| -> Result<f64> {
+            let v = s
+                .trim()
+                .parse::<f64>()
+                .map_err(|_| err(format!("{what} '{s}' is not a number")))?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(err(format!("{what} is not finite")))
+            }
+        };
+        let floats = |s: &str, n: usize, what: &str| -> Result<Vec<f64>> {
+            let v: Vec<f64> = s
+                .split_whitespace()
+                .map(|t| float(t, what))
+                .collect::<Result<_>>()?;
+            if v.len() != n {
+                Err(err(format!("{what} has {} values, expected {n}", v.len())))
+            } else {
+                Ok(v)
+            }
+        };
+        let r = floats(cols[4], 9, "R")?;
+        let t = floats(cols[5], 3, "t")?;
+        let pose = Pose::from_rotation_translation_in(
+            &Matrix3::from_row_slice(&r),
+            &Vector3::from_row_slice(&t),
+            LengthUnit::Millimetre,
+        )
+        .map_err(|e| err(e.to_string()))?;
+        out.push(BopResult {
+            scene_id: int(cols[0], "scene_id")?,
+            im_id: int(cols[1], "im_id")?,
+            obj_id: int(cols[2], "obj_id")?,
+            score: float(cols[3], "score")?,
+            pose,
+            time_s: float(cols[6], "time")?,
+        });
+    }
+    Ok(out)
+}
+
+/// Writes a BOP results CSV (translations in mm; numbers in Rust's
+/// shortest round-trip notation, so reading back gives the same pose).
+pub fn write_results_csv(results: &[BopResult], path: &Path) -> Result<()> {
+    let mut s = String::from(RESULTS_HEADER);
+    s.push('\n');
+    for r in results {
+        let e = SceneGtEntry::from_pose(r.obj_id, &r.pose);
+        let join = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x:e}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        s.push_str(&format!(
+            "{},{},{},{},{},{},{}\n",
+            r.scene_id,
+            r.im_id,
+            r.obj_id,
+            r.score,
+            join(&e.cam_R_m2c),
+            join(&e.cam_t_m2c),
+            r.time_s
+        ));
+    }
+    write_atomic(path, s.as_bytes())
+}

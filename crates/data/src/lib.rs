@@ -1,0 +1,13 @@
+//! # posekit-data
+//!
+//! Dataset formats, a dataset doctor, the built-in synthetic generator, and
+//! training targets and augmentation, with no deep-learning dependency.
+#![warn(missing_docs)]
+
+pub mod bop;
+pub mod error;
+pub mod image_io;
+pub mod ply;
+pub mod synth;
+
+pub use error::{DatasetError, Result};

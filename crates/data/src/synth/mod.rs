@@ -1,0 +1,490 @@
+//! The built-in synthetic data generator: scenes of several procedural (or
+//! user-given PLY) objects with mutual occlusion, rendered by a software
+//! rasteriser and written as a standard BOP dataset, so that every loader,
+//! converter and the doctor apply to it. Deterministic by seed: frame
+//! `(scene, frame)` depends only on the seed and its indices.
+//!
+//! Each frame has RGB, 16-bit depth with a stated depth scale, per-instance
+//! full and visible masks, ground-truth poses, intrinsics and
+//! `scene_gt_info` (bbox_obj, bbox_visib, px_count_all / valid / visib,
+//! visib_fract). Optional Gaussian depth noise and depth holes.
+
+pub mod meshes;
+pub mod raster;
+
+use std::path::Path;
+
+use nalgebra::{Point2, Point3, Vector3};
+use posekit_geometry::points::{Aabb, diameter};
+use posekit_geometry::rotation::random_rotation;
+use posekit_geometry::{DepthScale, Intrinsics, Pose};
+use rand::{Rng, RngExt, SeedableRng, rngs::StdRng};
+use serde::{Deserialize, Serialize};
+
+use crate::bop::{BopWriter, ContinuousSymmetry, Frame, GtInfo, Instance, ModelInfo, ModelsInfo};
+use crate::error::{DatasetError, Result};
+use crate::image_io::{DepthImage, Mask, RgbImage};
+use crate::ply::Mesh;
+use meshes::{BuiltinObject, ProceduralObject, Symmetry};
+use raster::{Light, RenderBuffers, draw};
+
+/// Settings of the generator. Defaults give LINEMOD-like 640×480 frames.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SynthConfig {
+    /// Image width, pixels.
+    pub width: usize,
+    /// Image height, pixels.
+    pub height: usize,
+    /// Camera intrinsics. Default: the LINEMOD camera (fx 572.4114,
+    /// fy 573.57043, cx 325.2611, cy 242.04899).
+    pub intrinsics: Intrinsics,
+    /// Built-in objects to draw from (object id = position + 1).
+    pub objects: Vec<BuiltinObject>,
+    /// Tessellation of the built-in objects (segments around curved parts).
+    pub detail: usize,
+    /// Fewest objects in a frame.
+    pub min_objects_per_frame: usize,
+    /// Most objects in a frame (objects may repeat: several instances).
+    pub max_objects_per_frame: usize,
+    /// Scenes.
+    pub scenes: usize,
+    /// Frames per scene.
+    pub frames_per_scene: usize,
+    /// Range of object distances (camera z), metres.
+    pub distance_m: (f64, f64),
+    /// Depth unit written to `scene_camera.json`: mm per raw value.
+    pub depth_scale_mm: f64,
+    /// Standard deviation of Gaussian depth noise, mm (0 = off).
+    pub depth_noise_mm: f64,
+    /// Share of pixels whose depth is dropped (0 = off).
+    pub depth_hole_fraction: f64,
+    /// Seed.
+    pub seed: u64,
+}
+
+impl Default for SynthConfig {
+    fn default() -> Self {
+        Self {
+            width: 640,
+            height: 480,
+            intrinsics: Intrinsics {
+                fx: 572.4114,
+                fy: 573.57043,
+                cx: 325.2611,
+                cy: 242.04899,
+                skew: 0.0,
+            },
+            objects: BuiltinObject::ALL.to_vec(),
+            detail: 24,
+            min_objects_per_frame: 2,
+            max_objects_per_frame: 4,
+            scenes: 2,
+            frames_per_scene: 10,
+            distance_m: (0.45, 0.9),
+            depth_scale_mm: 0.1,
+            depth_noise_mm: 0.0,
+            depth_hole_fraction: 0.0,
+            seed: 0,
+        }
+    }
+}
+
+impl SynthConfig {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &'static str, reason: String| Err(DatasetError::Config { field, reason });
+        if self.width == 0 || self.height == 0 || self.width > 8192 || self.height > 8192 {
+            return bad(
+                "image size",
+                format!("{}×{} must be within 1..=8192", self.width, self.height),
+            );
+        }
+        self.intrinsics
+            .validate()
+            .map_err(|e| DatasetError::Config {
+                field: "intrinsics",
+                reason: e.to_string(),
+            })?;
+        if self.min_objects_per_frame == 0
+            || self.min_objects_per_frame > self.max_objects_per_frame
+        {
+            return bad(
+                "objects per frame",
+                format!(
+                    "need 1 ≤ min ({}) ≤ max ({})",
+                    self.min_objects_per_frame, self.max_objects_per_frame
+                ),
+            );
+        }
+        let (near, far) = self.distance_m;
+        if !(near.is_finite()
+            && far.is_finite()
+            && raster::NEAR_PLANE_M * 4.0 <= near
+            && near <= far)
+        {
+            return bad(
+                "distance_m",
+                format!("({near}, {far}) must satisfy 0.2 ≤ near ≤ far"),
+            );
+        }
+        if !(self.depth_scale_mm.is_finite() && self.depth_scale_mm > 0.0)
+            || far * 1000.0 / self.depth_scale_mm > 60000.0
+        {
+            return bad(
+                "depth_scale_mm",
+                format!(
+                    "{} cannot store depths up to {far} m + background in 16 bits",
+                    self.depth_scale_mm
+                ),
+            );
+        }
+        if !(self.depth_noise_mm.is_finite() && self.depth_noise_mm >= 0.0) {
+            return bad(
+                "depth_noise_mm",
+                format!("{} must be ≥ 0", self.depth_noise_mm),
+            );
+        }
+        if !(0.0..1.0).contains(&self.depth_hole_fraction) {
+            return bad(
+                "depth_hole_fraction",
+                format!("{} must be in [0, 1)", self.depth_hole_fraction),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// The generator with its objects built.
+#[derive(Debug, Clone)]
+pub struct SyntheticGenerator {
+    config: SynthConfig,
+    objects: Vec<ProceduralObject>,
+}
+
+/// splitmix64: decorrelates (seed, scene, frame) into a per-frame seed.
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+impl SyntheticGenerator {
+    /// A generator over the configured built-in objects.
+    pub fn new(config: SynthConfig) -> Result<Self> {
+        let objects = config
+            .objects
+            .iter()
+            .map(|o| o.build(config.detail))
+            .collect();
+        Self::with_objects(config, objects)
+    }
+
+    /// A generator over the given objects (e.g. user PLY meshes through
+    /// [`ProceduralObject::from_mesh`]); `config.objects` is ignored.
+    pub fn with_objects(config: SynthConfig, objects: Vec<ProceduralObject>) -> Result<Self> {
+        config.validate()?;
+        if objects.is_empty() {
+            return Err(DatasetError::Config {
+                field: "objects",
+                reason: "at least one object is needed".into(),
+            });
+        }
+        for o in &objects {
+            if o.mesh.faces.is_empty() {
+                return Err(DatasetError::Config {
+                    field: "objects",
+                    reason: format!("object {} has no faces", o.name),
+                });
+            }
+        }
+        Ok(Self { config, objects })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SynthConfig {
+        &self.config
+    }
+
+    /// The objects; object id `i + 1` is `objects()[i]`.
+    pub fn objects(&self) -> &[ProceduralObject] {
+        &self.objects
+    }
+
+    /// `models_info.json` for the objects (mm), with the declared symmetries.
+    pub fn models_info(&self) -> Result<ModelsInfo> {
+        let mut info = ModelsInfo::new();
+        for (i, o) in self.objects.iter().enumerate() {
+            let pts = &o.mesh.positions;
+            let bb = Aabb::from_points(pts).map_err(|e| DatasetError::Config {
+                field: "objects",
+                reason: e.to_string(),
+            })?;
+            let d = diameter(pts).map_err(|e| DatasetError::Config {
+                field: "objects",
+                reason: e.to_string(),
+            })?;
+            let mm = |v: f64| v * 1000.0;
+            let (symmetries_discrete, symmetries_continuous) = match &o.symmetry {
+                Symmetry::None => (Vec::new(), Vec::new()),
+                Symmetry::Discrete(poses) => (
+                    poses
+                        .iter()
+                        .map(|p| {
+                            let m = p.to_matrix4();
+                            (0..16)
+                                .map(|k| {
+                                    if k % 4 == 3 && k < 12 {
+                                        mm(m[(k / 4, 3)])
+                                    } else {
+                                        m[(k / 4, k % 4)]
+                                    }
+                                })
+                                .collect()
+                        })
+                        .collect(),
+                    Vec::new(),
+                ),
+                Symmetry::Continuous { axis, offset_m } => (
+                    Vec::new(),
+                    vec![ContinuousSymmetry {
+                        axis: [axis.x, axis.y, axis.z],
+                        offset: [mm(offset_m.x), mm(offset_m.y), mm(offset_m.z)],
+                    }],
+                ),
+            };
+            let e = bb.extent();
+            info.insert(
+                i as u32 + 1,
+                ModelInfo {
+                    diameter: mm(d),
+                    min_x: mm(bb.min.x),
+                    min_y: mm(bb.min.y),
+                    min_z: mm(bb.min.z),
+                    size_x: mm(e.x),
+                    size_y: mm(e.y),
+                    size_z: mm(e.z),
+                    symmetries_discrete,
+                    symmetries_continuous,
+                },
+            );
+        }
+        Ok(info)
+    }
+
+    /// Renders frame `frame` of scene `scene`.
+    pub fn render_frame(&self, scene: u32, frame: u32) -> Frame {
+        let c = &self.config;
+        let mut rng = StdRng::seed_from_u64(mix(mix(mix(c.seed) ^ scene as u64) ^ frame as u64));
+        let k = c.intrinsics;
+        let (w, h) = (c.width, c.height);
+        let mut buffers = RenderBuffers::new(w, h);
+        background(&mut buffers, &k, c.distance_m.1, &mut rng);
+        let light = Light {
+            direction: Vector3::new(
+                rng.random_range(-0.6..0.6),
+                rng.random_range(-0.6..0.6),
+                -1.0,
+            )
+            .normalize(),
+            ambient: rng.random_range(0.25..0.45),
+        };
+        let count = rng.random_range(c.min_objects_per_frame..=c.max_objects_per_frame);
+        let mut placed = Vec::with_capacity(count);
+        // Farthest first is not needed (z-buffer), but drawing order fixes ids.
+        for _ in 0..count {
+            let index = rng.random_range(0..self.objects.len());
+            let z = rng.random_range(c.distance_m.0..=c.distance_m.1);
+            let px = Point2::new(
+                rng.random_range(0.2..0.8) * w as f64,
+                rng.random_range(0.2..0.8) * h as f64,
+            );
+            let pose = Pose::new(random_rotation(&mut rng), k.back_project(&px, z).coords);
+            placed.push((index, pose));
+        }
+        // Background pixels carry instance 0; objects draw over it.
+        let background_depth = buffers.depth.clone();
+        buffers.depth.iter_mut().for_each(|d| *d = f64::INFINITY);
+        for (index, pose) in &placed {
+            draw(&mut buffers, &self.objects[*index], pose, &k, &light);
+        }
+        for (i, d) in buffers.depth.iter_mut().enumerate() {
+            if buffers.instance[i] == 0 {
+                *d = background_depth[i];
+            }
+        }
+        self.finish_frame(scene, frame, buffers, &placed, &mut rng)
+    }
+
+    fn finish_frame(
+        &self,
+        scene: u32,
+        frame: u32,
+        buffers: RenderBuffers,
+        placed: &[(usize, Pose)],
+        rng: &mut StdRng,
+    ) -> Frame {
+        let c = &self.config;
+        let (w, h) = (c.width, c.height);
+        let rgb = RgbImage::from_fn(w as u32, h as u32, |x, y| {
+            let v = buffers.color[y as usize * w + x as usize];
+            image::Rgb(v.map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8))
+        });
+        let units_per_m = 1000.0 / c.depth_scale_mm;
+        let data: Vec<u16> = buffers
+            .depth
+            .iter()
+            .map(|&z| {
+                if c.depth_hole_fraction > 0.0 && rng.random::<f64>() < c.depth_hole_fraction {
+                    return 0;
+                }
+                let noisy = if c.depth_noise_mm > 0.0 {
+                    z + gaussian(rng) * c.depth_noise_mm * 1e-3
+                } else {
+                    z
+                };
+                let raw = (noisy * units_per_m).round();
+                if raw.is_finite() && raw >= 1.0 && raw <= u16::MAX as f64 {
+                    raw as u16
+                } else {
+                    0
+                }
+            })
+            .collect();
+        let mut instances = Vec::with_capacity(placed.len());
+        for (g, (index, pose)) in placed.iter().enumerate() {
+            let full = Mask {
+                width: w,
+                height: h,
+                data: buffers.full[g].clone(),
+            };
+            let visib = Mask {
+                width: w,
+                height: h,
+                data: buffers
+                    .instance
+                    .iter()
+                    .map(|&v| v as usize == g + 1)
+                    .collect(),
+            };
+            let all = full.count() as u64;
+            let valid = full
+                .data
+                .iter()
+                .zip(&data)
+                .filter(|(m, d)| **m && **d > 0)
+                .count() as u64;
+            let vis = visib.count() as u64;
+            let info = GtInfo {
+                bbox_obj: full.bbox_xywh().unwrap_or([-1, -1, -1, -1]),
+                bbox_visib: visib.bbox_xywh().unwrap_or([-1, -1, -1, -1]),
+                px_count_all: all,
+                px_count_valid: valid,
+                px_count_visib: vis,
+                visib_fract: if all > 0 {
+                    vis as f64 / all as f64
+                } else {
+                    0.0
+                },
+            };
+            instances.push(Instance {
+                obj_id: *index as u32 + 1,
+                pose: *pose,
+                mask: Some(full),
+                mask_visib: Some(visib),
+                info: Some(info),
+            });
+        }
+        Frame {
+            scene_id: scene,
+            im_id: frame,
+            rgb,
+            depth: DepthImage {
+                width: w,
+                height: h,
+                data,
+            },
+            // Validated in SynthConfig::validate.
+            depth_scale: DepthScale {
+                metres_per_unit: c.depth_scale_mm * 1e-3,
+            },
+            intrinsics: c.intrinsics,
+            instances,
+        }
+    }
+
+    /// Writes the whole dataset as BOP under `root`: models (mm) and
+    /// `models_info.json`, then `split/SCENE/…` for every scene.
+    pub fn write_bop(&self, root: &Path, split: &str) -> Result<SynthSummary> {
+        let writer = BopWriter::new(root);
+        writer.write_models_info(&self.models_info()?)?;
+        for (i, o) in self.objects.iter().enumerate() {
+            let mm = Mesh {
+                positions: o.mesh.positions.iter().map(|p| p * 1000.0).collect(),
+                ..o.mesh.clone()
+            };
+            writer.write_model(i as u32 + 1, &mm)?;
+        }
+        let mut summary = SynthSummary::default();
+        for scene in 0..self.config.scenes as u32 {
+            let mut sw = writer.scene(split, scene);
+            for f in 0..self.config.frames_per_scene as u32 {
+                let frame = self.render_frame(scene, f);
+                summary.instances += frame.instances.len();
+                summary.frames += 1;
+                sw.add_frame(&frame)?;
+            }
+            sw.finish()?;
+            summary.scenes += 1;
+        }
+        Ok(summary)
+    }
+}
+
+/// What [`SyntheticGenerator::write_bop`] wrote.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct SynthSummary {
+    /// Scenes.
+    pub scenes: usize,
+    /// Frames.
+    pub frames: usize,
+    /// Object instances.
+    pub instances: usize,
+}
+
+/// A tilted background plane 0.3–0.8 m behind the farthest objects, with
+/// a procedural colour pattern.
+fn background<R: Rng>(buffers: &mut RenderBuffers, k: &Intrinsics, far_m: f64, rng: &mut R) {
+    let (a, b) = (rng.random_range(-0.25..0.25), rng.random_range(-0.25..0.25));
+    let d = far_m + rng.random_range(0.3..0.8);
+    let base: [f32; 3] = [
+        rng.random_range(0.1..0.9),
+        rng.random_range(0.1..0.9),
+        rng.random_range(0.1..0.9),
+    ];
+    let alt: [f32; 3] = [
+        rng.random_range(0.1..0.9),
+        rng.random_range(0.1..0.9),
+        rng.random_range(0.1..0.9),
+    ];
+    let freq = rng.random_range(20.0..60.0);
+    for y in 0..buffers.height {
+        for x in 0..buffers.width {
+            let n = k.normalize(&Point2::new(x as f64, y as f64));
+            // Plane a·X + b·Y + Z = d: along the ray (n.x, n.y, 1)·Z.
+            let z = d / (a * n.x + b * n.y + 1.0);
+            let p = Point3::new(n.x * z, n.y * z, z);
+            let t = (0.5 + 0.5 * ((p.x * freq).sin() * (p.y * freq * 0.7).cos())) as f32;
+            let i = y * buffers.width + x;
+            buffers.depth[i] = z;
+            buffers.color[i] = [0, 1, 2].map(|c| base[c] * (1.0 - t) + alt[c] * t);
+        }
+    }
+}
+
+fn gaussian<R: Rng>(rng: &mut R) -> f64 {
+    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}

@@ -1,0 +1,140 @@
+//! The synthetic generator writes a BOP dataset that the BOP reader loads
+//! back identically; generation is deterministic by seed.
+
+use posekit_data::bop::BopDataset;
+use posekit_data::synth::{SynthConfig, SyntheticGenerator};
+
+fn small_config(seed: u64) -> SynthConfig {
+    SynthConfig {
+        width: 320,
+        height: 240,
+        intrinsics: posekit_geometry::Intrinsics::new(286.0, 286.0, 160.0, 120.0).unwrap(),
+        scenes: 2,
+        frames_per_scene: 3,
+        seed,
+        ..SynthConfig::default()
+    }
+}
+
+#[test]
+fn bop_write_then_read_is_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let generator = SyntheticGenerator::new(small_config(7)).unwrap();
+    let summary = generator.write_bop(dir.path(), "train").unwrap();
+    assert_eq!((summary.scenes, summary.frames), (2, 6));
+    let ds = BopDataset::open(dir.path()).unwrap();
+    assert_eq!(ds.models_info(), &generator.models_info().unwrap());
+    assert_eq!(ds.splits().unwrap(), vec!["train".to_string()]);
+    assert_eq!(ds.scene_ids("train").unwrap(), vec![0, 1]);
+    for scene_id in [0, 1] {
+        let scene = ds.scene("train", scene_id).unwrap();
+        assert_eq!(scene.image_ids(), vec![0, 1, 2]);
+        for im in scene.image_ids() {
+            let loaded = scene.load_frame(im).unwrap();
+            let rendered = generator.render_frame(scene_id, im);
+            assert_eq!(loaded.rgb, rendered.rgb);
+            assert_eq!(loaded.depth, rendered.depth);
+            assert_eq!(loaded.intrinsics, rendered.intrinsics);
+            assert!(
+                (loaded.depth_scale.metres_per_unit - rendered.depth_scale.metres_per_unit).abs()
+                    < 1e-18
+            );
+            assert_eq!(loaded.instances.len(), rendered.instances.len());
+            for (a, b) in loaded.instances.iter().zip(&rendered.instances) {
+                assert_eq!(a.obj_id, b.obj_id);
+                assert_eq!(a.mask, b.mask);
+                assert_eq!(a.mask_visib, b.mask_visib);
+                assert_eq!(a.info, b.info);
+                // R and t survive exactly (serde_json float_roundtrip); the
+                // m → mm → m conversion costs at most an ulp or two.
+                assert!(a.pose.rotation_error_deg(&b.pose) < 1e-9);
+                assert!(a.pose.translation_error_m(&b.pose) < 1e-12);
+            }
+        }
+    }
+    // Every built-in mesh is written in mm and reads back.
+    let mesh = ds.load_model(1).unwrap();
+    assert_eq!(mesh.faces.len(), generator.objects()[0].mesh.faces.len());
+    let x_max = mesh.positions.iter().map(|p| p.x).fold(f64::MIN, f64::max);
+    assert!(
+        (x_max - 50.0).abs() < 1e-3,
+        "box half-length 5 cm = 50 mm, got {x_max}"
+    );
+}
+
+#[test]
+fn generation_is_deterministic_by_seed() {
+    let a = SyntheticGenerator::new(small_config(3)).unwrap();
+    let b = SyntheticGenerator::new(small_config(3)).unwrap();
+    let c = SyntheticGenerator::new(small_config(4)).unwrap();
+    assert_eq!(a.render_frame(1, 2), b.render_frame(1, 2));
+    assert_ne!(a.render_frame(1, 2).rgb, c.render_frame(1, 2).rgb);
+    // A frame does not depend on which frames were rendered before it.
+    let _ = a.render_frame(0, 0);
+    assert_eq!(a.render_frame(1, 2), b.render_frame(1, 2));
+}
+
+#[test]
+fn scene_gt_info_matches_the_masks() {
+    let g = SyntheticGenerator::new(small_config(11)).unwrap();
+    let f = g.render_frame(0, 0);
+    assert!(f.instances.len() >= 2);
+    let mut visible_total = 0;
+    for inst in &f.instances {
+        let info = inst.info.as_ref().unwrap();
+        let full = inst.mask.as_ref().unwrap();
+        let visib = inst.mask_visib.as_ref().unwrap();
+        assert_eq!(info.px_count_all as usize, full.count());
+        assert_eq!(info.px_count_visib as usize, visib.count());
+        // Without holes every silhouette pixel has depth.
+        assert_eq!(info.px_count_valid, info.px_count_all);
+        assert!(
+            visib.data.iter().zip(&full.data).all(|(v, f)| !v || *f),
+            "visible ⊆ full"
+        );
+        assert!((0.0..=1.0).contains(&info.visib_fract));
+        visible_total += visib.count();
+    }
+    // Visible masks are disjoint.
+    let union = (0..f.depth.data.len())
+        .filter(|&i| {
+            f.instances
+                .iter()
+                .any(|inst| inst.mask_visib.as_ref().unwrap().data[i])
+        })
+        .count();
+    assert_eq!(union, visible_total);
+}
+
+#[test]
+fn invalid_configs_are_errors() {
+    for bad in [
+        SynthConfig {
+            width: 0,
+            ..SynthConfig::default()
+        },
+        SynthConfig {
+            min_objects_per_frame: 3,
+            max_objects_per_frame: 2,
+            ..SynthConfig::default()
+        },
+        SynthConfig {
+            distance_m: (0.01, 0.5),
+            ..SynthConfig::default()
+        },
+        SynthConfig {
+            depth_hole_fraction: 1.5,
+            ..SynthConfig::default()
+        },
+        SynthConfig {
+            depth_noise_mm: f64::NAN,
+            ..SynthConfig::default()
+        },
+        SynthConfig {
+            depth_scale_mm: 0.01,
+            ..SynthConfig::default()
+        },
+    ] {
+        assert!(SyntheticGenerator::new(bad).is_err());
+    }
+}
