@@ -61,12 +61,20 @@ pub struct ModelInfo {
     /// Continuous symmetries.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub symmetries_continuous: Vec<ContinuousSymmetry>,
+    /// posekit extension: an explicit symmetry flag for datasets that know
+    /// an object is symmetric but not its symmetry transforms (YCB-Video's
+    /// ADD-S classes). BOP tools ignore it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub symmetric: Option<bool>,
 }
 
 impl ModelInfo {
-    /// Whether the object has any symmetry (then ADD-S is used for it).
+    /// Whether ADD-S is used for the object: the explicit `symmetric` flag
+    /// if present, otherwise whether any symmetry is listed.
     pub fn is_symmetric(&self) -> bool {
-        !self.symmetries_discrete.is_empty() || !self.symmetries_continuous.is_empty()
+        self.symmetric.unwrap_or(
+            !self.symmetries_discrete.is_empty() || !self.symmetries_continuous.is_empty(),
+        )
     }
 
     /// The discrete symmetries as poses (translations converted to metres).

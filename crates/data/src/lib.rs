@@ -5,9 +5,11 @@
 #![warn(missing_docs)]
 
 pub mod bop;
+pub mod doctor;
 pub mod error;
 pub mod image_io;
 pub mod ply;
 pub mod synth;
+pub mod ycbv;
 
 pub use error::{DatasetError, Result};

@@ -28,6 +28,59 @@ pub struct Mesh {
     pub faces: Vec<[u32; 3]>,
 }
 
+impl Mesh {
+    /// Total triangle area, in squared file units.
+    pub fn surface_area(&self) -> f64 {
+        self.faces.iter().map(|f| self.triangle_area(f)).sum()
+    }
+
+    fn triangle_area(&self, f: &[u32; 3]) -> f64 {
+        let [a, b, c] = f.map(|i| self.positions[i as usize]);
+        (b - a).cross(&(c - a)).norm() / 2.0
+    }
+
+    /// The vertices plus points sampled uniformly over the surface, about
+    /// one per `spacing²` of area (at most `max_samples`), reproducible from
+    /// `rng`. A point cloud (no faces) returns its vertices.
+    pub fn surface_points<R: rand::Rng + ?Sized>(
+        &self,
+        spacing: f64,
+        max_samples: usize,
+        rng: &mut R,
+    ) -> Vec<Point3<f64>> {
+        use rand::RngExt;
+        let mut out = self.positions.clone();
+        let total = self.surface_area();
+        if self.faces.is_empty() || !(spacing > 0.0) || !(total > 0.0) {
+            return out;
+        }
+        let count = ((total / (spacing * spacing)).ceil() as usize).min(max_samples);
+        let cumulative: Vec<f64> = self
+            .faces
+            .iter()
+            .scan(0.0, |acc, f| {
+                *acc += self.triangle_area(f);
+                Some(*acc)
+            })
+            .collect();
+        out.reserve(count);
+        for _ in 0..count {
+            let t = rng.random::<f64>() * total;
+            let fi = cumulative
+                .partition_point(|c| *c <= t)
+                .min(self.faces.len() - 1);
+            let [a, b, c] = self.faces[fi].map(|i| self.positions[i as usize]);
+            let (mut u, mut v): (f64, f64) = (rng.random(), rng.random());
+            if u + v > 1.0 {
+                u = 1.0 - u;
+                v = 1.0 - v;
+            }
+            out.push(a + (b - a) * u + (c - a) * v);
+        }
+        out
+    }
+}
+
 /// Encoding of a written PLY file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PlyEncoding {

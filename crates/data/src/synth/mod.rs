@@ -267,6 +267,7 @@ impl SyntheticGenerator {
                     size_z: mm(e.z),
                     symmetries_discrete,
                     symmetries_continuous,
+                    symmetric: None,
                 },
             );
         }
