@@ -51,7 +51,12 @@ impl Mesh {
         use rand::RngExt;
         let mut out = self.positions.clone();
         let total = self.surface_area();
-        if self.faces.is_empty() || !(spacing > 0.0) || !(total > 0.0) {
+        if self.faces.is_empty()
+            || spacing.is_nan()
+            || spacing <= 0.0
+            || total.is_nan()
+            || total <= 0.0
+        {
             return out;
         }
         let count = ((total / (spacing * spacing)).ceil() as usize).min(max_samples);

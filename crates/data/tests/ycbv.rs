@@ -175,7 +175,7 @@ fn mat5(vars: &[(&str, &[i32], &[f64])]) -> Vec<u8> {
     out.extend_from_slice(&0x0100u16.to_le_bytes());
     out.extend_from_slice(b"IM");
     let pad = |v: &mut Vec<u8>| {
-        while v.len() % 8 != 0 {
+        while !v.len().is_multiple_of(8) {
             v.push(0);
         }
     };
