@@ -8,6 +8,7 @@ pub mod bop;
 pub mod doctor;
 pub mod error;
 pub mod image_io;
+pub mod linemod;
 pub mod ply;
 pub mod synth;
 pub mod ycbv;
