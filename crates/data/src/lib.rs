@@ -4,6 +4,7 @@
 //! training targets and augmentation, with no deep-learning dependency.
 #![warn(missing_docs)]
 
+pub mod augment;
 pub mod bop;
 pub mod doctor;
 pub mod error;
@@ -11,6 +12,7 @@ pub mod image_io;
 pub mod linemod;
 pub mod ply;
 pub mod synth;
+pub mod targets;
 pub mod ycbv;
 
 pub use error::{DatasetError, Result};
