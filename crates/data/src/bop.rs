@@ -639,9 +639,13 @@ pub struct BopResult {
 
 const RESULTS_HEADER: &str = "scene_id,im_id,obj_id,score,R,t,time";
 
-/// Parses a BOP results CSV.
+/// Reads a BOP results CSV.
 pub fn read_results_csv(path: &Path) -> Result<Vec<BopResult>> {
-    let text = read_text(path)?;
+    parse_results_csv(&read_text(path)?, path)
+}
+
+/// Parses BOP results CSV text; `path` names the source in errors.
+pub fn parse_results_csv(text: &str, path: &Path) -> Result<Vec<BopResult>> {
     let mut out = Vec::new();
     for (lineno, line) in text.lines().enumerate() {
         let line = line.trim();
