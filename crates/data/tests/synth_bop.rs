@@ -138,3 +138,31 @@ fn invalid_configs_are_errors() {
         assert!(SyntheticGenerator::new(bad).is_err());
     }
 }
+
+#[test]
+fn depth_noise_and_holes_are_applied_as_configured() {
+    let clean = SyntheticGenerator::new(small_config(9)).unwrap().render_frame(0, 0);
+    let noisy = SyntheticGenerator::new(SynthConfig { depth_noise_mm: 2.0, depth_hole_fraction: 0.25, ..small_config(9) })
+        .unwrap()
+        .render_frame(0, 0);
+    // Same scene and colours; only depth changes.
+    assert_eq!(noisy.rgb, clean.rgb);
+    let n = clean.depth.data.len() as f64;
+    let holes = noisy.depth.data.iter().filter(|&&d| d == 0).count() as f64 / n;
+    assert!((holes - 0.25).abs() < 0.01, "hole share {holes}");
+    // Noise: σ = 2 mm = 20 raw units at 0.1 mm per unit.
+    let diffs: Vec<f64> = clean
+        .depth
+        .data
+        .iter()
+        .zip(&noisy.depth.data)
+        .filter(|(_, b)| **b > 0)
+        .map(|(a, b)| *b as f64 - *a as f64)
+        .collect();
+    let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
+    let std = (diffs.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / diffs.len() as f64).sqrt();
+    assert!(mean.abs() < 0.5 && (std - 20.0).abs() < 0.5, "mean {mean}, std {std}");
+    // scene_gt_info counts the holes: valid < all.
+    let info = noisy.instances[0].info.as_ref().unwrap();
+    assert!(info.px_count_valid < info.px_count_all);
+}

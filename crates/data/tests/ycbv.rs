@@ -212,6 +212,15 @@ const K: [f64; 9] = [
 const POSE: [f64; 12] = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.8];
 
 #[test]
+fn image_set_lists_skip_blank_lines() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("keyframe.txt");
+    std::fs::write(&p, "0048/000001\n\n0048/000025\r\n").unwrap();
+    assert_eq!(posekit_data::ycbv::read_image_set(&p).unwrap(), vec!["0048/000001", "0048/000025"]);
+    assert!(posekit_data::ycbv::read_image_set(&dir.path().join("missing.txt")).is_err());
+}
+
+#[test]
 fn a_hand_made_meta_file_parses() {
     let bytes = mat5(&[
         ("cls_indexes", &[1, 1], &[14.0]),
