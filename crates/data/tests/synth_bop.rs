@@ -141,10 +141,16 @@ fn invalid_configs_are_errors() {
 
 #[test]
 fn depth_noise_and_holes_are_applied_as_configured() {
-    let clean = SyntheticGenerator::new(small_config(9)).unwrap().render_frame(0, 0);
-    let noisy = SyntheticGenerator::new(SynthConfig { depth_noise_mm: 2.0, depth_hole_fraction: 0.25, ..small_config(9) })
+    let clean = SyntheticGenerator::new(small_config(9))
         .unwrap()
         .render_frame(0, 0);
+    let noisy = SyntheticGenerator::new(SynthConfig {
+        depth_noise_mm: 2.0,
+        depth_hole_fraction: 0.25,
+        ..small_config(9)
+    })
+    .unwrap()
+    .render_frame(0, 0);
     // Same scene and colours; only depth changes.
     assert_eq!(noisy.rgb, clean.rgb);
     let n = clean.depth.data.len() as f64;
@@ -161,7 +167,10 @@ fn depth_noise_and_holes_are_applied_as_configured() {
         .collect();
     let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
     let std = (diffs.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / diffs.len() as f64).sqrt();
-    assert!(mean.abs() < 0.5 && (std - 20.0).abs() < 0.5, "mean {mean}, std {std}");
+    assert!(
+        mean.abs() < 0.5 && (std - 20.0).abs() < 0.5,
+        "mean {mean}, std {std}"
+    );
     // scene_gt_info counts the holes: valid < all.
     let info = noisy.instances[0].info.as_ref().unwrap();
     assert!(info.px_count_valid < info.px_count_all);

@@ -216,7 +216,10 @@ fn image_set_lists_skip_blank_lines() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("keyframe.txt");
     std::fs::write(&p, "0048/000001\n\n0048/000025\r\n").unwrap();
-    assert_eq!(posekit_data::ycbv::read_image_set(&p).unwrap(), vec!["0048/000001", "0048/000025"]);
+    assert_eq!(
+        posekit_data::ycbv::read_image_set(&p).unwrap(),
+        vec!["0048/000001", "0048/000025"]
+    );
     assert!(posekit_data::ycbv::read_image_set(&dir.path().join("missing.txt")).is_err());
 }
 
@@ -339,4 +342,28 @@ fn wrong_image_files_are_typed_errors() {
         YcbFrame::read(&prefix),
         Err(DatasetError::Io { .. })
     ));
+}
+
+#[test]
+fn scipy_written_meta_files_parse_compressed_and_plain() {
+    // scripts/gen_mat_fixtures.py: class 14 at (0.01, −0.02, 0.8) m with
+    // R = I; class 3 at (−0.05, 0.03, 0.95) m, 0.5 rad about z; uint8 ids.
+    for name in ["scipy_compressed-meta.mat", "scipy_plain-meta.mat"] {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../../tests/fixtures/mat")
+            .join(name);
+        let meta = read_meta(&path).unwrap();
+        assert_eq!(meta.class_ids, vec![14, 3], "{name}");
+        assert!(
+            (meta.poses[0].translation - nalgebra::Vector3::new(0.01, -0.02, 0.8)).norm() < 1e-15
+        );
+        assert!(
+            (meta.poses[1].axis_angle() - nalgebra::Vector3::new(0.0, 0.0, 0.5)).norm() < 1e-12
+        );
+        let p = meta
+            .intrinsics
+            .project(&nalgebra::Point3::from(meta.poses[1].translation))
+            .unwrap();
+        assert!((p.x - meta.centers[1][0]).abs() < 1e-9 && (p.y - meta.centers[1][1]).abs() < 1e-9);
+    }
 }
