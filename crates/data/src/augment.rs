@@ -133,26 +133,7 @@ pub fn refresh_gt_info(frame: &mut Frame) {
             inst.info = None;
             continue;
         };
-        let all = full.count() as u64;
-        let vis = visib.count() as u64;
-        let valid = full
-            .data
-            .iter()
-            .zip(&frame.depth.data)
-            .filter(|(m, d)| **m && **d > 0)
-            .count() as u64;
-        inst.info = Some(GtInfo {
-            bbox_obj: full.bbox_xywh().unwrap_or([-1; 4]),
-            bbox_visib: visib.bbox_xywh().unwrap_or([-1; 4]),
-            px_count_all: all,
-            px_count_valid: valid,
-            px_count_visib: vis,
-            visib_fract: if all > 0 {
-                vis as f64 / all as f64
-            } else {
-                0.0
-            },
-        });
+        inst.info = Some(GtInfo::from_masks(full, visib, &frame.depth.data));
     }
 }
 

@@ -224,6 +224,33 @@ pub struct GtInfo {
     pub visib_fract: f64,
 }
 
+impl GtInfo {
+    /// The entry of an instance from its full and visible masks and the
+    /// frame's raw depth (0 = missing); empty boxes are `[-1, -1, -1, -1]`.
+    pub fn from_masks(full: &Mask, visib: &Mask, depth: &[u16]) -> Self {
+        let all = full.count() as u64;
+        let vis = visib.count() as u64;
+        let valid = full
+            .data
+            .iter()
+            .zip(depth)
+            .filter(|(m, d)| **m && **d > 0)
+            .count() as u64;
+        GtInfo {
+            bbox_obj: full.bbox_xywh().unwrap_or([-1; 4]),
+            bbox_visib: visib.bbox_xywh().unwrap_or([-1; 4]),
+            px_count_all: all,
+            px_count_valid: valid,
+            px_count_visib: vis,
+            visib_fract: if all > 0 {
+                vis as f64 / all as f64
+            } else {
+                0.0
+            },
+        }
+    }
+}
+
 fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     let bytes = read_bytes(path)?;
     serde_json::from_slice(&bytes)

@@ -172,6 +172,23 @@ impl Pose {
         (self.translation - other.translation).norm()
     }
 
+    /// A random pose: uniform rotation, translation uniform in
+    /// `[−xy_m, xy_m]²` laterally and in `z_m` along the optical axis.
+    pub fn random<R: rand::Rng + ?Sized>(
+        rng: &mut R,
+        xy_m: f64,
+        z_m: std::ops::Range<f64>,
+    ) -> Pose {
+        use rand::RngExt;
+        let rotation = crate::rotation::random_rotation(rng);
+        let t = Vector3::new(
+            rng.random_range(-xy_m..=xy_m),
+            rng.random_range(-xy_m..=xy_m),
+            rng.random_range(z_m),
+        );
+        Pose::new(rotation, t)
+    }
+
     /// Whether every component is finite.
     pub fn is_finite(&self) -> bool {
         self.rotation.matrix().iter().all(|c| c.is_finite())
@@ -205,18 +222,10 @@ fn checked_rotation(matrix: &Matrix3<f64>) -> Result<Rotation3<f64>> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rotation::random_rotation;
-    use rand::{RngExt, SeedableRng, rngs::StdRng};
+    use rand::{SeedableRng, rngs::StdRng};
 
     fn random_pose(rng: &mut StdRng) -> Pose {
-        Pose::new(
-            random_rotation(rng),
-            Vector3::new(
-                rng.random_range(-0.3..0.3),
-                rng.random_range(-0.3..0.3),
-                rng.random_range(0.5..1.5),
-            ),
-        )
+        Pose::random(rng, 0.3, 0.5..1.5)
     }
 
     #[test]

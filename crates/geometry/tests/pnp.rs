@@ -5,7 +5,6 @@ use posekit_geometry::pnp::{
     LmConfig, PnpRansacConfig, epnp, refine_pose, reprojection_errors_px, solve_pnp,
     solve_pnp_ransac,
 };
-use posekit_geometry::rotation::random_rotation;
 use posekit_geometry::{GeometryError, Intrinsics, Pose};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 
@@ -15,14 +14,7 @@ fn camera() -> Intrinsics {
 }
 
 fn random_pose(rng: &mut StdRng) -> Pose {
-    Pose::new(
-        random_rotation(rng),
-        Vector3::new(
-            rng.random_range(-0.1..0.1),
-            rng.random_range(-0.1..0.1),
-            rng.random_range(0.5..1.2),
-        ),
-    )
+    Pose::random(rng, 0.1, 0.5..1.2)
 }
 
 /// Points in a 20 cm cube around the object origin; `planar` puts them in z = 0.

@@ -33,14 +33,7 @@ fn ycb_camera() -> Intrinsics {
 }
 
 fn random_pose(rng: &mut StdRng) -> Pose {
-    Pose::new(
-        random_rotation(rng),
-        Vector3::new(
-            rng.random_range(-0.1..0.1),
-            rng.random_range(-0.1..0.1),
-            rng.random_range(0.6..1.2),
-        ),
-    )
+    Pose::random(rng, 0.1, 0.6..1.2)
 }
 
 #[test]

@@ -369,26 +369,7 @@ impl SyntheticGenerator {
                     .map(|&v| v as usize == g + 1)
                     .collect(),
             };
-            let all = full.count() as u64;
-            let valid = full
-                .data
-                .iter()
-                .zip(&data)
-                .filter(|(m, d)| **m && **d > 0)
-                .count() as u64;
-            let vis = visib.count() as u64;
-            let info = GtInfo {
-                bbox_obj: full.bbox_xywh().unwrap_or([-1, -1, -1, -1]),
-                bbox_visib: visib.bbox_xywh().unwrap_or([-1, -1, -1, -1]),
-                px_count_all: all,
-                px_count_valid: valid,
-                px_count_visib: vis,
-                visib_fract: if all > 0 {
-                    vis as f64 / all as f64
-                } else {
-                    0.0
-                },
-            };
+            let info = GtInfo::from_masks(&full, &visib, &data);
             instances.push(Instance {
                 obj_id: *index as u32 + 1,
                 pose: *pose,
