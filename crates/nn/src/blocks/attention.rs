@@ -1,0 +1,244 @@
+//! Attention blocks: CBAM (Woo et al., ECCV 2018,
+//! <https://arxiv.org/abs/1807.06521>) and squeeze-and-excitation (Hu et
+//! al., CVPR 2018, <https://arxiv.org/abs/1709.01507>; torchvision
+//! `SqueezeExcitation` naming `fc1`, `fc2`).
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::nn::PaddingConfig2d;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::tensor::activation::{relu, sigmoid};
+use burn::tensor::module::adaptive_avg_pool2d;
+use burn::tensor::{Device, Tensor};
+
+use super::conv_norm_act::Activation;
+
+/// Configuration of [`Cbam`].
+#[derive(Config, Debug)]
+pub struct CbamConfig {
+    /// Channels.
+    pub channels: usize,
+    /// Reduction of the shared MLP. \[PAPER\] CBAM: 16.
+    #[config(default = 16)]
+    pub reduction: usize,
+    /// Spatial-attention kernel. \[PAPER\] CBAM: 7.
+    #[config(default = 7)]
+    pub spatial_kernel: usize,
+}
+
+impl CbamConfig {
+    /// Hidden width of the shared MLP: `max(1, channels / reduction)`.
+    pub fn hidden(&self) -> usize {
+        (self.channels / self.reduction.max(1)).max(1)
+    }
+
+    /// # Panics
+    /// On zero channels or reduction, or an even spatial kernel.
+    pub fn assertions(&self) {
+        assert!(self.channels > 0, "Cbam: channels must be positive");
+        assert!(self.reduction > 0, "Cbam: reduction must be positive");
+        assert!(
+            self.spatial_kernel % 2 == 1,
+            "Cbam: spatial_kernel must be odd"
+        );
+    }
+
+    /// Builds the block.
+    pub fn init(&self, device: &Device) -> Cbam {
+        self.assertions();
+        let (c, h, k) = (self.channels, self.hidden(), self.spatial_kernel);
+        Cbam {
+            mlp1: Conv2dConfig::new([c, h], [1, 1]).init(device),
+            mlp2: Conv2dConfig::new([h, c], [1, 1]).init(device),
+            spatial: Conv2dConfig::new([2, 1], [k, k])
+                .with_padding(PaddingConfig2d::Explicit(k / 2, k / 2, k / 2, k / 2))
+                .init(device),
+        }
+    }
+}
+
+/// Channel then spatial attention.
+#[derive(Module, Debug)]
+pub struct Cbam {
+    /// Shared MLP, first layer (1×1 conv).
+    pub mlp1: Conv2d,
+    /// Shared MLP, second layer.
+    pub mlp2: Conv2d,
+    /// Spatial attention convolution over [mean, max] of the channels.
+    pub spatial: Conv2d,
+}
+
+impl Cbam {
+    /// The channel attention weights `σ(MLP(avg) + MLP(max))`, `[B, C, 1, 1]`.
+    pub fn channel_attention(&self, x: Tensor<4>) -> Tensor<4> {
+        let [b, c, h, w] = x.dims();
+        let avg = x.clone().mean_dim(3).mean_dim(2); // [B, C, 1, 1]
+        let max = x.reshape([b, c, h * w]).max_dim(2).reshape([b, c, 1, 1]);
+        let mlp = |t| self.mlp2.forward(relu(self.mlp1.forward(t)));
+        sigmoid(mlp(avg) + mlp(max))
+    }
+
+    /// The spatial attention weights `σ(conv([mean_c, max_c]))`, `[B, 1, H, W]`.
+    pub fn spatial_attention(&self, x: Tensor<4>) -> Tensor<4> {
+        let mean = x.clone().mean_dim(1);
+        let max = x.max_dim(1);
+        sigmoid(self.spatial.forward(Tensor::cat(vec![mean, max], 1)))
+    }
+
+    /// # Shapes
+    /// - input `[B, C, H, W]`
+    /// - output `[B, C, H, W]`
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let x = x.clone() * self.channel_attention(x);
+        x.clone() * self.spatial_attention(x)
+    }
+}
+
+/// Configuration of [`SqueezeExcitation`].
+#[derive(Config, Debug)]
+pub struct SqueezeExcitationConfig {
+    /// Channels.
+    pub channels: usize,
+    /// Squeeze width.
+    pub squeeze_channels: usize,
+    /// Activation between the two layers (torchvision: ReLU; EfficientNet: SiLU).
+    #[config(default = "Activation::Relu")]
+    pub activation: Activation,
+}
+
+impl SqueezeExcitationConfig {
+    /// # Panics
+    /// On zero channels.
+    pub fn assertions(&self) {
+        assert!(
+            self.channels > 0 && self.squeeze_channels > 0,
+            "SqueezeExcitation: channels must be positive"
+        );
+    }
+
+    /// Builds the block.
+    pub fn init(&self, device: &Device) -> SqueezeExcitation {
+        self.assertions();
+        SqueezeExcitation {
+            fc1: Conv2dConfig::new([self.channels, self.squeeze_channels], [1, 1]).init(device),
+            fc2: Conv2dConfig::new([self.squeeze_channels, self.channels], [1, 1]).init(device),
+            activation: self.activation,
+        }
+    }
+}
+
+/// Squeeze and excitation: `x · σ(fc2(act(fc1(avgpool(x)))))`.
+#[derive(Module, Debug)]
+pub struct SqueezeExcitation {
+    /// Squeeze (1×1 conv).
+    pub fc1: Conv2d,
+    /// Excitation (1×1 conv).
+    pub fc2: Conv2d,
+    /// Activation between them.
+    #[module(skip)]
+    pub activation: Activation,
+}
+
+impl SqueezeExcitation {
+    /// # Shapes
+    /// - input `[B, C, H, W]`
+    /// - output `[B, C, H, W]`
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let s = adaptive_avg_pool2d(x.clone(), [1, 1]);
+        let s = sigmoid(
+            self.fc2
+                .forward(self.activation.forward(self.fc1.forward(s))),
+        );
+        x * s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::{fill_conv, test_device};
+    use burn::tensor::{TensorData, Tolerance};
+
+    #[test]
+    fn shapes() {
+        let d = test_device();
+        let cbam = CbamConfig::new(32).init(&d);
+        assert_eq!(
+            cbam.mlp1.weight.val().dims(),
+            [2, 32, 1, 1],
+            "hidden = 32 / 16"
+        );
+        assert_eq!(
+            cbam.forward(Tensor::zeros([2, 32, 5, 6], &d)).dims(),
+            [2, 32, 5, 6]
+        );
+        let se = SqueezeExcitationConfig::new(8, 2).init(&d);
+        assert_eq!(
+            se.forward(Tensor::zeros([3, 8, 4, 4], &d)).dims(),
+            [3, 8, 4, 4]
+        );
+    }
+
+    #[test]
+    fn zero_weights_halve_twice_in_cbam() {
+        // All-zero weights and biases: channel attention σ(0 + 0) = 0.5,
+        // spatial attention σ(0) = 0.5, so CBAM multiplies by 0.25.
+        let d = test_device();
+        let mut cbam = CbamConfig::new(4).with_reduction(2).init(&d);
+        for conv in [&mut cbam.mlp1, &mut cbam.mlp2, &mut cbam.spatial] {
+            fill_conv(conv, 0.0, 0.0);
+        }
+        let x = Tensor::<1>::from_floats([1.0, -2.0, 3.0, 4.0, 5.0, -6.0, 7.0, 8.0], &d)
+            .reshape([1, 4, 1, 2]);
+        let y = cbam.forward(x.clone());
+        y.into_data()
+            .assert_approx_eq::<f32>(&(x * 0.25).into_data(), Tolerance::rel_abs(1e-6, 1e-6));
+    }
+
+    #[test]
+    fn channel_attention_uses_both_average_and_max() {
+        // mlp1 = ones (hidden 1, bias 0), mlp2 = ones (bias 0): for a channel
+        // with values [1, 3] across two pixels (one channel), avg = 2, max = 3:
+        // σ(relu(2) + relu(3)) = σ(5) = 0.9933071.
+        let d = test_device();
+        let mut cbam = CbamConfig::new(1).with_reduction(1).init(&d);
+        fill_conv(&mut cbam.mlp1, 1.0, 0.0);
+        fill_conv(&mut cbam.mlp2, 1.0, 0.0);
+        let a =
+            cbam.channel_attention(Tensor::<1>::from_floats([1.0, 3.0], &d).reshape([1, 1, 1, 2]));
+        a.into_data().assert_approx_eq::<f32>(
+            &TensorData::new(vec![0.9933071f32], [1, 1, 1, 1]),
+            Tolerance::rel_abs(1e-6, 1e-6),
+        );
+    }
+
+    #[test]
+    fn squeeze_excitation_scales_by_the_sigmoid_of_its_bias() {
+        // Zero weights: s = σ(fc2 bias) = σ(2) = 0.8807971 for every channel.
+        let d = test_device();
+        let mut se = SqueezeExcitationConfig::new(2, 1).init(&d);
+        fill_conv(&mut se.fc1, 0.0, 0.0);
+        fill_conv(&mut se.fc2, 0.0, 2.0);
+        let x = Tensor::<1>::from_floats([1.0, 2.0, 3.0, 4.0], &d).reshape([1, 2, 1, 2]);
+        let y = se.forward(x);
+        let s = 0.8807971f32;
+        y.into_data().assert_approx_eq::<f32>(
+            &TensorData::new(vec![s, 2.0 * s, 3.0 * s, 4.0 * s], [1, 2, 1, 2]),
+            Tolerance::rel_abs(1e-6, 1e-6),
+        );
+    }
+
+    #[test]
+    #[should_panic(expected = "Cbam: spatial_kernel must be odd")]
+    fn even_spatial_kernel_panics() {
+        CbamConfig::new(8)
+            .with_spatial_kernel(6)
+            .init(&test_device());
+    }
+
+    #[test]
+    #[should_panic(expected = "SqueezeExcitation: channels must be positive")]
+    fn zero_squeeze_panics() {
+        SqueezeExcitationConfig::new(8, 0).init(&test_device());
+    }
+}

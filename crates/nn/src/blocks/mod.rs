@@ -1,0 +1,11 @@
+//! Building blocks shared by the networks.
+
+pub mod attention;
+pub mod conv_norm_act;
+pub mod psp;
+pub mod rrb;
+
+pub use attention::{Cbam, CbamConfig, SqueezeExcitation, SqueezeExcitationConfig};
+pub use conv_norm_act::{Activation, ConvNormAct, ConvNormActConfig};
+pub use psp::{Ppm, PpmConfig};
+pub use rrb::{Rrb, RrbConfig};
