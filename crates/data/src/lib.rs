@@ -30,6 +30,7 @@ pub mod doctor;
 pub mod error;
 pub mod image_io;
 pub mod linemod;
+pub mod mat;
 pub mod ply;
 pub mod synth;
 pub mod targets;

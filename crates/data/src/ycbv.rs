@@ -8,7 +8,7 @@
 //! data/SCENE/FRAME-color.png   8-bit RGB
 //! data/SCENE/FRAME-depth.png   16-bit, metres = value / factor_depth
 //! data/SCENE/FRAME-label.png   8-bit class id per pixel (0 = background)
-//! data/SCENE/FRAME-meta.mat    MAT-file v5: cls_indexes, poses (3×4×n), intrinsic_matrix, factor_depth, center
+//! data/SCENE/FRAME-meta.mat    MAT-file v5 (read by [`crate::mat`]): cls_indexes, poses (3×4×n), intrinsic_matrix, factor_depth, center
 //! models/CLASS/points.xyz      2621 "x y z" lines, metres
 //! image_sets/*.txt             "SCENE/FRAME" per line
 //! ```
@@ -76,41 +76,23 @@ pub struct YcbMeta {
     pub centers: Vec<[f64; 2]>,
 }
 
-fn numeric(array: &matfile::Array) -> Vec<f64> {
-    use matfile::NumericData as N;
-    match array.data() {
-        N::Double { real, .. } => real.clone(),
-        N::Single { real, .. } => real.iter().map(|&v| v as f64).collect(),
-        N::Int8 { real, .. } => real.iter().map(|&v| v as f64).collect(),
-        N::UInt8 { real, .. } => real.iter().map(|&v| v as f64).collect(),
-        N::Int16 { real, .. } => real.iter().map(|&v| v as f64).collect(),
-        N::UInt16 { real, .. } => real.iter().map(|&v| v as f64).collect(),
-        N::Int32 { real, .. } => real.iter().map(|&v| v as f64).collect(),
-        N::UInt32 { real, .. } => real.iter().map(|&v| v as f64).collect(),
-        N::Int64 { real, .. } => real.iter().map(|&v| v as f64).collect(),
-        N::UInt64 { real, .. } => real.iter().map(|&v| v as f64).collect(),
-    }
-}
-
 /// Parses a YCB-Video `-meta.mat` (MAT-file level 5, compressed elements
 /// included). Fails on missing variables, wrong shapes, non-finite values
 /// and poses that are not rigid.
 pub fn parse_meta(bytes: &[u8], path: &Path) -> Result<YcbMeta> {
-    check_mat_layout(bytes).map_err(|r| DatasetError::format(path, r))?;
-    let mat = matfile::MatFile::parse(bytes)
-        .map_err(|e| DatasetError::format(path, format!("not a readable MAT-file: {e:?}")))?;
+    let mat = crate::mat::parse_mat(bytes)
+        .map_err(|r| DatasetError::format(path, format!("not a readable MAT-file: {r}")))?;
     let get = |name: &str| -> Result<(Vec<usize>, Vec<f64>)> {
         let a = mat
-            .find_by_name(name)
+            .get(name)
             .ok_or_else(|| DatasetError::missing(path, format!("variable {name}")))?;
-        let v = numeric(a);
-        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        if let Some(i) = a.values.iter().position(|x| !x.is_finite()) {
             return Err(DatasetError::format(
                 path,
                 format!("{name}[{i}] is not finite"),
             ));
         }
-        Ok((a.size().clone(), v))
+        Ok((a.dims.clone(), a.values.clone()))
     };
     let (_, cls) = get("cls_indexes")?;
     let class_ids: Vec<u32> = cls
@@ -168,7 +150,7 @@ pub fn parse_meta(bytes: &[u8], path: &Path) -> Result<YcbMeta> {
             format!("factor_depth is {factor_depth}"),
         ));
     }
-    let centers = match mat.find_by_name("center") {
+    let centers = match mat.get("center") {
         None => Vec::new(),
         Some(_) => {
             let (csize, c) = get("center")?;
@@ -189,39 +171,6 @@ pub fn parse_meta(bytes: &[u8], path: &Path) -> Result<YcbMeta> {
         factor_depth,
         centers,
     })
-}
-
-/// Walks the top-level data elements of a little-endian MAT-file v5 and
-/// checks that they exactly fill the file, so that a truncated file is an
-/// error rather than a file with its last variables silently missing.
-fn check_mat_layout(bytes: &[u8]) -> std::result::Result<(), String> {
-    const HEADER: usize = 128;
-    const MI_COMPRESSED: u32 = 15;
-    if bytes.len() < HEADER || &bytes[126..128] != b"IM" {
-        return Err("not a little-endian MAT-file v5 (header missing or truncated)".into());
-    }
-    let mut pos = HEADER;
-    while pos < bytes.len() {
-        if pos + 8 > bytes.len() {
-            return Err(format!("truncated data element tag at byte {pos}"));
-        }
-        let word = |at: usize| {
-            u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]])
-        };
-        let (ty, size) = (word(pos), word(pos + 4) as usize);
-        let mut next = pos + 8 + size;
-        if ty != MI_COMPRESSED {
-            next = next.div_ceil(8) * 8;
-        }
-        if pos + 8 + size > bytes.len() {
-            return Err(format!(
-                "data element at byte {pos} needs {size} bytes, the file ends after {} (truncated?)",
-                bytes.len() - pos - 8
-            ));
-        }
-        pos = next.min(bytes.len());
-    }
-    Ok(())
 }
 
 /// Reads a `-meta.mat` file.
