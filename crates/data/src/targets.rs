@@ -46,6 +46,12 @@ pub fn crop_frame(
     out_height: usize,
 ) -> Result<Crop> {
     let [x0, y0, width, height] = window;
+    if out_width == 0 || out_height == 0 {
+        return Err(DatasetError::Config {
+            field: "crop size",
+            reason: "must be positive".into(),
+        });
+    }
     let intrinsics = frame
         .intrinsics
         .crop_and_resize(x0, y0, width, height, out_width as f64, out_height as f64)
@@ -53,12 +59,6 @@ pub fn crop_frame(
             field: "crop window",
             reason: e.to_string(),
         })?;
-    if out_width == 0 || out_height == 0 {
-        return Err(DatasetError::Config {
-            field: "crop size",
-            reason: "must be positive".into(),
-        });
-    }
     let (sx, sy) = (width / out_width as f64, height / out_height as f64);
     // Source position of output pixel centre (x, y).
     let r = resample(frame, out_width, out_height, |x, y| {

@@ -15,7 +15,7 @@ use nalgebra::{Matrix4, SymmetricEigen, Vector4};
 use rand::{Rng, RngExt};
 
 use crate::error::{GeometryError, Result, check_range};
-use crate::rotation::{QuatWxyz, canonical_quat, normalize_quat, unit_quat_angular_distance};
+use crate::rotation::{QuatWxyz, canonical_quat, normalize_quat};
 
 /// Settings of weighted quaternion RANSAC.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -203,15 +203,12 @@ fn dot(a: &QuatWxyz, b: &QuatWxyz) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// Angular distance in radians between a quaternion of the set and another.
-pub fn angular_distance(a: &QuatWxyz, b: &QuatWxyz) -> f64 {
-    unit_quat_angular_distance(a, b)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rotation::{matrix_to_quat, quat_to_matrix, random_rotation};
+    use crate::rotation::{
+        matrix_to_quat, quat_to_matrix, random_rotation, unit_quat_angular_distance,
+    };
     use nalgebra::{Rotation3, Vector3};
     use rand::{SeedableRng, rngs::StdRng};
 
@@ -252,7 +249,7 @@ mod tests {
                 &mut rng,
             )
             .unwrap();
-            let err = angular_distance(&res.quat, &truth).to_degrees();
+            let err = unit_quat_angular_distance(&res.quat, &truth).to_degrees();
             assert!(err < 3.0, "trial {trial}: {err}°");
             assert!(res.inliers.len() >= 350, "{}", res.inliers.len());
         }
@@ -271,7 +268,7 @@ mod tests {
             ..Default::default()
         };
         let res = weighted_quaternion_ransac(&quats, &weights, &config, &mut rng).unwrap();
-        assert!(angular_distance(&res.quat, &truth).to_degrees() < 0.5);
+        assert!(unit_quat_angular_distance(&res.quat, &truth).to_degrees() < 0.5);
     }
 
     #[test]
@@ -279,7 +276,7 @@ mod tests {
         // q and −q are one rotation; the eigenvector method ignores signs.
         let q = [0.5, 0.5, -0.5, 0.5];
         let avg = average_quaternions(&[q, q.map(|c| -c)], &[1.0, 3.0]).unwrap();
-        assert!(angular_distance(&avg, &q) < 1e-12);
+        assert!(unit_quat_angular_distance(&avg, &q) < 1e-12);
         // Two rotations 90° apart about z with weights 1:1 average to 45°.
         let h = std::f64::consts::FRAC_PI_8;
         let a = [1.0, 0.0, 0.0, 0.0];
