@@ -1,0 +1,235 @@
+//! PointNet-style per-point features and DenseFusion's dense-fusion block
+//! (Wang et al., DenseFusion, CVPR 2019, <https://arxiv.org/abs/1901.04780>;
+//! reference `lib/network.py`, `PoseNetFeat`, at
+//! <https://github.com/j96w/DenseFusion/blob/cb3de3f/lib/network.py>).
+//!
+//! Geometry (points) and colour embeddings are embedded per point with 1×1
+//! 1D convolutions, concatenated at two depths, lifted to a global feature
+//! that is averaged over the points and repeated, and all three are
+//! concatenated per point.
+//!
+//! **NOTE:** DenseFusion averages with `AvgPool1d(num_points)`, which ties
+//! the network to one point count; here the global feature is a mean over
+//! the point axis, so any number of points works (STYLE rule 5).
+//! Field names follow the reference (`conv1`, `e_conv1`, …) so that its
+//! weights map one to one.
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::nn::conv::{Conv1d, Conv1dConfig};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor};
+
+/// Widths of DenseFusion's `PoseNetFeat`. \[PAPER\]/\[DF\] values as defaults.
+#[derive(Config, Debug)]
+pub struct DenseFusionFeatConfig {
+    /// Point coordinate channels. \[DF\] 3.
+    #[config(default = 3)]
+    pub point_channels: usize,
+    /// Colour-embedding channels per point. \[DF\] 32.
+    #[config(default = 32)]
+    pub emb_channels: usize,
+    /// First per-point width (both streams). \[DF\] 64.
+    #[config(default = 64)]
+    pub width1: usize,
+    /// Second per-point width (both streams). \[DF\] 128.
+    #[config(default = 128)]
+    pub width2: usize,
+    /// Hidden width of the global branch. \[DF\] 512.
+    #[config(default = 512)]
+    pub global_hidden: usize,
+    /// Global feature width. \[DF\] 1024.
+    #[config(default = 1024)]
+    pub global_width: usize,
+}
+
+impl DenseFusionFeatConfig {
+    /// Channels of the fused output: `2·width1 + 2·width2 + global_width`
+    /// (1408 with the defaults).
+    pub fn out_channels(&self) -> usize {
+        2 * self.width1 + 2 * self.width2 + self.global_width
+    }
+
+    /// # Panics
+    /// On any zero width.
+    pub fn assertions(&self) {
+        let widths = [
+            self.point_channels,
+            self.emb_channels,
+            self.width1,
+            self.width2,
+            self.global_hidden,
+            self.global_width,
+        ];
+        assert!(
+            widths.iter().all(|&w| w > 0),
+            "DenseFusionFeat: all widths must be positive"
+        );
+    }
+
+    /// Builds the block.
+    pub fn init(&self, device: &Device) -> DenseFusionFeat {
+        self.assertions();
+        let c = |i, o| Conv1dConfig::new(i, o, 1).init(device);
+        DenseFusionFeat {
+            conv1: c(self.point_channels, self.width1),
+            conv2: c(self.width1, self.width2),
+            e_conv1: c(self.emb_channels, self.width1),
+            e_conv2: c(self.width1, self.width2),
+            conv5: c(2 * self.width2, self.global_hidden),
+            conv6: c(self.global_hidden, self.global_width),
+        }
+    }
+}
+
+/// DenseFusion's per-point fusion network.
+#[derive(Module, Debug)]
+pub struct DenseFusionFeat {
+    /// Geometry stream, first layer.
+    pub conv1: Conv1d,
+    /// Geometry stream, second layer.
+    pub conv2: Conv1d,
+    /// Colour stream, first layer.
+    pub e_conv1: Conv1d,
+    /// Colour stream, second layer.
+    pub e_conv2: Conv1d,
+    /// Global branch, first layer.
+    pub conv5: Conv1d,
+    /// Global branch, second layer.
+    pub conv6: Conv1d,
+}
+
+/// Named outputs of [`DenseFusionFeat`].
+#[derive(Debug, Clone)]
+pub struct DenseFusionFeatOutput {
+    /// Per-point fused features `[B, 2·w1 + 2·w2 + g, N]`: first-depth
+    /// geometry and colour, second-depth geometry and colour, global.
+    pub fused: Tensor<3>,
+    /// The global feature before repetition, `[B, g]`.
+    pub global: Tensor<2>,
+}
+
+impl DenseFusionFeat {
+    /// # Shapes
+    /// - points `[B, point_channels, N]`
+    /// - emb `[B, emb_channels, N]`
+    /// - output `fused [B, out_channels, N]`, `global [B, global_width]`
+    pub fn forward(&self, points: Tensor<3>, emb: Tensor<3>) -> DenseFusionFeatOutput {
+        let [b, _, n] = points.dims();
+        assert_eq!(
+            emb.dims()[0],
+            b,
+            "DenseFusionFeat: batch of points and emb differ"
+        );
+        assert_eq!(
+            emb.dims()[2],
+            n,
+            "DenseFusionFeat: point counts of points and emb differ"
+        );
+        let x = relu(self.conv1.forward(points));
+        let e = relu(self.e_conv1.forward(emb));
+        let pointfeat_1 = Tensor::cat(vec![x.clone(), e.clone()], 1); // [B, 2·w1, N]
+        let x = relu(self.conv2.forward(x));
+        let e = relu(self.e_conv2.forward(e));
+        let pointfeat_2 = Tensor::cat(vec![x, e], 1); // [B, 2·w2, N]
+        let g = relu(
+            self.conv6
+                .forward(relu(self.conv5.forward(pointfeat_2.clone()))),
+        );
+        let global = g.mean_dim(2); // [B, g, 1]
+        let [_, gw, _] = global.dims();
+        let repeated = global.clone().expand([b, gw, n]);
+        DenseFusionFeatOutput {
+            fused: Tensor::cat(vec![pointfeat_1, pointfeat_2, repeated], 1),
+            global: global.reshape([b, gw]),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::test_device;
+    use burn::module::Param;
+    use burn::tensor::{TensorData, Tolerance};
+
+    fn fill(conv: &mut Conv1d, weight: f32, bias: f32) {
+        let d = conv.weight.val().device();
+        conv.weight = Param::from_tensor(Tensor::full(conv.weight.val().dims(), weight, &d));
+        conv.bias = Some(Param::from_tensor(Tensor::full(
+            [conv.weight.val().dims()[0]],
+            bias,
+            &d,
+        )));
+    }
+
+    #[test]
+    fn default_widths_give_densefusions_1408_channels() {
+        let d = test_device();
+        let cfg = DenseFusionFeatConfig::new();
+        assert_eq!(cfg.out_channels(), 1408);
+        let net = cfg.init(&d);
+        // Any point count works (no AvgPool1d(num_points)).
+        for n in [1, 37] {
+            let out = net.forward(Tensor::zeros([2, 3, n], &d), Tensor::zeros([2, 32, n], &d));
+            assert_eq!(out.fused.dims(), [2, 1408, n]);
+            assert_eq!(out.global.dims(), [2, 1024]);
+        }
+    }
+
+    #[test]
+    fn constant_weights_give_the_hand_computed_features() {
+        // Tiny widths: w1 = 2, w2 = 2, hidden 4, global 2, emb 1.
+        // Points p1 = (1, 2, 3), p2 = (0, 0, 3); emb = 0 everywhere.
+        // conv1 = 1/3, bias 0:     x1 = (2, 1)        e_conv1 = 0, bias 0.5: e1 = 0.5
+        // conv2 = 1/2 (sum of 2):  x2 = x1            e_conv2 = 1/2:       e2 = 0.5
+        // conv5 = 1/4 over [x2, x2, e2, e2]: (2·x2 + 1)/4 = (1.25, 0.75)
+        // conv6 = 1/4 over 4 equal values: same, (1.25, 0.75); mean over points = 1.0.
+        let d = test_device();
+        let cfg = DenseFusionFeatConfig::new()
+            .with_emb_channels(1)
+            .with_width1(2)
+            .with_width2(2)
+            .with_global_hidden(4)
+            .with_global_width(2);
+        let mut net = cfg.init(&d);
+        fill(&mut net.conv1, 1.0 / 3.0, 0.0);
+        fill(&mut net.e_conv1, 0.0, 0.5);
+        fill(&mut net.conv2, 0.5, 0.0);
+        fill(&mut net.e_conv2, 0.5, 0.0);
+        fill(&mut net.conv5, 0.25, 0.0);
+        fill(&mut net.conv6, 0.25, 0.0);
+        let points =
+            Tensor::<1>::from_floats([1.0, 0.0, 2.0, 0.0, 3.0, 3.0], &d).reshape([1, 3, 2]);
+        let out = net.forward(points, Tensor::zeros([1, 1, 2], &d));
+        // Channels: x1 x1 e1 e1 | x2 x2 e2 e2 | g g ; columns p1, p2.
+        let expected = [
+            2.0, 1.0, 2.0, 1.0, 0.5, 0.5, 0.5, 0.5, 2.0, 1.0, 2.0, 1.0, 0.5, 0.5, 0.5, 0.5, 1.0,
+            1.0, 1.0, 1.0,
+        ];
+        out.fused.into_data().assert_approx_eq::<f32>(
+            &TensorData::new(expected.to_vec(), [1, 10, 2]),
+            Tolerance::rel_abs(1e-6, 1e-6),
+        );
+        out.global.into_data().assert_approx_eq::<f32>(
+            &TensorData::new(vec![1.0f32, 1.0], [1, 2]),
+            Tolerance::rel_abs(1e-6, 1e-6),
+        );
+    }
+
+    #[test]
+    #[should_panic(expected = "DenseFusionFeat: all widths must be positive")]
+    fn zero_width_panics() {
+        DenseFusionFeatConfig::new()
+            .with_width2(0)
+            .init(&test_device());
+    }
+
+    #[test]
+    #[should_panic(expected = "DenseFusionFeat: point counts of points and emb differ")]
+    fn mismatched_point_counts_panic() {
+        let d = test_device();
+        let net = DenseFusionFeatConfig::new().init(&d);
+        net.forward(Tensor::zeros([1, 3, 5], &d), Tensor::zeros([1, 32, 6], &d));
+    }
+}
