@@ -2,12 +2,14 @@
 
 pub mod attention;
 pub mod conv_norm_act;
+pub mod mbconv;
 pub mod pointnet;
 pub mod psp;
 pub mod rrb;
 
 pub use attention::{Cbam, CbamConfig, SqueezeExcitation, SqueezeExcitationConfig};
 pub use conv_norm_act::{Activation, ConvNormAct, ConvNormActConfig};
+pub use mbconv::{MbConv, MbConvConfig};
 pub use pointnet::{DenseFusionFeat, DenseFusionFeatConfig, DenseFusionFeatOutput};
 pub use psp::{Ppm, PpmConfig};
 pub use rrb::{Rrb, RrbConfig};
