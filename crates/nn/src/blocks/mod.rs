@@ -5,6 +5,7 @@ pub mod bifpn;
 pub mod conv_norm_act;
 pub mod mbconv;
 pub mod pointnet;
+pub mod pool;
 pub mod psp;
 pub mod rrb;
 
@@ -13,5 +14,6 @@ pub use bifpn::{BiFpnLayer, BiFpnLayerConfig, SeparableConv};
 pub use conv_norm_act::{Activation, ConvNormAct, ConvNormActConfig};
 pub use mbconv::{MbConv, MbConvConfig};
 pub use pointnet::{DenseFusionFeat, DenseFusionFeatConfig, DenseFusionFeatOutput};
+pub use pool::{PooledWithIndices, max_pool2d_indexed, max_unpool2d};
 pub use psp::{Ppm, PpmConfig};
 pub use rrb::{Rrb, RrbConfig};
