@@ -3,6 +3,7 @@
 pub mod attention;
 pub mod bifpn;
 pub mod conv_norm_act;
+pub mod cross_modal;
 pub mod mbconv;
 pub mod pointnet;
 pub mod pool;
@@ -12,6 +13,10 @@ pub mod rrb;
 pub use attention::{Cbam, CbamConfig, SqueezeExcitation, SqueezeExcitationConfig};
 pub use bifpn::{BiFpnLayer, BiFpnLayerConfig, SeparableConv};
 pub use conv_norm_act::{Activation, ConvNormAct, ConvNormActConfig};
+pub use cross_modal::{
+    CrossLayer, CrossLayerConfig, CrossModal, CrossModalConfig, CrossModalOutput, SpatialGate,
+    SpatialGateConfig, SpatialGateKind,
+};
 pub use mbconv::{MbConv, MbConvConfig};
 pub use pointnet::{DenseFusionFeat, DenseFusionFeatConfig, DenseFusionFeatOutput};
 pub use pool::{PooledWithIndices, max_pool2d_indexed, max_unpool2d};
