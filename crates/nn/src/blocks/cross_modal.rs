@@ -126,8 +126,8 @@ pub struct LiteralGate {
 }
 
 /// A per-pixel spatial attention map.
-// A gate is built once per network; the size difference between the
-// variants costs nothing, and boxing would add a path segment to no benefit.
+// A gate is built a handful of times per network, so the size difference
+// between the variants costs nothing worth a Box.
 #[allow(clippy::large_enum_variant)]
 #[derive(Module, Debug)]
 pub enum SpatialGate {
