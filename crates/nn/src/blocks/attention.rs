@@ -5,13 +5,12 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::tensor::activation::{relu, sigmoid};
 use burn::tensor::module::adaptive_avg_pool2d;
 use burn::tensor::{Device, Tensor};
 
-use super::conv_norm_act::Activation;
+use super::conv_norm_act::{Activation, conv_same};
 
 /// Configuration of [`Cbam`].
 #[derive(Config, Debug)]
@@ -50,9 +49,7 @@ impl CbamConfig {
         Cbam {
             mlp1: Conv2dConfig::new([c, h], [1, 1]).init(device),
             mlp2: Conv2dConfig::new([h, c], [1, 1]).init(device),
-            spatial: Conv2dConfig::new([2, 1], [k, k])
-                .with_padding(PaddingConfig2d::Explicit(k / 2, k / 2, k / 2, k / 2))
-                .init(device),
+            spatial: conv_same(2, 1, k, device),
         }
     }
 }

@@ -39,6 +39,20 @@ impl Activation {
     }
 }
 
+/// A plain `k × k` convolution with bias and "same" zero padding `k / 2`
+/// (odd `k`, stride 1): the attention and refinement blocks' convolutions.
+pub fn conv_same(
+    in_channels: usize,
+    out_channels: usize,
+    kernel: usize,
+    device: &Device,
+) -> Conv2d {
+    let p = kernel / 2;
+    Conv2dConfig::new([in_channels, out_channels], [kernel, kernel])
+        .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
+        .init(device)
+}
+
 /// Configuration of [`ConvNormAct`].
 #[derive(Config, Debug)]
 pub struct ConvNormActConfig {

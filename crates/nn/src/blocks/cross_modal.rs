@@ -20,14 +20,13 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::PaddingConfig2d;
-use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::conv::Conv2d;
 use burn::tensor::activation::relu;
 use burn::tensor::module::{interpolate, max_pool2d};
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions, MaxPoolOptions};
 use burn::tensor::{Device, Tensor};
 
-use super::conv_norm_act::Activation;
+use super::conv_norm_act::{Activation, conv_same};
 
 /// Which spatial-attention operator a gate uses.
 #[derive(Config, Debug, Copy, PartialEq)]
@@ -57,12 +56,6 @@ pub struct SpatialGateConfig {
     /// The attention activation: sigmoid (CBAM) or ReLU (\[PAPER\] δ).
     #[config(default = "Activation::Sigmoid")]
     pub activation: Activation,
-}
-
-fn conv_same(i: usize, o: usize, k: usize, device: &Device) -> Conv2d {
-    Conv2dConfig::new([i, o], [k, k])
-        .with_padding(PaddingConfig2d::Explicit(k / 2, k / 2, k / 2, k / 2))
-        .init(device)
 }
 
 impl SpatialGateConfig {

@@ -5,12 +5,11 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::PaddingConfig2d;
-use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::conv::Conv2d;
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 
-use super::conv_norm_act::{ConvNormAct, ConvNormActConfig};
+use super::conv_norm_act::{ConvNormAct, ConvNormActConfig, conv_same};
 
 /// Configuration of [`Rrb`].
 #[derive(Config, Debug)]
@@ -34,15 +33,10 @@ impl RrbConfig {
     /// Builds the block.
     pub fn init(&self, device: &Device) -> Rrb {
         self.assertions();
-        let conv = |i, o, k: usize| {
-            Conv2dConfig::new([i, o], [k, k])
-                .with_padding(PaddingConfig2d::Explicit(k / 2, k / 2, k / 2, k / 2))
-                .init(device)
-        };
         Rrb {
-            conv1x1: conv(self.in_channels, self.out_channels, 1),
+            conv1x1: conv_same(self.in_channels, self.out_channels, 1, device),
             conv_bn_relu: ConvNormActConfig::new(self.out_channels, self.out_channels).init(device),
-            conv3x3: conv(self.out_channels, self.out_channels, 3),
+            conv3x3: conv_same(self.out_channels, self.out_channels, 3, device),
         }
     }
 }
