@@ -320,7 +320,7 @@ pub fn vote_point<R: Rng + ?Sized>(
         }
         if let Some((votes, _)) = best {
             let w = votes as f64 / m as f64;
-            let miss = (1.0 - w * w).powi(hypotheses_total as i32);
+            let miss = (1.0 - w * w).powi(hypotheses_total.min(i32::MAX as usize) as i32);
             if 1.0 - miss > config.confidence {
                 break;
             }

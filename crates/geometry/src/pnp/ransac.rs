@@ -142,7 +142,7 @@ fn refit(
 /// Iterations needed to draw one all-inlier sample of size `s` with
 /// probability `confidence` when the inlier ratio is `w`.
 pub(crate) fn adaptive_iterations(w: f64, s: usize, confidence: f64) -> usize {
-    let all_inlier = w.powi(s as i32);
+    let all_inlier = w.powi(s.min(i32::MAX as usize) as i32);
     if all_inlier >= 1.0 {
         return 1;
     }
