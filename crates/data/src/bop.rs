@@ -24,7 +24,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{DatasetError, Result, read_bytes, read_text, write_atomic};
 use crate::image_io::{
-    DepthImage, Mask, RgbImage, read_depth, read_mask, read_rgb, write_depth, write_mask, write_rgb,
+    DepthImage, Mask, RgbImage, check_frame_size, read_depth, read_mask, read_rgb, write_depth,
+    write_mask, write_rgb,
 };
 use crate::ply::{Mesh, PlyEncoding, read_ply, write_ply};
 
@@ -480,19 +481,8 @@ impl BopScene {
         let rgb = read_rgb(&rgb_path)?;
         let depth_path = self.dir.join("depth").join(format!("{im_id:06}.png"));
         let depth = read_depth(&depth_path)?;
-        if (rgb.width() as usize, rgb.height() as usize) != (depth.width, depth.height) {
-            return Err(DatasetError::format(
-                &depth_path,
-                format!(
-                    "depth is {}×{}, colour image {} is {}×{}",
-                    depth.width,
-                    depth.height,
-                    rgb_path.display(),
-                    rgb.width(),
-                    rgb.height()
-                ),
-            ));
-        }
+        let colour = (rgb.width() as usize, rgb.height() as usize);
+        check_frame_size(&depth_path, "depth", (depth.width, depth.height), colour)?;
         let entries = self
             .gt
             .get(&im_id)
@@ -509,15 +499,7 @@ impl BopScene {
                     return Ok(None);
                 }
                 let m = read_mask(&p)?;
-                if (m.width, m.height) != (depth.width, depth.height) {
-                    return Err(DatasetError::format(
-                        &p,
-                        format!(
-                            "mask is {}×{}, image is {}×{}",
-                            m.width, m.height, depth.width, depth.height
-                        ),
-                    ));
-                }
+                check_frame_size(&p, "mask", (m.width, m.height), colour)?;
                 Ok(Some(m))
             };
             instances.push(Instance {

@@ -70,6 +70,26 @@ impl Mask {
     }
 }
 
+/// Checks that the image read from `path` (`what`, of `size`) has the
+/// frame's size, given by its colour image; names both sizes otherwise.
+pub(crate) fn check_frame_size(
+    path: &Path,
+    what: &str,
+    size: (usize, usize),
+    colour: (usize, usize),
+) -> Result<()> {
+    if size == colour {
+        return Ok(());
+    }
+    Err(DatasetError::format(
+        path,
+        format!(
+            "{what} is {}×{}, the colour image is {}×{}",
+            size.0, size.1, colour.0, colour.1
+        ),
+    ))
+}
+
 fn decode(path: &Path) -> Result<DynamicImage> {
     let bytes = read_bytes(path)?;
     let format = ImageFormat::from_path(path)

@@ -23,7 +23,7 @@ use serde::Deserialize;
 
 use crate::bop::{BopWriter, Frame, Instance, ModelInfo, ModelsInfo};
 use crate::error::{DatasetError, Result, read_text};
-use crate::image_io::{read_depth, read_mask, read_rgb};
+use crate::image_io::{check_frame_size, read_depth, read_mask, read_rgb};
 use crate::ply::read_ply;
 
 /// `datasets-spec/linemod.json`, compiled in.
@@ -165,18 +165,8 @@ impl LinemodSequence {
         let rgb = read_rgb(&self.dir.join(format!("rgb/{index:04}.png")))?;
         let depth_path = self.dir.join(format!("depth/{index:04}.png"));
         let depth = read_depth(&depth_path)?;
-        if (rgb.width() as usize, rgb.height() as usize) != (depth.width, depth.height) {
-            return Err(DatasetError::format(
-                &depth_path,
-                format!(
-                    "depth is {}×{}, colour is {}×{}",
-                    depth.width,
-                    depth.height,
-                    rgb.width(),
-                    rgb.height()
-                ),
-            ));
-        }
+        let colour = (rgb.width() as usize, rgb.height() as usize);
+        check_frame_size(&depth_path, "depth", (depth.width, depth.height), colour)?;
         let mask_path = self.dir.join(format!("mask/{index:04}.png"));
         let mut instances = Vec::new();
         for (k, e) in entries.iter().enumerate() {
@@ -196,15 +186,7 @@ impl LinemodSequence {
             })?;
             let mask = if e.obj_id == self.obj_id {
                 let m = read_mask(&mask_path)?;
-                if (m.width, m.height) != (depth.width, depth.height) {
-                    return Err(DatasetError::format(
-                        &mask_path,
-                        format!(
-                            "mask is {}×{}, image is {}×{}",
-                            m.width, m.height, depth.width, depth.height
-                        ),
-                    ));
-                }
+                check_frame_size(&mask_path, "mask", (m.width, m.height), colour)?;
                 Some(m)
             } else {
                 None

@@ -21,7 +21,9 @@ use serde::Deserialize;
 
 use crate::bop::{BopWriter, Frame, Instance, ModelInfo, ModelsInfo};
 use crate::error::{DatasetError, Result, read_bytes, read_text};
-use crate::image_io::{DepthImage, Mask, RgbImage, read_depth, read_labels, read_rgb};
+use crate::image_io::{
+    DepthImage, Mask, RgbImage, check_frame_size, read_depth, read_labels, read_rgb,
+};
 use crate::ply::Mesh;
 
 /// `datasets-spec/ycbv.json`, compiled in.
@@ -208,22 +210,9 @@ impl YcbFrame {
         let depth = read_depth(&depth_path)?;
         let label_path = file("-label.png");
         let (lw, lh, labels) = read_labels(&label_path)?;
-        let (w, h) = (rgb.width() as usize, rgb.height() as usize);
-        if (depth.width, depth.height) != (w, h) {
-            return Err(DatasetError::format(
-                &depth_path,
-                format!(
-                    "depth is {}×{}, colour is {w}×{h}",
-                    depth.width, depth.height
-                ),
-            ));
-        }
-        if (lw, lh) != (w, h) {
-            return Err(DatasetError::format(
-                &label_path,
-                format!("labels are {lw}×{lh}, colour is {w}×{h}"),
-            ));
-        }
+        let colour = (rgb.width() as usize, rgb.height() as usize);
+        check_frame_size(&depth_path, "depth", (depth.width, depth.height), colour)?;
+        check_frame_size(&label_path, "label image", (lw, lh), colour)?;
         let meta = read_meta(&file("-meta.mat"))?;
         Ok(Self {
             prefix,
