@@ -162,6 +162,11 @@ impl SceneCamera {
     }
 }
 
+/// A 3×3 matrix as BOP stores it: 9 values, row-major.
+fn row_major(m: &Matrix3<f64>) -> [f64; 9] {
+    std::array::from_fn(|i| m[(i / 3, i % 3)])
+}
+
 /// One object instance of `scene_gt.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[allow(non_snake_case)]
@@ -187,20 +192,9 @@ impl SceneGtEntry {
 
     /// The BOP entry of a pose.
     pub fn from_pose(obj_id: u32, pose: &Pose) -> Self {
-        let r = pose.rotation.matrix();
         let t = pose.translation_in(LengthUnit::Millimetre);
         Self {
-            cam_R_m2c: [
-                r[(0, 0)],
-                r[(0, 1)],
-                r[(0, 2)],
-                r[(1, 0)],
-                r[(1, 1)],
-                r[(1, 2)],
-                r[(2, 0)],
-                r[(2, 1)],
-                r[(2, 2)],
-            ],
+            cam_R_m2c: row_major(pose.rotation.matrix()),
             cam_t_m2c: [t.x, t.y, t.z],
             obj_id,
         }
@@ -576,21 +570,10 @@ impl SceneWriter {
         let im = frame.im_id;
         write_rgb(&frame.rgb, &self.dir.join(format!("rgb/{im:06}.png")))?;
         write_depth(&frame.depth, &self.dir.join(format!("depth/{im:06}.png")))?;
-        let k = frame.intrinsics.matrix();
         self.camera.insert(
             im,
             SceneCamera {
-                cam_K: [
-                    k[(0, 0)],
-                    k[(0, 1)],
-                    k[(0, 2)],
-                    k[(1, 0)],
-                    k[(1, 1)],
-                    k[(1, 2)],
-                    k[(2, 0)],
-                    k[(2, 1)],
-                    k[(2, 2)],
-                ],
+                cam_K: row_major(&frame.intrinsics.matrix()),
                 depth_scale: frame.depth_scale.metres_per_unit * 1000.0,
                 cam_R_w2c: None,
                 cam_t_w2c: None,
