@@ -1,18 +1,28 @@
 //! # posekit-nn
 //!
-//! Network building blocks shared by posekit's models, on burn 0.22's
-//! backend-erased API. Library code never names a backend; tests run on
-//! `flex` ([`testing::test_device`]).
+//! Network building blocks, backbones and losses shared by posekit's models,
+//! on burn 0.22's backend-erased API. Library code never names a backend;
+//! tests run on `flex` ([`testing::test_device`]).
 //!
-//! Blocks ([`blocks`]): [`blocks::ConvNormAct`], pyramid pooling
-//! ([`blocks::Ppm`]), the refinement residual block ([`blocks::Rrb`]),
-//! [`blocks::Cbam`], [`blocks::SqueezeExcitation`], [`blocks::MbConv`], one
-//! BiFPN layer ([`blocks::BiFpnLayer`]), DenseFusion's dense-fusion block
-//! ([`blocks::DenseFusionFeat`]), and max pooling with indices /
-//! max-unpooling ([`blocks::max_pool2d_indexed`], [`blocks::max_unpool2d`]).
-//! Each has a config with validation (`assertions`, exact panic messages), a
-//! `# Shapes` section, and tests with hand-computed values.
+//! - [`blocks`]: [`blocks::ConvNormAct`], pyramid pooling ([`blocks::Ppm`]),
+//!   the refinement residual block ([`blocks::Rrb`]), [`blocks::Cbam`],
+//!   [`blocks::SqueezeExcitation`], [`blocks::MbConv`], one BiFPN layer
+//!   ([`blocks::BiFpnLayer`]), DenseFusion's dense-fusion block
+//!   ([`blocks::DenseFusionFeat`]), max pooling with indices / max-unpooling,
+//!   the three-stream net's cross-modal and cross-layer modules, resizing and
+//!   decoder stages ([`blocks::DecoderStage`]).
+//! - [`backbones`]: VGG11–19 and the SSD300 base, ResNet-18/34/50/101 with
+//!   dilation, pre-activation ResNet-50 v2, EfficientNet-B0…B4.
+//! - [`weights`]: loading torchvision/timm checkpoints (`.safetensors`,
+//!   `.pth`) with a report of missing and unused keys.
+//! - [`losses`]: the pose, segmentation, voting and detection losses.
+//!
+//! Each module has a config with validation (`assertions`, exact panic
+//! messages), a `# Shapes` section, and tests with hand-computed values.
 #![warn(missing_docs)]
 
+pub mod backbones;
 pub mod blocks;
+pub mod losses;
 pub mod testing;
+pub mod weights;

@@ -16,8 +16,10 @@
 use burn::config::Config;
 use burn::module::{Module, Param};
 use burn::tensor::activation::{relu, silu};
-use burn::tensor::module::{interpolate, max_pool2d};
-use burn::tensor::ops::{InterpolateMode, InterpolateOptions, MaxPoolOptions};
+use burn::tensor::module::max_pool2d;
+use burn::tensor::ops::MaxPoolOptions;
+
+use super::decoder::{ResizeMode, resize};
 use burn::tensor::{Device, Tensor};
 
 use super::conv_norm_act::{Activation, ConvNormAct, ConvNormActConfig};
@@ -106,13 +108,7 @@ pub struct BiFpnLayer {
 }
 
 fn resize_to(x: Tensor<4>, h: usize, w: usize) -> Tensor<4> {
-    let [_, _, xh, xw] = x.dims();
-    if (xh, xw) == (h, w) {
-        return x;
-    }
-    let mut options = InterpolateOptions::new(InterpolateMode::Nearest);
-    options.output_size = Some([h, w]);
-    interpolate(x, options)
+    resize(x, [h, w], ResizeMode::Nearest)
 }
 
 /// `Σ relu(w_k)·x_k / (Σ relu(w_k) + ε)` over `first` and `rest`.

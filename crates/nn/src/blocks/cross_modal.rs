@@ -22,8 +22,10 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::nn::conv::Conv2d;
 use burn::tensor::activation::relu;
-use burn::tensor::module::{interpolate, max_pool2d};
-use burn::tensor::ops::{InterpolateMode, InterpolateOptions, MaxPoolOptions};
+use burn::tensor::module::max_pool2d;
+use burn::tensor::ops::MaxPoolOptions;
+
+use super::decoder::{ResizeMode, resize};
 use burn::tensor::{Device, Tensor};
 
 use super::conv_norm_act::{Activation, conv_same};
@@ -261,15 +263,7 @@ impl CrossLayer {
                 .with_stride([r, r])
                 .with_ceil_mode(true),
         );
-        let [_, _, ph, pw] = pooled.dims();
-        let pooled = if (ph, pw) == (h, w) {
-            pooled
-        } else {
-            let mut options = InterpolateOptions::new(InterpolateMode::Nearest);
-            options.output_size = Some([h, w]);
-            interpolate(pooled, options)
-        };
-        high * pooled
+        high * resize(pooled, [h, w], ResizeMode::Nearest)
     }
 }
 

@@ -6,8 +6,8 @@
 //! **NOTE:** torchvision stores the four stages as `block.0 … block.3` of a
 //! `Sequential`; the fields here are named `expand`, `depthwise`, `se`,
 //! `project`, and the weight loader's remap table (nn-core issue, backbone
-//! part) maps them. Stochastic depth is a training-time regulariser applied
-//! by the backbone, not part of the block.
+//! part) maps them. Stochastic depth on the residual branch is torchvision's
+//! row mode ([`StochasticDepth`]).
 
 use burn::config::Config;
 use burn::module::Module;
@@ -15,6 +15,7 @@ use burn::tensor::{Device, Tensor};
 
 use super::attention::{SqueezeExcitation, SqueezeExcitationConfig};
 use super::conv_norm_act::{Activation, ConvNormAct, ConvNormActConfig};
+use super::drop_path::StochasticDepth;
 
 /// Configuration of [`MbConv`].
 #[derive(Config, Debug)]
@@ -35,6 +36,10 @@ pub struct MbConvConfig {
     /// Squeeze width as a fraction of the *input* channels. \[EXT\] 0.25.
     #[config(default = 0.25)]
     pub se_ratio: f64,
+    /// Stochastic-depth probability of the residual branch (training only;
+    /// ignored without a residual). \[EXT\] torchvision: `0.2·block/blocks`.
+    #[config(default = 0.0)]
+    pub drop_path: f64,
 }
 
 impl MbConvConfig {
@@ -98,6 +103,7 @@ impl MbConvConfig {
             depthwise,
             se,
             project,
+            drop_path: StochasticDepth::new(self.drop_path),
             residual: self.has_residual(),
         }
     }
@@ -114,6 +120,8 @@ pub struct MbConv {
     pub se: SqueezeExcitation,
     /// 1×1 projection, no activation.
     pub project: ConvNormAct,
+    /// Stochastic depth on the residual branch.
+    pub drop_path: StochasticDepth,
     /// Whether the input is added to the output.
     #[module(skip)]
     pub residual: bool,
@@ -131,7 +139,11 @@ impl MbConv {
         let h = self
             .project
             .forward(self.se.forward(self.depthwise.forward(h)));
-        if self.residual { h + x } else { h }
+        if self.residual {
+            self.drop_path.forward(h) + x
+        } else {
+            h
+        }
     }
 }
 

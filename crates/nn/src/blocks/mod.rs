@@ -4,6 +4,8 @@ pub mod attention;
 pub mod bifpn;
 pub mod conv_norm_act;
 pub mod cross_modal;
+pub mod decoder;
+pub mod drop_path;
 pub mod mbconv;
 pub mod pointnet;
 pub mod pool;
@@ -17,6 +19,8 @@ pub use cross_modal::{
     CrossLayer, CrossLayerConfig, CrossModal, CrossModalConfig, CrossModalOutput, SpatialGate,
     SpatialGateConfig, SpatialGateKind,
 };
+pub use decoder::{DecoderStage, DecoderStageConfig, ResizeMode, Upsampling, resize};
+pub use drop_path::StochasticDepth;
 pub use mbconv::{MbConv, MbConvConfig};
 pub use pointnet::{DenseFusionFeat, DenseFusionFeatConfig, DenseFusionFeatOutput};
 pub use pool::{PooledWithIndices, max_pool2d_indexed, max_unpool2d};

@@ -9,8 +9,9 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::tensor::module::{adaptive_avg_pool2d, interpolate};
-use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
+use burn::tensor::module::adaptive_avg_pool2d;
+
+use super::decoder::{ResizeMode, resize};
 use burn::tensor::{Device, Tensor};
 
 use super::conv_norm_act::{ConvNormAct, ConvNormActConfig};
@@ -94,10 +95,7 @@ impl Ppm {
         let mut maps = vec![x.clone()];
         for (stage, &bin) in self.stages.iter().zip(&self.bins) {
             let pooled = stage.forward(adaptive_avg_pool2d(x.clone(), [bin, bin])); // [B, C/n, bin, bin]
-            let mut options = InterpolateOptions::new(InterpolateMode::Bilinear);
-            options.align_corners = true;
-            options.output_size = Some([h, w]);
-            maps.push(interpolate(pooled, options)); // [B, C/n, H, W]
+            maps.push(resize(pooled, [h, w], ResizeMode::BilinearAlignCorners)); // [B, C/n, H, W]
         }
         self.bottleneck.forward(Tensor::cat(maps, 1))
     }

@@ -1,0 +1,273 @@
+//! VGG (Simonyan & Zisserman, ICLR 2015, <https://arxiv.org/abs/1409.1556>)
+//! without batch norm, as torchvision's `vgg11/13/16/19`, and the SSD300 base
+//! network (Liu et al., ECCV 2016, <https://arxiv.org/abs/1512.02325>): VGG16
+//! with `pool3` in ceil mode, `pool5` 3×3/1, and `fc6`/`fc7` as a dilated 3×3
+//! (dilation 6) and a 1×1 convolution.
+//!
+//! torchvision numbers `features` over every layer of a `Sequential`
+//! (convolutions at 0, 2, 5, 7, …) and `classifier` at 0, 3, 6; here both are
+//! lists of just the parametrised layers, and loading renumbers the indices
+//! contiguously ([`crate::weights::TorchLayout::contiguous_indices`]).
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig2d};
+use burn::tensor::activation::relu;
+use burn::tensor::module::{adaptive_avg_pool2d, max_pool2d};
+use burn::tensor::ops::MaxPoolOptions;
+use burn::tensor::{Device, Tensor};
+
+/// A VGG depth.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum VggDepth {
+    /// Configuration A.
+    Vgg11,
+    /// Configuration B.
+    Vgg13,
+    /// Configuration D.
+    Vgg16,
+    /// Configuration E.
+    Vgg19,
+}
+
+impl VggDepth {
+    /// Convolutions per block (five blocks, widths 64, 128, 256, 512, 512).
+    pub fn blocks(self) -> [usize; 5] {
+        match self {
+            VggDepth::Vgg11 => [1, 1, 2, 2, 2],
+            VggDepth::Vgg13 => [2, 2, 2, 2, 2],
+            VggDepth::Vgg16 => [2, 2, 3, 3, 3],
+            VggDepth::Vgg19 => [2, 2, 4, 4, 4],
+        }
+    }
+}
+
+const WIDTHS: [usize; 5] = [64, 128, 256, 512, 512];
+
+fn conv3x3(cin: usize, cout: usize, dilation: usize, device: &Device) -> Conv2d {
+    Conv2dConfig::new([cin, cout], [3, 3])
+        .with_dilation([dilation, dilation])
+        .with_padding(PaddingConfig2d::Explicit(
+            dilation, dilation, dilation, dilation,
+        ))
+        .init(device)
+}
+
+fn build_features(depth: VggDepth, in_channels: usize, device: &Device) -> Vec<Conv2d> {
+    let mut convs = Vec::new();
+    let mut c = in_channels;
+    for (n, w) in depth.blocks().into_iter().zip(WIDTHS) {
+        for _ in 0..n {
+            convs.push(conv3x3(c, w, 1, device));
+            c = w;
+        }
+    }
+    convs
+}
+
+fn pool2(x: Tensor<4>, ceil: bool) -> Tensor<4> {
+    max_pool2d(x, MaxPoolOptions::new([2, 2]).with_ceil_mode(ceil))
+}
+
+/// Runs the five blocks, returning each block's last activation (before its
+/// pool) and the output after the fifth block's activation.
+fn run_blocks(
+    convs: &[Conv2d],
+    depth: VggDepth,
+    x: Tensor<4>,
+    ceil_pool3: bool,
+) -> [Tensor<4>; 5] {
+    let mut outs = Vec::with_capacity(5);
+    let mut it = convs.iter();
+    let mut h = x;
+    for (b, n) in depth.blocks().into_iter().enumerate() {
+        if b > 0 {
+            h = pool2(h, ceil_pool3 && b == 3);
+        }
+        for _ in 0..n {
+            h = relu(it.next().expect("one convolution per layer").forward(h));
+        }
+        outs.push(h.clone());
+    }
+    outs.try_into().expect("five blocks")
+}
+
+/// Configuration of [`Vgg`].
+#[derive(Config, Debug)]
+pub struct VggConfig {
+    /// Depth.
+    #[config(default = "VggDepth::Vgg16")]
+    pub depth: VggDepth,
+    /// Input channels.
+    #[config(default = 3)]
+    pub in_channels: usize,
+    /// Classifier outputs (`fc6`–`fc8` over a 7×7 pool); `None` = headless.
+    #[config(default = "None")]
+    pub num_classes: Option<usize>,
+    /// Classifier dropout. \[EXT\] torchvision 0.5.
+    #[config(default = 0.5)]
+    pub dropout: f64,
+}
+
+impl VggConfig {
+    /// # Panics
+    /// On zero input channels or classes.
+    pub fn assertions(&self) {
+        assert!(self.in_channels > 0, "Vgg: in_channels must be positive");
+        assert!(
+            self.num_classes != Some(0),
+            "Vgg: num_classes must be positive"
+        );
+    }
+
+    /// Builds the network.
+    pub fn init(&self, device: &Device) -> Vgg {
+        self.assertions();
+        let classifier = match self.num_classes {
+            Some(n) => vec![
+                LinearConfig::new(512 * 7 * 7, 4096).init(device),
+                LinearConfig::new(4096, 4096).init(device),
+                LinearConfig::new(4096, n).init(device),
+            ],
+            None => Vec::new(),
+        };
+        Vgg {
+            features: build_features(self.depth, self.in_channels, device),
+            classifier,
+            dropout: DropoutConfig::new(self.dropout).init(),
+            depth: self.depth,
+        }
+    }
+}
+
+/// Named feature maps of a VGG: each block's last ReLU output.
+#[derive(Debug, Clone)]
+pub struct VggFeatures {
+    /// `conv1_x`, 64 channels, stride 1.
+    pub conv1: Tensor<4>,
+    /// `conv2_x`, 128 channels, stride 2.
+    pub conv2: Tensor<4>,
+    /// `conv3_x`, 256 channels, stride 4.
+    pub conv3: Tensor<4>,
+    /// `conv4_x`, 512 channels, stride 8.
+    pub conv4: Tensor<4>,
+    /// `conv5_x`, 512 channels, stride 16.
+    pub conv5: Tensor<4>,
+}
+
+/// VGG without batch norm.
+#[derive(Module, Debug)]
+pub struct Vgg {
+    /// The convolutions, in order.
+    pub features: Vec<Conv2d>,
+    /// `fc6`, `fc7`, `fc8` (empty when headless).
+    pub classifier: Vec<Linear>,
+    /// Dropout after `fc6` and `fc7`.
+    pub dropout: Dropout,
+    /// Depth.
+    #[module(skip)]
+    pub depth: VggDepth,
+}
+
+impl Vgg {
+    /// # Shapes
+    /// - input `[B, C_in, H, W]`
+    /// - output: [`VggFeatures`] (floor pooling, as torchvision)
+    pub fn forward(&self, x: Tensor<4>) -> VggFeatures {
+        let [conv1, conv2, conv3, conv4, conv5] = run_blocks(&self.features, self.depth, x, false);
+        VggFeatures {
+            conv1,
+            conv2,
+            conv3,
+            conv4,
+            conv5,
+        }
+    }
+
+    /// ImageNet logits (`pool5`, 7×7 adaptive average pool, three FC layers),
+    /// `None` when headless.
+    ///
+    /// # Shapes
+    /// - input `[B, C_in, H, W]`, output `[B, num_classes]`
+    pub fn classify(&self, x: Tensor<4>) -> Option<Tensor<2>> {
+        let [fc6, fc7, fc8] = self.classifier.as_slice() else {
+            return None;
+        };
+        let h = pool2(self.forward(x).conv5, false);
+        let b = h.dims()[0];
+        let h = adaptive_avg_pool2d(h, [7, 7]).reshape([b, 512 * 7 * 7]);
+        let h = self.dropout.forward(relu(fc6.forward(h)));
+        let h = self.dropout.forward(relu(fc7.forward(h)));
+        Some(fc8.forward(h))
+    }
+}
+
+/// Configuration of [`SsdVggBase`].
+#[derive(Config, Debug)]
+pub struct SsdVggBaseConfig {
+    /// Input channels.
+    #[config(default = 3)]
+    pub in_channels: usize,
+    /// Dilation of `fc6`. \[PAPER\] SSD: 6.
+    #[config(default = 6)]
+    pub fc6_dilation: usize,
+}
+
+impl SsdVggBaseConfig {
+    /// Builds the base network.
+    ///
+    /// # Panics
+    /// On zero input channels or dilation.
+    pub fn init(&self, device: &Device) -> SsdVggBase {
+        assert!(
+            self.in_channels > 0,
+            "SsdVggBase: in_channels must be positive"
+        );
+        assert!(
+            self.fc6_dilation > 0,
+            "SsdVggBase: fc6_dilation must be positive"
+        );
+        SsdVggBase {
+            features: build_features(VggDepth::Vgg16, self.in_channels, device),
+            fc6: conv3x3(512, 1024, self.fc6_dilation, device),
+            fc7: Conv2dConfig::new([1024, 1024], [1, 1]).init(device),
+        }
+    }
+}
+
+/// SSD300's outputs of the base network.
+#[derive(Debug, Clone)]
+pub struct SsdVggFeatures {
+    /// `conv4_3` (512 channels; 38×38 for a 300×300 input).
+    pub conv4_3: Tensor<4>,
+    /// `fc7` (1024 channels; 19×19 for 300×300).
+    pub fc7: Tensor<4>,
+}
+
+/// VGG16 with SSD's modifications; `features` loads from a torchvision
+/// VGG16 checkpoint (the classifier keys are reported as unused).
+#[derive(Module, Debug)]
+pub struct SsdVggBase {
+    /// The 13 VGG16 convolutions.
+    pub features: Vec<Conv2d>,
+    /// `fc6` as a dilated 3×3 convolution, 512 → 1024.
+    pub fc6: Conv2d,
+    /// `fc7` as a 1×1 convolution, 1024 → 1024.
+    pub fc7: Conv2d,
+}
+
+impl SsdVggBase {
+    /// # Shapes
+    /// - input `[B, C_in, 300, 300]`
+    /// - output `conv4_3: [B, 512, 38, 38]`, `fc7: [B, 1024, 19, 19]`
+    pub fn forward(&self, x: Tensor<4>) -> SsdVggFeatures {
+        let [_, _, _, conv4_3, conv5_3] = run_blocks(&self.features, VggDepth::Vgg16, x, true);
+        let pool5 = max_pool2d(
+            conv5_3,
+            MaxPoolOptions::new([3, 3]).with_stride([1, 1]).with_padding([1, 1]),
+        );
+        let fc7 = relu(self.fc7.forward(relu(self.fc6.forward(pool5))));
+        SsdVggFeatures { conv4_3, fc7 }
+    }
+}

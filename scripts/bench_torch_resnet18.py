@@ -1,0 +1,55 @@
+#!/usr/bin/env python3
+"""PyTorch reference for `cargo bench -p posekit-nn --bench resnet18`.
+
+Requirements: Python 3.10+, torch 2.x, torchvision (`pip install torch torchvision`).
+Same workload as the Rust benchmark: torchvision ResNet-18 with its
+classifier, a batch of 8×3×128×128 on the CPU with PyTorch's default threads,
+forward in eval mode under no_grad, forward + backward of the mean logit in
+train mode. Prints the median and the spread of 20 timed runs after 3 warm-ups.
+
+Usage: python3 scripts/bench_torch_resnet18.py
+"""
+import statistics
+import time
+
+import torch
+import torchvision
+
+
+def measure(fn, runs=20, warmup=3):
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1e3, min(times) * 1e3, max(times) * 1e3
+
+
+def main():
+    torch.manual_seed(0)
+    net = torchvision.models.resnet18()
+    x = torch.randn(8, 3, 128, 128)
+
+    net.eval()
+
+    def forward():
+        with torch.no_grad():
+            net(x)
+
+    net_train = torchvision.models.resnet18()
+    net_train.train()
+
+    def forward_backward():
+        net_train.zero_grad(set_to_none=True)
+        net_train(x).mean().backward()
+
+    print(f"torch {torch.__version__}, threads {torch.get_num_threads()}")
+    for name, fn in [("forward", forward), ("forward_backward", forward_backward)]:
+        med, lo, hi = measure(fn)
+        print(f"resnet18 8x3x128x128 {name}: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
+
+
+if __name__ == "__main__":
+    main()
