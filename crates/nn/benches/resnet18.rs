@@ -4,8 +4,16 @@
 //! machine come from `scripts/bench_torch_resnet18.py`; both are in
 //! `docs/performance.md`.
 //!
+//! Measured 2026-12-12 on the project's 2-core machine:
+//!
+//! | workload | flex | PyTorch 2.15 | ratio |
+//! |---|---:|---:|---:|
+//! | forward | 182.8 ms | 66.2 ms | 0.36× |
+//! | forward + backward | 685.7 ms | 174.2 ms | 0.25× |
+//!
 //! Run: `cargo bench -p posekit-nn --bench resnet18`
 
+use burn::module::Module;
 use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
 use posekit_nn::backbones::{ResNetConfig, ResNetDepth};
@@ -14,7 +22,9 @@ fn resnet18(c: &mut Criterion) {
     let mut group = c.benchmark_group("resnet18_8x3x128x128_flex");
     group.sample_size(10);
     let device = Device::flex();
-    let net = ResNetConfig::new(ResNetDepth::R18).with_num_classes(Some(1000)).init(&device);
+    let net = ResNetConfig::new(ResNetDepth::R18)
+        .with_num_classes(Some(1000))
+        .init(&device);
     let x = Tensor::<4>::random([8, 3, 128, 128], Distribution::Normal(0.0, 1.0), &device);
     group.bench_function("forward", |b| {
         b.iter(|| {

@@ -51,7 +51,11 @@ pub fn check_gradient<const D: usize>(
         .convert::<f32>()
         .try_into_vec()
         .expect("f32 gradient");
-    let base: Vec<f64> = x.clone().convert::<f64>().try_into_vec().expect("f64 input");
+    let base: Vec<f64> = x
+        .clone()
+        .convert::<f64>()
+        .try_into_vec()
+        .expect("f64 input");
     let shape = x.shape().to_vec();
     let eval = |v: Vec<f64>| -> f64 {
         let t = Tensor::<D>::from_data(TensorData::new(v, shape.clone()).convert::<f32>(), &plain);

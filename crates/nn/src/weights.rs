@@ -14,8 +14,7 @@ use std::path::{Path, PathBuf};
 
 use burn::module::Module;
 use burn::store::{
-    ApplyError, KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore,
-    SafetensorsStore,
+    ApplyError, KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore,
 };
 
 /// How a checkpoint's keys map onto a module's parameter paths.
@@ -34,7 +33,11 @@ pub trait TorchWeights: Module + Clone {
     fn torch_layout() -> TorchLayout;
 
     /// Loads a checkpoint, see the [module docs](self).
-    fn load_torch(&mut self, path: &Path, options: &LoadOptions) -> Result<LoadReport, WeightsError> {
+    fn load_torch(
+        &mut self,
+        path: &Path,
+        options: &LoadOptions,
+    ) -> Result<LoadReport, WeightsError> {
         load_torch(self, path, &Self::torch_layout(), options)
     }
 }
@@ -304,17 +307,30 @@ mod tests {
             .iter()
             .map(|(k, s, v)| {
                 let n: usize = s.iter().product();
-                (k.to_string(), s.clone(), Dtype::F32, std::iter::repeat_n(v.to_le_bytes(), n).flatten().collect())
+                (
+                    k.to_string(),
+                    s.clone(),
+                    Dtype::F32,
+                    std::iter::repeat_n(v.to_le_bytes(), n).flatten().collect(),
+                )
             })
             .collect();
         if let Some(k) = counter {
-            data.push((k.to_string(), vec![], Dtype::I64, 7i64.to_le_bytes().to_vec()));
+            data.push((
+                k.to_string(),
+                vec![],
+                Dtype::I64,
+                7i64.to_le_bytes().to_vec(),
+            ));
         }
         let views: Vec<(String, TensorView<'_>)> = data
             .iter()
             .map(|(k, s, t, b)| (k.clone(), TensorView::new(*t, s.clone(), b).unwrap()))
             .collect();
-        let file = tempfile::Builder::new().suffix(".safetensors").tempfile().unwrap();
+        let file = tempfile::Builder::new()
+            .suffix(".safetensors")
+            .tempfile()
+            .unwrap();
         safetensors::serialize_to_file(views, None, file.path()).unwrap();
         file.into_temp_path()
     }
@@ -335,9 +351,18 @@ mod tests {
 
     #[test]
     fn torch_batch_norm_names_load_and_counters_are_ignored() {
-        let path = write(&torch_keys(vec![3, 2, 3, 3]), Some("bn.num_batches_tracked"));
+        let path = write(
+            &torch_keys(vec![3, 2, 3, 3]),
+            Some("bn.num_batches_tracked"),
+        );
         let mut b = block();
-        let report = load_torch(&mut b, &path, &TorchLayout::default(), &LoadOptions::default()).unwrap();
+        let report = load_torch(
+            &mut b,
+            &path,
+            &TorchLayout::default(),
+            &LoadOptions::default(),
+        )
+        .unwrap();
         assert_eq!(report.applied.len(), 5);
         assert!(report.missing.is_empty() && report.unused.is_empty());
         assert_eq!(report.ignored, vec!["bn.num_batches_tracked".to_string()]);
@@ -353,7 +378,13 @@ mod tests {
         let path = write(&torch_keys(vec![3, 2, 5, 5]), None);
         let mut b = block();
         let before: Vec<f32> = b.conv.weight.val().into_data().try_into_vec().unwrap();
-        let err = load_torch(&mut b, &path, &TorchLayout::default(), &LoadOptions::default()).unwrap_err();
+        let err = load_torch(
+            &mut b,
+            &path,
+            &TorchLayout::default(),
+            &LoadOptions::default(),
+        )
+        .unwrap_err();
         match &err {
             WeightsError::ShapeMismatch { mismatches, .. } => {
                 assert_eq!(mismatches[0].key, "conv.weight");
@@ -365,7 +396,14 @@ mod tests {
         assert!(err.to_string().contains("conv.weight"), "{err}");
         let after: Vec<f32> = b.conv.weight.val().into_data().try_into_vec().unwrap();
         assert_eq!(before, after);
-        let gamma: Vec<f32> = b.bn.as_ref().unwrap().gamma.val().into_data().try_into_vec().unwrap();
+        let gamma: Vec<f32> =
+            b.bn.as_ref()
+                .unwrap()
+                .gamma
+                .val()
+                .into_data()
+                .try_into_vec()
+                .unwrap();
         assert_eq!(gamma, vec![1.0; 3], "batch norm must not be half-loaded");
     }
 
@@ -373,9 +411,21 @@ mod tests {
     fn missing_keys_fail_unless_allowed() {
         let path = write(&torch_keys(vec![3, 2, 3, 3])[..1], None);
         let mut b = block();
-        let err = load_torch(&mut b, &path, &TorchLayout::default(), &LoadOptions::default()).unwrap_err();
-        assert!(matches!(&err, WeightsError::Missing { missing, .. } if missing.len() == 4), "{err}");
-        let options = LoadOptions { allow_missing: true, ..LoadOptions::default() };
+        let err = load_torch(
+            &mut b,
+            &path,
+            &TorchLayout::default(),
+            &LoadOptions::default(),
+        )
+        .unwrap_err();
+        assert!(
+            matches!(&err, WeightsError::Missing { missing, .. } if missing.len() == 4),
+            "{err}"
+        );
+        let options = LoadOptions {
+            allow_missing: true,
+            ..LoadOptions::default()
+        };
         let report = load_torch(&mut b, &path, &TorchLayout::default(), &options).unwrap();
         assert_eq!(report.applied, vec!["conv.weight".to_string()]);
         assert_eq!(report.missing.len(), 4);
@@ -387,42 +437,76 @@ mod tests {
             .into_iter()
             .map(|(k, s, v)| (k.replace("conv.", "0.").replace("bn.", "1."), s, v))
             .collect();
-        let keys: Vec<(&str, Vec<usize>, f32)> = keys.iter().map(|(k, s, v)| (k.as_str(), s.clone(), *v)).collect();
+        let keys: Vec<(&str, Vec<usize>, f32)> = keys
+            .iter()
+            .map(|(k, s, v)| (k.as_str(), s.clone(), *v))
+            .collect();
         let path = write(&keys, None);
         let layout = TorchLayout {
-            remap: vec![(r"^0\.".into(), "conv.".into()), (r"^1\.".into(), "bn.".into())],
+            remap: vec![
+                (r"^0\.".into(), "conv.".into()),
+                (r"^1\.".into(), "bn.".into()),
+            ],
             contiguous_indices: false,
         };
         let report = load_torch(&mut block(), &path, &layout, &LoadOptions::default()).unwrap();
         assert_eq!(report.applied.len(), 5);
     }
 
+    fn load_err(path: &Path) -> WeightsError {
+        load_torch(
+            &mut block(),
+            path,
+            &TorchLayout::default(),
+            &LoadOptions::default(),
+        )
+        .unwrap_err()
+    }
+
     #[test]
     fn bad_files_name_the_file() {
         let dir = tempfile::tempdir().unwrap();
-        let missing = dir.path().join("nope.safetensors");
-        let err = load_torch(&mut block(), &missing, &TorchLayout::default(), &LoadOptions::default()).unwrap_err();
+        let err = load_err(&dir.path().join("nope.safetensors"));
         assert!(matches!(err, WeightsError::NotFound { .. }));
         assert!(err.to_string().contains("nope.safetensors"), "{err}");
-        let onnx = dir.path().join("model.onnx");
-        std::fs::write(&onnx, b"x").unwrap();
-        let err = load_torch(&mut block(), &onnx, &TorchLayout::default(), &LoadOptions::default()).unwrap_err();
+        let write = |name: &str, bytes: &[u8]| {
+            let p = dir.path().join(name);
+            std::fs::write(&p, bytes).unwrap();
+            p
+        };
+        let err = load_err(&write("model.onnx", b"x"));
         assert!(matches!(err, WeightsError::UnknownFormat { .. }), "{err}");
-        let corrupt = dir.path().join("corrupt.safetensors");
-        std::fs::write(&corrupt, b"\x08\x00\x00\x00\x00\x00\x00\x00{garbage").unwrap();
-        let err = load_torch(&mut block(), &corrupt, &TorchLayout::default(), &LoadOptions::default()).unwrap_err();
+        let corrupt = write(
+            "corrupt.safetensors",
+            b"\x08\x00\x00\x00\x00\x00\x00\x00{garbage",
+        );
+        let err = load_err(&corrupt);
         assert!(matches!(err, WeightsError::Read { .. }), "{err}");
-        assert!(err.to_string().starts_with(&corrupt.display().to_string()), "{err}");
-        let corrupt_pth = dir.path().join("corrupt.pth");
-        std::fs::write(&corrupt_pth, b"PK\x03\x04 not really a zip").unwrap();
-        let err = load_torch(&mut block(), &corrupt_pth, &TorchLayout::default(), &LoadOptions::default()).unwrap_err();
+        assert!(
+            err.to_string().starts_with(&corrupt.display().to_string()),
+            "{err}"
+        );
+        let err = load_err(&write("corrupt.pth", b"PK\x03\x04 not really a zip"));
         assert!(matches!(err, WeightsError::Read { .. }), "{err}");
+        let bad_regex = TorchLayout {
+            remap: vec![("(".into(), "x".into())],
+            contiguous_indices: false,
+        };
+        let path = write("ok.safetensors", b"");
+        let err = load_torch(&mut block(), &path, &bad_regex, &LoadOptions::default()).unwrap_err();
+        assert!(matches!(err, WeightsError::Layout { .. }), "{err}");
     }
 
     #[test]
     fn parameter_paths_follow_the_field_names() {
         let paths = parameter_paths(&block());
-        for p in ["conv.weight", "bn.gamma", "bn.beta", "bn.running_mean", "bn.running_var"] {
+        for p in [
+            "conv.weight",
+            "bn.gamma",
+            "bn.beta",
+            "bn.running_mean",
+            "bn.running_var",
+        ] {
             assert!(paths.iter().any(|q| q == p), "{p} not in {paths:?}");
         }
         assert_eq!(parameter_count(&block()), 3 * 2 * 9 + 3 + 3);

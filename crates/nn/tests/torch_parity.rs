@@ -36,28 +36,45 @@ fn formula(n: usize, ti: usize, scale: f64, offset: f64) -> Vec<f32> {
 
 fn input(shape: [usize; 4], device: &Device) -> Tensor<4> {
     let n: usize = shape.iter().product();
-    let v: Vec<f32> = (0..n).map(|e| (0.11 * e as f64 + 0.5).sin() as f32).collect();
+    let v: Vec<f32> = (0..n)
+        .map(|e| (0.11 * e as f64 + 0.5).sin() as f32)
+        .collect();
     Tensor::from_data(TensorData::new(v, shape), device)
 }
 
 fn load_fixture(name: &str) -> Fixture {
     let dir = fixture_dir();
-    let keys: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{name}.keys.json"))).unwrap()).unwrap();
+    let keys: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join(format!("{name}.keys.json"))).unwrap(),
+    )
+    .unwrap();
     let entries = keys["tensors"].as_array().unwrap();
     let mut data: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     for (ti, e) in entries.iter().enumerate() {
         let key = e[0].as_str().unwrap().to_string();
-        let shape: Vec<usize> = e[1].as_array().unwrap().iter().map(|d| d.as_u64().unwrap() as usize).collect();
+        let shape: Vec<usize> = e[1]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|d| d.as_u64().unwrap() as usize)
+            .collect();
         let n = shape.iter().product::<usize>().max(1);
         let v = formula(n, ti, e[2].as_f64().unwrap(), e[3].as_f64().unwrap());
         data.push((key, shape, v.iter().flat_map(|f| f.to_le_bytes()).collect()));
     }
     let views: Vec<(String, TensorView<'_>)> = data
         .iter()
-        .map(|(k, s, b)| (k.clone(), TensorView::new(Dtype::F32, s.clone(), b).unwrap()))
+        .map(|(k, s, b)| {
+            (
+                k.clone(),
+                TensorView::new(Dtype::F32, s.clone(), b).unwrap(),
+            )
+        })
         .collect();
-    let file = tempfile::Builder::new().suffix(".safetensors").tempfile().unwrap();
+    let file = tempfile::Builder::new()
+        .suffix(".safetensors")
+        .tempfile()
+        .unwrap();
     safetensors::serialize_to_file(views, None, file.path()).unwrap();
     let bytes = std::fs::read(dir.join(format!("{name}.safetensors"))).unwrap();
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
@@ -65,11 +82,20 @@ fn load_fixture(name: &str) -> Fixture {
         .tensors()
         .into_iter()
         .map(|(k, v)| {
-            let f: Vec<f32> = v.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+            let f: Vec<f32> = v
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
             (k, (v.shape().to_vec(), f))
         })
         .collect();
-    let input = keys["meta"]["input"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap() as usize).collect();
+    let input = keys["meta"]["input"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d.as_u64().unwrap() as usize)
+        .collect();
     Fixture {
         weights: file.into_temp_path(),
         outputs,
@@ -87,7 +113,10 @@ impl Fixture {
         assert_eq!(&ours.dims().to_vec(), shape, "{name}: shape");
         let got: Vec<f32> = ours.into_data().convert::<f32>().try_into_vec().unwrap();
         let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-        let err = got.iter().zip(want).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+        let err = got
+            .iter()
+            .zip(want)
+            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
         assert!(
             err <= 1e-4 * scale,
             "{name}: max |ours − torch| = {err:e} > 1e-4 · {scale:e}"
@@ -96,7 +125,9 @@ impl Fixture {
 }
 
 fn loaded<M: TorchWeights>(mut module: M, fx: &Fixture) -> (M, LoadReport) {
-    let report = module.load_torch(&fx.weights, &LoadOptions::default()).unwrap();
+    let report = module
+        .load_torch(&fx.weights, &LoadOptions::default())
+        .unwrap();
     (module, report)
 }
 
@@ -108,8 +139,16 @@ fn device() -> Device {
 fn resnet18_matches_torchvision() {
     let fx = load_fixture("resnet18");
     let d = device();
-    let (net, report) = loaded(ResNetConfig::new(ResNetDepth::R18).with_num_classes(Some(1000)).init(&d), &fx);
-    assert!(report.missing.is_empty() && report.unused.is_empty(), "{report}");
+    let (net, report) = loaded(
+        ResNetConfig::new(ResNetDepth::R18)
+            .with_num_classes(Some(1000))
+            .init(&d),
+        &fx,
+    );
+    assert!(
+        report.missing.is_empty() && report.unused.is_empty(),
+        "{report}"
+    );
     assert_eq!(report.applied.len(), 102);
     let f = net.forward(fx.input(&d));
     fx.check("c3", f.c3);
@@ -121,11 +160,15 @@ fn resnet18_matches_torchvision() {
 fn dilated_resnet18_matches_patched_torchvision() {
     let fx = load_fixture("resnet18_os8");
     let d = device();
-    let cfg = ResNetConfig::new(ResNetDepth::R18).with_replace_stride_with_dilation([false, true, true]);
+    let cfg =
+        ResNetConfig::new(ResNetDepth::R18).with_replace_stride_with_dilation([false, true, true]);
     assert_eq!(cfg.output_stride(), 8);
     let (net, report) = loaded(cfg.init(&d), &fx);
     // A headless backbone leaves the classifier unused.
-    assert_eq!(report.unused, vec!["fc.bias".to_string(), "fc.weight".to_string()]);
+    assert_eq!(
+        report.unused,
+        vec!["fc.bias".to_string(), "fc.weight".to_string()]
+    );
     let f = net.forward(fx.input(&d));
     fx.check("c4", f.c4);
     fx.check("c5", f.c5);
@@ -135,7 +178,8 @@ fn dilated_resnet18_matches_patched_torchvision() {
 fn resnet50_with_dilated_layer4_matches_torchvision() {
     let fx = load_fixture("resnet50_os16");
     let d = device();
-    let cfg = ResNetConfig::new(ResNetDepth::R50).with_replace_stride_with_dilation([false, false, true]);
+    let cfg =
+        ResNetConfig::new(ResNetDepth::R50).with_replace_stride_with_dilation([false, false, true]);
     let (net, _) = loaded(cfg.init(&d), &fx);
     let f = net.forward(fx.input(&d));
     fx.check("c3", f.c3);
@@ -157,11 +201,20 @@ fn vgg16_features_match_torchvision() {
 fn efficientnet_b0_stages_match_torchvision() {
     let fx = load_fixture("efficientnet_b0");
     let d = device();
-    let (net, report) = loaded(EfficientNetConfig::new(EfficientNetVariant::B0).init(&d), &fx);
+    let (net, report) = loaded(
+        EfficientNetConfig::new(EfficientNetVariant::B0).init(&d),
+        &fx,
+    );
     assert!(report.missing.is_empty(), "{report}");
     // Headless: the 1×1 head (torch features.8, remapped to head.*) and the
     // classifier stay unused.
-    assert!(report.unused.iter().all(|k| k.starts_with("head.") || k.starts_with("classifier.")), "{report}");
+    assert!(
+        report
+            .unused
+            .iter()
+            .all(|k| k.starts_with("head.") || k.starts_with("classifier.")),
+        "{report}"
+    );
     assert_eq!(report.unused.len(), 7);
     let f = net.forward(fx.input(&d));
     fx.check("c2", f.c2);
@@ -173,8 +226,14 @@ fn efficientnet_b0_stages_match_torchvision() {
 fn resnetv2_50_matches_timm() {
     let fx = load_fixture("resnetv2_50");
     let d = device();
-    let (net, report) = loaded(ResNetV2Config::new().with_num_classes(Some(1000)).init(&d), &fx);
-    assert!(report.missing.is_empty() && report.unused.is_empty(), "{report}");
+    let (net, report) = loaded(
+        ResNetV2Config::new().with_num_classes(Some(1000)).init(&d),
+        &fx,
+    );
+    assert!(
+        report.missing.is_empty() && report.unused.is_empty(),
+        "{report}"
+    );
     fx.check("c5", net.forward(fx.input(&d)).c5);
     fx.check("logits", net.classify(fx.input(&d)).unwrap());
 }
@@ -184,12 +243,24 @@ fn cbam_and_ppm_match_their_torch_definitions() {
     let d = device();
     let fx = load_fixture("cbam");
     let mut cbam = CbamConfig::new(32).with_reduction(8).init(&d);
-    load_torch(&mut cbam, &fx.weights, &TorchLayout::default(), &LoadOptions::default()).unwrap();
+    load_torch(
+        &mut cbam,
+        &fx.weights,
+        &TorchLayout::default(),
+        &LoadOptions::default(),
+    )
+    .unwrap();
     fx.check("out", cbam.forward(fx.input(&d)));
 
     let fx = load_fixture("ppm");
     let mut ppm = PpmConfig::new(16, 8).init(&d);
-    load_torch(&mut ppm, &fx.weights, &TorchLayout::default(), &LoadOptions::default()).unwrap();
+    load_torch(
+        &mut ppm,
+        &fx.weights,
+        &TorchLayout::default(),
+        &LoadOptions::default(),
+    )
+    .unwrap();
     fx.check("out", ppm.forward(fx.input(&d)));
 }
 

@@ -14,6 +14,7 @@ use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig};
 use burn::tensor::module::adaptive_avg_pool2d;
 use burn::tensor::{Device, Tensor};
 
+use super::BackboneFeatures;
 use crate::blocks::{Activation, ConvNormAct, ConvNormActConfig, MbConv, MbConvConfig};
 
 /// One stage of the B0 table: `(expand, kernel, stride, in, out, blocks)`.
@@ -217,21 +218,6 @@ impl EfficientNetConfig {
     }
 }
 
-/// Named feature maps of an [`EfficientNet`].
-#[derive(Debug, Clone)]
-pub struct EfficientNetFeatures {
-    /// Stage 1 output, stride 2.
-    pub c1: Tensor<4>,
-    /// Stage 2, stride 4 (EfficientDet P2).
-    pub c2: Tensor<4>,
-    /// Stage 3, stride 8 (P3).
-    pub c3: Tensor<4>,
-    /// Stage 5, stride 16 (P4).
-    pub c4: Tensor<4>,
-    /// Stage 7, stride 32 (P5).
-    pub c5: Tensor<4>,
-}
-
 /// EfficientNet backbone with an optional head and classifier.
 #[derive(Module, Debug)]
 pub struct EfficientNet {
@@ -250,16 +236,17 @@ pub struct EfficientNet {
 impl EfficientNet {
     /// # Shapes
     /// - input `[B, C_in, H, W]`
-    /// - output: [`EfficientNetFeatures`], channels
+    /// - output: [`BackboneFeatures`] — stages 1, 2, 3, 5 and 7 at strides
+    ///   2, 4, 8, 16, 32 (EfficientDet's P2–P5 are `c2`–`c5`), channels
     ///   [`EfficientNetConfig::feature_channels`], spatial `⌈H/s⌉`
-    pub fn forward(&self, x: Tensor<4>) -> EfficientNetFeatures {
+    pub fn forward(&self, x: Tensor<4>) -> BackboneFeatures {
         let mut h = self.stem.forward(x);
         let mut outs = Vec::with_capacity(7);
         for stage in &self.stages {
             h = stage.iter().fold(h, |h, b| b.forward(h));
             outs.push(h.clone());
         }
-        EfficientNetFeatures {
+        BackboneFeatures {
             c1: outs[0].clone(),
             c2: outs[1].clone(),
             c3: outs[2].clone(),

@@ -6,12 +6,34 @@ pub mod resnet;
 pub mod resnet_v2;
 pub mod vgg;
 
-pub use efficientnet::{EfficientNet, EfficientNetConfig, EfficientNetFeatures, EfficientNetVariant};
-pub use resnet::{ResNet, ResNetConfig, ResNetDepth, ResNetFeatures};
-pub use resnet_v2::{ResNetV2, ResNetV2Config, ResNetV2Features};
-pub use vgg::{SsdVggBase, SsdVggBaseConfig, SsdVggFeatures, Vgg, VggConfig, VggDepth, VggFeatures};
+pub use efficientnet::{EfficientNet, EfficientNetConfig, EfficientNetVariant};
+pub use resnet::{ResNet, ResNetConfig, ResNetDepth};
+pub use resnet_v2::{ResNetV2, ResNetV2Config};
+pub use vgg::{
+    SsdVggBase, SsdVggBaseConfig, SsdVggFeatures, Vgg, VggConfig, VggDepth, VggFeatures,
+};
+
+use burn::tensor::Tensor;
 
 use crate::weights::{TorchLayout, TorchWeights};
+
+/// The five feature taps of a ResNet, ResNet v2 or EfficientNet, finest
+/// first: `c1` at stride 2 through `c5` at stride 32 (less where stages are
+/// dilated). Each backbone's `forward` says which stage each tap is and its
+/// channels.
+#[derive(Debug, Clone)]
+pub struct BackboneFeatures {
+    /// Stride 2.
+    pub c1: Tensor<4>,
+    /// Stride 4.
+    pub c2: Tensor<4>,
+    /// Stride 8.
+    pub c3: Tensor<4>,
+    /// Stride 16 (8 when dilated).
+    pub c4: Tensor<4>,
+    /// Stride 32 (16 or 8 when dilated).
+    pub c5: Tensor<4>,
+}
 
 impl TorchWeights for ResNet {
     fn torch_layout() -> TorchLayout {
@@ -72,7 +94,13 @@ mod tests {
     #[test]
     fn parameter_counts_match_the_published_ones() {
         let d = test_device();
-        let resnet = |depth| parameter_count(&ResNetConfig::new(depth).with_num_classes(Some(1000)).init(&d));
+        let resnet = |depth| {
+            parameter_count(
+                &ResNetConfig::new(depth)
+                    .with_num_classes(Some(1000))
+                    .init(&d),
+            )
+        };
         assert_eq!(resnet(ResNetDepth::R18), 11_689_512);
         assert_eq!(resnet(ResNetDepth::R34), 21_797_672);
         assert_eq!(resnet(ResNetDepth::R50), 25_557_032);
@@ -80,7 +108,13 @@ mod tests {
             parameter_count(&VggConfig::new().with_num_classes(Some(1000)).init(&d)),
             138_357_544
         );
-        let effnet = |v| parameter_count(&EfficientNetConfig::new(v).with_num_classes(Some(1000)).init(&d));
+        let effnet = |v| {
+            parameter_count(
+                &EfficientNetConfig::new(v)
+                    .with_num_classes(Some(1000))
+                    .init(&d),
+            )
+        };
         assert_eq!(effnet(EfficientNetVariant::B0), 5_288_548);
         assert_eq!(effnet(EfficientNetVariant::B4), 19_341_616);
         // timm resnetv2_50
@@ -101,7 +135,10 @@ mod tests {
             s.iter().map(|s| s.out_channels).collect::<Vec<_>>(),
             [24, 32, 56, 112, 160, 272, 448]
         );
-        assert_eq!(s.iter().map(|s| s.blocks).collect::<Vec<_>>(), [2, 4, 4, 6, 6, 8, 2]);
+        assert_eq!(
+            s.iter().map(|s| s.blocks).collect::<Vec<_>>(),
+            [2, 4, 4, 6, 6, 8, 2]
+        );
         assert_eq!(c.head_channels(), 1792);
         assert_eq!(c.feature_channels(), [24, 32, 56, 160, 448]);
     }
@@ -114,13 +151,17 @@ mod tests {
     fn resnet_feature_strides_with_and_without_dilation() {
         let d = test_device();
         let x = Tensor::<4>::zeros([1, 3, 64, 48], &d);
-        let f = ResNetConfig::new(ResNetDepth::R18).init(&d).forward(x.clone());
+        let f = ResNetConfig::new(ResNetDepth::R18)
+            .init(&d)
+            .forward(x.clone());
         assert_eq!(f.c1.dims(), [1, 64, 32, 24]);
         assert_eq!(f.c2.dims(), [1, 64, 16, 12]);
         assert_eq!(f.c5.dims(), [1, 512, 2, 2]);
-        let os8 = ResNetConfig::new(ResNetDepth::R18).with_replace_stride_with_dilation([false, true, true]);
+        let os8 = ResNetConfig::new(ResNetDepth::R18)
+            .with_replace_stride_with_dilation([false, true, true]);
         assert_eq!(os8.init(&d).forward(x.clone()).c5.dims(), [1, 512, 8, 6]);
-        let os16 = ResNetConfig::new(ResNetDepth::R50).with_replace_stride_with_dilation([false, false, true]);
+        let os16 = ResNetConfig::new(ResNetDepth::R50)
+            .with_replace_stride_with_dilation([false, false, true]);
         assert_eq!(os16.output_stride(), 16);
         assert_eq!(os16.stage_channels(), [256, 512, 1024, 2048]);
         assert_eq!(os16.init(&d).forward(x).c5.dims(), [1, 2048, 4, 3]);
@@ -130,15 +171,23 @@ mod tests {
     fn other_backbones_feature_shapes() {
         let d = test_device();
         let x = Tensor::<4>::zeros([1, 3, 64, 64], &d);
-        let v = VggConfig::new().with_depth(VggDepth::Vgg11).init(&d).forward(x.clone());
+        let v = VggConfig::new()
+            .with_depth(VggDepth::Vgg11)
+            .init(&d)
+            .forward(x.clone());
         assert_eq!(v.conv1.dims(), [1, 64, 64, 64]);
         assert_eq!(v.conv5.dims(), [1, 512, 4, 4]);
-        let e = EfficientNetConfig::new(EfficientNetVariant::B0).init(&d).forward(x.clone());
+        let e = EfficientNetConfig::new(EfficientNetVariant::B0)
+            .init(&d)
+            .forward(x.clone());
         assert_eq!(e.c1.dims(), [1, 16, 32, 32]);
         assert_eq!(e.c2.dims(), [1, 24, 16, 16]);
         assert_eq!(e.c4.dims(), [1, 112, 4, 4]);
         assert_eq!(e.c5.dims(), [1, 320, 2, 2]);
-        let r = ResNetV2Config::new().with_layers([1, 1, 1, 1]).init(&d).forward(x);
+        let r = ResNetV2Config::new()
+            .with_layers([1, 1, 1, 1])
+            .init(&d)
+            .forward(x);
         assert_eq!(r.c2.dims(), [1, 256, 16, 16]);
         assert_eq!(r.c5.dims(), [1, 2048, 2, 2]);
     }
@@ -146,7 +195,9 @@ mod tests {
     #[test]
     fn ssd_base_gives_38_and_19_for_300() {
         let d = test_device();
-        let f = SsdVggBaseConfig::new().init(&d).forward(Tensor::zeros([1, 3, 300, 300], &d));
+        let f = SsdVggBaseConfig::new()
+            .init(&d)
+            .forward(Tensor::zeros([1, 3, 300, 300], &d));
         assert_eq!(f.conv4_3.dims(), [1, 512, 38, 38]);
         assert_eq!(f.fc7.dims(), [1, 1024, 19, 19]);
     }
@@ -155,10 +206,23 @@ mod tests {
     fn headless_backbones_have_no_classifier() {
         let d = test_device();
         let x = Tensor::<4>::zeros([1, 3, 32, 32], &d);
-        assert!(ResNetConfig::new(ResNetDepth::R18).init(&d).classify(x.clone()).is_none());
+        assert!(
+            ResNetConfig::new(ResNetDepth::R18)
+                .init(&d)
+                .classify(x.clone())
+                .is_none()
+        );
         assert!(VggConfig::new().init(&d).classify(x.clone()).is_none());
-        assert!(EfficientNetConfig::new(EfficientNetVariant::B0).init(&d).classify(x.clone()).is_none());
-        let logits = ResNetConfig::new(ResNetDepth::R18).with_num_classes(Some(10)).init(&d).classify(x);
+        assert!(
+            EfficientNetConfig::new(EfficientNetVariant::B0)
+                .init(&d)
+                .classify(x.clone())
+                .is_none()
+        );
+        let logits = ResNetConfig::new(ResNetDepth::R18)
+            .with_num_classes(Some(10))
+            .init(&d)
+            .classify(x);
         assert_eq!(logits.unwrap().dims(), [1, 10]);
     }
 
@@ -201,12 +265,28 @@ mod tests {
             fill_conv(conv, 1.0 / (9.0 * cin as f32), 0.0);
         }
         let f = vgg.forward(Tensor::ones([1, 3, 16, 16], &d));
-        let centre: Vec<f32> = f.conv1.clone().narrow(2, 2, 12).narrow(3, 2, 12).into_data().try_into_vec().unwrap();
-        assert!(centre.iter().all(|v| (v - 1.0).abs() < 1e-5), "{:?}", &centre[..4]);
+        let centre: Vec<f32> = f
+            .conv1
+            .clone()
+            .narrow(2, 2, 12)
+            .narrow(3, 2, 12)
+            .into_data()
+            .try_into_vec()
+            .unwrap();
+        assert!(
+            centre.iter().all(|v| (v - 1.0).abs() < 1e-5),
+            "{:?}",
+            &centre[..4]
+        );
         // A border pixel sees zero padding: corner of conv1_1 = 4/9, then
         // conv1_2's corner averages 4/9, 6/9, 6/9, 1 over its 4 in-image taps:
         // (4 + 6 + 6 + 9)/81 = 25/81.
-        let corner: f32 = f.conv1.narrow(2, 0, 1).narrow(3, 0, 1).narrow(1, 0, 1).into_scalar();
+        let corner: f32 = f
+            .conv1
+            .narrow(2, 0, 1)
+            .narrow(3, 0, 1)
+            .narrow(1, 0, 1)
+            .into_scalar();
         assert!((corner - 25.0 / 81.0).abs() < 1e-6, "{corner}");
     }
 
@@ -217,13 +297,17 @@ mod tests {
     #[test]
     #[should_panic(expected = "ResNet: num_classes must be positive")]
     fn resnet_zero_classes_panics() {
-        ResNetConfig::new(ResNetDepth::R18).with_num_classes(Some(0)).init(&test_device());
+        ResNetConfig::new(ResNetDepth::R18)
+            .with_num_classes(Some(0))
+            .init(&test_device());
     }
 
     #[test]
     #[should_panic(expected = "ResNetV2: every stage needs at least one block")]
     fn resnet_v2_empty_stage_panics() {
-        ResNetV2Config::new().with_layers([3, 0, 6, 3]).init(&test_device());
+        ResNetV2Config::new()
+            .with_layers([3, 0, 6, 3])
+            .init(&test_device());
     }
 
     #[test]

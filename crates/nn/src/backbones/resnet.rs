@@ -23,6 +23,8 @@ use burn::tensor::module::{adaptive_avg_pool2d, max_pool2d};
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 
+use super::BackboneFeatures;
+
 /// Depth of a ResNet: block type and blocks per stage.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
 pub enum ResNetDepth {
@@ -95,7 +97,11 @@ impl ResNetConfig {
 
     /// Output stride of `layer4` (32, 16 or 8).
     pub fn output_stride(&self) -> usize {
-        32 >> self.replace_stride_with_dilation.iter().filter(|d| **d).count()
+        32 >> self
+            .replace_stride_with_dilation
+            .iter()
+            .filter(|d| **d)
+            .count()
     }
 
     /// Builds the network with torchvision's initialisation (Kaiming-normal
@@ -257,21 +263,6 @@ impl ResBlock {
     }
 }
 
-/// Named feature maps of a [`ResNet`] (strides for the undilated network).
-#[derive(Debug, Clone)]
-pub struct ResNetFeatures {
-    /// After `conv1`/`bn1`/ReLU: 64 channels, stride 2.
-    pub c1: Tensor<4>,
-    /// `layer1`: stride 4.
-    pub c2: Tensor<4>,
-    /// `layer2`: stride 8.
-    pub c3: Tensor<4>,
-    /// `layer3`: stride 16 (8 when dilated).
-    pub c4: Tensor<4>,
-    /// `layer4`: stride 32 (16 or 8 when dilated).
-    pub c5: Tensor<4>,
-}
-
 /// A ResNet backbone with an optional classifier.
 #[derive(Module, Debug)]
 pub struct ResNet {
@@ -294,19 +285,23 @@ pub struct ResNet {
 impl ResNet {
     /// # Shapes
     /// - input `[B, C_in, H, W]`
-    /// - output: see [`ResNetFeatures`]; `c5` has `512·expansion` channels
-    pub fn forward(&self, x: Tensor<4>) -> ResNetFeatures {
+    /// - output: [`BackboneFeatures`] — `c1` after the stem (64 channels,
+    ///   stride 2), `c2` … `c5` = `layer1` … `layer4`
+    ///   ([`ResNetConfig::stage_channels`]; strides 4, 8, 16, 32 undilated)
+    pub fn forward(&self, x: Tensor<4>) -> BackboneFeatures {
         let c1 = relu(self.bn1.forward(self.conv1.forward(x)));
         let pooled = max_pool2d(
             c1.clone(),
-            MaxPoolOptions::new([3, 3]).with_stride([2, 2]).with_padding([1, 1]),
+            MaxPoolOptions::new([3, 3])
+                .with_stride([2, 2])
+                .with_padding([1, 1]),
         );
         let run = |layer: &[ResBlock], x: Tensor<4>| layer.iter().fold(x, |h, b| b.forward(h));
         let c2 = run(&self.layer1, pooled);
         let c3 = run(&self.layer2, c2.clone());
         let c4 = run(&self.layer3, c3.clone());
         let c5 = run(&self.layer4, c4.clone());
-        ResNetFeatures { c1, c2, c3, c4, c5 }
+        BackboneFeatures { c1, c2, c3, c4, c5 }
     }
 
     /// ImageNet logits (global average pool + `fc`), `None` without a classifier.

@@ -20,6 +20,8 @@ use burn::tensor::module::{adaptive_avg_pool2d, max_pool2d};
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 
+use super::BackboneFeatures;
+
 /// Configuration of [`ResNetV2`].
 #[derive(Config, Debug)]
 pub struct ResNetV2Config {
@@ -37,7 +39,14 @@ pub struct ResNetV2Config {
     pub num_classes: Option<usize>,
 }
 
-fn conv(cin: usize, cout: usize, k: usize, stride: usize, dilation: usize, device: &Device) -> Conv2d {
+fn conv(
+    cin: usize,
+    cout: usize,
+    k: usize,
+    stride: usize,
+    dilation: usize,
+    device: &Device,
+) -> Conv2d {
     let p = dilation * (k - 1) / 2;
     Conv2dConfig::new([cin, cout], [k, k])
         .with_stride([stride, stride])
@@ -59,7 +68,10 @@ impl ResNetV2Config {
             self.layers.iter().all(|&n| n > 0),
             "ResNetV2: every stage needs at least one block"
         );
-        assert!(self.in_channels > 0, "ResNetV2: in_channels must be positive");
+        assert!(
+            self.in_channels > 0,
+            "ResNetV2: in_channels must be positive"
+        );
         assert!(
             self.num_classes != Some(0),
             "ResNetV2: num_classes must be positive"
@@ -185,21 +197,6 @@ pub struct ResNetV2Head {
     pub fc: Conv2d,
 }
 
-/// Named features of a [`ResNetV2`] (timm's `features_only` taps).
-#[derive(Debug, Clone)]
-pub struct ResNetV2Features {
-    /// Stem convolution output, 64 channels, stride 2.
-    pub c1: Tensor<4>,
-    /// Stage 1, 256 channels, stride 4 (not normalised: pre-activation).
-    pub c2: Tensor<4>,
-    /// Stage 2, 512 channels, stride 8.
-    pub c3: Tensor<4>,
-    /// Stage 3, 1024 channels, stride 16.
-    pub c4: Tensor<4>,
-    /// Stage 4 after the final norm + ReLU, 2048 channels, stride 32.
-    pub c5: Tensor<4>,
-}
-
 /// Pre-activation ResNet v2.
 #[derive(Module, Debug)]
 pub struct ResNetV2 {
@@ -216,12 +213,17 @@ pub struct ResNetV2 {
 impl ResNetV2 {
     /// # Shapes
     /// - input `[B, C_in, H, W]`
-    /// - output: [`ResNetV2Features`]
-    pub fn forward(&self, x: Tensor<4>) -> ResNetV2Features {
+    /// - output: [`BackboneFeatures`] (timm's `features_only` taps) — `c1`
+    ///   the stem convolution (64 channels, stride 2), `c2` … `c4` stages 1–3
+    ///   (256, 512, 1024 channels; not normalised: pre-activation), `c5`
+    ///   stage 4 after the final norm + ReLU (2048, stride 32)
+    pub fn forward(&self, x: Tensor<4>) -> BackboneFeatures {
         let c1 = self.stem.conv.forward(x);
         let mut h = max_pool2d(
             c1.clone(),
-            MaxPoolOptions::new([3, 3]).with_stride([2, 2]).with_padding([1, 1]),
+            MaxPoolOptions::new([3, 3])
+                .with_stride([2, 2])
+                .with_padding([1, 1]),
         );
         let mut outs = Vec::with_capacity(4);
         for stage in &self.stages {
@@ -229,7 +231,7 @@ impl ResNetV2 {
             outs.push(h.clone());
         }
         let c5 = relu(self.norm.forward(h));
-        ResNetV2Features {
+        BackboneFeatures {
             c1,
             c2: outs[0].clone(),
             c3: outs[1].clone(),

@@ -72,12 +72,7 @@ fn pool2(x: Tensor<4>, ceil: bool) -> Tensor<4> {
 
 /// Runs the five blocks, returning each block's last activation (before its
 /// pool) and the output after the fifth block's activation.
-fn run_blocks(
-    convs: &[Conv2d],
-    depth: VggDepth,
-    x: Tensor<4>,
-    ceil_pool3: bool,
-) -> [Tensor<4>; 5] {
+fn run_blocks(convs: &[Conv2d], depth: VggDepth, x: Tensor<4>, ceil_pool3: bool) -> [Tensor<4>; 5] {
     let mut outs = Vec::with_capacity(5);
     let mut it = convs.iter();
     let mut h = x;
@@ -265,7 +260,9 @@ impl SsdVggBase {
         let [_, _, _, conv4_3, conv5_3] = run_blocks(&self.features, VggDepth::Vgg16, x, true);
         let pool5 = max_pool2d(
             conv5_3,
-            MaxPoolOptions::new([3, 3]).with_stride([1, 1]).with_padding([1, 1]),
+            MaxPoolOptions::new([3, 3])
+                .with_stride([1, 1])
+                .with_padding([1, 1]),
         );
         let fc7 = relu(self.fc7.forward(relu(self.fc6.forward(pool5))));
         SsdVggFeatures { conv4_3, fc7 }

@@ -60,10 +60,18 @@ fn linear_along(x: Tensor<4>, dim: usize, out: usize, align_corners: bool) -> Te
         return x;
     }
     let device = x.device();
-    let (mut i0, mut i1, mut w1) = (Vec::with_capacity(out), Vec::with_capacity(out), Vec::with_capacity(out));
+    let (mut i0, mut i1, mut w1) = (
+        Vec::with_capacity(out),
+        Vec::with_capacity(out),
+        Vec::with_capacity(out),
+    );
     for i in 0..out {
         let src = if align_corners {
-            if out > 1 { i as f64 * (n - 1) as f64 / (out - 1) as f64 } else { 0.0 }
+            if out > 1 {
+                i as f64 * (n - 1) as f64 / (out - 1) as f64
+            } else {
+                0.0
+            }
         } else {
             ((i as f64 + 0.5) * n as f64 / out as f64 - 0.5).max(0.0)
         };
@@ -256,7 +264,10 @@ mod tests {
                 .with_upsampling(Upsampling::Transposed { kernel })
                 .with_convs(1)
                 .init(&d);
-            assert_eq!(t.forward(Tensor::zeros([1, 8, 5, 7], &d), None).dims(), [1, 3, 10, 14]);
+            assert_eq!(
+                t.forward(Tensor::zeros([1, 8, 5, 7], &d), None).dims(),
+                [1, 3, 10, 14]
+            );
         }
     }
 
@@ -271,13 +282,22 @@ mod tests {
             .init(&d);
         let t = st.up.take().unwrap();
         let w = burn::module::Param::from_tensor(Tensor::ones(t.weight.val().dims(), &d));
-        let b = t.bias.as_ref().map(|b| burn::module::Param::from_tensor(Tensor::zeros(b.val().dims(), &d)));
-        let t = ConvTranspose2d { weight: w, bias: b, ..t };
+        let b = t
+            .bias
+            .as_ref()
+            .map(|b| burn::module::Param::from_tensor(Tensor::zeros(b.val().dims(), &d)));
+        let t = ConvTranspose2d {
+            weight: w,
+            bias: b,
+            ..t
+        };
         let x = Tensor::<1>::from_floats([1.0, 2.0, 3.0, 4.0], &d).reshape([1, 1, 2, 2]);
         let y: Vec<f32> = t.forward(x).into_data().try_into_vec().unwrap();
         assert_eq!(
             y,
-            vec![1., 1., 2., 2., 1., 1., 2., 2., 3., 3., 4., 4., 3., 3., 4., 4.]
+            vec![
+                1., 1., 2., 2., 1., 1., 2., 2., 3., 3., 4., 4., 3., 3., 4., 4.
+            ]
         );
     }
 

@@ -61,7 +61,14 @@ mod tests {
         // On an autodiff device each sample is either all 0 or all 2.
         let ad = d.clone().autodiff();
         let y = sd.forward(Tensor::<4>::ones([64, 2, 3, 3], &ad));
-        let per_sample: Vec<f32> = y.clone().sum_dim(3).sum_dim(2).sum_dim(1).into_data().try_into_vec().unwrap();
+        let per_sample: Vec<f32> = y
+            .clone()
+            .sum_dim(3)
+            .sum_dim(2)
+            .sum_dim(1)
+            .into_data()
+            .try_into_vec()
+            .unwrap();
         for s in &per_sample {
             assert!(*s == 0.0 || *s == 36.0, "sample sum {s}");
         }

@@ -5,7 +5,7 @@ use burn::config::Config;
 use burn::tensor::activation::log_softmax;
 use burn::tensor::{Int, Tensor, TensorData};
 
-use super::{LossError, shape_err};
+use super::{LossError, host_labels, shape_err};
 
 /// Smooth-L1 (Huber with `δ = β`, divided by β as Fast R-CNN / torch):
 /// `0.5 x²/β` for `|x| < β`, `|x| − 0.5 β` otherwise.
@@ -29,7 +29,14 @@ pub enum VectorFieldNorm {
 fn check_dense(loss: &'static str, pred: &Tensor<4>, mask: &Tensor<4>) -> Result<(), LossError> {
     let [b, _, h, w] = pred.dims();
     if mask.dims() != [b, 1, h, w] {
-        return Err(shape_err(loss, format!("mask {:?} must be [B, 1, H, W] for prediction {:?}", mask.dims(), pred.dims())));
+        return Err(shape_err(
+            loss,
+            format!(
+                "mask {:?} must be [B, 1, H, W] for prediction {:?}",
+                mask.dims(),
+                pred.dims()
+            ),
+        ));
     }
     Ok(())
 }
@@ -52,7 +59,14 @@ pub fn vector_field_loss(
     check_dense("vector_field_loss", &pred, &mask)?;
     let [b, c, h, w] = pred.dims();
     if target.dims() != pred.dims() || c % 2 != 0 {
-        return Err(shape_err("vector_field_loss", format!("pred {:?} and target {:?} must be equal [B, 2K, H, W]", pred.dims(), target.dims())));
+        return Err(shape_err(
+            "vector_field_loss",
+            format!(
+                "pred {:?} and target {:?} must be equal [B, 2K, H, W]",
+                pred.dims(),
+                target.dims()
+            ),
+        ));
     }
     let diff = (pred - target) * mask.clone();
     let (total, terms) = match norm {
@@ -97,14 +111,25 @@ pub fn voting_loss(
     let [b, c, h, w] = pred.dims();
     let k = c / 2;
     if c % 2 != 0 || keypoints.dims() != [b, k, 2] {
-        return Err(shape_err("voting_loss", format!("keypoints {:?} must be [B, K, 2] for prediction {:?}", keypoints.dims(), pred.dims())));
+        return Err(shape_err(
+            "voting_loss",
+            format!(
+                "keypoints {:?} must be [B, K, 2] for prediction {:?}",
+                keypoints.dims(),
+                pred.dims()
+            ),
+        ));
     }
     let device = pred.device();
     let v = pred.reshape([b, k, 2, h, w]);
     let vx = v.clone().narrow(2, 0, 1).reshape([b, k, h, w]);
     let vy = v.narrow(2, 1, 1).reshape([b, k, h, w]);
-    let xs = Tensor::<1, Int>::arange(0..w as i64, &device).float().reshape([1, 1, 1, w]);
-    let ys = Tensor::<1, Int>::arange(0..h as i64, &device).float().reshape([1, 1, h, 1]);
+    let xs = Tensor::<1, Int>::arange(0..w as i64, &device)
+        .float()
+        .reshape([1, 1, 1, w]);
+    let ys = Tensor::<1, Int>::arange(0..h as i64, &device)
+        .float()
+        .reshape([1, 1, h, 1]);
     let kx = keypoints.clone().narrow(2, 0, 1).reshape([b, k, 1, 1]);
     let ky = keypoints.narrow(2, 1, 1).reshape([b, k, 1, 1]);
     let dx = kx - xs; // [B, K, 1, W]
@@ -121,14 +146,28 @@ pub fn voting_loss(
 ///
 /// # Shapes
 /// - `probs`, `target` `[B, …]` (probabilities and 0/1), output `[1]`
-pub fn soft_dice_loss<const D: usize>(probs: Tensor<D>, target: Tensor<D>, smooth: f64) -> Result<Tensor<1>, LossError> {
+pub fn soft_dice_loss<const D: usize>(
+    probs: Tensor<D>,
+    target: Tensor<D>,
+    smooth: f64,
+) -> Result<Tensor<1>, LossError> {
     if probs.dims() != target.dims() {
-        return Err(shape_err("soft_dice_loss", format!("probs {:?} and target {:?} differ", probs.dims(), target.dims())));
+        return Err(shape_err(
+            "soft_dice_loss",
+            format!(
+                "probs {:?} and target {:?} differ",
+                probs.dims(),
+                target.dims()
+            ),
+        ));
     }
     let b = probs.dims()[0];
     let p = probs.reshape([b as i64, -1]);
     let g = target.reshape([b as i64, -1]);
-    let inter = (p.clone() * g.clone()).sum_dim(1).mul_scalar(2.0).add_scalar(smooth);
+    let inter = (p.clone() * g.clone())
+        .sum_dim(1)
+        .mul_scalar(2.0)
+        .add_scalar(smooth);
     let union = (p.sum_dim(1) + g.sum_dim(1)).add_scalar(smooth);
     Ok((inter / union).neg().add_scalar(1.0).mean())
 }
@@ -151,30 +190,59 @@ pub struct CrossEntropy2dConfig {
 ///
 /// # Shapes
 /// - `logits` `[B, C, H, W]`, `labels` `[B, H, W]`, output `[1]`
-pub fn cross_entropy_2d(logits: Tensor<4>, labels: Tensor<3, Int>, config: &CrossEntropy2dConfig) -> Result<Tensor<1>, LossError> {
+pub fn cross_entropy_2d(
+    logits: Tensor<4>,
+    labels: Tensor<3, Int>,
+    config: &CrossEntropy2dConfig,
+) -> Result<Tensor<1>, LossError> {
     let [b, c, h, w] = logits.dims();
     if labels.dims() != [b, h, w] {
-        return Err(shape_err("cross_entropy_2d", format!("labels {:?} must be [B, H, W] for logits {:?}", labels.dims(), logits.dims())));
+        return Err(shape_err(
+            "cross_entropy_2d",
+            format!(
+                "labels {:?} must be [B, H, W] for logits {:?}",
+                labels.dims(),
+                logits.dims()
+            ),
+        ));
     }
     if let Some(cw) = &config.class_weights
         && cw.len() != c
     {
-        return Err(shape_err("cross_entropy_2d", format!("{} class weights for {c} classes", cw.len())));
+        return Err(shape_err(
+            "cross_entropy_2d",
+            format!("{} class weights for {c} classes", cw.len()),
+        ));
     }
     let device = logits.device();
-    let host: Vec<i64> = labels.clone().into_data().convert::<i64>().try_into_vec().unwrap_or_default();
-    if let Some(&bad) = host.iter().find(|&&l| Some(l) != config.ignore_index && !(0..c as i64).contains(&l)) {
-        return Err(LossError::Label { loss: "cross_entropy_2d", label: bad, classes: c });
-    }
-    let valid: Vec<f32> = host.iter().map(|&l| if Some(l) == config.ignore_index { 0.0 } else { 1.0 }).collect();
-    let safe: Vec<i64> = host.iter().map(|&l| if Some(l) == config.ignore_index { 0 } else { l }).collect();
+    let host = host_labels("cross_entropy_2d", labels, c, config.ignore_index)?;
+    let valid: Vec<f32> = host
+        .iter()
+        .map(|&l| {
+            if Some(l) == config.ignore_index {
+                0.0
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let safe: Vec<i64> = host
+        .iter()
+        .map(|&l| if Some(l) == config.ignore_index { 0 } else { l })
+        .collect();
     let weight: Vec<f32> = match &config.class_weights {
-        Some(cw) => safe.iter().zip(&valid).map(|(&l, &v)| v * cw[l as usize]).collect(),
+        Some(cw) => safe
+            .iter()
+            .zip(&valid)
+            .map(|(&l, &v)| v * cw[l as usize])
+            .collect(),
         None => valid,
     };
     let n = b * h * w;
-    let idx = Tensor::<1, Int>::from_data(TensorData::new(safe, [n]), &device).reshape([b, 1, h, w]);
-    let weight = Tensor::<1>::from_data(TensorData::new(weight, [n]), &device).reshape([b, 1, h, w]);
+    let idx =
+        Tensor::<1, Int>::from_data(TensorData::new(safe, [n]), &device).reshape([b, 1, h, w]);
+    let weight =
+        Tensor::<1>::from_data(TensorData::new(weight, [n]), &device).reshape([b, 1, h, w]);
     let nll = log_softmax(logits, 1).gather(1, idx).neg();
     Ok((nll * weight.clone()).sum() / weight.sum().clamp_min(f32::MIN_POSITIVE as f64))
 }

@@ -31,9 +31,8 @@ pub use geometry::{
 };
 pub use multibox::{MultiboxLoss, MultiboxLossConfig, MultiboxLossOutput};
 pub use pose::{
-    DenseFusionLoss, DenseFusionLossConfig, DenseFusionLossOutput, RefinerLossOutput,
-    add_distance, add_s_distance, point_matching_distance, q_loss, refiner_loss,
-    shape_match_loss,
+    DenseFusionLoss, DenseFusionLossConfig, DenseFusionLossOutput, RefinerLossOutput, add_distance,
+    add_s_distance, point_matching_distance, q_loss, refiner_loss, shape_match_loss,
 };
 pub use weighted_mse::{AxisWeights, weighted_mse_loss};
 
@@ -68,6 +67,32 @@ pub enum LossError {
         /// What is degenerate.
         message: String,
     },
+}
+
+/// Copies class labels to the host and checks them against `[0, classes)`
+/// (the `ignore` label excepted).
+pub(crate) fn host_labels<const D: usize>(
+    loss: &'static str,
+    labels: burn::tensor::Tensor<D, burn::tensor::Int>,
+    classes: usize,
+    ignore: Option<i64>,
+) -> Result<Vec<i64>, LossError> {
+    let host: Vec<i64> = labels
+        .into_data()
+        .convert::<i64>()
+        .try_into_vec()
+        .map_err(|e| shape_err(loss, format!("labels: {e:?}")))?;
+    match host
+        .iter()
+        .find(|&&l| Some(l) != ignore && !(0..classes as i64).contains(&l))
+    {
+        Some(&label) => Err(LossError::Label {
+            loss,
+            label,
+            classes,
+        }),
+        None => Ok(host),
+    }
 }
 
 pub(crate) fn shape_err(loss: &'static str, message: impl Into<String>) -> LossError {

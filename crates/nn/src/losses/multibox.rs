@@ -8,7 +8,7 @@ use burn::tensor::activation::log_softmax;
 use burn::tensor::{Int, Tensor, TensorData};
 
 use super::dense::smooth_l1;
-use super::{LossError, shape_err};
+use super::{LossError, host_labels, shape_err};
 
 /// Configuration of [`MultiboxLoss`].
 #[derive(Config, Debug)]
@@ -30,7 +30,10 @@ impl MultiboxLossConfig {
     /// # Panics
     /// On a negative or non-finite α or a non-positive β.
     pub fn init(&self) -> MultiboxLoss {
-        assert!(self.alpha.is_finite() && self.alpha >= 0.0, "MultiboxLoss: alpha must be finite and non-negative");
+        assert!(
+            self.alpha.is_finite() && self.alpha >= 0.0,
+            "MultiboxLoss: alpha must be finite and non-negative"
+        );
         assert!(self.beta > 0.0, "MultiboxLoss: beta must be positive");
         MultiboxLoss {
             neg_pos_ratio: self.neg_pos_ratio,
@@ -82,16 +85,28 @@ impl MultiboxLoss {
         if loc.dims() != [b, a, 4] || loc_targets.dims() != [b, a, 4] || labels.dims() != [b, a] {
             return Err(shape_err(
                 "MultiboxLoss",
-                format!("loc {:?}, conf {:?}, targets {:?}, labels {:?} do not fit [B, A, 4], [B, A, C], [B, A]", loc.dims(), conf.dims(), loc_targets.dims(), labels.dims()),
+                format!(
+                    "loc {:?}, conf {:?}, targets {:?}, labels {:?} do not fit [B, A, 4], [B, A, C], [B, A]",
+                    loc.dims(),
+                    conf.dims(),
+                    loc_targets.dims(),
+                    labels.dims()
+                ),
             ));
         }
         let device = conf.device();
-        let host: Vec<i64> = labels.clone().into_data().convert::<i64>().try_into_vec().unwrap_or_default();
-        if let Some(&bad) = host.iter().find(|&&l| !(0..c as i64).contains(&l)) {
-            return Err(LossError::Label { loss: "MultiboxLoss", label: bad, classes: c });
-        }
-        let ce = log_softmax(conf, 2).gather(2, labels.reshape([b, a, 1])).neg().reshape([b, a]); // [B, A]
-        let ce_host: Vec<f32> = ce.clone().detach().into_data().convert::<f32>().try_into_vec().unwrap_or_default();
+        let host = host_labels("MultiboxLoss", labels.clone(), c, None)?;
+        let ce = log_softmax(conf, 2)
+            .gather(2, labels.reshape([b, a, 1]))
+            .neg()
+            .reshape([b, a]); // [B, A]
+        let ce_host: Vec<f32> = ce
+            .clone()
+            .detach()
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec()
+            .unwrap_or_default();
         let mut pos = vec![0.0f32; b * a];
         let mut selected = vec![0.0f32; b * a];
         let (mut positives, mut negatives) = (0, 0);
@@ -116,11 +131,18 @@ impl MultiboxLoss {
             positives += n_pos;
             negatives += n_neg;
         }
-        let mask = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [b * a]), &device).reshape([b, a]);
+        let mask = |v: Vec<f32>| {
+            Tensor::<1>::from_data(TensorData::new(v, [b * a]), &device).reshape([b, a])
+        };
         let (pos_t, sel_t) = (mask(pos), mask(selected));
         let n = positives.max(1) as f64;
         let confidence = (ce * sel_t).sum().div_scalar(n);
-        let localization = (smooth_l1(loc - loc_targets, self.beta).sum_dim(2).reshape([b, a]) * pos_t).sum().div_scalar(n);
+        let localization = (smooth_l1(loc - loc_targets, self.beta)
+            .sum_dim(2)
+            .reshape([b, a])
+            * pos_t)
+            .sum()
+            .div_scalar(n);
         Ok(MultiboxLossOutput {
             loss: confidence.clone() + localization.clone().mul_scalar(self.alpha),
             localization,

@@ -2,7 +2,7 @@
 //! confidence-weighted loss and refiner loss, the shape-match loss, QLoss.
 
 use burn::config::Config;
-use burn::tensor::{Int, IndexingUpdateOp, Tensor, TensorData};
+use burn::tensor::{IndexingUpdateOp, Int, Tensor, TensorData};
 
 use super::geometry::{nearest_distance, quaternion_to_rotation, transform_points};
 use super::{LossError, shape_err};
@@ -16,13 +16,24 @@ fn knn_chunk(n: usize, k: usize) -> usize {
     (KNN_BUDGET / (n * k).max(1)).max(1)
 }
 
-fn check_points(loss: &'static str, pred: &Tensor<3>, target: &Tensor<3>, symmetric: &[bool]) -> Result<(), LossError> {
+fn check_points(
+    loss: &'static str,
+    pred: &Tensor<3>,
+    target: &Tensor<3>,
+    symmetric: &[bool],
+) -> Result<(), LossError> {
     let (p, t) = (pred.dims(), target.dims());
     if p[2] != 3 || t[2] != 3 || p[0] != t[0] {
-        return Err(shape_err(loss, format!("point sets {p:?} and {t:?} must be [N, M, 3] with the same N")));
+        return Err(shape_err(
+            loss,
+            format!("point sets {p:?} and {t:?} must be [N, M, 3] with the same N"),
+        ));
     }
     if symmetric.len() != p[0] {
-        return Err(shape_err(loss, format!("{} symmetry flags for {} samples", symmetric.len(), p[0])));
+        return Err(shape_err(
+            loss,
+            format!("{} symmetry flags for {} samples", symmetric.len(), p[0]),
+        ));
     }
     if p[1] == 0 || t[1] == 0 {
         return Err(shape_err(loss, "empty point set"));
@@ -46,14 +57,18 @@ pub fn point_matching_distance(
     let k = target.dims()[1];
     let device = pred.device();
     let sym: Vec<i64> = (0..n).filter(|&i| symmetric[i]).map(|i| i as i64).collect();
-    let asym: Vec<i64> = (0..n).filter(|&i| !symmetric[i]).map(|i| i as i64).collect();
+    let asym: Vec<i64> = (0..n)
+        .filter(|&i| !symmetric[i])
+        .map(|i| i as i64)
+        .collect();
     if !asym.is_empty() && k != m {
         return Err(shape_err(
             "point_matching_distance",
             format!("ADD needs the same points in prediction and target ({m} vs {k})"),
         ));
     }
-    let index = |v: &[i64]| Tensor::<1, Int>::from_data(TensorData::new(v.to_vec(), [v.len()]), &device);
+    let index =
+        |v: &[i64]| Tensor::<1, Int>::from_data(TensorData::new(v.to_vec(), [v.len()]), &device);
     let mut out = Tensor::<1>::zeros([n], &device);
     if !asym.is_empty() {
         let idx = index(&asym);
@@ -69,12 +84,30 @@ pub fn point_matching_distance(
     if !sym.is_empty() {
         let idx = index(&sym);
         let chunk = knn_chunk(sym.len(), k);
-        let d = nearest_distance(pred.select(0, idx.clone()), target.select(0, idx.clone()), chunk)
-            .mean_dim(1)
-            .reshape([sym.len()]);
+        let d = nearest_distance(
+            pred.select(0, idx.clone()),
+            target.select(0, idx.clone()),
+            chunk,
+        )
+        .mean_dim(1)
+        .reshape([sym.len()]);
         out = out.select_assign(0, idx, d, IndexingUpdateOp::Add);
     }
     Ok(out)
+}
+
+fn pose_distance(
+    pred: (Tensor<3>, Tensor<2>),
+    gt: (Tensor<3>, Tensor<2>),
+    points: Tensor<3>,
+    symmetric: bool,
+) -> Result<Tensor<1>, LossError> {
+    let n = points.dims()[0];
+    point_matching_distance(
+        transform_points(pred.0, pred.1, points.clone()),
+        transform_points(gt.0, gt.1, points),
+        &vec![symmetric; n],
+    )
 }
 
 /// ADD per sample: mean distance between the model points under the
@@ -90,12 +123,7 @@ pub fn add_distance(
     gt_t: Tensor<2>,
     points: Tensor<3>,
 ) -> Result<Tensor<1>, LossError> {
-    let n = points.dims()[0];
-    point_matching_distance(
-        transform_points(pred_r, pred_t, points.clone()),
-        transform_points(gt_r, gt_t, points),
-        &vec![false; n],
-    )
+    pose_distance((pred_r, pred_t), (gt_r, gt_t), points, false)
 }
 
 /// ADD-S per sample: mean distance from each predicted model point to the
@@ -110,12 +138,7 @@ pub fn add_s_distance(
     gt_t: Tensor<2>,
     points: Tensor<3>,
 ) -> Result<Tensor<1>, LossError> {
-    let n = points.dims()[0];
-    point_matching_distance(
-        transform_points(pred_r, pred_t, points.clone()),
-        transform_points(gt_r, gt_t, points),
-        &vec![true; n],
-    )
+    pose_distance((pred_r, pred_t), (gt_r, gt_t), points, true)
 }
 
 /// Configuration of [`DenseFusionLoss`].
@@ -186,26 +209,51 @@ impl DenseFusionLoss {
     ) -> Result<DenseFusionLossOutput, LossError> {
         let [b, p, q4] = pred_q.dims();
         let [bm, m, _] = model_points.dims();
-        if q4 != 4 || pred_t.dims() != [b, p, 3] || confidence.dims() != [b, p] || bm != b || target.dims()[0] != b {
+        if q4 != 4
+            || pred_t.dims() != [b, p, 3]
+            || confidence.dims() != [b, p]
+            || bm != b
+            || target.dims()[0] != b
+        {
             return Err(shape_err(
                 "DenseFusionLoss",
                 format!(
                     "pred_q {:?}, pred_t {:?}, confidence {:?}, model_points {:?}, target {:?} do not fit [B, P, 4], [B, P, 3], [B, P], [B, M, 3]",
-                    pred_q.dims(), pred_t.dims(), confidence.dims(), model_points.dims(), target.dims()
+                    pred_q.dims(),
+                    pred_t.dims(),
+                    confidence.dims(),
+                    model_points.dims(),
+                    target.dims()
                 ),
             ));
         }
         if symmetric.len() != b {
-            return Err(shape_err("DenseFusionLoss", format!("{} symmetry flags for {b} samples", symmetric.len())));
+            return Err(shape_err(
+                "DenseFusionLoss",
+                format!("{} symmetry flags for {b} samples", symmetric.len()),
+            ));
         }
         let k = target.dims()[1];
         let r = quaternion_to_rotation(pred_q.reshape([b * p, 4]));
         let t = pred_t.reshape([b * p, 3]);
-        let pts = model_points.unsqueeze_dim::<4>(1).expand([b, p, m, 3]).reshape([b * p, m, 3]);
-        let tgt = target.unsqueeze_dim::<4>(1).expand([b, p, k, 3]).reshape([b * p, k, 3]);
-        let sym: Vec<bool> = symmetric.iter().flat_map(|&s| std::iter::repeat_n(s, p)).collect();
-        let distance = point_matching_distance(transform_points(r.clone(), t.clone(), pts), tgt, &sym)?.reshape([b, p]);
-        let loss = (distance.clone() * confidence.clone() - confidence.clone().log().mul_scalar(self.w)).mean();
+        let pts = model_points
+            .unsqueeze_dim::<4>(1)
+            .expand([b, p, m, 3])
+            .reshape([b * p, m, 3]);
+        let tgt = target
+            .unsqueeze_dim::<4>(1)
+            .expand([b, p, k, 3])
+            .reshape([b * p, k, 3]);
+        let sym: Vec<bool> = symmetric
+            .iter()
+            .flat_map(|&s| std::iter::repeat_n(s, p))
+            .collect();
+        let distance =
+            point_matching_distance(transform_points(r.clone(), t.clone(), pts), tgt, &sym)?
+                .reshape([b, p]);
+        let loss = (distance.clone() * confidence.clone()
+            - confidence.clone().log().mul_scalar(self.w))
+        .mean();
         let best_idx = confidence.detach().argmax(1); // [B, 1]
         let best: Vec<usize> = best_idx
             .clone()
@@ -217,7 +265,11 @@ impl DenseFusionLoss {
             .map(|i| i as usize)
             .collect();
         let best_distance = distance.clone().gather(1, best_idx.clone()).reshape([b]);
-        let flat: Vec<i64> = best.iter().enumerate().map(|(i, &j)| (i * p + j) as i64).collect();
+        let flat: Vec<i64> = best
+            .iter()
+            .enumerate()
+            .map(|(i, &j)| (i * p + j) as i64)
+            .collect();
         let flat = Tensor::<1, Int>::from_data(TensorData::new(flat, [b]), &r.device());
         Ok(DenseFusionLossOutput {
             loss,
@@ -262,11 +314,19 @@ pub fn refiner_loss(
     if pred_q.dims() != [b, 4] || pred_t.dims() != [b, 3] {
         return Err(shape_err(
             "refiner_loss",
-            format!("pred_q {:?} / pred_t {:?} for {b} samples", pred_q.dims(), pred_t.dims()),
+            format!(
+                "pred_q {:?} / pred_t {:?} for {b} samples",
+                pred_q.dims(),
+                pred_t.dims()
+            ),
         ));
     }
     let r = quaternion_to_rotation(pred_q);
-    let distance = point_matching_distance(transform_points(r.clone(), pred_t.clone(), model_points), target, symmetric)?;
+    let distance = point_matching_distance(
+        transform_points(r.clone(), pred_t.clone(), model_points),
+        target,
+        symmetric,
+    )?;
     Ok(RefinerLossOutput {
         loss: distance.clone().mean(),
         distance,
@@ -294,8 +354,15 @@ pub fn shape_match_loss(
     with_translation: bool,
 ) -> Result<Tensor<1>, LossError> {
     let n = points.dims()[0];
-    if pred_q.dims() != [n, 4] || gt_q.dims() != [n, 4] || pred_t.dims() != [n, 3] || gt_t.dims() != [n, 3] {
-        return Err(shape_err("shape_match_loss", format!("poses do not fit {n} samples")));
+    if pred_q.dims() != [n, 4]
+        || gt_q.dims() != [n, 4]
+        || pred_t.dims() != [n, 3]
+        || gt_t.dims() != [n, 3]
+    {
+        return Err(shape_err(
+            "shape_match_loss",
+            format!("poses do not fit {n} samples"),
+        ));
     }
     let (pred_t, gt_t) = if with_translation {
         (pred_t, gt_t)
@@ -308,11 +375,20 @@ pub fn shape_match_loss(
     let [_, m, _] = pred.dims();
     let device = pred.device();
     let sym_mask = Tensor::<1>::from_data(
-        TensorData::new(symmetric.iter().map(|&s| if s { 1.0f32 } else { 0.0 }).collect(), [n]),
+        TensorData::new(
+            symmetric
+                .iter()
+                .map(|&s| if s { 1.0f32 } else { 0.0 })
+                .collect(),
+            [n],
+        ),
         &device,
     )
     .reshape([n, 1]);
-    let plain = (pred.clone() - gt.clone()).square().sum_dim(2).squeeze_dim::<2>(2); // [N, M]
+    let plain = (pred.clone() - gt.clone())
+        .square()
+        .sum_dim(2)
+        .squeeze_dim::<2>(2); // [N, M]
     let per_point = if symmetric.iter().any(|&s| s) {
         let nearest = nearest_distance(pred, gt, knn_chunk(n, m)).square();
         plain * sym_mask.clone().neg().add_scalar(1.0) + nearest * sym_mask
@@ -331,7 +407,14 @@ pub fn shape_match_loss(
 pub fn q_loss(pred: Tensor<2>, target: Tensor<2>, eps: f64) -> Result<Tensor<1>, LossError> {
     let [n, c] = pred.dims();
     if c != 4 || target.dims() != [n, 4] || n == 0 {
-        return Err(shape_err("q_loss", format!("pred {:?} and target {:?} must be equal non-empty [N, 4]", pred.dims(), target.dims())));
+        return Err(shape_err(
+            "q_loss",
+            format!(
+                "pred {:?} and target {:?} must be equal non-empty [N, 4]",
+                pred.dims(),
+                target.dims()
+            ),
+        ));
     }
     let norm = pred.clone().square().sum_dim(1).add_scalar(1e-12).sqrt();
     let dot = (pred / norm * target).sum_dim(1).abs();

@@ -114,14 +114,17 @@ fn add_s_is_invariant_under_a_model_symmetry_and_below_add() {
     let t = t2(&[[0.0, 0.0, 0.5]], &d);
     // 180° about z maps the point set onto itself.
     let flip = quaternion_to_rotation(t2(&[[0.0, 0.0, 0.0, 1.0]], &d));
-    let adds = scalar(add_s_distance(flip.clone(), t.clone(), gt_r.clone(), t.clone(), p.clone()).unwrap());
+    let adds = scalar(
+        add_s_distance(flip.clone(), t.clone(), gt_r.clone(), t.clone(), p.clone()).unwrap(),
+    );
     let add = scalar(add_distance(flip, t.clone(), gt_r.clone(), t.clone(), p.clone()).unwrap());
     assert!(adds < 2e-6, "ADD-S {adds}");
     assert!(add > 0.1, "ADD {add}");
     // A generic error: ADD-S ≤ ADD.
     let r = quaternion_to_rotation(t2(&[[0.95, 0.1, 0.2, -0.2]], &d));
     let t2_ = t2(&[[0.01, 0.0, 0.49]], &d);
-    let adds = scalar(add_s_distance(r.clone(), t2_.clone(), gt_r.clone(), t.clone(), p.clone()).unwrap());
+    let adds =
+        scalar(add_s_distance(r.clone(), t2_.clone(), gt_r.clone(), t.clone(), p.clone()).unwrap());
     let add = scalar(add_distance(r, t2_, gt_r, t, p).unwrap());
     assert!(adds <= add + 1e-7 && adds > 0.0, "{adds} vs {add}");
 }
@@ -140,7 +143,11 @@ fn point_matching_picks_add_or_add_s_per_sample() {
 fn add_s_gradient_matches_finite_differences() {
     let d = test_device();
     let target = vec_of(symmetric_points(&d));
-    let pred: Vec<f32> = target.iter().enumerate().map(|(i, v)| v + 0.013 * ((i * 7 % 5) as f32 - 2.0)).collect();
+    let pred: Vec<f32> = target
+        .iter()
+        .enumerate()
+        .map(|(i, v)| v + 0.013 * ((i * 7 % 5) as f32 - 2.0))
+        .collect();
     check_gradient(
         |x: Tensor<3>, dev| {
             let tgt = Tensor::<3>::from_data(TensorData::new(target.clone(), [1, 8, 3]), dev);
@@ -157,7 +164,10 @@ fn errors_for_mismatched_inputs() {
     let d = test_device();
     let p = symmetric_points(&d);
     let err = point_matching_distance(p.clone(), p.clone(), &[true, false]).unwrap_err();
-    assert!(err.to_string().contains("2 symmetry flags for 1 samples"), "{err}");
+    assert!(
+        err.to_string().contains("2 symmetry flags for 1 samples"),
+        "{err}"
+    );
     let other = Tensor::<3>::zeros([1, 5, 3], &d);
     assert!(point_matching_distance(p.clone(), other.clone(), &[false]).is_err());
     // ADD-S accepts different point counts.
@@ -179,7 +189,10 @@ fn densefusion_loss_is_the_confidence_weighted_mean() {
     let t = t2(&[[0.0, 0.0, 0.5], [0.02, 0.0, 0.5]], &d).reshape([1, 2, 3]);
     let c = t2(&[[0.5, 1.0]], &d);
     let target = transform_points(identity(1, &d), t2(&[[0.0, 0.0, 0.5]], &d), p.clone());
-    let out = DenseFusionLossConfig::new().init().forward(q, t, c, p, target, &[false]).unwrap();
+    let out = DenseFusionLossConfig::new()
+        .init()
+        .forward(q, t, c, p, target, &[false])
+        .unwrap();
     let want = (0.015 * 2f32.ln() + 0.02) / 2.0;
     assert!((scalar(out.loss) - want).abs() < 1e-6);
     assert_eq!(out.best, vec![1]);
@@ -194,15 +207,65 @@ fn densefusion_loss_gradients_match_finite_differences() {
     let p = vec_of(symmetric_points(&d));
     let run = |q: Tensor<3>, dev: &Device, sym: bool| {
         let pts = Tensor::<3>::from_data(TensorData::new(p.clone(), [1, 8, 3]), dev);
-        let t = Tensor::<3>::from_data(TensorData::new(vec![0.0f32, 0.01, 0.5, 0.02, 0.0, 0.45], [1, 2, 3]), dev);
+        let t = Tensor::<3>::from_data(
+            TensorData::new(vec![0.0f32, 0.01, 0.5, 0.02, 0.0, 0.45], [1, 2, 3]),
+            dev,
+        );
         let c = Tensor::<2>::from_data(TensorData::new(vec![0.3f32, 0.8], [1, 2]), dev);
-        let r = quaternion_to_rotation(Tensor::<2>::from_data(TensorData::new(vec![0.9f32, 0.2, -0.1, 0.3], [1, 4]), dev));
-        let target = transform_points(r, Tensor::from_data(TensorData::new(vec![0.0f32, 0.0, 0.5], [1, 3]), dev), pts.clone());
-        DenseFusionLossConfig::new().init().forward(q, t, c, pts, target, &[sym]).unwrap().loss
+        let r = quaternion_to_rotation(Tensor::<2>::from_data(
+            TensorData::new(vec![0.9f32, 0.2, -0.1, 0.3], [1, 4]),
+            dev,
+        ));
+        let target = transform_points(
+            r,
+            Tensor::from_data(TensorData::new(vec![0.0f32, 0.0, 0.5], [1, 3]), dev),
+            pts.clone(),
+        );
+        DenseFusionLossConfig::new()
+            .init()
+            .forward(q, t, c, pts, target, &[sym])
+            .unwrap()
+            .loss
     };
     let q = TensorData::new(vec![0.8f32, 0.1, 0.1, 0.2, 1.0, -0.2, 0.3, 0.1], [1, 2, 4]);
-    check_gradient(|x: Tensor<3>, dev| run(x, dev, false), q.clone(), 1e-3, 2e-2);
+    check_gradient(
+        |x: Tensor<3>, dev| run(x, dev, false),
+        q.clone(),
+        1e-3,
+        2e-2,
+    );
     check_gradient(|x: Tensor<3>, dev| run(x, dev, true), q, 1e-3, 2e-2);
+}
+
+#[test]
+fn densefusion_at_full_scale_fits_in_memory() {
+    // 500 per-pixel hypotheses × 500 model points × 500 target points, a
+    // symmetric object (ADD-S): 125 M distances, searched in 64 MiB chunks.
+    let d = test_device().autodiff();
+    let n = 500;
+    let pts = Tensor::<3>::random(
+        [1, n, 3],
+        burn::tensor::Distribution::Uniform(-0.05, 0.05),
+        &d,
+    );
+    let q = Tensor::<3>::random([1, n, 4], burn::tensor::Distribution::Normal(0.0, 1.0), &d)
+        .require_grad();
+    let t = Tensor::<3>::random(
+        [1, n, 3],
+        burn::tensor::Distribution::Uniform(-0.01, 0.01),
+        &d,
+    )
+    .require_grad();
+    let c = Tensor::<2>::full([1, n], 0.5, &d);
+    let out = DenseFusionLossConfig::new()
+        .init()
+        .forward(q.clone(), t, c, pts.clone(), pts, &[true])
+        .unwrap();
+    assert_eq!(out.distance.dims(), [1, n]);
+    let grads = out.loss.backward();
+    let g = q.grad(&grads).unwrap();
+    let g: f32 = g.abs().sum().into_scalar();
+    assert!(g.is_finite() && g > 0.0);
 }
 
 #[test]
@@ -211,8 +274,34 @@ fn refiner_loss_and_reframing() {
     let p = symmetric_points(&d);
     let t = t2(&[[0.01, 0.0, 0.0]], &d);
     let target = transform_points(identity(1, &d), t.clone(), p.clone());
-    let out = refiner_loss(t2(&[[1.0, 0.0, 0.0, 0.0]], &d), t, p.clone(), target.clone(), &[false]).unwrap();
+    let out = refiner_loss(
+        t2(&[[1.0, 0.0, 0.0, 0.0]], &d),
+        t,
+        p.clone(),
+        target.clone(),
+        &[false],
+    )
+    .unwrap();
     assert!(scalar(out.loss) < 2e-6);
+    let pts = vec_of(p.clone());
+    check_gradient(
+        |x: Tensor<2>, dev| {
+            let p = Tensor::<3>::from_data(TensorData::new(pts.clone(), [1, 8, 3]), dev);
+            let target = transform_points(
+                quaternion_to_rotation(Tensor::from_data(
+                    TensorData::new(vec![0.95f32, 0.1, -0.2, 0.1], [1, 4]),
+                    dev,
+                )),
+                Tensor::from_data(TensorData::new(vec![0.01f32, 0.0, 0.02], [1, 3]), dev),
+                p.clone(),
+            );
+            let t = Tensor::<2>::from_data(TensorData::new(vec![0.0f32, 0.01, 0.0], [1, 3]), dev);
+            refiner_loss(x, t, p, target, &[false]).unwrap().loss
+        },
+        TensorData::new(vec![1.0f32, 0.0, 0.1, 0.0], [1, 4]),
+        1e-3,
+        2e-2,
+    );
     // Re-framing the target by the refined pose gives the model points back.
     let back = inverse_transform_points(out.rotation, out.translation, target);
     for (a, b) in vec_of(back).iter().zip(vec_of(p)) {
@@ -247,9 +336,16 @@ fn shape_match_loss_values_and_symmetry() {
         check_gradient(
             |x: Tensor<2>, dev| {
                 let p = Tensor::<3>::from_data(TensorData::new(pts.clone(), [1, 8, 3]), dev);
-                let gq = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, 0.0, 0.0, 0.0], [1, 4]), dev);
-                let gt = Tensor::<2>::from_data(TensorData::new(vec![0.0f32, 0.0, 0.5], [1, 3]), dev);
-                let pt = Tensor::<2>::from_data(TensorData::new(vec![0.01f32, -0.02, 0.52], [1, 3]), dev);
+                let gq = Tensor::<2>::from_data(
+                    TensorData::new(vec![1.0f32, 0.0, 0.0, 0.0], [1, 4]),
+                    dev,
+                );
+                let gt =
+                    Tensor::<2>::from_data(TensorData::new(vec![0.0f32, 0.0, 0.5], [1, 3]), dev);
+                let pt = Tensor::<2>::from_data(
+                    TensorData::new(vec![0.01f32, -0.02, 0.52], [1, 3]),
+                    dev,
+                );
                 shape_match_loss(x, pt, gq, gt, p, &[sym], true).unwrap()
             },
             TensorData::new(vec![0.9f32, 0.15, -0.2, 0.1], [1, 4]),
@@ -273,7 +369,8 @@ fn q_loss_is_log_eps_at_the_truth_either_sign() {
     assert!((ortho - (1.0 + eps as f32).ln()).abs() < 1e-6, "{ortho}");
     check_gradient(
         |x: Tensor<2>, dev| {
-            let g = Tensor::<2>::from_data(TensorData::new(vec![0.5f32, 0.5, 0.5, 0.5], [1, 4]), dev);
+            let g =
+                Tensor::<2>::from_data(TensorData::new(vec![0.5f32, 0.5, 0.5, 0.5], [1, 4]), dev);
             q_loss(x, g, 1e-4).unwrap()
         },
         TensorData::new(vec![0.3f32, 0.6, 0.2, 0.5], [1, 4]),
@@ -313,11 +410,16 @@ fn voting_loss_is_the_point_to_line_distance_and_scale_invariant() {
         assert!((loss([0.3 * s, 0.7 * s]) - loss([0.3, 0.7])).abs() < 1e-4);
     }
     // Gradient on a 3×4 image with a partial mask and two keypoints.
-    let mask_v: Vec<f32> = (0..12).map(|i| if i % 3 == 0 { 0.0 } else { 1.0 }).collect();
+    let mask_v: Vec<f32> = (0..12)
+        .map(|i| if i % 3 == 0 { 0.0 } else { 1.0 })
+        .collect();
     let pred: Vec<f32> = (0..48).map(|i| ((i as f32) * 0.7).sin()).collect();
     check_gradient(
         |x: Tensor<4>, dev| {
-            let kp = Tensor::<3>::from_data(TensorData::new(vec![1.3f32, 0.4, 2.6, 2.9], [1, 2, 2]), dev);
+            let kp = Tensor::<3>::from_data(
+                TensorData::new(vec![1.3f32, 0.4, 2.6, 2.9], [1, 2, 2]),
+                dev,
+            );
             let m = Tensor::<4>::from_data(TensorData::new(mask_v.clone(), [1, 1, 3, 4]), dev);
             voting_loss(x, kp, m, 1e-6, 1.0).unwrap()
         },
@@ -333,24 +435,66 @@ fn vector_field_loss_normalises_by_mask_and_channels() {
     // at the masked pixels, and a large one outside the mask (ignored):
     // (0.125 + 1.5) / (2 pixels · 2 channels).
     let d = test_device();
-    let pred = Tensor::<4>::from_data(TensorData::new(vec![0.5f32, 0.0, 9.0, 0.0, 2.0, 9.0], [1, 2, 1, 3]), &d);
+    let pred = Tensor::<4>::from_data(
+        TensorData::new(vec![0.5f32, 0.0, 9.0, 0.0, 2.0, 9.0], [1, 2, 1, 3]),
+        &d,
+    );
     let mask = Tensor::<4>::from_data(TensorData::new(vec![1.0f32, 1.0, 0.0], [1, 1, 1, 3]), &d);
-    let l = vector_field_loss(pred.clone(), pred.zeros_like(), mask.clone(), VectorFieldNorm::PerComponent, 1.0).unwrap();
+    let l = vector_field_loss(
+        pred.clone(),
+        pred.zeros_like(),
+        mask.clone(),
+        VectorFieldNorm::PerComponent,
+        1.0,
+    )
+    .unwrap();
     assert!((scalar(l) - 1.625 / 4.0).abs() < 1e-6);
     // L2 form: per pixel |(0.5, 0)| = 0.5 and |(0, 2)| = 2, over 2 pixels · 1 keypoint.
-    let l2 = vector_field_loss(pred.clone(), pred.zeros_like(), mask.clone(), VectorFieldNorm::L2, 1.0).unwrap();
+    let l2 = vector_field_loss(
+        pred.clone(),
+        pred.zeros_like(),
+        mask.clone(),
+        VectorFieldNorm::L2,
+        1.0,
+    )
+    .unwrap();
     assert!((scalar(l2) - 1.625 / 2.0).abs() < 1e-5);
+    // Zero at the truth.
+    let at_truth = vector_field_loss(
+        pred.clone(),
+        pred.clone(),
+        mask.clone(),
+        VectorFieldNorm::L2,
+        1.0,
+    )
+    .unwrap();
+    assert!(scalar(at_truth) < 1e-6);
     // Empty mask: 0, not NaN.
-    let empty = vector_field_loss(pred.clone(), pred.zeros_like(), mask.zeros_like(), VectorFieldNorm::PerComponent, 1.0).unwrap();
+    let empty = vector_field_loss(
+        pred.clone(),
+        pred.zeros_like(),
+        mask.zeros_like(),
+        VectorFieldNorm::PerComponent,
+        1.0,
+    )
+    .unwrap();
     assert_eq!(scalar(empty), 0.0);
     let target: Vec<f32> = (0..24).map(|i| ((i as f32) * 1.3).cos()).collect();
     check_gradient(
         |x: Tensor<4>, dev| {
             let t = Tensor::<4>::from_data(TensorData::new(target.clone(), [1, 4, 2, 3]), dev);
-            let m = Tensor::<4>::from_data(TensorData::new(vec![1.0f32, 0.0, 1.0, 1.0, 1.0, 0.0], [1, 1, 2, 3]), dev);
+            let m = Tensor::<4>::from_data(
+                TensorData::new(vec![1.0f32, 0.0, 1.0, 1.0, 1.0, 0.0], [1, 1, 2, 3]),
+                dev,
+            );
             vector_field_loss(x, t, m, VectorFieldNorm::L2, 1.0).unwrap()
         },
-        TensorData::new((0..24).map(|i| ((i as f32) * 0.9).sin()).collect::<Vec<f32>>(), [1, 4, 2, 3]),
+        TensorData::new(
+            (0..24)
+                .map(|i| ((i as f32) * 0.9).sin())
+                .collect::<Vec<f32>>(),
+            [1, 4, 2, 3],
+        ),
         1e-3,
         2e-2,
     );
@@ -359,15 +503,27 @@ fn vector_field_loss_normalises_by_mask_and_channels() {
 #[test]
 fn dice_is_zero_for_identical_and_near_one_for_disjoint_masks() {
     let d = test_device();
-    let a = Tensor::<4>::from_data(TensorData::new(vec![1.0f32, 1.0, 0.0, 0.0], [1, 1, 2, 2]), &d);
-    let b = Tensor::<4>::from_data(TensorData::new(vec![0.0f32, 0.0, 1.0, 1.0], [1, 1, 2, 2]), &d);
-    assert_eq!(scalar(soft_dice_loss(a.clone(), a.clone(), 1.0).unwrap()), 0.0);
+    let a = Tensor::<4>::from_data(
+        TensorData::new(vec![1.0f32, 1.0, 0.0, 0.0], [1, 1, 2, 2]),
+        &d,
+    );
+    let b = Tensor::<4>::from_data(
+        TensorData::new(vec![0.0f32, 0.0, 1.0, 1.0], [1, 1, 2, 2]),
+        &d,
+    );
+    assert_eq!(
+        scalar(soft_dice_loss(a.clone(), a.clone(), 1.0).unwrap()),
+        0.0
+    );
     // 1 − s/(2 + 2 + s) with s = 1e-3.
     let disjoint = scalar(soft_dice_loss(a.clone(), b, 1e-3).unwrap());
     assert!((disjoint - (1.0 - 1e-3 / 4.001)).abs() < 1e-6);
     check_gradient(
         |x: Tensor<4>, dev| {
-            let g = Tensor::<4>::from_data(TensorData::new(vec![1.0f32, 1.0, 0.0, 0.0], [1, 1, 2, 2]), dev);
+            let g = Tensor::<4>::from_data(
+                TensorData::new(vec![1.0f32, 1.0, 0.0, 0.0], [1, 1, 2, 2]),
+                dev,
+            );
             soft_dice_loss(x, g, 1.0).unwrap()
         },
         TensorData::new(vec![0.7f32, 0.2, 0.4, 0.9], [1, 1, 2, 2]),
@@ -382,7 +538,9 @@ fn cross_entropy_matches_torch_semantics() {
     // Uniform logits over 4 classes: ln 4 everywhere.
     let logits = Tensor::<4>::zeros([1, 4, 2, 2], &d);
     let labels = Tensor::<3, Int>::from_data(TensorData::new(vec![0i64, 1, 2, 3], [1, 2, 2]), &d);
-    let ce = scalar(cross_entropy_2d(logits.clone(), labels.clone(), &CrossEntropy2dConfig::new()).unwrap());
+    let ce = scalar(
+        cross_entropy_2d(logits.clone(), labels.clone(), &CrossEntropy2dConfig::new()).unwrap(),
+    );
     assert!((ce - 4f32.ln()).abs() < 1e-6);
     // Logits favouring class 0 at every pixel, class weights and an ignored pixel:
     // nll(0) = ln(1 + 3e^-2), nll(other) = 2 + nll(0).
@@ -399,13 +557,26 @@ fn cross_entropy_matches_torch_semantics() {
     assert!((ce - want).abs() < 1e-5, "{ce} vs {want}");
     let bad = Tensor::<3, Int>::from_data(TensorData::new(vec![0i64, 1, 7, 1], [1, 2, 2]), &d);
     let err = cross_entropy_2d(logits_zero(&d), bad, &CrossEntropy2dConfig::new()).unwrap_err();
-    assert_eq!(err, LossError::Label { loss: "cross_entropy_2d", label: 7, classes: 4 });
+    assert_eq!(
+        err,
+        LossError::Label {
+            loss: "cross_entropy_2d",
+            label: 7,
+            classes: 4
+        }
+    );
     check_gradient(
         |x: Tensor<4>, dev| {
-            let l = Tensor::<3, Int>::from_data(TensorData::new(vec![0i64, 1, 2, 3], [1, 2, 2]), dev);
+            let l =
+                Tensor::<3, Int>::from_data(TensorData::new(vec![0i64, 1, 2, 3], [1, 2, 2]), dev);
             cross_entropy_2d(x, l, &CrossEntropy2dConfig::new()).unwrap()
         },
-        TensorData::new((0..16).map(|i| ((i as f32) * 0.4).sin()).collect::<Vec<f32>>(), [1, 4, 2, 2]),
+        TensorData::new(
+            (0..16)
+                .map(|i| ((i as f32) * 0.4).sin())
+                .collect::<Vec<f32>>(),
+            [1, 4, 2, 2],
+        ),
         1e-3,
         2e-2,
     );
@@ -434,8 +605,27 @@ fn axis_weights_match_a_hand_computation() {
     let pred = t2(&[[0.16, 0.0, 0.0], [0.0, 0.32, 1.6]], &d);
     let l = scalar(weighted_mse_loss(pred.clone(), pred.zeros_like(), &w).unwrap());
     assert!((l - 0.015).abs() < 1e-7, "{l}");
+    assert_eq!(
+        scalar(weighted_mse_loss(pred.clone(), pred.clone(), &w).unwrap()),
+        0.0
+    );
+    let target: Vec<f32> = vec![0.1, -0.2, 0.4, 0.3, 0.0, -0.5];
+    let wf = w.clone();
+    check_gradient(
+        |x: Tensor<2>, dev| {
+            let t = Tensor::<2>::from_data(TensorData::new(target.clone(), [2, 3]), dev);
+            weighted_mse_loss(x, t, &wf).unwrap()
+        },
+        TensorData::new(vec![0.3f32, 0.1, -0.2, 0.5, 0.25, 0.1], [2, 3]),
+        1e-3,
+        1e-2,
+    );
     let err = AxisWeights::from_labels(&[[0.1, 0.0], [0.2, 0.0]]).unwrap_err();
-    assert!(err.to_string().contains("component 1 is zero in every label"), "{err}");
+    assert!(
+        err.to_string()
+            .contains("component 1 is zero in every label"),
+        "{err}"
+    );
     assert!(AxisWeights::from_labels::<[f64; 2]>(&[]).is_err());
     assert!(AxisWeights::from_labels(&[[f64::NAN, 1.0]]).is_err());
 }
@@ -453,12 +643,16 @@ fn multibox_mines_three_negatives_per_positive() {
     let margins = [0.0f32, 0.5, 3.0, -1.0, 2.0, 1.0];
     let conf: Vec<f32> = margins.iter().flat_map(|m| [0.0, *m]).collect();
     let conf = Tensor::<3>::from_data(TensorData::new(conf, [1, 6, 2]), &d);
-    let labels = Tensor::<2, Int>::from_data(TensorData::new(vec![1i64, 0, 0, 0, 0, 0], [1, 6]), &d);
+    let labels =
+        Tensor::<2, Int>::from_data(TensorData::new(vec![1i64, 0, 0, 0, 0, 0], [1, 6]), &d);
     let mut loc_v = vec![0.0f32; 24];
     loc_v[0] = 0.5; // positive anchor, smooth-L1 0.125
     loc_v[4] = 9.0; // a negative anchor's box is ignored
     let loc = Tensor::<3>::from_data(TensorData::new(loc_v, [1, 6, 4]), &d);
-    let out = MultiboxLossConfig::new().init().forward(loc.clone(), conf, loc.zeros_like(), labels).unwrap();
+    let out = MultiboxLossConfig::new()
+        .init()
+        .forward(loc.clone(), conf, loc.zeros_like(), labels)
+        .unwrap();
     assert_eq!((out.positives, out.negatives), (1, 3));
     let softplus = |x: f32| (1.0 + x.exp()).ln();
     let want_conf = softplus(0.0) + softplus(3.0) + softplus(2.0) + softplus(1.0);
@@ -467,11 +661,31 @@ fn multibox_mines_three_negatives_per_positive() {
     assert!((scalar(out.loss) - want_conf - 0.125).abs() < 1e-5);
     check_gradient(
         |x: Tensor<3>, dev| {
-            let labels = Tensor::<2, Int>::from_data(TensorData::new(vec![1i64, 0, 2, 0, 0, 0], [1, 6]), dev);
-            let loc = Tensor::<3>::from_data(TensorData::new((0..24).map(|i| (i as f32 * 0.3).sin()).collect::<Vec<f32>>(), [1, 6, 4]), dev);
-            MultiboxLossConfig::new().init().forward(loc.clone(), x, loc.zeros_like(), labels).unwrap().loss
+            let labels = Tensor::<2, Int>::from_data(
+                TensorData::new(vec![1i64, 0, 2, 0, 0, 0], [1, 6]),
+                dev,
+            );
+            let loc = Tensor::<3>::from_data(
+                TensorData::new(
+                    (0..24)
+                        .map(|i| (i as f32 * 0.3).sin())
+                        .collect::<Vec<f32>>(),
+                    [1, 6, 4],
+                ),
+                dev,
+            );
+            MultiboxLossConfig::new()
+                .init()
+                .forward(loc.clone(), x, loc.zeros_like(), labels)
+                .unwrap()
+                .loss
         },
-        TensorData::new((0..18).map(|i| (i as f32 * 0.77).cos()).collect::<Vec<f32>>(), [1, 6, 3]),
+        TensorData::new(
+            (0..18)
+                .map(|i| (i as f32 * 0.77).cos())
+                .collect::<Vec<f32>>(),
+            [1, 6, 3],
+        ),
         1e-3,
         2e-2,
     );
@@ -483,7 +697,10 @@ fn multibox_without_positives_is_zero() {
     let conf = Tensor::<3>::ones([2, 4, 3], &d);
     let labels = Tensor::<2, Int>::zeros([2, 4], &d);
     let loc = Tensor::<3>::ones([2, 4, 4], &d);
-    let out = MultiboxLossConfig::new().init().forward(loc.clone(), conf, loc.zeros_like(), labels).unwrap();
+    let out = MultiboxLossConfig::new()
+        .init()
+        .forward(loc.clone(), conf, loc.zeros_like(), labels)
+        .unwrap();
     assert_eq!(scalar(out.loss), 0.0);
     assert_eq!(out.positives, 0);
 }

@@ -12,7 +12,16 @@ use burn::tensor::{Tensor, TensorData};
 
 use super::{LossError, shape_err};
 
-/// Normalised per-component weights `ω̃` (they sum to 1).
+/// Normalised per-component weights `ω̃` (they sum to 1) of the multi-task
+/// VGG16 pose net's weighted MSE (seed 002, Eqs. 1–3), computed once from the
+/// training labels.
+///
+/// **NOTE:** the paper's equations are garbled (seed-002-spec §3.1); this is
+/// the corrected form: `ω_j = 1 / mean_k |x_kj|` per *component* j (Eq. 2
+/// has no j on its right-hand side), normalised over the P components
+/// (Eq. 3 sums over samples), and the weight inside the square as written,
+/// `loss = 1/M Σ_i Σ_j (ω̃_j (x_ji − x̂_ji))²`. Translation (P = 3) and
+/// rotation (P = 4) take separate weight sets; a joint 7-vector works the same.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AxisWeights {
     /// `ω̃_j`, one per component.
@@ -28,20 +37,32 @@ impl AxisWeights {
     pub fn from_labels<L: AsRef<[f64]>>(labels: &[L]) -> Result<Self, LossError> {
         let loss = "AxisWeights";
         let Some(first) = labels.first() else {
-            return Err(LossError::Degenerate { loss, message: "no training labels".into() });
+            return Err(LossError::Degenerate {
+                loss,
+                message: "no training labels".into(),
+            });
         };
         let p = first.as_ref().len();
         if p == 0 {
-            return Err(LossError::Degenerate { loss, message: "labels have no components".into() });
+            return Err(LossError::Degenerate {
+                loss,
+                message: "labels have no components".into(),
+            });
         }
         let mut mean_abs = vec![0.0f64; p];
         for (i, l) in labels.iter().enumerate() {
             let l = l.as_ref();
             if l.len() != p {
-                return Err(shape_err(loss, format!("label {i} has {} components, label 0 has {p}", l.len())));
+                return Err(shape_err(
+                    loss,
+                    format!("label {i} has {} components, label 0 has {p}", l.len()),
+                ));
             }
             if let Some(j) = l.iter().position(|v| !v.is_finite()) {
-                return Err(LossError::Degenerate { loss, message: format!("label {i} component {j} is not finite") });
+                return Err(LossError::Degenerate {
+                    loss,
+                    message: format!("label {i} component {j} is not finite"),
+                });
             }
             for (m, v) in mean_abs.iter_mut().zip(l) {
                 *m += v.abs();
@@ -55,25 +76,39 @@ impl AxisWeights {
                 if *s > 0.0 {
                     Ok(m / s)
                 } else {
-                    Err(LossError::Degenerate { loss, message: format!("component {j} is zero in every label") })
+                    Err(LossError::Degenerate {
+                        loss,
+                        message: format!("component {j} is zero in every label"),
+                    })
                 }
             })
             .collect::<Result<_, _>>()?;
         let total: f64 = raw.iter().sum();
-        Ok(AxisWeights { weights: raw.iter().map(|w| w / total).collect() })
+        Ok(AxisWeights {
+            weights: raw.iter().map(|w| w / total).collect(),
+        })
     }
 }
 
-/// `1/M Σ_i Σ_j (ω̃_j (x_ji − x̂_ji))²`, see the [module docs](self).
+/// `1/M Σ_i Σ_j (ω̃_j (x_ji − x̂_ji))²` with the weights of [`AxisWeights`].
 ///
 /// # Shapes
 /// - `pred`, `target` `[M, P]`, output `[1]`
-pub fn weighted_mse_loss(pred: Tensor<2>, target: Tensor<2>, weights: &AxisWeights) -> Result<Tensor<1>, LossError> {
+pub fn weighted_mse_loss(
+    pred: Tensor<2>,
+    target: Tensor<2>,
+    weights: &AxisWeights,
+) -> Result<Tensor<1>, LossError> {
     let [m, p] = pred.dims();
     if target.dims() != [m, p] || weights.weights.len() != p || m == 0 {
         return Err(shape_err(
             "weighted_mse_loss",
-            format!("pred {:?}, target {:?} and {} weights do not fit", pred.dims(), target.dims(), weights.weights.len()),
+            format!(
+                "pred {:?}, target {:?} and {} weights do not fit",
+                pred.dims(),
+                target.dims(),
+                weights.weights.len()
+            ),
         ));
     }
     let w: Vec<f32> = weights.weights.iter().map(|&w| w as f32).collect();
