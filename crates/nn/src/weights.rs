@@ -335,6 +335,15 @@ mod tests {
         file.into_temp_path()
     }
 
+    fn load_default(module: &mut ConvNormAct, path: &Path) -> Result<LoadReport, WeightsError> {
+        load_torch(
+            module,
+            path,
+            &TorchLayout::default(),
+            &LoadOptions::default(),
+        )
+    }
+
     fn block() -> ConvNormAct {
         ConvNormActConfig::new(2, 3).init(&test_device())
     }
@@ -356,13 +365,7 @@ mod tests {
             Some("bn.num_batches_tracked"),
         );
         let mut b = block();
-        let report = load_torch(
-            &mut b,
-            &path,
-            &TorchLayout::default(),
-            &LoadOptions::default(),
-        )
-        .unwrap();
+        let report = load_default(&mut b, &path).unwrap();
         assert_eq!(report.applied.len(), 5);
         assert!(report.missing.is_empty() && report.unused.is_empty());
         assert_eq!(report.ignored, vec!["bn.num_batches_tracked".to_string()]);
@@ -378,13 +381,7 @@ mod tests {
         let path = write(&torch_keys(vec![3, 2, 5, 5]), None);
         let mut b = block();
         let before: Vec<f32> = b.conv.weight.val().into_data().try_into_vec().unwrap();
-        let err = load_torch(
-            &mut b,
-            &path,
-            &TorchLayout::default(),
-            &LoadOptions::default(),
-        )
-        .unwrap_err();
+        let err = load_default(&mut b, &path).unwrap_err();
         match &err {
             WeightsError::ShapeMismatch { mismatches, .. } => {
                 assert_eq!(mismatches[0].key, "conv.weight");
@@ -411,13 +408,7 @@ mod tests {
     fn missing_keys_fail_unless_allowed() {
         let path = write(&torch_keys(vec![3, 2, 3, 3])[..1], None);
         let mut b = block();
-        let err = load_torch(
-            &mut b,
-            &path,
-            &TorchLayout::default(),
-            &LoadOptions::default(),
-        )
-        .unwrap_err();
+        let err = load_default(&mut b, &path).unwrap_err();
         assert!(
             matches!(&err, WeightsError::Missing { missing, .. } if missing.len() == 4),
             "{err}"

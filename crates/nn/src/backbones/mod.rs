@@ -168,6 +168,20 @@ mod tests {
     }
 
     #[test]
+    fn dilation_schedule_follows_torchvision() {
+        use super::resnet::stage_schedule;
+        // (stride, first-block dilation, dilation) per stage.
+        assert_eq!(
+            stage_schedule([false; 3]),
+            [(1, 1, 1), (2, 1, 1), (2, 1, 1), (2, 1, 1)]
+        );
+        assert_eq!(
+            stage_schedule([false, true, true]),
+            [(1, 1, 1), (2, 1, 1), (1, 1, 2), (1, 2, 4)]
+        );
+    }
+
+    #[test]
     fn other_backbones_feature_shapes() {
         let d = test_device();
         let x = Tensor::<4>::zeros([1, 3, 64, 64], &d);

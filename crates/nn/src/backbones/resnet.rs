@@ -111,21 +111,14 @@ impl ResNetConfig {
         let conv1 = conv(self.in_channels, 64, 7, 2, 3, 1, device);
         let bn1 = BatchNormConfig::new(64).init(device);
         let mut inplanes = 64;
-        let mut dilation = 1;
+        let schedule = stage_schedule(self.replace_stride_with_dilation);
         let mut stages = Vec::with_capacity(4);
-        for (i, (&blocks, planes)) in self
+        for (&blocks, (planes, (stride, previous_dilation, dilation))) in self
             .depth
             .layers()
             .iter()
-            .zip([64, 128, 256, 512])
-            .enumerate()
+            .zip([64, 128, 256, 512].into_iter().zip(schedule))
         {
-            let mut stride = if i == 0 { 1 } else { 2 };
-            let previous_dilation = dilation;
-            if i > 0 && self.replace_stride_with_dilation[i - 1] {
-                dilation *= stride;
-                stride = 1;
-            }
             let out = planes * self.depth.expansion();
             let mut layer = Vec::with_capacity(blocks);
             for b in 0..blocks {
@@ -177,6 +170,26 @@ fn conv(
             fan_out_only: true,
         })
         .init(device)
+}
+
+/// Per stage `(stride, first-block dilation, dilation)` under torchvision's
+/// `replace_stride_with_dilation` rule: a dilated stage trades its stride 2
+/// for doubled dilation, and its first block keeps the previous dilation.
+pub(crate) fn stage_schedule(
+    replace_stride_with_dilation: [bool; 3],
+) -> [(usize, usize, usize); 4] {
+    let mut dilation = 1;
+    let mut out = [(1, 1, 1); 4];
+    for (i, slot) in out.iter_mut().enumerate() {
+        let mut stride = if i == 0 { 1 } else { 2 };
+        let previous = dilation;
+        if i > 0 && replace_stride_with_dilation[i - 1] {
+            dilation *= stride;
+            stride = 1;
+        }
+        *slot = (stride, previous, dilation);
+    }
+    out
 }
 
 /// The 1×1 projection shortcut of a block that changes shape.

@@ -21,6 +21,7 @@ use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 
 use super::BackboneFeatures;
+use super::resnet::stage_schedule;
 
 /// Configuration of [`ResNetV2`].
 #[derive(Config, Debug)]
@@ -82,19 +83,12 @@ impl ResNetV2Config {
     pub fn init(&self, device: &Device) -> ResNetV2 {
         self.assertions();
         let mut inplanes = 64;
-        let mut dilation = 1;
+        let schedule = stage_schedule(self.replace_stride_with_dilation);
         let stages = self
             .layers
             .iter()
-            .zip([64usize, 128, 256, 512])
-            .enumerate()
-            .map(|(i, (&n, planes))| {
-                let mut stride = if i == 0 { 1 } else { 2 };
-                let first_dilation = dilation;
-                if i > 0 && self.replace_stride_with_dilation[i - 1] {
-                    dilation *= stride;
-                    stride = 1;
-                }
+            .zip([64usize, 128, 256, 512].into_iter().zip(schedule))
+            .map(|(&n, (planes, (stride, first_dilation, dilation)))| {
                 let out = planes * 4;
                 let blocks = (0..n)
                     .map(|b| {
