@@ -106,7 +106,7 @@ impl MultiboxLoss {
             .into_data()
             .convert::<f32>()
             .try_into_vec()
-            .unwrap_or_default();
+            .map_err(|e| shape_err("MultiboxLoss", format!("confidence loss: {e:?}")))?;
         let mut pos = vec![0.0f32; b * a];
         let mut selected = vec![0.0f32; b * a];
         let (mut positives, mut negatives) = (0, 0);

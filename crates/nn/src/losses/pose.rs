@@ -260,7 +260,7 @@ impl DenseFusionLoss {
             .into_data()
             .convert::<i64>()
             .try_into_vec::<i64>()
-            .unwrap_or_default()
+            .map_err(|e| shape_err("DenseFusionLoss", format!("confidence argmax: {e:?}")))?
             .into_iter()
             .map(|i| i as usize)
             .collect();
