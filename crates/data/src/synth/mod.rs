@@ -408,17 +408,46 @@ impl SyntheticGenerator {
             };
             writer.write_model(i as u32 + 1, &mm)?;
         }
+        // Scenes are independent (each frame depends only on the seed and
+        // its indices), so they are rendered and written in parallel.
+        let scenes: Vec<u32> = (0..self.config.scenes as u32).collect();
+        let threads = std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+            .clamp(1, scenes.len().max(1));
+        let writer = &writer;
+        let parts: Vec<Result<SynthSummary>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..threads)
+                .map(|t| {
+                    let mine: Vec<u32> = scenes.iter().copied().skip(t).step_by(threads).collect();
+                    scope.spawn(move || -> Result<SynthSummary> {
+                        let mut summary = SynthSummary::default();
+                        for scene in mine {
+                            let mut sw = writer.scene(split, scene);
+                            for f in 0..self.config.frames_per_scene as u32 {
+                                let frame = self.render_frame(scene, f);
+                                summary.instances += frame.instances.len();
+                                summary.frames += 1;
+                                sw.add_frame(&frame)?;
+                            }
+                            sw.finish()?;
+                            summary.scenes += 1;
+                        }
+                        Ok(summary)
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+                .collect()
+        });
         let mut summary = SynthSummary::default();
-        for scene in 0..self.config.scenes as u32 {
-            let mut sw = writer.scene(split, scene);
-            for f in 0..self.config.frames_per_scene as u32 {
-                let frame = self.render_frame(scene, f);
-                summary.instances += frame.instances.len();
-                summary.frames += 1;
-                sw.add_frame(&frame)?;
-            }
-            sw.finish()?;
-            summary.scenes += 1;
+        for p in parts {
+            let p = p?;
+            summary.scenes += p.scenes;
+            summary.frames += p.frames;
+            summary.instances += p.instances;
         }
         Ok(summary)
     }

@@ -1,0 +1,478 @@
+//! The `posekit` command: synthesise, check, convert, train, evaluate.
+//!
+//! This is the only place in posekit that parses arguments. Every error is
+//! one line naming the file, flag or value at fault, with a non-zero exit
+//! (1 for failures, 2 for usage mistakes).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use posekit_data::synth::meshes::BuiltinObject;
+use posekit_data::synth::{SynthConfig, SyntheticGenerator};
+use posekit_train::DeviceChoice;
+use posekit_train::tasks::rgbd_classifier::{RgbdClassifierRun, TrainedClassifier};
+
+#[derive(Parser)]
+#[command(
+    name = "posekit",
+    version,
+    about = "6D object pose estimation: data, training, evaluation"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Write a BOP dataset with the built-in synthetic generator.
+    Synth {
+        /// Dataset root (created; other splits in it are kept).
+        #[arg(long)]
+        out: PathBuf,
+        /// Split to write.
+        #[arg(long, default_value = "train")]
+        split: String,
+        /// Scenes.
+        #[arg(long)]
+        scenes: Option<usize>,
+        /// Frames per scene.
+        #[arg(long)]
+        frames_per_scene: Option<usize>,
+        /// Objects to draw from, comma-separated (box, cylinder, cone, torus,
+        /// l_bracket, mug, cup); default all.
+        #[arg(long, value_delimiter = ',')]
+        objects: Option<Vec<String>>,
+        /// Seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Every generator setting from a JSON or TOML file (flags override it).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// Check a dataset (BOP or native YCB-Video, detected).
+    Doctor {
+        /// Dataset root.
+        dir: PathBuf,
+        /// Also write the report as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// Convert a native dataset to BOP.
+    Convert {
+        /// Source format.
+        format: SourceFormat,
+        /// Source root (YCB-Video: the folder with data/, models/,
+        /// image_sets/; LINEMOD: DenseFusion's Linemod_preprocessed).
+        src: PathBuf,
+        /// BOP output root.
+        #[arg(long)]
+        out: PathBuf,
+        /// Output split name.
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// YCB-Video: image-set list relative to SRC.
+        #[arg(long, default_value = "image_sets/keyframe.txt")]
+        image_set: PathBuf,
+        /// LINEMOD: object ids (default: every object of models_info.yml).
+        #[arg(long, value_delimiter = ',')]
+        objects: Option<Vec<u32>>,
+        /// LINEMOD: source split list (train or test).
+        #[arg(long, default_value = "test")]
+        source_split: String,
+    },
+    /// Train a network on a BOP dataset.
+    Train {
+        /// The network.
+        model: Model,
+        /// BOP dataset root.
+        #[arg(long)]
+        data: PathBuf,
+        /// Every setting from a JSON or TOML file (flags override it).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Device: flex, ndarray, wgpu[:N], cuda[:N].
+        #[arg(long)]
+        device: Option<String>,
+        /// Run directory.
+        #[arg(long, default_value = "runs/latest")]
+        out: PathBuf,
+        /// Continue the run in --out from its latest checkpoint.
+        #[arg(long)]
+        resume: bool,
+        /// Epochs (overrides the config).
+        #[arg(long)]
+        epochs: Option<usize>,
+        /// Seed (overrides the config).
+        #[arg(long)]
+        seed: Option<u64>,
+    },
+    /// Classification accuracy of a trained RGB-D classifier on a BOP split.
+    EvalClassifier {
+        /// Run directory of `posekit train rgbd-classifier`.
+        #[arg(long)]
+        run: PathBuf,
+        /// BOP dataset root.
+        #[arg(long)]
+        data: PathBuf,
+        /// Split.
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// Device.
+        #[arg(long, default_value = "flex")]
+        device: String,
+        /// Also write the report as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// Every pose metric of a BOP results CSV against a dataset's ground truth.
+    Eval {
+        /// BOP dataset root.
+        #[arg(long)]
+        data: PathBuf,
+        /// Split with the ground truth.
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// Results CSV (BOP format: scene_id,im_id,obj_id,score,R,t,time).
+        #[arg(long)]
+        results: PathBuf,
+        /// Also write the report as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Also plot accuracy vs. threshold (ADD-S and ADD(-S), 0–10 cm) as PNG.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
+    /// Parameter count and layer summary of a network.
+    Info {
+        /// The network.
+        model: Model,
+        /// Settings from a JSON or TOML file.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Classes (for networks with per-class outputs).
+        #[arg(long, default_value_t = 7)]
+        classes: usize,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum SourceFormat {
+    /// Native YCB-Video.
+    Ycbv,
+    /// DenseFusion's preprocessed LINEMOD.
+    Linemod,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Model {
+    /// The two-branch RGB-D object classifier (seed 000 §3.4).
+    RgbdClassifier,
+}
+
+type Failure = Box<dyn std::error::Error>;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli.command) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// An error that is just a message.
+#[derive(Debug)]
+struct Message(String);
+
+impl std::fmt::Display for Message {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Message {}
+
+fn fail<T>(msg: impl Into<String>) -> Result<T, Failure> {
+    Err(Box::new(Message(msg.into())))
+}
+
+/// Reads a JSON or TOML settings file (by extension; JSON otherwise).
+fn read_settings<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, Failure> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| Message(format!("{}: {e}", path.display())))?;
+    let is_toml = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("toml"));
+    let parsed = if is_toml {
+        toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), e.message()))
+    } else {
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+    };
+    parsed.map_err(|m| Box::new(Message(m)) as Failure)
+}
+
+fn write_file(path: &Path, text: &str) -> Result<(), Failure> {
+    std::fs::write(path, text)
+        .map_err(|e| Box::new(Message(format!("{}: {e}", path.display()))) as Failure)
+}
+
+fn run(command: Command) -> Result<ExitCode, Failure> {
+    match command {
+        Command::Synth {
+            out,
+            split,
+            scenes,
+            frames_per_scene,
+            objects,
+            seed,
+            config,
+        } => {
+            let mut c: SynthConfig = match &config {
+                Some(p) => read_settings(p)?,
+                None => SynthConfig::default(),
+            };
+            if let Some(s) = scenes {
+                c.scenes = s;
+            }
+            if let Some(f) = frames_per_scene {
+                c.frames_per_scene = f;
+            }
+            if let Some(s) = seed {
+                c.seed = s;
+            }
+            if let Some(names) = objects {
+                c.objects = names
+                    .iter()
+                    .map(|n| {
+                        BuiltinObject::ALL
+                            .into_iter()
+                            .find(|o| o.name() == n.trim())
+                            .ok_or_else(|| {
+                                Message(format!(
+                                    "--objects: unknown object `{n}`; known: {}",
+                                    BuiltinObject::ALL.map(|o| o.name()).join(", ")
+                                ))
+                            })
+                    })
+                    .collect::<Result<_, _>>()?;
+            }
+            let summary = SyntheticGenerator::new(c)?.write_bop(&out, &split)?;
+            println!(
+                "wrote {}/{split}: {} scenes, {} frames, {} instances",
+                out.display(),
+                summary.scenes,
+                summary.frames,
+                summary.instances
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Doctor { dir, json } => {
+            let report = posekit_data::doctor::doctor(&dir, &Default::default())?;
+            println!("{}", report.to_markdown());
+            if let Some(p) = json {
+                write_file(&p, &report.to_json())?;
+            }
+            Ok(if report.passed() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
+        }
+        Command::Convert {
+            format,
+            src,
+            out,
+            split,
+            image_set,
+            objects,
+            source_split,
+        } => {
+            match format {
+                SourceFormat::Ycbv => {
+                    let list = src.join(&image_set);
+                    let mut frames = Vec::new();
+                    for line in posekit_data::ycbv::read_image_set(&list)? {
+                        let Some((scene, im)) = line.split_once('/') else {
+                            return fail(format!(
+                                "{}: `{line}` is not SCENE/FRAME",
+                                list.display()
+                            ));
+                        };
+                        let (Ok(s), Ok(i)) = (scene.parse::<u32>(), im.parse::<u32>()) else {
+                            return fail(format!(
+                                "{}: `{line}` is not SCENE/FRAME",
+                                list.display()
+                            ));
+                        };
+                        frames.push((s, i, src.join("data").join(scene).join(im)));
+                    }
+                    posekit_data::ycbv::convert_to_bop(&src.join("models"), &frames, &out, &split)?;
+                    println!(
+                        "converted {} YCB-Video frames to {}/{split}",
+                        frames.len(),
+                        out.display()
+                    );
+                }
+                SourceFormat::Linemod => {
+                    let ids = match objects {
+                        Some(ids) => ids,
+                        None => posekit_data::linemod::read_models_info(&src)?
+                            .keys()
+                            .copied()
+                            .collect(),
+                    };
+                    posekit_data::linemod::convert_to_bop(&src, &ids, &source_split, &out, &split)?;
+                    println!(
+                        "converted LINEMOD objects {ids:?} to {}/{split}",
+                        out.display()
+                    );
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Train {
+            model: Model::RgbdClassifier,
+            data,
+            config,
+            device,
+            out,
+            resume,
+            epochs,
+            seed,
+        } => {
+            let mut c: RgbdClassifierRun = match &config {
+                Some(p) => read_settings(p)?,
+                None => RgbdClassifierRun::default(),
+            };
+            if let Some(d) = device {
+                c.train.device = d.parse().map_err(|e| Message(format!("--device: {e}")))?;
+            }
+            if let Some(e) = epochs {
+                c.train.epochs = e;
+            }
+            if let Some(s) = seed {
+                c.train.seed = s;
+            }
+            let result = c.train(&data, &out, resume, false)?;
+            let last = result.state.epochs.last();
+            println!(
+                "trained rgbd-classifier on {} crops ({} validation) into {}; last epoch: train loss {}, best validation accuracy {}",
+                result.train_samples,
+                result.valid_samples,
+                out.display(),
+                last.and_then(|e| e.train_loss)
+                    .map_or("-".into(), |l| format!("{l:.4}")),
+                result.state.best.map_or("-".into(), |(v, e)| format!(
+                    "{:.1}% (epoch {e})",
+                    v * 100.0
+                ))
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::EvalClassifier {
+            run,
+            data,
+            split,
+            device,
+            json,
+        } => {
+            let choice: DeviceChoice = device
+                .parse()
+                .map_err(|e| Message(format!("--device: {e}")))?;
+            let device = choice.device()?;
+            let trained = TrainedClassifier::load(&run, &device)?;
+            let report = trained.evaluate_split(&data, &split, &device)?;
+            println!("| class (object id) | crops | accuracy |\n|---|---|---|");
+            for (c, id) in trained.class_ids.iter().enumerate() {
+                let n: usize = report.confusion[c].iter().sum();
+                println!("| {id} | {n} | {:.1}% |", report.per_class[c] * 100.0);
+            }
+            println!(
+                "| **all** | {} | {:.1}% |",
+                report.confusion.iter().flatten().sum::<usize>(),
+                report.accuracy * 100.0
+            );
+            if let Some(p) = json {
+                let text =
+                    serde_json::to_string_pretty(&report).map_err(|e| Message(e.to_string()))?;
+                write_file(&p, &text)?;
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Eval {
+            data,
+            split,
+            results,
+            json,
+            plot,
+        } => {
+            let eval = posekit_train::evaluate::evaluate_results(
+                &data,
+                &split,
+                &results,
+                Default::default(),
+            )?;
+            println!("{}", eval.report.to_markdown());
+            if eval.unmatched_estimates > 0 {
+                println!(
+                    "{} estimates matched no ground-truth instance",
+                    eval.unmatched_estimates
+                );
+            }
+            if let Some(p) = json {
+                write_file(&p, &eval.report.to_json())?;
+            }
+            if let Some(p) = plot {
+                eval.plot(&p)?;
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Info {
+            model: Model::RgbdClassifier,
+            config,
+            classes,
+        } => {
+            let c: RgbdClassifierRun = match &config {
+                Some(p) => read_settings(p)?,
+                None => RgbdClassifierRun::default(),
+            };
+            if classes == 0 {
+                return fail("--classes: must be at least 1");
+            }
+            let device = burn::tensor::Device::flex();
+            let net = posekit_models::RgbdClassifierConfig::new(classes)
+                .with_widths(c.model.widths)
+                .with_batch_norm(c.model.batch_norm)
+                .with_input_size(c.crop.crop_size)
+                .init(&device);
+            print_summary(&net, "rgbd-classifier");
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+/// Parameter count and one line per tensor, grouped by layer.
+fn print_summary<M: burn::module::Module>(net: &M, name: &str) {
+    use burn::store::ModuleSnapshot;
+    let tensors = net.collect(None, None, false);
+    println!("| tensor | shape | parameters |\n|---|---|---|");
+    let total = posekit_nn::weights::parameter_count(net);
+    for t in &tensors {
+        let n: usize = t.shape.iter().product();
+        let buffer = t.name.ends_with("running_mean") || t.name.ends_with("running_var");
+        println!(
+            "| {}{} | {:?} | {n} |",
+            t.name,
+            if buffer { " (buffer)" } else { "" },
+            t.shape.as_slice()
+        );
+    }
+    println!(
+        "\n{name}: {total} trainable parameters ({:.2} M)",
+        total as f64 / 1e6
+    );
+}

@@ -1,0 +1,289 @@
+//! The `posekit` binary end to end on a tiny generated dataset: every
+//! subcommand's happy path and its one-line errors.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn posekit(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_posekit"))
+        .args(args)
+        .output()
+        .expect("the posekit binary runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = posekit(args);
+    assert!(
+        out.status.success(),
+        "posekit {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Exit code 1 and exactly one `error:` line on stderr that contains `needle`.
+fn fails_with(args: &[&str], needle: &str) {
+    let out = posekit(args);
+    assert_eq!(out.status.code(), Some(1), "posekit {args:?} should fail");
+    let err = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
+    assert_eq!(lines.len(), 1, "{err}");
+    assert!(lines[0].contains(needle), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn synth_doctor_train_eval_info() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let cfg = dir.path().join("synth.toml");
+    std::fs::write(
+        &cfg,
+        "width = 160\nheight = 120\ndetail = 10\n[intrinsics]\nfx = 143.1\nfy = 143.4\ncx = 81.3\ncy = 60.5\nskew = 0.0\n",
+    )
+    .unwrap();
+    let out = ok(&[
+        "synth",
+        "--out",
+        s(&data),
+        "--split",
+        "train",
+        "--scenes",
+        "2",
+        "--frames-per-scene",
+        "4",
+        "--seed",
+        "1",
+        "--config",
+        s(&cfg),
+    ]);
+    assert!(out.contains("2 scenes, 8 frames"), "{out}");
+    ok(&[
+        "synth",
+        "--out",
+        s(&data),
+        "--split",
+        "val",
+        "--scenes",
+        "1",
+        "--frames-per-scene",
+        "3",
+        "--seed",
+        "2",
+        "--config",
+        s(&cfg),
+    ]);
+    let report = ok(&[
+        "doctor",
+        s(&data),
+        "--json",
+        s(&dir.path().join("doctor.json")),
+    ]);
+    assert!(report.contains("pose_consistency"), "{report}");
+    assert!(dir.path().join("doctor.json").is_file());
+
+    let train_cfg = dir.path().join("train.json");
+    std::fs::write(
+        &train_cfg,
+        r#"{"model": {"widths": [4, 8, 8, 8]}, "crop": {"crop_size": 16, "min_visible_pixels": 40},
+            "train": {"epochs": 2, "batch_size": 4, "log_every": 1}}"#,
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let out = ok(&[
+        "train",
+        "rgbd-classifier",
+        "--data",
+        s(&data),
+        "--out",
+        s(&run),
+        "--config",
+        s(&train_cfg),
+        "--epochs",
+        "1",
+    ]);
+    assert!(out.contains("trained rgbd-classifier"), "{out}");
+    // The effective config (with the --epochs override) is in the run.
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
+    assert_eq!(saved["train"]["epochs"], 1);
+    assert_eq!(saved["task"]["crop"]["crop_size"], 16);
+    // Resume to two epochs.
+    ok(&[
+        "train",
+        "rgbd-classifier",
+        "--data",
+        s(&data),
+        "--out",
+        s(&run),
+        "--config",
+        s(&train_cfg),
+        "--resume",
+    ]);
+    let epochs = std::fs::read_to_string(run.join("epochs.csv")).unwrap();
+    assert_eq!(epochs.lines().count(), 3, "{epochs}");
+
+    let acc = ok(&[
+        "eval-classifier",
+        "--run",
+        s(&run),
+        "--data",
+        s(&data),
+        "--split",
+        "val",
+    ]);
+    assert!(acc.contains("| **all** |"), "{acc}");
+    let info = ok(&["info", "rgbd-classifier", "--classes", "5"]);
+    assert!(
+        info.contains("rgbd-classifier: 778501 trainable parameters"),
+        "{info}"
+    );
+}
+
+#[test]
+fn eval_scores_ground_truth_as_perfect_and_writes_a_plot() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    ok(&[
+        "synth",
+        "--out",
+        s(&data),
+        "--split",
+        "test",
+        "--scenes",
+        "1",
+        "--frames-per-scene",
+        "2",
+        "--seed",
+        "4",
+        "--objects",
+        "box,mug",
+    ]);
+    // A results file that repeats the ground truth (mm), as another tool would write it.
+    let gt: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(data.join("test/000000/scene_gt.json")).unwrap(),
+    )
+    .unwrap();
+    let mut csv = String::from("scene_id,im_id,obj_id,score,R,t,time\n");
+    for (im, entries) in gt.as_object().unwrap() {
+        for e in entries.as_array().unwrap() {
+            let join = |k: &str| {
+                e[k].as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|v| v.to_string())
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            };
+            csv.push_str(&format!(
+                "0,{im},{},1.0,{},{},-1\n",
+                e["obj_id"],
+                join("cam_R_m2c"),
+                join("cam_t_m2c")
+            ));
+        }
+    }
+    let results = dir.path().join("results.csv");
+    std::fs::write(&results, csv).unwrap();
+    let plot = dir.path().join("curve.png");
+    let json = dir.path().join("eval.json");
+    let table = ok(&[
+        "eval",
+        "--data",
+        s(&data),
+        "--split",
+        "test",
+        "--results",
+        s(&results),
+        "--json",
+        s(&json),
+        "--plot",
+        s(&plot),
+    ]);
+    assert!(table.contains("ALL (pooled)"), "{table}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["all"]["add_s_below_threshold"], 100.0);
+    assert_eq!(report["all"]["deg_cm"], 100.0);
+    assert!(std::fs::metadata(&plot).unwrap().len() > 1000);
+
+    // An empty results file: every instance is a miss, not an error.
+    std::fs::write(&results, "scene_id,im_id,obj_id,score,R,t,time\n").unwrap();
+    ok(&[
+        "eval",
+        "--data",
+        s(&data),
+        "--split",
+        "test",
+        "--results",
+        s(&results),
+        "--json",
+        s(&json),
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["all"]["add_s_below_threshold"], 0.0);
+}
+
+#[test]
+fn user_mistakes_are_one_line_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nope");
+    fails_with(&["doctor", s(&missing)], "nope");
+    fails_with(
+        &[
+            "train",
+            "rgbd-classifier",
+            "--data",
+            s(&missing),
+            "--out",
+            s(&dir.path().join("r")),
+        ],
+        "nope",
+    );
+    fails_with(
+        &[
+            "train",
+            "rgbd-classifier",
+            "--data",
+            s(&missing),
+            "--device",
+            "tpu",
+        ],
+        "--device: device `tpu`: unknown device",
+    );
+    fails_with(
+        &[
+            "synth",
+            "--out",
+            s(&dir.path().join("d")),
+            "--objects",
+            "box,teapot",
+        ],
+        "--objects: unknown object `teapot`",
+    );
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, r#"{"train": {"epochs": 1, "bogus": 3}}"#).unwrap();
+    fails_with(
+        &[
+            "train",
+            "rgbd-classifier",
+            "--data",
+            s(&missing),
+            "--config",
+            s(&bad),
+        ],
+        "unknown field `bogus`",
+    );
+    fails_with(
+        &["eval", "--data", s(&missing), "--results", s(&bad)],
+        "nope",
+    );
+    // Usage mistakes are clap's: exit 2.
+    let out = posekit(&["train", "no-such-model", "--data", "x"]);
+    assert_eq!(out.status.code(), Some(2));
+}

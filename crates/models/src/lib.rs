@@ -1,0 +1,14 @@
+//! # posekit-models
+//!
+//! The networks of posekit's papers, built from [`posekit_nn`]'s blocks and
+//! backbones. Each network has a config (every open choice of its paper is a
+//! field, tagged in its doc comment with the spec's tag), a named output
+//! struct and a `# Shapes` section.
+//!
+//! - [`rgbd_classifier`]: the two-branch RGB-D object classifier of the UAV
+//!   system (seed 000, §3.4).
+#![warn(missing_docs)]
+
+pub mod rgbd_classifier;
+
+pub use rgbd_classifier::{RgbdClassifier, RgbdClassifierConfig, RgbdClassifierOutput};

@@ -1,0 +1,274 @@
+//! The two-branch RGB-D object classifier of the UAV vision system
+//! (shared/specs/seed-000-spec.md §3.4).
+//!
+//! It tells apart objects with similar textures but different geometry (the
+//! paper's example: a cup with its handle in view and the back of the same
+//! cup). A colour branch and a depth branch each run four
+//! convolution + max-pool stages and end in feature vectors of the same
+//! size; the two vectors are multiplied element by element and a fully
+//! connected layer gives the class scores.
+//!
+//! [PAPER]: two convolutional branches, features "after the fourth layer of
+//! convolution" of the same dimension, element-wise product, a fully
+//! connected layer. [VAGUE] in the paper, the spec's suggested instantiation
+//! here: 3×3 convolutions of widths 32/64/128/256, ReLU, 2×2 max-pooling,
+//! global average pooling to a 256-d vector per branch, one `Linear(256, K)`,
+//! softmax cross-entropy.
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig, MaxPool2d, MaxPool2dConfig};
+use burn::nn::{Linear, LinearConfig};
+use burn::tensor::{Device, Int, Tensor};
+use posekit_nn::blocks::{ConvNormAct, ConvNormActConfig};
+
+/// Configuration of [`RgbdClassifier`].
+#[derive(Config, Debug)]
+pub struct RgbdClassifierConfig {
+    /// Number of object classes `K`. [VAGUE]: the paper does not list its
+    /// classes.
+    pub num_classes: usize,
+    /// Output channels of the four convolution stages of each branch.
+    /// [VAGUE]; the spec suggests 32/64/128/256. The last width is the size
+    /// of the fused feature vector.
+    #[config(default = "[32, 64, 128, 256]")]
+    pub widths: [usize; 4],
+    /// Input channels of the colour branch (RGB).
+    #[config(default = 3)]
+    pub color_channels: usize,
+    /// Input channels of the depth branch (one depth map).
+    #[config(default = 1)]
+    pub depth_channels: usize,
+    /// Batch norm after each convolution. [VAGUE]: the paper names
+    /// convolution and max-pooling only; the spec's instantiation has no
+    /// norm. posekit's default adds it ([EXT]: it makes training from
+    /// scratch on small crops converge in a few epochs); `false` gives the
+    /// spec's plain Conv → ReLU → MaxPool.
+    #[config(default = true)]
+    pub batch_norm: bool,
+    /// Crop side length the data pipeline feeds, pixels. [VAGUE] in the
+    /// paper. The network itself accepts any size of at least 16 (four
+    /// halvings); this field is what the training task resizes crops to.
+    #[config(default = 64)]
+    pub input_size: usize,
+}
+
+impl RgbdClassifierConfig {
+    /// Checks the configuration.
+    ///
+    /// # Panics
+    /// On no classes, a zero width or zero input channels, or an input size
+    /// below 16.
+    pub fn assertions(&self) {
+        assert!(
+            self.num_classes > 0,
+            "RgbdClassifier: num_classes must be positive"
+        );
+        assert!(
+            self.widths.iter().all(|&w| w > 0),
+            "RgbdClassifier: widths must be positive"
+        );
+        assert!(
+            self.color_channels > 0 && self.depth_channels > 0,
+            "RgbdClassifier: input channels must be positive"
+        );
+        assert!(
+            self.input_size >= 16,
+            "RgbdClassifier: input_size must be at least 16 (four 2× poolings)"
+        );
+    }
+
+    /// Builds the network.
+    pub fn init(&self, device: &Device) -> RgbdClassifier {
+        self.assertions();
+        let branch = |in_channels: usize| {
+            let mut c = in_channels;
+            self.widths
+                .iter()
+                .map(|&w| {
+                    let conv = ConvNormActConfig::new(c, w)
+                        .with_norm(self.batch_norm)
+                        .init(device);
+                    c = w;
+                    conv
+                })
+                .collect::<Vec<_>>()
+        };
+        RgbdClassifier {
+            color: branch(self.color_channels),
+            depth: branch(self.depth_channels),
+            pool: MaxPool2dConfig::new([2, 2]).with_strides([2, 2]).init(),
+            global: AdaptiveAvgPool2dConfig::new([1, 1]).init(),
+            fc: LinearConfig::new(self.widths[3], self.num_classes).init(device),
+        }
+    }
+}
+
+/// The two-branch RGB-D classifier. Built by [`RgbdClassifierConfig::init`].
+///
+/// # Shapes
+/// - colour `[B, color_channels, H, W]`, depth `[B, depth_channels, H, W]`
+///   with `H, W ≥ 16`
+/// - logits `[B, K]`; fused features `[B, widths[3]]`
+#[derive(Module, Debug)]
+pub struct RgbdClassifier {
+    /// Colour branch: four convolution stages.
+    pub color: Vec<ConvNormAct>,
+    /// Depth branch: four convolution stages.
+    pub depth: Vec<ConvNormAct>,
+    /// 2×2 max-pooling after every stage.
+    pub pool: MaxPool2d,
+    /// Global average pooling of the last stage.
+    pub global: AdaptiveAvgPool2d,
+    /// The classifier over the fused vector.
+    pub fc: Linear,
+}
+
+/// What [`RgbdClassifier::forward`] returns.
+#[derive(Debug, Clone)]
+pub struct RgbdClassifierOutput {
+    /// Class scores before the softmax, `[B, K]`.
+    pub logits: Tensor<2>,
+    /// The element-wise product of the two branch vectors, `[B, widths[3]]`.
+    pub fused: Tensor<2>,
+}
+
+impl RgbdClassifier {
+    fn branch(&self, stages: &[ConvNormAct], mut x: Tensor<4>) -> Tensor<2> {
+        for stage in stages {
+            x = self.pool.forward(stage.forward(x));
+        }
+        let [b, c, _, _] = x.dims();
+        self.global.forward(x).reshape([b, c])
+    }
+
+    /// Class scores of a batch of colour and depth crops.
+    ///
+    /// # Panics
+    /// When the two inputs differ in batch size (a caller's bug).
+    pub fn forward(&self, color: Tensor<4>, depth: Tensor<4>) -> RgbdClassifierOutput {
+        assert_eq!(
+            color.dims()[0],
+            depth.dims()[0],
+            "RgbdClassifier: colour and depth batches differ"
+        );
+        let fused = self.branch(&self.color, color) * self.branch(&self.depth, depth);
+        RgbdClassifierOutput {
+            logits: self.fc.forward(fused.clone()),
+            fused,
+        }
+    }
+
+    /// The most likely class of each sample, `[B]`.
+    pub fn predict(&self, color: Tensor<4>, depth: Tensor<4>) -> Tensor<1, Int> {
+        let logits = self.forward(color, depth).logits;
+        let [b, _] = logits.dims();
+        logits.argmax(1).reshape([b])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::module::Param;
+    use burn::tensor::TensorData;
+    use posekit_nn::testing::{fill_conv, test_device};
+
+    #[test]
+    fn shapes_and_parameter_count() {
+        let device = test_device();
+        let net = RgbdClassifierConfig::new(5).init(&device);
+        let out = net.forward(
+            Tensor::zeros([2, 3, 64, 48], &device),
+            Tensor::zeros([2, 1, 64, 48], &device),
+        );
+        assert_eq!(out.logits.dims(), [2, 5]);
+        assert_eq!(out.fused.dims(), [2, 256]);
+        // Convolutions (no bias with batch norm) + BN γ/β + the classifier:
+        // colour 3·32·9 + 32·64·9 + 64·128·9 + 128·256·9 = 387_936,
+        // depth 1·32·9 + … = 387_360, BN γ/β 2·(32+64+128+256)·2 = 1_920,
+        // fc 256·5 + 5 = 1_285.
+        assert_eq!(
+            posekit_nn::weights::parameter_count(&net),
+            387_936 + 387_360 + 1_920 + 1_285
+        );
+    }
+
+    #[test]
+    fn fusion_is_the_elementwise_product_of_the_branches() {
+        // Without batch norm, constant weights make every stage's output a
+        // known constant: a 3×3 "same" convolution of a constant image is
+        // 9·c_in·w·x + b in the interior (the border sees zero padding, but
+        // after global averaging only the mean matters, so compare with the
+        // branches run on their own).
+        let device = test_device();
+        let mut net = RgbdClassifierConfig::new(2)
+            .with_widths([2, 2, 2, 2])
+            .with_batch_norm(false)
+            .init(&device);
+        for conv in net.color.iter_mut().chain(net.depth.iter_mut()) {
+            fill_conv(&mut conv.conv, 0.1, 0.05);
+        }
+        net.fc.weight = Param::from_tensor(Tensor::from_data(
+            TensorData::new(vec![1.0f32, 0.0, 0.0, 2.0], [2, 2]),
+            &device,
+        ));
+        net.fc.bias = Some(Param::from_tensor(Tensor::zeros([2], &device)));
+        let color = Tensor::<4>::ones([1, 3, 16, 16], &device);
+        let depth = Tensor::<4>::ones([1, 1, 16, 16], &device).mul_scalar(0.5);
+        let c = net.branch(&net.color, color.clone());
+        let d = net.branch(&net.depth, depth.clone());
+        let out = net.forward(color, depth);
+        let expected: Vec<f32> = (c * d).into_data().try_into_vec().unwrap();
+        let fused: Vec<f32> = out.fused.into_data().try_into_vec().unwrap();
+        assert_eq!(fused, expected);
+        // Both channels are equal (identical filters), and the logits are
+        // [1·f, 2·f].
+        let logits: Vec<f32> = out.logits.into_data().try_into_vec().unwrap();
+        assert!(fused[0] > 0.0);
+        assert!((logits[0] - fused[0]).abs() < 1e-6);
+        assert!((logits[1] - 2.0 * fused[1]).abs() < 1e-6);
+        // Interior check of the first stage: 16×16 input of ones, 3 input
+        // channels → 9·3·0.1 + 0.05 = 2.75 before ReLU.
+        let first = net.color[0].forward(Tensor::ones([1, 3, 16, 16], &device));
+        let v: Vec<f32> = first.into_data().try_into_vec().unwrap();
+        assert!((v[16 * 5 + 5] - 2.75).abs() < 1e-5);
+    }
+
+    #[test]
+    fn predict_is_the_argmax() {
+        let device = test_device();
+        let net = RgbdClassifierConfig::new(4).init(&device);
+        let color = Tensor::<4>::ones([3, 3, 16, 16], &device);
+        let depth = Tensor::<4>::ones([3, 1, 16, 16], &device);
+        let logits: Vec<f32> = net
+            .forward(color.clone(), depth.clone())
+            .logits
+            .into_data()
+            .try_into_vec()
+            .unwrap();
+        let predicted: Vec<i64> = net
+            .predict(color, depth)
+            .into_data()
+            .convert::<i64>()
+            .try_into_vec()
+            .unwrap();
+        for (row, &p) in logits.chunks(4).zip(&predicted) {
+            let best = row
+                .iter()
+                .enumerate()
+                .max_by(|a, b| a.1.total_cmp(b.1))
+                .unwrap()
+                .0;
+            assert_eq!(p as usize, best);
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "RgbdClassifier: input_size must be at least 16 (four 2× poolings)")]
+    fn rejects_tiny_inputs() {
+        RgbdClassifierConfig::new(3)
+            .with_input_size(8)
+            .init(&test_device());
+    }
+}

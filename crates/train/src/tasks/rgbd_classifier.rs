@@ -1,0 +1,681 @@
+//! Training and evaluating the two-branch RGB-D classifier
+//! ([`posekit_models::RgbdClassifier`], seed 000 §3.4).
+//!
+//! Samples are crops of annotated instances: the visible box, made square
+//! and enlarged by `context`, resampled to `crop_size`. The paper crops "the
+//! target regions" from the segmentation; here the visible ground-truth mask
+//! plays the segmentation's part and (with `mask_background`) everything
+//! outside it is zeroed in both inputs. Colour is scaled to about unit
+//! variance; depth becomes the distance from the median depth of the
+//! object's pixels, in units of `depth_unit_m`, so the depth branch sees
+//! shape rather than range.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use burn::nn::loss::CrossEntropyLossConfig;
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use posekit_data::bop::{BopDataset, Frame};
+use posekit_data::targets::crop_frame;
+use posekit_models::RgbdClassifier;
+use rand::{RngExt, rngs::StdRng};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, TrainError};
+use crate::trainer::TrainTask;
+
+/// How instances become classifier samples.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CropConfig {
+    /// Side of the square crop, pixels. [VAGUE] in the paper.
+    pub crop_size: usize,
+    /// The crop window is the visible box's longer side times this.
+    pub context: f64,
+    /// Instances less visible than this are left out.
+    pub min_visib_fract: f64,
+    /// Instances with fewer visible pixels are left out.
+    pub min_visible_pixels: u64,
+    /// Depth unit of the depth branch's input, metres.
+    pub depth_unit_m: f64,
+    /// Zero everything outside the instance's visible mask.
+    pub mask_background: bool,
+}
+
+impl Default for CropConfig {
+    fn default() -> Self {
+        Self {
+            crop_size: 64,
+            context: 1.1,
+            min_visib_fract: 0.6,
+            min_visible_pixels: 600,
+            depth_unit_m: 0.05,
+            mask_background: true,
+        }
+    }
+}
+
+/// One crop: colour `[3, S, S]` and depth `[1, S, S]`, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClassifierSample {
+    /// Normalised colour, channel-major.
+    pub color: Vec<f32>,
+    /// Relative depth.
+    pub depth: Vec<f32>,
+    /// Class index.
+    pub label: usize,
+}
+
+/// Crops of one split, with the class list.
+#[derive(Debug, Clone, Default)]
+pub struct ClassifierDataset {
+    /// The crops.
+    pub samples: Vec<ClassifierSample>,
+    /// Crop side.
+    pub crop_size: usize,
+}
+
+impl ClassifierDataset {
+    /// Crops every usable instance of `frames`; `class_of` maps object ids
+    /// to class indices (instances of other objects are left out).
+    pub fn from_frames<'a>(
+        frames: impl IntoIterator<Item = &'a Frame>,
+        class_of: &BTreeMap<u32, usize>,
+        config: &CropConfig,
+    ) -> Result<Self> {
+        let mut samples = Vec::new();
+        for frame in frames {
+            for (i, inst) in frame.instances.iter().enumerate() {
+                let Some(&label) = class_of.get(&inst.obj_id) else {
+                    continue;
+                };
+                if let Some(s) = crop_instance(frame, i, label, config)? {
+                    samples.push(s);
+                }
+            }
+        }
+        Ok(Self {
+            samples,
+            crop_size: config.crop_size,
+        })
+    }
+
+    /// Crops every usable instance of a BOP split; classes are the
+    /// dataset's object ids in ascending order (returned).
+    pub fn from_bop(root: &Path, split: &str, config: &CropConfig) -> Result<(Self, Vec<u32>)> {
+        let ids: Vec<u32> = BopDataset::open(root)?
+            .models_info()
+            .keys()
+            .copied()
+            .collect();
+        let class_of: BTreeMap<u32, usize> = ids.iter().enumerate().map(|(i, &o)| (o, i)).collect();
+        Ok((Self::from_bop_classes(root, split, &class_of, config)?, ids))
+    }
+
+    /// Crops the instances of a BOP split whose object ids `class_of` maps
+    /// to a class. Fails when no instance is usable.
+    pub fn from_bop_classes(
+        root: &Path,
+        split: &str,
+        class_of: &BTreeMap<u32, usize>,
+        config: &CropConfig,
+    ) -> Result<Self> {
+        let ds = BopDataset::open(root)?;
+        let mut out = Self {
+            samples: Vec::new(),
+            crop_size: config.crop_size,
+        };
+        for scene_id in ds.scene_ids(split)? {
+            let scene = ds.scene(split, scene_id)?;
+            for im in scene.image_ids() {
+                let frame = scene.load_frame(im)?;
+                out.samples
+                    .extend(Self::from_frames([&frame], class_of, config)?.samples);
+            }
+        }
+        if out.samples.is_empty() {
+            return Err(TrainError::EmptyData {
+                path: root.join(split),
+                reason: format!(
+                    "no instance of the classes is at least {:.0}% visible with {} pixels",
+                    config.min_visib_fract * 100.0,
+                    config.min_visible_pixels
+                ),
+            });
+        }
+        Ok(out)
+    }
+
+    /// Samples per class.
+    pub fn class_counts(&self, num_classes: usize) -> Vec<usize> {
+        let mut c = vec![0; num_classes];
+        for s in &self.samples {
+            if let Some(slot) = c.get_mut(s.label) {
+                *slot += 1;
+            }
+        }
+        c
+    }
+}
+
+/// The crop of instance `index` of `frame`, or `None` when it is too small
+/// or too occluded.
+pub fn crop_instance(
+    frame: &Frame,
+    index: usize,
+    label: usize,
+    config: &CropConfig,
+) -> Result<Option<ClassifierSample>> {
+    let inst = &frame.instances[index];
+    let Some(mask) = inst.mask_visib.as_ref().or(inst.mask.as_ref()) else {
+        return Ok(None);
+    };
+    let visible = mask.count() as u64;
+    if visible < config.min_visible_pixels {
+        return Ok(None);
+    }
+    if let Some(info) = &inst.info
+        && info.visib_fract < config.min_visib_fract
+    {
+        return Ok(None);
+    }
+    let Some([x, y, w, h]) = mask.bbox_xywh() else {
+        return Ok(None);
+    };
+    let side = (w.max(h) as f64 * config.context).max(1.0);
+    let (cx, cy) = (x as f64 + w as f64 / 2.0, y as f64 + h as f64 / 2.0);
+    let s = config.crop_size;
+    let crop = crop_frame(frame, [cx - side / 2.0, cy - side / 2.0, side, side], s, s)?;
+    let m = &crop.masks[index];
+    let metres: Vec<f64> = crop
+        .depth
+        .data
+        .iter()
+        .map(|&d| d as f64 * frame.depth_scale.metres_per_unit)
+        .collect();
+    let mut object_depths: Vec<f64> = metres
+        .iter()
+        .zip(&m.data)
+        .filter(|&(&d, &inside)| inside && d > 0.0)
+        .map(|(&d, _)| d)
+        .collect();
+    if object_depths.is_empty() {
+        return Ok(None);
+    }
+    let mid = object_depths.len() / 2;
+    let median = *object_depths
+        .select_nth_unstable_by(mid, |a, b| a.total_cmp(b))
+        .1;
+    let keep = |i: usize| !config.mask_background || m.data[i];
+    let mut color = vec![0f32; 3 * s * s];
+    let mut depth = vec![0f32; s * s];
+    for (i, p) in crop.rgb.pixels().enumerate() {
+        if !keep(i) {
+            continue;
+        }
+        for c in 0..3 {
+            color[c * s * s + i] = (p.0[c] as f32 / 255.0 - 0.5) / 0.25;
+        }
+        if metres[i] > 0.0 {
+            depth[i] = (((metres[i] - median) / config.depth_unit_m) as f32).clamp(-4.0, 4.0);
+        }
+    }
+    Ok(Some(ClassifierSample {
+        color,
+        depth,
+        label,
+    }))
+}
+
+/// Augmentation of training crops (applied per sample, seeded per batch).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ClassifierAugment {
+    /// Mirror left–right with probability ½ (a mirrored object keeps its
+    /// class: the built-in objects have mirror-symmetric shapes).
+    pub flip: bool,
+    /// Largest shift in each direction, pixels (zero fill).
+    pub max_shift: usize,
+    /// Colour gain drawn from `1 ± brightness`.
+    pub brightness: f32,
+}
+
+impl Default for ClassifierAugment {
+    fn default() -> Self {
+        Self {
+            flip: true,
+            max_shift: 4,
+            brightness: 0.2,
+        }
+    }
+}
+
+/// The classifier's [`TrainTask`].
+#[derive(Debug, Clone)]
+pub struct RgbdClassifierTask {
+    /// Training crops.
+    pub train: ClassifierDataset,
+    /// Validation crops (may be empty).
+    pub valid: ClassifierDataset,
+    /// Classes.
+    pub num_classes: usize,
+    /// Augmentation of training batches (`None` = off).
+    pub augment: Option<ClassifierAugment>,
+}
+
+/// A batch on the training device.
+#[derive(Debug, Clone)]
+pub struct ClassifierBatch {
+    /// `[B, 3, S, S]`.
+    pub color: Tensor<4>,
+    /// `[B, 1, S, S]`.
+    pub depth: Tensor<4>,
+    /// `[B]`.
+    pub labels: Tensor<1, Int>,
+}
+
+/// Stacks samples into a batch, augmenting them when `augment` is given.
+pub fn make_batch(
+    data: &ClassifierDataset,
+    indices: &[usize],
+    augment: Option<(&ClassifierAugment, &mut StdRng)>,
+    device: &Device,
+) -> ClassifierBatch {
+    let s = data.crop_size;
+    let b = indices.len();
+    let mut color = Vec::with_capacity(b * 3 * s * s);
+    let mut depth = Vec::with_capacity(b * s * s);
+    let mut labels = Vec::with_capacity(b);
+    let mut augment = augment;
+    for &i in indices {
+        let sample = &data.samples[i];
+        labels.push(sample.label as i64);
+        match augment.as_mut() {
+            None => {
+                color.extend_from_slice(&sample.color);
+                depth.extend_from_slice(&sample.depth);
+            }
+            Some((a, rng)) => {
+                let flip = a.flip && rng.random_bool(0.5);
+                let m = a.max_shift as i64;
+                let (dx, dy) = if m > 0 {
+                    (rng.random_range(-m..=m), rng.random_range(-m..=m))
+                } else {
+                    (0, 0)
+                };
+                let gain = if a.brightness > 0.0 {
+                    1.0 + rng.random_range(-a.brightness..=a.brightness)
+                } else {
+                    1.0
+                };
+                let moved = |plane: &[f32], out: &mut Vec<f32>, scale: f32| {
+                    for y in 0..s as i64 {
+                        for x in 0..s as i64 {
+                            let sx = if flip { s as i64 - 1 - x } else { x } - dx;
+                            let sy = y - dy;
+                            let v = if (0..s as i64).contains(&sx) && (0..s as i64).contains(&sy) {
+                                plane[(sy * s as i64 + sx) as usize]
+                            } else {
+                                0.0
+                            };
+                            out.push(v * scale);
+                        }
+                    }
+                };
+                for c in 0..3 {
+                    moved(&sample.color[c * s * s..(c + 1) * s * s], &mut color, gain);
+                }
+                moved(&sample.depth, &mut depth, 1.0);
+            }
+        }
+    }
+    ClassifierBatch {
+        color: Tensor::from_data(TensorData::new(color, [b, 3, s, s]), device),
+        depth: Tensor::from_data(TensorData::new(depth, [b, 1, s, s]), device),
+        labels: Tensor::from_data(TensorData::new(labels, [b]), device),
+    }
+}
+
+/// Accuracy figures of a classifier on a dataset.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClassifierReport {
+    /// Share of correct predictions.
+    pub accuracy: f64,
+    /// Per class: share of its samples predicted correctly (`NaN` for a
+    /// class without samples).
+    pub per_class: Vec<f64>,
+    /// `confusion[truth][predicted]` counts.
+    pub confusion: Vec<Vec<usize>>,
+    /// Mean cross-entropy.
+    pub loss: f64,
+}
+
+impl ClassifierReport {
+    /// Accuracy over the samples of the classes in `classes`, counting a
+    /// prediction as correct only when it is the true class.
+    pub fn accuracy_over(&self, classes: &[usize]) -> f64 {
+        let (mut right, mut all) = (0usize, 0usize);
+        for &c in classes {
+            if let Some(row) = self.confusion.get(c) {
+                right += row.get(c).copied().unwrap_or(0);
+                all += row.iter().sum::<usize>();
+            }
+        }
+        if all == 0 {
+            f64::NAN
+        } else {
+            right as f64 / all as f64
+        }
+    }
+}
+
+/// Runs `model` over `data` in batches of 64.
+pub fn evaluate(
+    model: &RgbdClassifier,
+    data: &ClassifierDataset,
+    num_classes: usize,
+    device: &Device,
+) -> Result<ClassifierReport> {
+    let mut confusion = vec![vec![0usize; num_classes]; num_classes];
+    let mut loss_sum = 0.0;
+    let ce = CrossEntropyLossConfig::new().init(device);
+    let all: Vec<usize> = (0..data.samples.len()).collect();
+    for chunk in all.chunks(64) {
+        let batch = make_batch(data, chunk, None, device);
+        let logits = model.forward(batch.color, batch.depth).logits;
+        let loss = ce.forward(logits.clone(), batch.labels.clone());
+        loss_sum += crate::trainer::scalar(&loss, "the validation loss")? * chunk.len() as f64;
+        let predicted: Vec<i64> = logits
+            .argmax(1)
+            .into_data()
+            .convert::<i64>()
+            .try_into_vec()
+            .map_err(|e| TrainError::Tensor {
+                what: "predictions",
+                reason: format!("{e:?}"),
+            })?;
+        for (&i, &p) in chunk.iter().zip(&predicted) {
+            let truth = data.samples[i].label;
+            if truth < num_classes && (p as usize) < num_classes {
+                confusion[truth][p as usize] += 1;
+            }
+        }
+    }
+    let total: usize = confusion.iter().flatten().sum();
+    let right: usize = (0..num_classes).map(|c| confusion[c][c]).sum();
+    let per_class = confusion
+        .iter()
+        .enumerate()
+        .map(|(c, row)| {
+            let n: usize = row.iter().sum();
+            if n == 0 {
+                f64::NAN
+            } else {
+                row[c] as f64 / n as f64
+            }
+        })
+        .collect();
+    Ok(ClassifierReport {
+        accuracy: if total == 0 {
+            f64::NAN
+        } else {
+            right as f64 / total as f64
+        },
+        per_class,
+        confusion,
+        loss: if total == 0 {
+            f64::NAN
+        } else {
+            loss_sum / total as f64
+        },
+    })
+}
+
+impl TrainTask for RgbdClassifierTask {
+    type Model = RgbdClassifier;
+    type Batch = ClassifierBatch;
+
+    fn train_len(&self) -> usize {
+        self.train.samples.len()
+    }
+
+    fn batch(&self, indices: &[usize], rng: &mut StdRng, device: &Device) -> Result<Self::Batch> {
+        Ok(make_batch(
+            &self.train,
+            indices,
+            self.augment.as_ref().map(|a| (a, rng)),
+            device,
+        ))
+    }
+
+    fn loss(&self, model: &Self::Model, batch: Self::Batch) -> Tensor<1> {
+        let logits = model.forward(batch.color, batch.depth).logits;
+        CrossEntropyLossConfig::new()
+            .init(&logits.device())
+            .forward(logits, batch.labels)
+    }
+
+    fn validate(&self, model: &Self::Model, device: &Device) -> Result<BTreeMap<String, f64>> {
+        if self.valid.samples.is_empty() {
+            return Ok(BTreeMap::new());
+        }
+        let r = evaluate(model, &self.valid, self.num_classes, device)?;
+        Ok(BTreeMap::from([
+            ("accuracy".to_string(), r.accuracy),
+            ("loss".to_string(), r.loss),
+        ]))
+    }
+
+    fn selection_metric(&self) -> Option<(&str, bool)> {
+        (!self.valid.samples.is_empty()).then_some(("accuracy", true))
+    }
+}
+
+/// The architecture fields of [`posekit_models::RgbdClassifierConfig`]
+/// that a run sets (the class count comes from the dataset, the input size
+/// from [`CropConfig::crop_size`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ClassifierArch {
+    /// Widths of the four stages of each branch. [VAGUE]; spec: 32/64/128/256.
+    pub widths: [usize; 4],
+    /// Batch norm after each convolution ([EXT], see the model's config).
+    pub batch_norm: bool,
+}
+
+impl Default for ClassifierArch {
+    fn default() -> Self {
+        Self {
+            widths: [32, 64, 128, 256],
+            batch_norm: true,
+        }
+    }
+}
+
+/// Everything a classifier run is configured by (saved as the run's
+/// `config.json` task section; settable from a JSON or TOML file).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RgbdClassifierRun {
+    /// Architecture.
+    pub model: ClassifierArch,
+    /// Cropping.
+    pub crop: CropConfig,
+    /// Augmentation of training crops (`null` = off).
+    pub augment: Option<ClassifierAugment>,
+    /// Optimisation.
+    pub train: crate::trainer::TrainConfig,
+    /// BOP split to train on.
+    pub train_split: String,
+    /// BOP split that selects the best checkpoint (`""` = none: keep the last).
+    pub valid_split: String,
+}
+
+impl Default for RgbdClassifierRun {
+    fn default() -> Self {
+        Self {
+            model: ClassifierArch::default(),
+            crop: CropConfig::default(),
+            augment: Some(ClassifierAugment::default()),
+            train: crate::trainer::TrainConfig {
+                epochs: 8,
+                batch_size: 32,
+                learning_rate: 2e-3,
+                ..Default::default()
+            },
+            train_split: "train".into(),
+            valid_split: "val".into(),
+        }
+    }
+}
+
+/// The task section of a classifier run's `config.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct SavedTask {
+    model: ClassifierArch,
+    crop: CropConfig,
+    augment: Option<ClassifierAugment>,
+    train_split: String,
+    valid_split: String,
+    /// Object id of each class index.
+    class_ids: Vec<u32>,
+}
+
+/// A finished classifier run.
+#[derive(Debug)]
+pub struct ClassifierRunResult {
+    /// Object id of each class.
+    pub class_ids: Vec<u32>,
+    /// History.
+    pub state: crate::history::TrainState,
+    /// Training crops used.
+    pub train_samples: usize,
+    /// Validation crops used.
+    pub valid_samples: usize,
+}
+
+impl RgbdClassifierRun {
+    fn model_config(&self, num_classes: usize) -> posekit_models::RgbdClassifierConfig {
+        posekit_models::RgbdClassifierConfig::new(num_classes)
+            .with_widths(self.model.widths)
+            .with_batch_norm(self.model.batch_norm)
+            .with_input_size(self.crop.crop_size)
+    }
+
+    /// Trains on the BOP dataset at `data` into `run` (see
+    /// [`crate::Trainer::fit`] for `resume`).
+    pub fn train(
+        &self,
+        data: &Path,
+        run: &Path,
+        resume: bool,
+        quiet: bool,
+    ) -> Result<ClassifierRunResult> {
+        if self.crop.crop_size < 16 {
+            return Err(TrainError::Config {
+                field: "crop.crop_size".into(),
+                reason: format!("{} must be at least 16", self.crop.crop_size),
+            });
+        }
+        let (train, class_ids) = ClassifierDataset::from_bop(data, &self.train_split, &self.crop)?;
+        let valid = if self.valid_split.is_empty() {
+            ClassifierDataset::default()
+        } else {
+            ClassifierDataset::from_bop(data, &self.valid_split, &self.crop)?.0
+        };
+        let num_classes = class_ids.len();
+        let task = RgbdClassifierTask {
+            num_classes,
+            augment: self.augment.clone(),
+            train,
+            valid,
+        };
+        let trainer = crate::Trainer::new(self.train.clone(), run)?.quiet(quiet);
+        let device = trainer.init_device()?;
+        let model = self.model_config(num_classes).init(&device);
+        let saved = SavedTask {
+            model: self.model.clone(),
+            crop: self.crop.clone(),
+            augment: self.augment.clone(),
+            train_split: self.train_split.clone(),
+            valid_split: self.valid_split.clone(),
+            class_ids: class_ids.clone(),
+        };
+        let task_json = serde_json::to_value(&saved).map_err(|e| TrainError::Config {
+            field: "task".into(),
+            reason: e.to_string(),
+        })?;
+        let outcome = trainer.fit(&task, model, task_json, resume)?;
+        Ok(ClassifierRunResult {
+            class_ids,
+            state: outcome.state,
+            train_samples: task.train.samples.len(),
+            valid_samples: task.valid.samples.len(),
+        })
+    }
+}
+
+/// A trained classifier loaded from a run directory.
+#[derive(Debug)]
+pub struct TrainedClassifier {
+    /// The network (best checkpoint, or the latest without validation).
+    pub model: RgbdClassifier,
+    /// Object id of each class.
+    pub class_ids: Vec<u32>,
+    /// Cropping the run trained with.
+    pub crop: CropConfig,
+}
+
+impl TrainedClassifier {
+    /// Loads the best checkpoint of `run` (falling back to the latest) onto
+    /// `device`.
+    pub fn load(run: &Path, device: &Device) -> Result<Self> {
+        let dir = crate::RunDir::open(run)?;
+        let path = dir.file(crate::run_dir::CONFIG_FILE);
+        let text = std::fs::read_to_string(&path).map_err(crate::error::io_err(&path))?;
+        let value: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| TrainError::Checkpoint {
+                path: path.clone(),
+                reason: format!("corrupt run config: {e}"),
+            })?;
+        let task: SavedTask =
+            serde_json::from_value(value["task"].clone()).map_err(|e| TrainError::Checkpoint {
+                path: path.clone(),
+                reason: format!("not an rgbd-classifier run: {e}"),
+            })?;
+        let run_cfg = RgbdClassifierRun {
+            model: task.model.clone(),
+            crop: task.crop.clone(),
+            ..Default::default()
+        };
+        let model = run_cfg.model_config(task.class_ids.len()).init(device);
+        let slot = if dir.slot_dir(crate::Slot::Best).is_some() {
+            crate::Slot::Best
+        } else {
+            crate::Slot::Latest
+        };
+        let model = dir.load_model(slot, model)?;
+        Ok(Self {
+            model,
+            class_ids: task.class_ids,
+            crop: task.crop,
+        })
+    }
+
+    /// Accuracy on a BOP split.
+    pub fn evaluate_split(
+        &self,
+        data: &Path,
+        split: &str,
+        device: &Device,
+    ) -> Result<ClassifierReport> {
+        let class_of: BTreeMap<u32, usize> = self
+            .class_ids
+            .iter()
+            .enumerate()
+            .map(|(i, &o)| (o, i))
+            .collect();
+        let set = ClassifierDataset::from_bop_classes(data, split, &class_of, &self.crop)?;
+        evaluate(&self.model, &set, self.class_ids.len(), device)
+    }
+}

@@ -1,0 +1,581 @@
+//! The training loop every posekit network uses.
+//!
+//! A network plugs in through [`TrainTask`]: how to batch its samples, its
+//! loss, and its validation metrics. [`Trainer::fit`] does the rest: device
+//! selection, Adam with optional weight decay and gradient clipping, a
+//! learning-rate schedule, deterministic shuffling and augmentation seeds,
+//! skipping (and counting) steps with a non-finite loss, progress lines,
+//! metric logs, atomic checkpoints with resume, the best checkpoint by the
+//! validation metric, and loss plots.
+//!
+//! Determinism: shuffling, augmentation and the device's random stream are
+//! all derived from `(seed, epoch, batch)`, and a checkpoint stores the
+//! optimizer state with the weights, so a run resumed from the end of an
+//! epoch repeats the uninterrupted run's loss curve.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use burn::grad_clipping::GradientClippingConfig;
+use burn::module::Module;
+use burn::optim::decay::WeightDecayConfig;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor};
+use rand::{SeedableRng, rngs::StdRng, seq::SliceRandom};
+use serde::{Deserialize, Serialize};
+
+use crate::device::DeviceChoice;
+use crate::error::{Result, TrainError, io_err};
+use crate::history::{EpochRecord, MetricsLog, StepRecord, TrainState};
+use crate::plot::{PlotSpec, Series, line_plot};
+use crate::progress::Progress;
+use crate::run_dir::{CONFIG_FILE, RunDir, Slot, write_atomic};
+
+/// How the learning rate changes over the run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LrSchedule {
+    /// The same rate throughout.
+    Constant,
+    /// Cosine decay from `learning_rate` to `min_lr_factor · learning_rate`
+    /// at the last step.
+    #[default]
+    Cosine,
+    /// Multiply by `gamma` every `every_epochs` epochs (DenseFusion and
+    /// PVNet style step decay).
+    Step {
+        /// Epochs between decays.
+        every_epochs: usize,
+        /// Factor per decay.
+        gamma: f64,
+    },
+}
+
+/// Settings of a training run shared by every network. Every field can be
+/// set from a JSON or TOML file (`posekit train --config`); unknown fields
+/// are an error.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Passes over the training set.
+    pub epochs: usize,
+    /// Samples per step.
+    pub batch_size: usize,
+    /// Peak learning rate (Adam).
+    pub learning_rate: f64,
+    /// Schedule of the learning rate.
+    pub lr_schedule: LrSchedule,
+    /// Final rate of the cosine schedule, as a fraction of `learning_rate`.
+    pub min_lr_factor: f64,
+    /// L2 weight decay added to the gradients (0 = off).
+    pub weight_decay: f64,
+    /// Clip the global gradient norm to this value (`None` = off).
+    pub grad_clip_norm: Option<f64>,
+    /// Seed of initialisation, shuffling, augmentation and the device RNG.
+    pub seed: u64,
+    /// Stop after this many consecutive steps with a non-finite loss.
+    pub max_nonfinite_in_a_row: usize,
+    /// Steps between progress lines when not on a terminal.
+    pub log_every: usize,
+    /// The device to train on.
+    pub device: DeviceChoice,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            epochs: 10,
+            batch_size: 32,
+            learning_rate: 1e-3,
+            lr_schedule: LrSchedule::Cosine,
+            min_lr_factor: 0.05,
+            weight_decay: 0.0,
+            grad_clip_norm: None,
+            seed: 0,
+            max_nonfinite_in_a_row: 5,
+            log_every: 20,
+            device: DeviceChoice::Flex,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, reason: String| {
+            Err(TrainError::Config {
+                field: field.to_string(),
+                reason,
+            })
+        };
+        if self.epochs == 0 {
+            return bad("epochs", "must be at least 1".into());
+        }
+        if self.batch_size == 0 {
+            return bad("batch_size", "must be at least 1".into());
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return bad(
+                "learning_rate",
+                format!("{} must be positive", self.learning_rate),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.min_lr_factor) {
+            return bad(
+                "min_lr_factor",
+                format!("{} must be in [0, 1]", self.min_lr_factor),
+            );
+        }
+        if let LrSchedule::Step {
+            every_epochs,
+            gamma,
+        } = self.lr_schedule
+            && (every_epochs == 0 || !(gamma.is_finite() && gamma > 0.0))
+        {
+            return bad(
+                "lr_schedule",
+                format!("step every {every_epochs} epochs by {gamma}: need ≥ 1 epoch and γ > 0"),
+            );
+        }
+        if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
+            return bad("weight_decay", format!("{} must be ≥ 0", self.weight_decay));
+        }
+        if let Some(c) = self.grad_clip_norm
+            && !(c.is_finite() && c > 0.0)
+        {
+            return bad("grad_clip_norm", format!("{c} must be positive"));
+        }
+        if self.max_nonfinite_in_a_row == 0 {
+            return bad("max_nonfinite_in_a_row", "must be at least 1".into());
+        }
+        Ok(())
+    }
+
+    /// Learning rate of global step `step` (from 1) of `total` steps, in
+    /// epoch `epoch` (from 1).
+    pub fn lr_at(&self, step: usize, total: usize, epoch: usize) -> f64 {
+        match self.lr_schedule {
+            LrSchedule::Constant => self.learning_rate,
+            LrSchedule::Cosine => {
+                let t = if total <= 1 {
+                    0.0
+                } else {
+                    (step.saturating_sub(1)) as f64 / (total - 1) as f64
+                };
+                let f = self.min_lr_factor
+                    + (1.0 - self.min_lr_factor) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos());
+                self.learning_rate * f
+            }
+            LrSchedule::Step {
+                every_epochs,
+                gamma,
+            } => {
+                let k = (epoch.saturating_sub(1) / every_epochs.max(1)) as i32;
+                self.learning_rate * gamma.powi(k)
+            }
+        }
+    }
+}
+
+/// A network's part of training.
+pub trait TrainTask {
+    /// The network.
+    type Model: Module;
+    /// A batch, already on the training device.
+    type Batch;
+
+    /// Training samples.
+    fn train_len(&self) -> usize;
+
+    /// Builds the batch of samples `indices` on `device` (the autodiff
+    /// device). `rng` is seeded from `(seed, epoch, batch)`: use it for
+    /// augmentation.
+    fn batch(&self, indices: &[usize], rng: &mut StdRng, device: &Device) -> Result<Self::Batch>;
+
+    /// The scalar training loss of a batch.
+    fn loss(&self, model: &Self::Model, batch: Self::Batch) -> Tensor<1>;
+
+    /// Validation metrics of `model` (in validation mode, on the plain
+    /// device). Non-finite values are dropped from the logs with a warning.
+    fn validate(&self, model: &Self::Model, device: &Device) -> Result<BTreeMap<String, f64>>;
+
+    /// The validation metric that selects the best checkpoint, and whether
+    /// higher is better; `None` = keep the last epoch as best.
+    fn selection_metric(&self) -> Option<(&str, bool)>;
+}
+
+/// What a finished run returns.
+#[derive(Debug)]
+pub struct Outcome<M> {
+    /// The weights after the last epoch.
+    pub model: M,
+    /// History and best metric.
+    pub state: TrainState,
+}
+
+/// Runs training into a run directory.
+#[derive(Debug, Clone)]
+pub struct Trainer {
+    config: TrainConfig,
+    run: RunDir,
+    quiet: bool,
+    stop_after: Option<usize>,
+}
+
+/// A 64-bit mix (SplitMix64 finaliser) for deriving seeds.
+pub fn mix(a: u64, b: u64) -> u64 {
+    let mut z = a ^ b
+        .wrapping_add(0x9e37_79b9_7f4a_7c15)
+        .wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+impl Trainer {
+    /// A trainer writing into `run` (created if needed).
+    pub fn new(config: TrainConfig, run: impl Into<std::path::PathBuf>) -> Result<Self> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            run: RunDir::create(run)?,
+            quiet: false,
+            stop_after: None,
+        })
+    }
+
+    /// Prints nothing (tests).
+    pub fn quiet(mut self, quiet: bool) -> Self {
+        self.quiet = quiet;
+        self
+    }
+
+    /// Stops cleanly after `epochs` epochs of this call, checkpoint written,
+    /// as an interrupted run would (time-sliced cluster jobs; the resume
+    /// tests). A later `fit` with `resume` continues the same schedule.
+    pub fn stop_after_epochs(mut self, epochs: usize) -> Self {
+        self.stop_after = Some(epochs);
+        self
+    }
+
+    /// The run directory.
+    pub fn run_dir(&self) -> &RunDir {
+        &self.run
+    }
+
+    /// The training settings.
+    pub fn config(&self) -> &TrainConfig {
+        &self.config
+    }
+
+    /// The plain device of the run, seeded with the run's seed: build the
+    /// initial model on it so that initialisation is deterministic.
+    pub fn init_device(&self) -> Result<Device> {
+        let device = self.config.device.device()?;
+        device.seed(self.config.seed);
+        Ok(device)
+    }
+
+    /// Trains `model` (built on [`Trainer::init_device`]). With `resume`,
+    /// continues from the run directory's latest checkpoint, whose
+    /// `config.json` must equal this run's (only `epochs` may grow).
+    /// `task_config` is saved with the training settings in `config.json`.
+    pub fn fit<T: TrainTask>(
+        &self,
+        task: &T,
+        model: T::Model,
+        task_config: serde_json::Value,
+        resume: bool,
+    ) -> Result<Outcome<T::Model>> {
+        let cfg = &self.config;
+        let device = cfg.device.device()?;
+        let ad = device.clone().autodiff();
+        let n = task.train_len();
+        if n == 0 {
+            return Err(TrainError::EmptyData {
+                path: self.run.path().to_path_buf(),
+                reason: "the training set is empty".into(),
+            });
+        }
+
+        let effective = serde_json::json!({ "train": cfg, "task": task_config });
+        self.write_or_check_config(&effective, resume)?;
+
+        let mut optim: ModuleOptimizer = AdamConfig::new()
+            .with_weight_decay(
+                (cfg.weight_decay > 0.0).then(|| WeightDecayConfig::new(cfg.weight_decay as f32)),
+            )
+            .with_grad_clipping(
+                cfg.grad_clip_norm
+                    .map(|c| GradientClippingConfig::Norm(c as f32)),
+            )
+            .init();
+
+        let mut state = TrainState::default();
+        let mut model = model;
+        if resume {
+            if let Some(saved) = self.run.load_state(Slot::Latest)? {
+                model = self.run.load_model_for_resume(model)?;
+                optim = self.run.load_optimizer(Slot::Latest, optim)?;
+                state = saved;
+            } else if !self.quiet {
+                eprintln!(
+                    "{}: no checkpoint yet; starting from the beginning",
+                    self.run.path().display()
+                );
+            }
+        }
+        let mut model = model.fork(&ad).train();
+
+        let bs = cfg.batch_size.min(n);
+        // Drop a last partial batch (batch norm on one sample is undefined).
+        let per_epoch = (n / bs).max(1);
+        let total = per_epoch * cfg.epochs;
+        let mut log = MetricsLog::open(self.run.path(), &state)?;
+        let progress = Progress::new(total, state.steps_done, cfg.log_every, self.quiet);
+        if state.epochs_done > 0 {
+            progress.line(&format!(
+                "resuming {} after epoch {} (step {})",
+                self.run.path().display(),
+                state.epochs_done,
+                state.steps_done
+            ));
+        }
+
+        let mut in_a_row = 0usize;
+        let first_epoch = state.epochs_done + 1;
+        let last_epoch = match self.stop_after {
+            Some(k) => cfg.epochs.min(state.epochs_done + k),
+            None => cfg.epochs,
+        };
+        for epoch in first_epoch..=last_epoch {
+            let t0 = Instant::now();
+            let epoch_seed = mix(cfg.seed, epoch as u64);
+            ad.seed(epoch_seed);
+            let mut order: Vec<usize> = (0..n).collect();
+            order.shuffle(&mut StdRng::seed_from_u64(epoch_seed));
+            let (mut sum, mut finite, mut skipped) = (0.0, 0usize, 0usize);
+            for b in 0..per_epoch {
+                let step = state.steps_done + 1;
+                let indices = &order[b * bs..(b + 1) * bs];
+                let mut rng = StdRng::seed_from_u64(mix(epoch_seed, b as u64));
+                let batch = task.batch(indices, &mut rng, &ad)?;
+                let lr = cfg.lr_at(step, total, epoch);
+                let loss = task.loss(&model, batch);
+                let value = scalar(&loss, "the loss")?;
+                let record = if value.is_finite() {
+                    in_a_row = 0;
+                    let grads = GradientsParams::from_grads(loss.backward(), &model);
+                    model = optim.step(lr, model, grads);
+                    sum += value;
+                    finite += 1;
+                    StepRecord {
+                        step,
+                        epoch,
+                        loss: Some(value),
+                        lr,
+                    }
+                } else {
+                    in_a_row += 1;
+                    skipped += 1;
+                    progress.line(&format!(
+                        "warning: step {step} (epoch {epoch}, batch {b}): loss is {value}; step skipped ({in_a_row} in a row)"
+                    ));
+                    if in_a_row >= cfg.max_nonfinite_in_a_row {
+                        return Err(TrainError::NonFinite {
+                            count: in_a_row,
+                            step,
+                            epoch,
+                            batch: b,
+                            samples: indices.to_vec(),
+                        });
+                    }
+                    StepRecord {
+                        step,
+                        epoch,
+                        loss: None,
+                        lr,
+                    }
+                };
+                progress.step(epoch, cfg.epochs, step, record.loss, lr);
+                log.step(&record)?;
+                state.steps.push(record);
+                state.steps_done = step;
+            }
+
+            let mut valid = task.validate(&model.valid(), &device)?;
+            valid.retain(|name, v| {
+                let keep = v.is_finite();
+                if !keep {
+                    progress.line(&format!(
+                        "warning: validation metric {name} is {v}; not recorded"
+                    ));
+                }
+                keep
+            });
+            let record = EpochRecord {
+                epoch,
+                train_loss: (finite > 0).then(|| sum / finite as f64),
+                skipped_steps: skipped,
+                valid,
+                seconds: t0.elapsed().as_secs_f64(),
+            };
+            let improved = match task.selection_metric() {
+                Some((name, higher)) => match (record.valid.get(name), state.best) {
+                    (Some(&v), Some((b, _))) => {
+                        if higher {
+                            v > b
+                        } else {
+                            v < b
+                        }
+                    }
+                    (Some(_), None) => true,
+                    (None, _) => false,
+                },
+                None => true,
+            };
+            if improved {
+                let v = task
+                    .selection_metric()
+                    .and_then(|(name, _)| record.valid.get(name).copied())
+                    .unwrap_or(f64::NAN);
+                state.best = v.is_finite().then_some((v, epoch));
+            }
+            progress.line(&epoch_line(&record, cfg.epochs, improved));
+            state.epochs.push(record.clone());
+            state.epochs_done = epoch;
+            self.run
+                .save_checkpoint(Slot::Latest, &model, Some(&optim), &state)?;
+            if improved {
+                self.run.save_checkpoint(Slot::Best, &model, None, &state)?;
+            }
+            log.epoch(&record, &state)?;
+            if let Err(e) = self.plot_losses(&state, task.selection_metric()) {
+                progress.line(&format!("warning: {e}"));
+            }
+        }
+        Ok(Outcome {
+            model: model.valid(),
+            state,
+        })
+    }
+
+    fn write_or_check_config(&self, effective: &serde_json::Value, resume: bool) -> Result<()> {
+        let path = self.run.file(CONFIG_FILE);
+        if resume && path.is_file() {
+            let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
+            let mut saved: serde_json::Value =
+                serde_json::from_str(&text).map_err(|e| TrainError::Checkpoint {
+                    path: path.clone(),
+                    reason: format!("corrupt run config: {e}"),
+                })?;
+            let mut now = effective.clone();
+            for v in [&mut saved, &mut now] {
+                if let Some(train) = v.get_mut("train").and_then(|t| t.as_object_mut()) {
+                    train.remove("epochs");
+                }
+            }
+            if saved != now {
+                return Err(TrainError::Config {
+                    field: path.display().to_string(),
+                    reason: "the run was started with a different configuration; resume with the same settings (only `epochs` may change) or use a new run directory".into(),
+                });
+            }
+        }
+        let text = serde_json::to_vec_pretty(effective).map_err(|e| TrainError::Config {
+            field: "config".into(),
+            reason: e.to_string(),
+        })?;
+        write_atomic(&path, &text)
+    }
+
+    fn plot_losses(&self, state: &TrainState, metric: Option<(&str, bool)>) -> Result<()> {
+        let mut series = vec![Series {
+            name: "training loss (step)".into(),
+            points: state
+                .steps
+                .iter()
+                .filter_map(|s| s.loss.map(|l| (s.step as f64, l)))
+                .collect(),
+        }];
+        let per_epoch = state.steps_done as f64 / state.epochs_done.max(1) as f64;
+        series.push(Series {
+            name: "training loss (epoch mean)".into(),
+            points: state
+                .epochs
+                .iter()
+                .filter_map(|e| e.train_loss.map(|l| (e.epoch as f64 * per_epoch, l)))
+                .collect(),
+        });
+        line_plot(
+            &self.run.file("loss.png"),
+            &PlotSpec {
+                title: "training loss",
+                x_label: "step",
+                y_label: "loss",
+                log_y: true,
+            },
+            &series,
+        )?;
+        if let Some((name, _)) = metric {
+            let points: Vec<(f64, f64)> = state
+                .epochs
+                .iter()
+                .filter_map(|e| e.valid.get(name).map(|&v| (e.epoch as f64, v)))
+                .collect();
+            if !points.is_empty() {
+                line_plot(
+                    &self.run.file("validation.png"),
+                    &PlotSpec {
+                        title: &format!("validation {name}"),
+                        x_label: "epoch",
+                        y_label: name,
+                        log_y: false,
+                    },
+                    &[Series {
+                        name: name.to_string(),
+                        points,
+                    }],
+                )?;
+            }
+        }
+        Ok(())
+    }
+}
+
+fn epoch_line(e: &EpochRecord, epochs: usize, best: bool) -> String {
+    let mut s = format!(
+        "epoch {}/{} done in {:.1}s: train loss {}",
+        e.epoch,
+        epochs,
+        e.seconds,
+        e.train_loss.map_or("-".into(), |l| format!("{l:.4}"))
+    );
+    if e.skipped_steps > 0 {
+        s.push_str(&format!(" ({} steps skipped)", e.skipped_steps));
+    }
+    for (k, v) in &e.valid {
+        s.push_str(&format!(", {k} {v:.4}"));
+    }
+    if best {
+        s.push_str(" (best)");
+    }
+    s
+}
+
+/// Reads a one-element tensor back to the host.
+pub fn scalar<const D: usize>(t: &Tensor<D>, what: &'static str) -> Result<f64> {
+    let v: Vec<f64> = t
+        .clone()
+        .into_data()
+        .convert::<f64>()
+        .try_into_vec()
+        .map_err(|e| TrainError::Tensor {
+            what,
+            reason: format!("{e:?}"),
+        })?;
+    v.first().copied().ok_or(TrainError::Tensor {
+        what,
+        reason: "empty tensor".into(),
+    })
+}

@@ -1,0 +1,109 @@
+//! Trains the two-branch RGB-D classifier (seed 000 §3.4) from nothing on
+//! the built-in synthetic data and reports its accuracy on held-out scenes.
+//!
+//! ```text
+//! cargo run --release --example train_rgbd_classifier
+//! ```
+//!
+//! It writes a BOP dataset with three splits rendered from different seeds
+//! (`train`, `val` for picking the best epoch, `test` held out), trains on
+//! flex into a run directory, and evaluates the best checkpoint on `test`:
+//! overall accuracy, per class, and on the mug/cup pair (same checker
+//! texture, the cup lacks the handle). Everything goes under
+//! `target/posekit-examples/rgbd-classifier/`.
+//!
+//! The same run from the command line:
+//!
+//! ```text
+//! posekit synth --out DATA --split train --scenes 40 --frames-per-scene 10 --seed 1
+//! posekit synth --out DATA --split val   --scenes 4  --frames-per-scene 10 --seed 2
+//! posekit synth --out DATA --split test  --scenes 12 --frames-per-scene 10 --seed 3
+//! posekit train rgbd-classifier --data DATA --out RUN
+//! posekit eval-classifier --run RUN --data DATA --split test
+//! ```
+
+use std::path::Path;
+use std::time::Instant;
+
+use posekit_data::synth::{SynthConfig, SyntheticGenerator};
+use posekit_train::tasks::rgbd_classifier::{RgbdClassifierRun, TrainedClassifier};
+
+/// `(split, scenes, seed)` of the example's data; 10 frames per scene.
+const SPLITS: [(&str, usize, u64); 3] = [("train", 40, 1), ("val", 4, 2), ("test", 12, 3)];
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
+    let root =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("target/posekit-examples/rgbd-classifier");
+    let data = root.join("data");
+    let run_dir = root.join("run");
+    let t0 = Instant::now();
+    for (split, scenes, seed) in SPLITS {
+        let config = SynthConfig {
+            scenes,
+            frames_per_scene: 10,
+            seed,
+            ..SynthConfig::default()
+        };
+        let summary = SyntheticGenerator::new(config)?.write_bop(&data, split)?;
+        eprintln!(
+            "{split}: {} frames, {} instances ({:.1}s)",
+            summary.frames,
+            summary.instances,
+            t0.elapsed().as_secs_f64()
+        );
+    }
+    if run_dir.exists() {
+        std::fs::remove_dir_all(&run_dir)?;
+    }
+    let t1 = Instant::now();
+    let result = RgbdClassifierRun::default().train(&data, &run_dir, false, false)?;
+    let train_s = t1.elapsed().as_secs_f64();
+
+    let device = burn::tensor::Device::flex();
+    let trained = TrainedClassifier::load(&run_dir, &device)?;
+    let report = trained.evaluate_split(&data, "test", &device)?;
+    let names: Vec<&str> = posekit_data::synth::meshes::BuiltinObject::ALL
+        .iter()
+        .map(|o| o.name())
+        .collect();
+    println!(
+        "\nRGB-D classifier: {} training crops, {} validation crops; data {:.0}s, training {:.0}s, total {:.0}s\n",
+        result.train_samples,
+        result.valid_samples,
+        t1.duration_since(t0).as_secs_f64(),
+        train_s,
+        t0.elapsed().as_secs_f64()
+    );
+    println!("| class | test crops | accuracy |\n|---|---|---|");
+    for (c, &id) in trained.class_ids.iter().enumerate() {
+        let n: usize = report.confusion[c].iter().sum();
+        let name = names.get(id as usize - 1).copied().unwrap_or("?");
+        println!("| {name} | {n} | {:.1}% |", report.per_class[c] * 100.0);
+    }
+    let mug = 5; // class of BuiltinObject::Mug (object id 6)
+    let cup = 6; // BuiltinObject::Cup (object id 7)
+    println!(
+        "| **mug + cup (same texture)** | {} | {:.1}% |",
+        report.confusion[mug].iter().sum::<usize>() + report.confusion[cup].iter().sum::<usize>(),
+        report.accuracy_over(&[mug, cup]) * 100.0
+    );
+    println!(
+        "| **all** | {} | {:.1}% |",
+        report.confusion.iter().flatten().sum::<usize>(),
+        report.accuracy * 100.0
+    );
+    println!(
+        "\nmug→cup {} , cup→mug {} (test confusions); run directory {}",
+        report.confusion[mug][cup],
+        report.confusion[cup][mug],
+        run_dir.display()
+    );
+    Ok(())
+}
