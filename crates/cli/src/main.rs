@@ -92,7 +92,7 @@ enum Command {
         /// Every setting from a JSON or TOML file (flags override it).
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Device: flex, ndarray, wgpu[:N], cuda[:N].
+        /// Device: flex, ndarray, wgpu (or wgpu:N), cuda (or cuda:N).
         #[arg(long)]
         device: Option<String>,
         /// Run directory.

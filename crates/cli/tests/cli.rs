@@ -94,18 +94,20 @@ fn synth_doctor_train_eval_info() {
     )
     .unwrap();
     let run = dir.path().join("run");
-    let out = ok(&[
-        "train",
-        "rgbd-classifier",
-        "--data",
-        s(&data),
-        "--out",
-        s(&run),
-        "--config",
-        s(&train_cfg),
-        "--epochs",
-        "1",
-    ]);
+    let train = |extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "rgbd-classifier",
+            "--data",
+            s(&data),
+            "--out",
+            s(&run),
+        ];
+        args.extend_from_slice(&["--config", s(&train_cfg)]);
+        args.extend_from_slice(extra);
+        ok(&args)
+    };
+    let out = train(&["--epochs", "1"]);
     assert!(out.contains("trained rgbd-classifier"), "{out}");
     // The effective config (with the --epochs override) is in the run.
     let saved: serde_json::Value =
@@ -113,17 +115,7 @@ fn synth_doctor_train_eval_info() {
     assert_eq!(saved["train"]["epochs"], 1);
     assert_eq!(saved["task"]["crop"]["crop_size"], 16);
     // Resume to two epochs.
-    ok(&[
-        "train",
-        "rgbd-classifier",
-        "--data",
-        s(&data),
-        "--out",
-        s(&run),
-        "--config",
-        s(&train_cfg),
-        "--resume",
-    ]);
+    train(&["--resume"]);
     let epochs = std::fs::read_to_string(run.join("epochs.csv")).unwrap();
     assert_eq!(epochs.lines().count(), 3, "{epochs}");
 
@@ -191,19 +183,13 @@ fn eval_scores_ground_truth_as_perfect_and_writes_a_plot() {
     std::fs::write(&results, csv).unwrap();
     let plot = dir.path().join("curve.png");
     let json = dir.path().join("eval.json");
-    let table = ok(&[
-        "eval",
-        "--data",
-        s(&data),
-        "--split",
-        "test",
-        "--results",
-        s(&results),
-        "--json",
-        s(&json),
-        "--plot",
-        s(&plot),
-    ]);
+    let eval = |extra: &[&str]| {
+        let mut args = vec!["eval", "--data", s(&data), "--split", "test"];
+        args.extend_from_slice(&["--results", s(&results), "--json", s(&json)]);
+        args.extend_from_slice(extra);
+        ok(&args)
+    };
+    let table = eval(&["--plot", s(&plot)]);
     assert!(table.contains("ALL (pooled)"), "{table}");
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
@@ -213,17 +199,7 @@ fn eval_scores_ground_truth_as_perfect_and_writes_a_plot() {
 
     // An empty results file: every instance is a miss, not an error.
     std::fs::write(&results, "scene_id,im_id,obj_id,score,R,t,time\n").unwrap();
-    ok(&[
-        "eval",
-        "--data",
-        s(&data),
-        "--split",
-        "test",
-        "--results",
-        s(&results),
-        "--json",
-        s(&json),
-    ]);
+    eval(&[]);
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(report["all"]["add_s_below_threshold"], 0.0);

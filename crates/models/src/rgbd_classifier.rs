@@ -8,9 +8,9 @@
 //! size; the two vectors are multiplied element by element and a fully
 //! connected layer gives the class scores.
 //!
-//! [PAPER]: two convolutional branches, features "after the fourth layer of
+//! \[PAPER\]: two convolutional branches, features "after the fourth layer of
 //! convolution" of the same dimension, element-wise product, a fully
-//! connected layer. [VAGUE] in the paper, the spec's suggested instantiation
+//! connected layer. \[VAGUE\] in the paper, the spec's suggested instantiation
 //! here: 3×3 convolutions of widths 32/64/128/256, ReLU, 2×2 max-pooling,
 //! global average pooling to a 256-d vector per branch, one `Linear(256, K)`,
 //! softmax cross-entropy.
@@ -25,11 +25,11 @@ use posekit_nn::blocks::{ConvNormAct, ConvNormActConfig};
 /// Configuration of [`RgbdClassifier`].
 #[derive(Config, Debug)]
 pub struct RgbdClassifierConfig {
-    /// Number of object classes `K`. [VAGUE]: the paper does not list its
+    /// Number of object classes `K`. \[VAGUE\]: the paper does not list its
     /// classes.
     pub num_classes: usize,
     /// Output channels of the four convolution stages of each branch.
-    /// [VAGUE]; the spec suggests 32/64/128/256. The last width is the size
+    /// \[VAGUE\]; the spec suggests 32/64/128/256. The last width is the size
     /// of the fused feature vector.
     #[config(default = "[32, 64, 128, 256]")]
     pub widths: [usize; 4],
@@ -39,14 +39,14 @@ pub struct RgbdClassifierConfig {
     /// Input channels of the depth branch (one depth map).
     #[config(default = 1)]
     pub depth_channels: usize,
-    /// Batch norm after each convolution. [VAGUE]: the paper names
+    /// Batch norm after each convolution. \[VAGUE\]: the paper names
     /// convolution and max-pooling only; the spec's instantiation has no
-    /// norm. posekit's default adds it ([EXT]: it makes training from
+    /// norm. posekit's default adds it (\[EXT\]: it makes training from
     /// scratch on small crops converge in a few epochs); `false` gives the
     /// spec's plain Conv → ReLU → MaxPool.
     #[config(default = true)]
     pub batch_norm: bool,
-    /// Crop side length the data pipeline feeds, pixels. [VAGUE] in the
+    /// Crop side length the data pipeline feeds, pixels. \[VAGUE\] in the
     /// paper. The network itself accepts any size of at least 16 (four
     /// halvings); this field is what the training task resizes crops to.
     #[config(default = 64)]

@@ -120,6 +120,14 @@ impl RunDir {
         old.join(STATE_FILE).is_file().then_some(old)
     }
 
+    /// The directory of a checkpoint slot, or an error naming it.
+    fn require_slot(&self, slot: Slot) -> Result<PathBuf> {
+        self.slot_dir(slot).ok_or_else(|| TrainError::Checkpoint {
+            path: self.root.join(slot.dir_name()),
+            reason: "no checkpoint in this run directory".into(),
+        })
+    }
+
     /// Writes a checkpoint: the model's weights as SafeTensors, the
     /// optimizer state (if given) and `state`, then swaps it in.
     pub fn save_checkpoint<M: Module>(
@@ -197,10 +205,7 @@ impl RunDir {
     /// Loads a slot's weights into `model` (which must have the run's
     /// architecture). Every parameter must be present with its shape.
     pub fn load_model<M: Module>(&self, slot: Slot, model: M) -> Result<M> {
-        let dir = self.slot_dir(slot).ok_or_else(|| TrainError::Checkpoint {
-            path: self.root.join(slot.dir_name()),
-            reason: "no checkpoint in this run directory".into(),
-        })?;
+        let dir = self.require_slot(slot)?;
         let path = dir.join(MODEL_FILE);
         let bytes = fs::read(&path).map_err(io_err(&path))?;
         load_model_bytes(model, bytes).map_err(|reason| TrainError::Checkpoint { path, reason })
@@ -209,12 +214,7 @@ impl RunDir {
     /// Loads the latest checkpoint's weights with their parameter ids (so
     /// that the optimizer state applies to them) into `model`.
     pub fn load_model_for_resume<M: Module>(&self, model: M) -> Result<M> {
-        let dir = self
-            .slot_dir(Slot::Latest)
-            .ok_or_else(|| TrainError::Checkpoint {
-                path: self.root.join(Slot::Latest.dir_name()),
-                reason: "no checkpoint in this run directory".into(),
-            })?;
+        let dir = self.require_slot(Slot::Latest)?;
         let path = dir.join(RESUME_FILE);
         let bytes = fs::read(&path).map_err(io_err(&path))?;
         let corrupt = |e: burn::store::RecordError| TrainError::Checkpoint {
@@ -232,10 +232,7 @@ impl RunDir {
         slot: Slot,
         optimizer: ModuleOptimizer,
     ) -> Result<ModuleOptimizer> {
-        let dir = self.slot_dir(slot).ok_or_else(|| TrainError::Checkpoint {
-            path: self.root.join(slot.dir_name()),
-            reason: "no checkpoint in this run directory".into(),
-        })?;
+        let dir = self.require_slot(slot)?;
         let path = dir.join(OPTIMIZER_FILE);
         let bytes = fs::read(&path).map_err(io_err(&path))?;
         optimizer

@@ -278,7 +278,9 @@ impl Trainer {
 
     /// Trains `model` (built on [`Trainer::init_device`]). With `resume`,
     /// continues from the run directory's latest checkpoint, whose
-    /// `config.json` must equal this run's (only `epochs` may grow).
+    /// `config.json` must equal this run's (only `epochs` may grow); without
+    /// it, a run directory that already holds a checkpoint is refused rather
+    /// than overwritten.
     /// `task_config` is saved with the training settings in `config.json`.
     pub fn fit<T: TrainTask>(
         &self,
@@ -298,6 +300,12 @@ impl Trainer {
             });
         }
 
+        if !resume && self.run.slot_dir(Slot::Latest).is_some() {
+            return Err(TrainError::Config {
+                field: self.run.path().display().to_string(),
+                reason: "this run directory already has a checkpoint; resume it or choose a new run directory".into(),
+            });
+        }
         let effective = serde_json::json!({ "train": cfg, "task": task_config });
         self.write_or_check_config(&effective, resume)?;
 

@@ -165,6 +165,15 @@ fn same_seed_same_curve_and_resume_repeats_it() {
     );
 }
 
+/// The error of resuming `run` with `cfg`.
+fn resume_error(task: &RgbdClassifierTask, cfg: TrainConfig, run: &Path) -> String {
+    let trainer = Trainer::new(cfg, run).unwrap().quiet(true);
+    trainer
+        .fit(task, net(&trainer), serde_json::json!({"test": true}), true)
+        .unwrap_err()
+        .to_string()
+}
+
 #[test]
 fn resume_checks_the_config_and_reports_corrupt_checkpoints() {
     let task = task();
@@ -172,24 +181,24 @@ fn resume_checks_the_config_and_reports_corrupt_checkpoints() {
     let run = dir.path().join("r");
     fit(&task, config(1, 0), &run, false);
 
-    let trainer = Trainer::new(
-        TrainConfig {
-            learning_rate: 1e-2,
-            ..config(2, 0)
-        },
-        &run,
-    )
-    .unwrap()
-    .quiet(true);
+    // Starting afresh over a checkpoint is refused.
+    let trainer = Trainer::new(config(1, 0), &run).unwrap().quiet(true);
     let err = trainer
         .fit(
             &task,
             net(&trainer),
             serde_json::json!({"test": true}),
-            true,
+            false,
         )
         .unwrap_err()
         .to_string();
+    assert!(err.contains("already has a checkpoint"), "{err}");
+
+    let changed = TrainConfig {
+        learning_rate: 1e-2,
+        ..config(2, 0)
+    };
+    let err = resume_error(&task, changed, &run);
     assert!(
         err.contains("config.json") && err.contains("different configuration"),
         "{err}"
@@ -197,21 +206,13 @@ fn resume_checks_the_config_and_reports_corrupt_checkpoints() {
 
     let state = run.join("checkpoint/state.json");
     std::fs::write(&state, b"{ not json").unwrap();
-    let trainer = Trainer::new(config(2, 0), &run).unwrap().quiet(true);
-    let err = trainer
-        .fit(
-            &task,
-            net(&trainer),
-            serde_json::json!({"test": true}),
-            true,
-        )
-        .unwrap_err()
-        .to_string();
+    let err = resume_error(&task, config(2, 0), &run);
     assert!(
         err.starts_with(&format!("{}: corrupt training state", state.display())),
         "{err}"
     );
 
+    let trainer = Trainer::new(config(2, 0), &run).unwrap().quiet(true);
     let weights = run.join("checkpoint/model.safetensors");
     std::fs::write(&state, b"{}").unwrap();
     std::fs::write(&weights, b"garbage").unwrap();

@@ -28,7 +28,7 @@ use crate::trainer::TrainTask;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CropConfig {
-    /// Side of the square crop, pixels. [VAGUE] in the paper.
+    /// Side of the square crop, pixels. \[VAGUE\] in the paper.
     pub crop_size: usize,
     /// The crop window is the visible box's longer side times this.
     pub context: f64,
@@ -477,9 +477,9 @@ impl TrainTask for RgbdClassifierTask {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ClassifierArch {
-    /// Widths of the four stages of each branch. [VAGUE]; spec: 32/64/128/256.
+    /// Widths of the four stages of each branch. \[VAGUE\]; spec: 32/64/128/256.
     pub widths: [usize; 4],
-    /// Batch norm after each convolution ([EXT], see the model's config).
+    /// Batch norm after each convolution (\[EXT\], see the model's config).
     pub batch_norm: bool,
 }
 
