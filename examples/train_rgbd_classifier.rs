@@ -69,9 +69,16 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let device = burn::tensor::Device::flex();
     let trained = TrainedClassifier::load(&run_dir, &device)?;
     let report = trained.evaluate_split(&data, "test", &device)?;
-    let names: Vec<&str> = posekit_data::synth::meshes::BuiltinObject::ALL
+    let objects = posekit_data::synth::meshes::BuiltinObject::ALL;
+    let names: Vec<String> = trained
+        .class_ids
         .iter()
-        .map(|o| o.name())
+        .map(|&id| {
+            objects
+                .get(id as usize - 1)
+                .map_or("?", |o| o.name())
+                .to_string()
+        })
         .collect();
     println!(
         "\nRGB-D classifier: {} training crops, {} validation crops; data {:.0}s, training {:.0}s, total {:.0}s\n",
@@ -81,26 +88,16 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         train_s,
         t0.elapsed().as_secs_f64()
     );
-    println!("| class | test crops | accuracy |\n|---|---|---|");
-    for (c, &id) in trained.class_ids.iter().enumerate() {
-        let n: usize = report.confusion[c].iter().sum();
-        let name = names.get(id as usize - 1).copied().unwrap_or("?");
-        println!("| {name} | {n} | {:.1}% |", report.per_class[c] * 100.0);
-    }
+    print!("{}", report.to_markdown(&names));
     let mug = 5; // class of BuiltinObject::Mug (object id 6)
     let cup = 6; // BuiltinObject::Cup (object id 7)
     println!(
-        "| **mug + cup (same texture)** | {} | {:.1}% |",
+        "\nmug + cup (same texture): {} crops, {:.1}% correct",
         report.confusion[mug].iter().sum::<usize>() + report.confusion[cup].iter().sum::<usize>(),
         report.accuracy_over(&[mug, cup]) * 100.0
     );
     println!(
-        "| **all** | {} | {:.1}% |",
-        report.confusion.iter().flatten().sum::<usize>(),
-        report.accuracy * 100.0
-    );
-    println!(
-        "\nmug→cup {} , cup→mug {} (test confusions); run directory {}",
+        "mug→cup {}, cup→mug {} (test confusions); run directory {}",
         report.confusion[mug][cup],
         report.confusion[cup][mug],
         run_dir.display()

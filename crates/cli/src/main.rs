@@ -200,6 +200,13 @@ fn fail<T>(msg: impl Into<String>) -> Result<T, Failure> {
     Err(Box::new(Message(msg.into())))
 }
 
+/// The settings in `path` (see [`read_settings`]), or the defaults.
+fn settings_or_default<T: serde::de::DeserializeOwned + Default>(
+    path: Option<&Path>,
+) -> Result<T, Failure> {
+    path.map_or_else(|| Ok(T::default()), read_settings)
+}
+
 /// Reads a JSON or TOML settings file (by extension; JSON otherwise).
 fn read_settings<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, Failure> {
     let text =
@@ -231,10 +238,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             seed,
             config,
         } => {
-            let mut c: SynthConfig = match &config {
-                Some(p) => read_settings(p)?,
-                None => SynthConfig::default(),
-            };
+            let mut c: SynthConfig = settings_or_default(config.as_deref())?;
             if let Some(s) = scenes {
                 c.scenes = s;
             }
@@ -344,10 +348,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             epochs,
             seed,
         } => {
-            let mut c: RgbdClassifierRun = match &config {
-                Some(p) => read_settings(p)?,
-                None => RgbdClassifierRun::default(),
-            };
+            let mut c: RgbdClassifierRun = settings_or_default(config.as_deref())?;
             if let Some(d) = device {
                 c.train.device = d.parse().map_err(|e| Message(format!("--device: {e}")))?;
             }
@@ -386,16 +387,12 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             let device = choice.device()?;
             let trained = TrainedClassifier::load(&run, &device)?;
             let report = trained.evaluate_split(&data, &split, &device)?;
-            println!("| class (object id) | crops | accuracy |\n|---|---|---|");
-            for (c, id) in trained.class_ids.iter().enumerate() {
-                let n: usize = report.confusion[c].iter().sum();
-                println!("| {id} | {n} | {:.1}% |", report.per_class[c] * 100.0);
-            }
-            println!(
-                "| **all** | {} | {:.1}% |",
-                report.confusion.iter().flatten().sum::<usize>(),
-                report.accuracy * 100.0
-            );
+            let names: Vec<String> = trained
+                .class_ids
+                .iter()
+                .map(|id| format!("object {id}"))
+                .collect();
+            print!("{}", report.to_markdown(&names));
             if let Some(p) = json {
                 let text =
                     serde_json::to_string_pretty(&report).map_err(|e| Message(e.to_string()))?;
@@ -436,18 +433,14 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             config,
             classes,
         } => {
-            let c: RgbdClassifierRun = match &config {
-                Some(p) => read_settings(p)?,
-                None => RgbdClassifierRun::default(),
-            };
+            let c: RgbdClassifierRun = settings_or_default(config.as_deref())?;
             if classes == 0 {
                 return fail("--classes: must be at least 1");
             }
             let device = burn::tensor::Device::flex();
-            let net = posekit_models::RgbdClassifierConfig::new(classes)
-                .with_widths(c.model.widths)
-                .with_batch_norm(c.model.batch_norm)
-                .with_input_size(c.crop.crop_size)
+            let net = c
+                .model
+                .model_config(classes, c.crop.crop_size)
                 .init(&device);
             print_summary(&net, "rgbd-classifier");
             Ok(ExitCode::SUCCESS)

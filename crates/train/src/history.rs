@@ -122,9 +122,13 @@ impl MetricsLog {
             .map_err(io_err(&self.jsonl_path))
     }
 
-    /// Appends one epoch and rewrites the CSV files.
-    pub fn epoch(&mut self, record: &EpochRecord, state: &TrainState) -> Result<()> {
-        let line = json_line(&Line::Epoch(record));
+    /// Appends the last epoch of `state` and rewrites the CSV files.
+    pub fn epoch(&mut self, state: &TrainState) -> Result<()> {
+        let line = state
+            .epochs
+            .last()
+            .map(|e| json_line(&Line::Epoch(e)))
+            .unwrap_or_default();
         self.jsonl
             .write_all(line.as_bytes())
             .and_then(|_| self.jsonl.flush())

@@ -428,36 +428,29 @@ impl Trainer {
                 valid,
                 seconds: t0.elapsed().as_secs_f64(),
             };
-            let improved = match task.selection_metric() {
-                Some((name, higher)) => match (record.valid.get(name), state.best) {
-                    (Some(&v), Some((b, _))) => {
-                        if higher {
-                            v > b
-                        } else {
-                            v < b
-                        }
-                    }
-                    (Some(_), None) => true,
-                    (None, _) => false,
-                },
+            // Validation values are finite here (filtered above).
+            let selected = task
+                .selection_metric()
+                .map(|(name, higher)| (record.valid.get(name).copied(), higher));
+            let improved = match selected {
                 None => true,
+                Some((None, _)) => false,
+                Some((Some(v), higher)) => state
+                    .best
+                    .is_none_or(|(b, _)| if higher { v > b } else { v < b }),
             };
             if improved {
-                let v = task
-                    .selection_metric()
-                    .and_then(|(name, _)| record.valid.get(name).copied())
-                    .unwrap_or(f64::NAN);
-                state.best = v.is_finite().then_some((v, epoch));
+                state.best = selected.and_then(|(v, _)| v).map(|v| (v, epoch));
             }
             progress.line(&epoch_line(&record, cfg.epochs, improved));
-            state.epochs.push(record.clone());
+            state.epochs.push(record);
             state.epochs_done = epoch;
             self.run
                 .save_checkpoint(Slot::Latest, &model, Some(&optim), &state)?;
             if improved {
                 self.run.save_checkpoint(Slot::Best, &model, None, &state)?;
             }
-            log.epoch(&record, &state)?;
+            log.epoch(&state)?;
             if let Err(e) = self.plot_losses(&state, task.selection_metric()) {
                 progress.line(&format!("warning: {e}"));
             }

@@ -145,17 +145,6 @@ impl ClassifierDataset {
         }
         Ok(out)
     }
-
-    /// Samples per class.
-    pub fn class_counts(&self, num_classes: usize) -> Vec<usize> {
-        let mut c = vec![0; num_classes];
-        for s in &self.samples {
-            if let Some(slot) = c.get_mut(s.label) {
-                *slot += 1;
-            }
-        }
-        c
-    }
 }
 
 /// The crop of instance `index` of `frame`, or `None` when it is too small
@@ -351,6 +340,26 @@ pub struct ClassifierReport {
 }
 
 impl ClassifierReport {
+    /// A Markdown table: one row per class (named by `names[class]`, or its
+    /// index where `names` is short), then all samples.
+    pub fn to_markdown(&self, names: &[String]) -> String {
+        let mut s = String::from("| class | crops | accuracy |\n|---|---|---|\n");
+        for (c, row) in self.confusion.iter().enumerate() {
+            let name = names.get(c).cloned().unwrap_or_else(|| c.to_string());
+            let n: usize = row.iter().sum();
+            s.push_str(&format!(
+                "| {name} | {n} | {:.1}% |\n",
+                self.per_class[c] * 100.0
+            ));
+        }
+        s.push_str(&format!(
+            "| **all** | {} | {:.1}% |\n",
+            self.confusion.iter().flatten().sum::<usize>(),
+            self.accuracy * 100.0
+        ));
+        s
+    }
+
     /// Accuracy over the samples of the classes in `classes`, counting a
     /// prediction as correct only when it is the true class.
     pub fn accuracy_over(&self, classes: &[usize]) -> f64 {
@@ -554,14 +563,22 @@ pub struct ClassifierRunResult {
     pub valid_samples: usize,
 }
 
-impl RgbdClassifierRun {
-    fn model_config(&self, num_classes: usize) -> posekit_models::RgbdClassifierConfig {
+impl ClassifierArch {
+    /// The network's config for `num_classes` classes and crops of
+    /// `input_size` pixels.
+    pub fn model_config(
+        &self,
+        num_classes: usize,
+        input_size: usize,
+    ) -> posekit_models::RgbdClassifierConfig {
         posekit_models::RgbdClassifierConfig::new(num_classes)
-            .with_widths(self.model.widths)
-            .with_batch_norm(self.model.batch_norm)
-            .with_input_size(self.crop.crop_size)
+            .with_widths(self.widths)
+            .with_batch_norm(self.batch_norm)
+            .with_input_size(input_size)
     }
+}
 
+impl RgbdClassifierRun {
     /// Trains on the BOP dataset at `data` into `run` (see
     /// [`crate::Trainer::fit`] for `resume`).
     pub fn train(
@@ -592,7 +609,10 @@ impl RgbdClassifierRun {
         };
         let trainer = crate::Trainer::new(self.train.clone(), run)?.quiet(quiet);
         let device = trainer.init_device()?;
-        let model = self.model_config(num_classes).init(&device);
+        let model = self
+            .model
+            .model_config(num_classes, self.crop.crop_size)
+            .init(&device);
         let saved = SavedTask {
             model: self.model.clone(),
             crop: self.crop.clone(),
@@ -643,12 +663,10 @@ impl TrainedClassifier {
                 path: path.clone(),
                 reason: format!("not an rgbd-classifier run: {e}"),
             })?;
-        let run_cfg = RgbdClassifierRun {
-            model: task.model.clone(),
-            crop: task.crop.clone(),
-            ..Default::default()
-        };
-        let model = run_cfg.model_config(task.class_ids.len()).init(device);
+        let model = task
+            .model
+            .model_config(task.class_ids.len(), task.crop.crop_size)
+            .init(device);
         let slot = if dir.slot_dir(crate::Slot::Best).is_some() {
             crate::Slot::Best
         } else {
