@@ -9,7 +9,10 @@
 //! (`train`, `val` for picking the best epoch, `test` held out), trains on
 //! flex into a run directory, and evaluates the best checkpoint on `test`:
 //! overall accuracy, per class, and on the mug/cup pair (same checker
-//! texture, the cup lacks the handle). Everything goes under
+//! texture, the cup lacks the handle). A mug seen with its handle hidden
+//! shows exactly what the cup shows, so such views are labelled cup, the
+//! paper's view classes ("cup" and "back of cup", seed-000-spec §3.4); the
+//! example reports how many. Everything goes under
 //! `target/posekit-examples/rgbd-classifier/`.
 //!
 //! The same run from the command line:
@@ -26,7 +29,8 @@ use std::path::Path;
 use std::time::Instant;
 
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
-use posekit_train::tasks::rgbd_classifier::{RgbdClassifierRun, TrainedClassifier};
+use posekit_train::Output;
+use posekit_train::tasks::rgbd_classifier::{RgbdClassifierRun, TrainedClassifier, class_names};
 
 /// `(split, scenes, seed)` of the example's data; 10 frames per scene.
 const SPLITS: [(&str, usize, u64); 3] = [("train", 40, 1), ("val", 4, 2), ("test", 12, 3)];
@@ -63,37 +67,32 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         std::fs::remove_dir_all(&run_dir)?;
     }
     let t1 = Instant::now();
-    let result = RgbdClassifierRun::default().train(&data, &run_dir, false, false)?;
+    let result = RgbdClassifierRun::default().train(&data, &run_dir, false, Output::Auto)?;
     let train_s = t1.elapsed().as_secs_f64();
 
     let device = burn::tensor::Device::flex();
     let trained = TrainedClassifier::load(&run_dir, &device)?;
-    let report = trained.evaluate_split(&data, "test", &device)?;
-    let objects = posekit_data::synth::meshes::BuiltinObject::ALL;
-    let names: Vec<String> = trained
-        .class_ids
-        .iter()
-        .map(|&id| {
-            objects
-                .get(id as usize - 1)
-                .map_or("?", |o| o.name())
-                .to_string()
-        })
-        .collect();
+    let crops = trained.crops(&data, "test")?;
+    let report = trained.evaluate(&crops, &device)?;
+    let names = class_names(&data, &trained.class_ids)?;
     println!(
-        "\nRGB-D classifier: {} training crops, {} validation crops; data {:.0}s, training {:.0}s, total {:.0}s\n",
+        "\nRGB-D classifier: {} training crops ({} hidden-handle mug views labelled cup), {} validation crops; data {:.0}s, training {:.0}s, total {:.0}s\n",
         result.train_samples,
+        result.train_relabelled,
         result.valid_samples,
         t1.duration_since(t0).as_secs_f64(),
         train_s,
         t0.elapsed().as_secs_f64()
     );
     print!("{}", report.to_markdown(&names));
-    let mug = 5; // class of BuiltinObject::Mug (object id 6)
-    let cup = 6; // BuiltinObject::Cup (object id 7)
+    let class = |name: &str| names.iter().position(|n| n == name);
+    let (Some(mug), Some(cup)) = (class("mug"), class("cup")) else {
+        return Err("the synthetic data has no mug and cup classes".into());
+    };
     println!(
-        "\nmug + cup (same texture): {} crops, {:.1}% correct",
+        "\nmug + cup (same texture): {} crops ({} mug views hide the handle and count as cup), {:.1}% correct",
         report.confusion[mug].iter().sum::<usize>() + report.confusion[cup].iter().sum::<usize>(),
+        crops.relabelled,
         report.accuracy_over(&[mug, cup]) * 100.0
     );
     println!(

@@ -11,7 +11,9 @@ use clap::{Parser, Subcommand, ValueEnum};
 use posekit_data::synth::meshes::BuiltinObject;
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 use posekit_train::DeviceChoice;
-use posekit_train::tasks::rgbd_classifier::{RgbdClassifierRun, TrainedClassifier};
+use posekit_train::tasks::rgbd_classifier::{
+    RgbdClassifierRun, TrainedClassifier, class_names, write_predictions_csv,
+};
 
 #[derive(Parser)]
 #[command(
@@ -92,9 +94,14 @@ enum Command {
         /// Every setting from a JSON or TOML file (flags override it).
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Device: flex, ndarray, wgpu (or wgpu:N), cuda (or cuda:N).
+        /// Device: flex, ndarray, wgpu (or wgpu:N), cuda (or cuda:N); a
+        /// comma-separated list trains data-parallel on all of them, the
+        /// first being the main device.
         #[arg(long)]
         device: Option<String>,
+        /// Plain progress lines instead of burn's terminal dashboard.
+        #[arg(long)]
+        plain: bool,
         /// Run directory.
         #[arg(long, default_value = "runs/latest")]
         out: PathBuf,
@@ -107,6 +114,29 @@ enum Command {
         /// Seed (overrides the config).
         #[arg(long)]
         seed: Option<u64>,
+    },
+    /// Run a trained network over a BOP split and write its predictions.
+    ///
+    /// rgbd-classifier: one row per annotated instance crop
+    /// (scene_id,im_id,instance,obj_id,label_obj_id,predicted_obj_id,probability).
+    Predict {
+        /// The network.
+        model: Model,
+        /// Run directory of `posekit train MODEL`.
+        #[arg(long)]
+        run: PathBuf,
+        /// BOP dataset root.
+        #[arg(long)]
+        data: PathBuf,
+        /// Split.
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// Output CSV.
+        #[arg(long)]
+        out: PathBuf,
+        /// Device.
+        #[arg(long, default_value = "flex")]
+        device: String,
     },
     /// Classification accuracy of a trained RGB-D classifier on a BOP split.
     EvalClassifier {
@@ -345,12 +375,21 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             device,
             out,
             resume,
+            plain,
             epochs,
             seed,
         } => {
             let mut c: RgbdClassifierRun = settings_or_default(config.as_deref())?;
             if let Some(d) = device {
-                c.train.device = d.parse().map_err(|e| Message(format!("--device: {e}")))?;
+                let mut all = d.split(',').map(|one| {
+                    one.trim()
+                        .parse::<DeviceChoice>()
+                        .map_err(|e| Message(format!("--device: {e}")))
+                });
+                if let Some(main) = all.next() {
+                    c.train.device = main?;
+                }
+                c.train.extra_devices = all.collect::<Result<_, _>>()?;
             }
             if let Some(e) = epochs {
                 c.train.epochs = e;
@@ -358,11 +397,17 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             if let Some(s) = seed {
                 c.train.seed = s;
             }
-            let result = c.train(&data, &out, resume, false)?;
+            let output = if plain {
+                posekit_train::Output::Lines
+            } else {
+                posekit_train::Output::Auto
+            };
+            let result = c.train(&data, &out, resume, output)?;
             let last = result.state.epochs.last();
             println!(
-                "trained rgbd-classifier on {} crops ({} validation) into {}; last epoch: train loss {}, best validation accuracy {}",
+                "trained rgbd-classifier on {} crops ({} look-alike views labelled as their twin; {} validation) into {}; last epoch: train loss {}, best validation accuracy {}",
                 result.train_samples,
+                result.train_relabelled,
                 result.valid_samples,
                 out.display(),
                 last.and_then(|e| e.train_loss)
@@ -371,6 +416,29 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                     "{:.1}% (epoch {e})",
                     v * 100.0
                 ))
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Predict {
+            model: Model::RgbdClassifier,
+            run,
+            data,
+            split,
+            out,
+            device,
+        } => {
+            let choice: DeviceChoice = device
+                .parse()
+                .map_err(|e| Message(format!("--device: {e}")))?;
+            let device = choice.device()?;
+            let trained = TrainedClassifier::load(&run, &device)?;
+            let crops = trained.crops(&data, &split)?;
+            let predictions = trained.predict(&crops, &device)?;
+            write_predictions_csv(&out, &crops, &predictions, &trained.class_ids)?;
+            println!(
+                "{} predictions written to {}",
+                predictions.len(),
+                out.display()
             );
             Ok(ExitCode::SUCCESS)
         }
@@ -386,13 +454,17 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                 .map_err(|e| Message(format!("--device: {e}")))?;
             let device = choice.device()?;
             let trained = TrainedClassifier::load(&run, &device)?;
-            let report = trained.evaluate_split(&data, &split, &device)?;
-            let names: Vec<String> = trained
-                .class_ids
-                .iter()
-                .map(|id| format!("object {id}"))
-                .collect();
+            let crops = trained.crops(&data, &split)?;
+            let report = trained.evaluate(&crops, &device)?;
+            let names = class_names(&data, &trained.class_ids)?;
             print!("{}", report.to_markdown(&names));
+            if crops.relabelled > 0 {
+                println!(
+                    "{} of {} crops are look-alike views labelled as their twin (hidden part)",
+                    crops.relabelled,
+                    crops.samples.len()
+                );
+            }
             if let Some(p) = json {
                 let text =
                     serde_json::to_string_pretty(&report).map_err(|e| Message(e.to_string()))?;

@@ -114,8 +114,9 @@ fn synth_doctor_train_eval_info() {
         serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
     assert_eq!(saved["train"]["epochs"], 1);
     assert_eq!(saved["task"]["crop"]["crop_size"], 16);
-    // Resume to two epochs.
-    train(&["--resume"]);
+    // Resume to two epochs, data-parallel over two devices this time (the
+    // devices may change on resume).
+    train(&["--resume", "--device", "flex,flex", "--plain"]);
     let epochs = std::fs::read_to_string(run.join("epochs.csv")).unwrap();
     assert_eq!(epochs.lines().count(), 3, "{epochs}");
 
@@ -129,6 +130,43 @@ fn synth_doctor_train_eval_info() {
         "val",
     ]);
     assert!(acc.contains("| **all** |"), "{acc}");
+    let crops: usize = acc
+        .lines()
+        .find(|l| l.starts_with("| **all** |"))
+        .and_then(|l| l.split('|').nth(2))
+        .and_then(|n| n.trim().parse().ok())
+        .expect("the crop count of the all row");
+
+    let predictions = dir.path().join("predictions.csv");
+    let out = ok(&[
+        "predict",
+        "rgbd-classifier",
+        "--run",
+        s(&run),
+        "--data",
+        s(&data),
+        "--split",
+        "val",
+        "--out",
+        s(&predictions),
+    ]);
+    assert!(out.contains(&format!("{crops} predictions")), "{out}");
+    let text = std::fs::read_to_string(&predictions).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("scene_id,im_id,instance,obj_id,label_obj_id,predicted_obj_id,probability")
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), crops);
+    for r in &rows {
+        assert_eq!(r.len(), 7);
+        assert!((1.0..=7.0).contains(&r[5]), "{r:?}");
+        // The top class of 7 has probability at least 1/7.
+        assert!(r[6] >= 1.0 / 7.0 - 1e-6 && r[6] <= 1.0, "{r:?}");
+    }
     let info = ok(&["info", "rgbd-classifier", "--classes", "5"]);
     assert!(
         info.contains("rgbd-classifier: 778501 trainable parameters"),

@@ -267,6 +267,38 @@ pub fn read_models_info(path: &Path) -> Result<ModelsInfo> {
     Ok(info)
 }
 
+/// File name of the [`ObjectCatalog`] at a dataset's root.
+pub const CATALOG_FILE: &str = "posekit_objects.json";
+
+/// What posekit knows about a dataset's objects beyond BOP's
+/// `models_info.json`: their names and which of them look alike. Written by
+/// the synthetic generator as `posekit_objects.json` at the dataset root;
+/// optional for every other dataset.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectCatalog {
+    /// Name by object id.
+    #[serde(default)]
+    pub names: BTreeMap<u32, String>,
+    /// Pairs of objects of which one is the other plus a part.
+    #[serde(default)]
+    pub look_alikes: Vec<LookAlike>,
+}
+
+/// Two objects with one texture, where `object` is `twin` plus a part (a mug
+/// and the same mug without its handle): a view of `object` that hides the
+/// part shows exactly what a view of `twin` shows. The RGB-D classifier
+/// labels such views by what they show (seed-000-spec §3.4: "cup" and "back
+/// of cup" are separate classes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LookAlike {
+    /// Object id of the object with the part.
+    pub object: u32,
+    /// Object id of the object without it.
+    pub twin: u32,
+}
+
 /// A BOP dataset on disk.
 #[derive(Debug, Clone)]
 pub struct BopDataset {
@@ -307,6 +339,35 @@ impl BopDataset {
             });
         }
         read_ply(&path)
+    }
+
+    /// The dataset's [`ObjectCatalog`] (`posekit_objects.json` at the root),
+    /// `None` when the file is absent. Every id it names must be one of the
+    /// dataset's objects.
+    pub fn catalog(&self) -> Result<Option<ObjectCatalog>> {
+        let path = self.root.join(CATALOG_FILE);
+        if !path.exists() {
+            return Ok(None);
+        }
+        let catalog: ObjectCatalog = read_json(&path)?;
+        let ids = catalog.names.keys().chain(
+            catalog
+                .look_alikes
+                .iter()
+                .flat_map(|l| [&l.object, &l.twin]),
+        );
+        for &id in ids {
+            if !self.models_info.contains_key(&id) {
+                return Err(DatasetError::UnknownObject { path, obj_id: id });
+            }
+        }
+        if let Some(l) = catalog.look_alikes.iter().find(|l| l.object == l.twin) {
+            return Err(DatasetError::format(
+                &path,
+                format!("object {} is listed as its own look-alike", l.object),
+            ));
+        }
+        Ok(Some(catalog))
     }
 
     /// The splits: sub-folders other than `models*`.
@@ -533,6 +594,11 @@ impl BopWriter {
     /// Writes `models/models_info.json`.
     pub fn write_models_info(&self, info: &ModelsInfo) -> Result<()> {
         write_json(info, &self.root.join("models/models_info.json"))
+    }
+
+    /// Writes the [`ObjectCatalog`] (`posekit_objects.json`).
+    pub fn write_catalog(&self, catalog: &ObjectCatalog) -> Result<()> {
+        write_json(catalog, &self.root.join(CATALOG_FILE))
     }
 
     /// Writes `models/obj_OBJID.ply` (binary, mm).

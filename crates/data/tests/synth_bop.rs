@@ -63,6 +63,54 @@ fn bop_write_then_read_is_identical() {
 }
 
 #[test]
+fn the_catalog_names_objects_and_the_mug_cup_pair() {
+    use posekit_data::bop::{CATALOG_FILE, LookAlike};
+    use posekit_data::synth::meshes::BuiltinObject;
+    let dir = tempfile::tempdir().unwrap();
+    let generator = SyntheticGenerator::new(small_config(7)).unwrap();
+    generator.write_bop(dir.path(), "train").unwrap();
+    let ds = BopDataset::open(dir.path()).unwrap();
+    let catalog = ds
+        .catalog()
+        .unwrap()
+        .expect("the generator writes a catalog");
+    assert_eq!(catalog.names.len(), 7);
+    assert_eq!(catalog.names[&6], "mug");
+    assert_eq!(catalog.names[&7], "cup");
+    assert_eq!(catalog.look_alikes, vec![LookAlike { object: 6, twin: 7 }]);
+
+    // Without the cup there is no pair; with the order swapped the ids follow.
+    let only_mug = SynthConfig {
+        objects: vec![BuiltinObject::Box, BuiltinObject::Mug],
+        ..small_config(7)
+    };
+    assert!(
+        SyntheticGenerator::new(only_mug)
+            .unwrap()
+            .look_alikes()
+            .is_empty()
+    );
+    let swapped = SynthConfig {
+        objects: vec![BuiltinObject::Cup, BuiltinObject::Mug],
+        ..small_config(7)
+    };
+    assert_eq!(
+        SyntheticGenerator::new(swapped).unwrap().look_alikes(),
+        &[LookAlike { object: 2, twin: 1 }]
+    );
+
+    // A catalog naming an object the dataset lacks is an error naming the file.
+    let path = dir.path().join(CATALOG_FILE);
+    std::fs::write(&path, r#"{"names": {"99": "ghost"}}"#).unwrap();
+    let e = ds.catalog().unwrap_err().to_string();
+    assert!(e.contains(CATALOG_FILE) && e.contains("99"), "{e}");
+    std::fs::write(&path, "{not json").unwrap();
+    assert!(ds.catalog().unwrap_err().to_string().contains(CATALOG_FILE));
+    std::fs::remove_file(&path).unwrap();
+    assert_eq!(ds.catalog().unwrap(), None);
+}
+
+#[test]
 fn generation_is_deterministic_by_seed() {
     let a = SyntheticGenerator::new(small_config(3)).unwrap();
     let b = SyntheticGenerator::new(small_config(3)).unwrap();

@@ -13,6 +13,8 @@
 //! - [`plot`] draws line plots (loss curves, accuracy-vs-threshold curves).
 #![warn(missing_docs)]
 
+#[cfg(feature = "dashboard")]
+pub mod dashboard;
 pub mod device;
 pub mod error;
 pub mod evaluate;
@@ -26,5 +28,6 @@ pub mod trainer;
 pub use device::DeviceChoice;
 pub use error::{Result, TrainError};
 pub use history::{EpochRecord, StepRecord, TrainState};
+pub use progress::Output;
 pub use run_dir::{RunDir, Slot};
 pub use trainer::{LrSchedule, Outcome, TrainConfig, TrainTask, Trainer};

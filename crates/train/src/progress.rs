@@ -81,6 +81,128 @@ impl Progress {
     }
 }
 
+/// How a run reports progress.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Output {
+    /// burn's terminal dashboard when both output streams are terminals
+    /// (and `CI` is unset), plain lines otherwise.
+    #[default]
+    Auto,
+    /// Plain lines only.
+    Lines,
+    /// Nothing (tests).
+    Quiet,
+}
+
+/// Where the loop's progress goes: plain lines, or burn's terminal
+/// dashboard (feature `dashboard`).
+#[derive(Debug)]
+pub enum Reporter {
+    /// Progress lines on standard error.
+    Lines(Progress),
+    /// burn-train's TUI.
+    #[cfg(feature = "dashboard")]
+    Dashboard(Box<crate::dashboard::Dashboard>),
+}
+
+impl Reporter {
+    /// The dashboard when `dashboard` is set (and compiled in), else `lines`.
+    pub fn new(
+        dashboard: bool,
+        lines: Progress,
+        epochs: usize,
+        epochs_done: usize,
+        label: &str,
+    ) -> Self {
+        #[cfg(feature = "dashboard")]
+        if dashboard {
+            return Reporter::Dashboard(Box::new(crate::dashboard::Dashboard::open(
+                epochs,
+                epochs_done,
+                label,
+            )));
+        }
+        let _ = (dashboard, epochs, epochs_done, label);
+        Reporter::Lines(lines)
+    }
+
+    /// An epoch of `steps` steps of `batch_size` samples starts.
+    pub fn start_epoch(&mut self, steps: usize, batch_size: usize) {
+        match self {
+            Reporter::Lines(_) => {}
+            #[cfg(feature = "dashboard")]
+            Reporter::Dashboard(d) => d.start_epoch(steps, batch_size),
+        }
+        let _ = (steps, batch_size);
+    }
+
+    /// Step `step` (global, from 1; `index` within the epoch, from 0).
+    pub fn step(
+        &mut self,
+        epoch: usize,
+        epochs: usize,
+        step: usize,
+        index: usize,
+        loss: Option<f64>,
+        lr: f64,
+    ) {
+        match self {
+            Reporter::Lines(p) => p.step(epoch, epochs, step, loss, lr),
+            #[cfg(feature = "dashboard")]
+            Reporter::Dashboard(d) => d.step(index, loss, lr),
+        }
+        let _ = index;
+    }
+
+    /// The epoch ended with these validation metrics.
+    pub fn end_epoch(
+        &mut self,
+        epoch: usize,
+        valid: &std::collections::BTreeMap<String, f64>,
+        selection: Option<(&str, bool)>,
+    ) {
+        match self {
+            Reporter::Lines(_) => {}
+            #[cfg(feature = "dashboard")]
+            Reporter::Dashboard(d) => d.end_epoch(epoch, valid, selection),
+        }
+        let _ = (epoch, valid, selection);
+    }
+
+    /// A line that stays (epoch summaries, warnings).
+    pub fn line(&mut self, text: &str) {
+        match self {
+            Reporter::Lines(p) => p.line(text),
+            #[cfg(feature = "dashboard")]
+            Reporter::Dashboard(d) => d.line(text),
+        }
+    }
+
+    /// Whether the user asked to stop (the dashboard's quit key).
+    pub fn should_stop(&self) -> bool {
+        match self {
+            Reporter::Lines(_) => false,
+            #[cfg(feature = "dashboard")]
+            Reporter::Dashboard(d) => d.should_stop(),
+        }
+    }
+
+    /// Closes the dashboard and prints the lines it held back.
+    pub fn finish(self) {
+        match self {
+            Reporter::Lines(_) => {}
+            #[cfg(feature = "dashboard")]
+            Reporter::Dashboard(d) => {
+                let lines = d.finish();
+                let mut err = std::io::stderr().lock();
+                for l in lines {
+                    let _ = writeln!(err, "{l}");
+                }
+            }
+        }
+    }
+}
+
 /// `1h02m`, `4m05s`, `12s`, or `?`.
 pub fn format_duration(d: Option<Duration>) -> String {
     let Some(d) = d else {

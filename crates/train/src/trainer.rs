@@ -19,7 +19,7 @@ use std::time::Instant;
 use burn::grad_clipping::GradientClippingConfig;
 use burn::module::Module;
 use burn::optim::decay::WeightDecayConfig;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
 use rand::{SeedableRng, rngs::StdRng, seq::SliceRandom};
 use serde::{Deserialize, Serialize};
@@ -28,7 +28,7 @@ use crate::device::DeviceChoice;
 use crate::error::{Result, TrainError, io_err};
 use crate::history::{EpochRecord, MetricsLog, StepRecord, TrainState};
 use crate::plot::{PlotSpec, Series, line_plot};
-use crate::progress::Progress;
+use crate::progress::{Output, Progress, Reporter};
 use crate::run_dir::{CONFIG_FILE, RunDir, Slot, write_atomic};
 
 /// How the learning rate changes over the run.
@@ -77,8 +77,16 @@ pub struct TrainConfig {
     pub max_nonfinite_in_a_row: usize,
     /// Steps between progress lines when not on a terminal.
     pub log_every: usize,
-    /// The device to train on.
+    /// The device to train on (the main device: validation, optimizer and
+    /// checkpoints live on it).
     pub device: DeviceChoice,
+    /// Further devices for data parallelism: each step's batch is split
+    /// into equal shards over `device` and these, every device computes its
+    /// shard's gradients on its own thread, and their sum (each shard's loss
+    /// weighted by its share of the batch, so the sum is the gradient of the
+    /// whole batch's mean loss) updates the weights on `device`. Batch norm
+    /// sees per-shard statistics, as in burn's and PyTorch's data parallel.
+    pub extra_devices: Vec<DeviceChoice>,
 }
 
 impl Default for TrainConfig {
@@ -95,6 +103,7 @@ impl Default for TrainConfig {
             max_nonfinite_in_a_row: 5,
             log_every: 20,
             device: DeviceChoice::Flex,
+            extra_devices: Vec::new(),
         }
     }
 }
@@ -148,6 +157,16 @@ impl TrainConfig {
         if self.max_nonfinite_in_a_row == 0 {
             return bad("max_nonfinite_in_a_row", "must be at least 1".into());
         }
+        if !self.extra_devices.is_empty() && self.batch_size <= self.extra_devices.len() {
+            return bad(
+                "batch_size",
+                format!(
+                    "{} cannot be split over {} devices",
+                    self.batch_size,
+                    self.extra_devices.len() + 1
+                ),
+            );
+        }
         Ok(())
     }
 
@@ -177,8 +196,9 @@ impl TrainConfig {
     }
 }
 
-/// A network's part of training.
-pub trait TrainTask {
+/// A network's part of training. `Sync`: with several devices, shards of a
+/// batch are built and run on their own threads.
+pub trait TrainTask: Sync {
     /// The network.
     type Model: Module;
     /// A batch, already on the training device.
@@ -204,6 +224,10 @@ pub trait TrainTask {
     fn selection_metric(&self) -> Option<(&str, bool)>;
 }
 
+/// The training settings a resumed run may change: more epochs, and other
+/// devices (a run moved to another machine).
+pub const RESUME_MAY_CHANGE: &[&str] = &["epochs", "device", "extra_devices"];
+
 /// What a finished run returns.
 #[derive(Debug)]
 pub struct Outcome<M> {
@@ -211,6 +235,9 @@ pub struct Outcome<M> {
     pub model: M,
     /// History and best metric.
     pub state: TrainState,
+    /// The user stopped the run from the dashboard: the checkpoint holds the
+    /// last full epoch and `resume` restarts the one that was cut.
+    pub interrupted: bool,
 }
 
 /// Runs training into a run directory.
@@ -219,6 +246,7 @@ pub struct Trainer {
     config: TrainConfig,
     run: RunDir,
     quiet: bool,
+    dashboard: bool,
     stop_after: Option<usize>,
 }
 
@@ -240,14 +268,28 @@ impl Trainer {
             config,
             run: RunDir::create(run)?,
             quiet: false,
+            dashboard: true,
             stop_after: None,
         })
+    }
+
+    /// Whether to show burn's terminal dashboard when both output streams
+    /// are terminals (default: yes; plain progress lines otherwise).
+    pub fn dashboard(mut self, on: bool) -> Self {
+        self.dashboard = on;
+        self
     }
 
     /// Prints nothing (tests).
     pub fn quiet(mut self, quiet: bool) -> Self {
         self.quiet = quiet;
         self
+    }
+
+    /// Sets how progress is reported.
+    pub fn output(self, output: Output) -> Self {
+        self.quiet(output == Output::Quiet)
+            .dashboard(output == Output::Auto)
     }
 
     /// Stops cleanly after `epochs` epochs of this call, checkpoint written,
@@ -278,7 +320,7 @@ impl Trainer {
 
     /// Trains `model` (built on [`Trainer::init_device`]). With `resume`,
     /// continues from the run directory's latest checkpoint, whose
-    /// `config.json` must equal this run's (only `epochs` may grow); without
+    /// `config.json` must equal this run's (only `epochs` and the devices may change, [`RESUME_MAY_CHANGE`]); without
     /// it, a run directory that already holds a checkpoint is refused rather
     /// than overwritten.
     /// `task_config` is saved with the training settings in `config.json`.
@@ -292,6 +334,11 @@ impl Trainer {
         let cfg = &self.config;
         let device = cfg.device.device()?;
         let ad = device.clone().autodiff();
+        let extra = cfg
+            .extra_devices
+            .iter()
+            .map(|d| Ok(d.device()?.autodiff()))
+            .collect::<Result<Vec<_>>>()?;
         let n = task.train_len();
         if n == 0 {
             return Err(TrainError::EmptyData {
@@ -340,125 +387,181 @@ impl Trainer {
         let per_epoch = (n / bs).max(1);
         let total = per_epoch * cfg.epochs;
         let mut log = MetricsLog::open(self.run.path(), &state)?;
-        let progress = Progress::new(total, state.steps_done, cfg.log_every, self.quiet);
-        if state.epochs_done > 0 {
-            progress.line(&format!(
-                "resuming {} after epoch {} (step {})",
-                self.run.path().display(),
-                state.epochs_done,
-                state.steps_done
-            ));
-        }
+        let label = self
+            .run
+            .path()
+            .file_name()
+            .map_or("training".into(), |n| n.to_string_lossy().into_owned());
+        let mut progress = Reporter::new(
+            self.use_dashboard(),
+            Progress::new(total, state.steps_done, cfg.log_every, self.quiet),
+            cfg.epochs,
+            state.epochs_done,
+            &label,
+        );
+        // The closure's errors pass through `progress.finish()`, which closes
+        // the dashboard (restoring the terminal) before they are reported.
+        let result = (|| -> Result<Outcome<T::Model>> {
+            if state.epochs_done > 0 {
+                progress.line(&format!(
+                    "resuming {} after epoch {} (step {})",
+                    self.run.path().display(),
+                    state.epochs_done,
+                    state.steps_done
+                ));
+            }
 
-        let mut in_a_row = 0usize;
-        let first_epoch = state.epochs_done + 1;
-        let last_epoch = match self.stop_after {
-            Some(k) => cfg.epochs.min(state.epochs_done + k),
-            None => cfg.epochs,
-        };
-        for epoch in first_epoch..=last_epoch {
-            let t0 = Instant::now();
-            let epoch_seed = mix(cfg.seed, epoch as u64);
-            ad.seed(epoch_seed);
-            let mut order: Vec<usize> = (0..n).collect();
-            order.shuffle(&mut StdRng::seed_from_u64(epoch_seed));
-            let (mut sum, mut finite, mut skipped) = (0.0, 0usize, 0usize);
-            for b in 0..per_epoch {
-                let step = state.steps_done + 1;
-                let indices = &order[b * bs..(b + 1) * bs];
-                let mut rng = StdRng::seed_from_u64(mix(epoch_seed, b as u64));
-                let batch = task.batch(indices, &mut rng, &ad)?;
-                let lr = cfg.lr_at(step, total, epoch);
-                let loss = task.loss(&model, batch);
-                let value = scalar(&loss, "the loss")?;
-                let record = if value.is_finite() {
-                    in_a_row = 0;
-                    let grads = GradientsParams::from_grads(loss.backward(), &model);
-                    model = optim.step(lr, model, grads);
-                    sum += value;
-                    finite += 1;
-                    StepRecord {
-                        step,
-                        epoch,
-                        loss: Some(value),
-                        lr,
-                    }
-                } else {
-                    in_a_row += 1;
-                    skipped += 1;
-                    progress.line(&format!(
-                        "warning: step {step} (epoch {epoch}, batch {b}): loss is {value}; step skipped ({in_a_row} in a row)"
-                    ));
-                    if in_a_row >= cfg.max_nonfinite_in_a_row {
-                        return Err(TrainError::NonFinite {
-                            count: in_a_row,
+            let mut in_a_row = 0usize;
+            let first_epoch = state.epochs_done + 1;
+            let last_epoch = match self.stop_after {
+                Some(k) => cfg.epochs.min(state.epochs_done + k),
+                None => cfg.epochs,
+            };
+            for epoch in first_epoch..=last_epoch {
+                let t0 = Instant::now();
+                let epoch_seed = mix(cfg.seed, epoch as u64);
+                ad.seed(epoch_seed);
+                for (k, d) in extra.iter().enumerate() {
+                    d.seed(mix(epoch_seed, k as u64 + 1));
+                }
+                let mut order: Vec<usize> = (0..n).collect();
+                order.shuffle(&mut StdRng::seed_from_u64(epoch_seed));
+                let (mut sum, mut finite, mut skipped) = (0.0, 0usize, 0usize);
+                progress.start_epoch(per_epoch, bs);
+                for b in 0..per_epoch {
+                    let step = state.steps_done + 1;
+                    let indices = &order[b * bs..(b + 1) * bs];
+                    let batch_seed = mix(epoch_seed, b as u64);
+                    let lr = cfg.lr_at(step, total, epoch);
+                    let (value, grads) = if extra.is_empty() {
+                        let mut rng = StdRng::seed_from_u64(batch_seed);
+                        let batch = task.batch(indices, &mut rng, &ad)?;
+                        let loss = task.loss(&model, batch);
+                        let value = scalar(&loss, "the loss")?;
+                        let grads = value
+                            .is_finite()
+                            .then(|| GradientsParams::from_grads(loss.backward(), &model));
+                        (value, grads)
+                    } else {
+                        parallel_step(task, &model, indices, batch_seed, &ad, &extra)?
+                    };
+                    let record = if let Some(grads) = grads {
+                        in_a_row = 0;
+                        model = optim.step(lr, model, grads);
+                        sum += value;
+                        finite += 1;
+                        StepRecord {
                             step,
                             epoch,
-                            batch: b,
-                            samples: indices.to_vec(),
+                            loss: Some(value),
+                            lr,
+                        }
+                    } else {
+                        in_a_row += 1;
+                        skipped += 1;
+                        progress.line(&format!(
+                        "warning: step {step} (epoch {epoch}, batch {b}): loss is {value}; step skipped ({in_a_row} in a row)"
+                    ));
+                        if in_a_row >= cfg.max_nonfinite_in_a_row {
+                            return Err(TrainError::NonFinite {
+                                count: in_a_row,
+                                step,
+                                epoch,
+                                batch: b,
+                                samples: indices.to_vec(),
+                            });
+                        }
+                        StepRecord {
+                            step,
+                            epoch,
+                            loss: None,
+                            lr,
+                        }
+                    };
+                    progress.step(epoch, cfg.epochs, step, b, record.loss, lr);
+                    log.step(&record)?;
+                    state.steps.push(record);
+                    state.steps_done = step;
+                    if progress.should_stop() {
+                        progress.line(&format!(
+                        "stopped from the dashboard at step {step}; the checkpoint holds epoch {} and --resume restarts epoch {epoch}",
+                        state.epochs_done
+                    ));
+                        return Ok(Outcome {
+                            model: model.valid(),
+                            state,
+                            interrupted: true,
                         });
                     }
-                    StepRecord {
-                        step,
-                        epoch,
-                        loss: None,
-                        lr,
-                    }
-                };
-                progress.step(epoch, cfg.epochs, step, record.loss, lr);
-                log.step(&record)?;
-                state.steps.push(record);
-                state.steps_done = step;
-            }
-
-            let mut valid = task.validate(&model.valid(), &device)?;
-            valid.retain(|name, v| {
-                let keep = v.is_finite();
-                if !keep {
-                    progress.line(&format!(
-                        "warning: validation metric {name} is {v}; not recorded"
-                    ));
                 }
-                keep
-            });
-            let record = EpochRecord {
-                epoch,
-                train_loss: (finite > 0).then(|| sum / finite as f64),
-                skipped_steps: skipped,
-                valid,
-                seconds: t0.elapsed().as_secs_f64(),
-            };
-            // Validation values are finite here (filtered above).
-            let selected = task
-                .selection_metric()
-                .map(|(name, higher)| (record.valid.get(name).copied(), higher));
-            let improved = match selected {
-                None => true,
-                Some((None, _)) => false,
-                Some((Some(v), higher)) => state
-                    .best
-                    .is_none_or(|(b, _)| if higher { v > b } else { v < b }),
-            };
-            if improved {
-                state.best = selected.and_then(|(v, _)| v).map(|v| (v, epoch));
+
+                let mut valid = task.validate(&model.valid(), &device)?;
+                valid.retain(|name, v| {
+                    let keep = v.is_finite();
+                    if !keep {
+                        progress.line(&format!(
+                            "warning: validation metric {name} is {v}; not recorded"
+                        ));
+                    }
+                    keep
+                });
+                let record = EpochRecord {
+                    epoch,
+                    train_loss: (finite > 0).then(|| sum / finite as f64),
+                    skipped_steps: skipped,
+                    valid,
+                    seconds: t0.elapsed().as_secs_f64(),
+                };
+                // Validation values are finite here (filtered above).
+                let selected = task
+                    .selection_metric()
+                    .map(|(name, higher)| (record.valid.get(name).copied(), higher));
+                let improved = match selected {
+                    None => true,
+                    Some((None, _)) => false,
+                    Some((Some(v), higher)) => state
+                        .best
+                        .is_none_or(|(b, _)| if higher { v > b } else { v < b }),
+                };
+                if improved {
+                    state.best = selected.and_then(|(v, _)| v).map(|v| (v, epoch));
+                }
+                progress.end_epoch(epoch, &record.valid, task.selection_metric());
+                progress.line(&epoch_line(&record, cfg.epochs, improved));
+                state.epochs.push(record);
+                state.epochs_done = epoch;
+                self.run
+                    .save_checkpoint(Slot::Latest, &model, Some(&optim), &state)?;
+                if improved {
+                    self.run.save_checkpoint(Slot::Best, &model, None, &state)?;
+                }
+                log.epoch(&state)?;
+                if let Err(e) = self.plot_losses(&state, task.selection_metric()) {
+                    progress.line(&format!("warning: {e}"));
+                }
             }
-            progress.line(&epoch_line(&record, cfg.epochs, improved));
-            state.epochs.push(record);
-            state.epochs_done = epoch;
-            self.run
-                .save_checkpoint(Slot::Latest, &model, Some(&optim), &state)?;
-            if improved {
-                self.run.save_checkpoint(Slot::Best, &model, None, &state)?;
-            }
-            log.epoch(&state)?;
-            if let Err(e) = self.plot_losses(&state, task.selection_metric()) {
-                progress.line(&format!("warning: {e}"));
-            }
-        }
-        Ok(Outcome {
-            model: model.valid(),
-            state,
-        })
+            Ok(Outcome {
+                model: model.valid(),
+                state,
+                interrupted: false,
+            })
+        })();
+        progress.finish();
+        result
+    }
+
+    /// burn's dashboard is used when it is compiled in and switched on, the
+    /// trainer is not quiet, both output streams are terminals, and neither
+    /// `CI` is set nor `TERM` is `dumb`.
+    fn use_dashboard(&self) -> bool {
+        use std::io::IsTerminal;
+        cfg!(feature = "dashboard")
+            && self.dashboard
+            && !self.quiet
+            && std::io::stdout().is_terminal()
+            && std::io::stderr().is_terminal()
+            && std::env::var_os("CI").is_none()
+            && std::env::var("TERM").map_or(true, |t| t != "dumb")
     }
 
     fn write_or_check_config(&self, effective: &serde_json::Value, resume: bool) -> Result<()> {
@@ -473,13 +576,15 @@ impl Trainer {
             let mut now = effective.clone();
             for v in [&mut saved, &mut now] {
                 if let Some(train) = v.get_mut("train").and_then(|t| t.as_object_mut()) {
-                    train.remove("epochs");
+                    for field in RESUME_MAY_CHANGE {
+                        train.remove(*field);
+                    }
                 }
             }
             if saved != now {
                 return Err(TrainError::Config {
                     field: path.display().to_string(),
-                    reason: "the run was started with a different configuration; resume with the same settings (only `epochs` may change) or use a new run directory".into(),
+                    reason: "the run was started with a different configuration; resume with the same settings (only `epochs` and the devices may change) or use a new run directory".into(),
                 });
             }
         }
@@ -542,6 +647,64 @@ impl Trainer {
         }
         Ok(())
     }
+}
+
+/// One data-parallel step: the loss of `indices` (the batch mean) and its
+/// gradients on `main`, from equal shards run on `main` and `extra` at once.
+/// `None` gradients when a shard's loss is not finite.
+fn parallel_step<T: TrainTask>(
+    task: &T,
+    model: &T::Model,
+    indices: &[usize],
+    batch_seed: u64,
+    main: &Device,
+    extra: &[Device],
+) -> Result<(f64, Option<GradientsParams>)> {
+    let devices: Vec<&Device> = std::iter::once(main).chain(extra).collect();
+    let per = indices.len().div_ceil(devices.len());
+    let n = indices.len() as f64;
+    let results: Vec<Result<(f64, Option<GradientsParams>)>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = indices
+            .chunks(per)
+            .zip(&devices)
+            .enumerate()
+            .map(|(k, (shard, &device))| {
+                let local = if k == 0 {
+                    model.clone()
+                } else {
+                    model.clone().fork(device)
+                };
+                scope.spawn(move || -> Result<(f64, Option<GradientsParams>)> {
+                    let mut rng = StdRng::seed_from_u64(mix(batch_seed, k as u64));
+                    let batch = task.batch(shard, &mut rng, device)?;
+                    let share = shard.len() as f64 / n;
+                    let loss = task.loss(&local, batch).mul_scalar(share);
+                    let value = scalar(&loss, "the loss")?;
+                    if !value.is_finite() {
+                        return Ok((value, None));
+                    }
+                    let grads = GradientsParams::from_grads(loss.backward(), &local);
+                    Ok((value, Some(grads.to_device(main, &local))))
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .collect()
+    });
+    let mut sum = GradientsAccumulator::<T::Model>::new();
+    let mut total = 0.0;
+    let mut finite = true;
+    for r in results {
+        let (value, grads) = r?;
+        total += value;
+        match grads {
+            Some(g) if finite => sum.accumulate(model, g),
+            _ => finite = false,
+        }
+    }
+    Ok((total, finite.then(|| sum.grads())))
 }
 
 fn epoch_line(e: &EpochRecord, epochs: usize, best: bool) -> String {

@@ -10,6 +10,7 @@ use posekit_geometry::Intrinsics;
 use posekit_models::RgbdClassifierConfig;
 use posekit_train::tasks::rgbd_classifier::{
     ClassifierBatch, ClassifierDataset, CropConfig, RgbdClassifierTask, TrainedClassifier,
+    ViewLabels,
 };
 use posekit_train::{DeviceChoice, RunDir, Slot, TrainConfig, TrainError, TrainTask, Trainer};
 use rand::rngs::StdRng;
@@ -50,7 +51,7 @@ fn dataset(seed: u64, scenes: usize) -> ClassifierDataset {
         .map(|(s, f)| g.render_frame(s, f))
         .collect();
     let class_of: BTreeMap<u32, usize> = (1..=7).map(|id| (id, id as usize - 1)).collect();
-    ClassifierDataset::from_frames(&frames, &class_of, &crop_config()).unwrap()
+    ClassifierDataset::from_frames(&frames, &class_of, &ViewLabels::none(), &crop_config()).unwrap()
 }
 
 fn task() -> RgbdClassifierTask {
@@ -401,4 +402,61 @@ fn loss_falls_on_wgpu() {
     let first = curve[..4].iter().sum::<f64>() / 4.0;
     let last = curve[12..].iter().sum::<f64>() / 4.0;
     assert!(last < first, "wgpu loss did not fall: {curve:?}");
+}
+
+/// Splitting each batch over two devices (here two flex devices, the one
+/// kind this machine has twice) gives the single-device loss curve: each
+/// shard's loss is weighted by its share, so the summed gradients are the
+/// whole batch's. Without batch norm and augmentation the two runs differ
+/// only by float rounding.
+#[test]
+fn data_parallel_steps_match_the_single_device_curve() {
+    let mut task = task();
+    task.augment = None;
+    let net = |trainer: &Trainer| {
+        RgbdClassifierConfig::new(7)
+            .with_widths([4, 8, 8, 8])
+            .with_batch_norm(false)
+            .with_input_size(16)
+            .init(&trainer.init_device().unwrap())
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, extra: Vec<DeviceChoice>| {
+        let cfg = TrainConfig {
+            extra_devices: extra,
+            ..config(2, 9)
+        };
+        let trainer = Trainer::new(cfg, dir.path().join(name))
+            .unwrap()
+            .quiet(true);
+        let model = net(&trainer);
+        trainer
+            .fit(&task, model, serde_json::json!({}), false)
+            .unwrap()
+            .state
+            .loss_curve()
+    };
+    let single = run("single", vec![]);
+    let split = run("split", vec![DeviceChoice::Flex]);
+    assert_eq!(single.len(), split.len());
+    assert!(single.len() >= 10, "{}", single.len());
+    for (i, (a, b)) in single.iter().zip(&split).enumerate() {
+        assert!(
+            (a - b).abs() <= 1e-4 * a.abs().max(1.0),
+            "step {}: single device {a}, two devices {b}",
+            i + 1
+        );
+    }
+    // A batch too small to split is a config error.
+    let e = Trainer::new(
+        TrainConfig {
+            batch_size: 1,
+            extra_devices: vec![DeviceChoice::Flex],
+            ..config(1, 0)
+        },
+        dir.path().join("tiny"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("batch_size"), "{e}");
 }

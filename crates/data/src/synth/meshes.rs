@@ -133,6 +133,15 @@ impl BuiltinObject {
         }
     }
 
+    /// The built-in object that is this one without a part and shares its
+    /// texture (the mug's is the cup), if any.
+    pub fn without_part(self) -> Option<BuiltinObject> {
+        match self {
+            BuiltinObject::Mug => Some(BuiltinObject::Cup),
+            _ => None,
+        }
+    }
+
     /// Builds the object with about `detail` segments around curved parts
     /// (triangle counts grow with `detail²`: the mug has about 3.3k at 24
     /// and 9–10k at 40).

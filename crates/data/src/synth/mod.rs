@@ -21,7 +21,10 @@ use posekit_geometry::{DepthScale, Intrinsics, Pose};
 use rand::{Rng, RngExt, SeedableRng, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
-use crate::bop::{BopWriter, ContinuousSymmetry, Frame, GtInfo, Instance, ModelInfo, ModelsInfo};
+use crate::bop::{
+    BopWriter, ContinuousSymmetry, Frame, GtInfo, Instance, LookAlike, ModelInfo, ModelsInfo,
+    ObjectCatalog,
+};
 use crate::error::{DatasetError, Result};
 use crate::image_io::{DepthImage, Mask, RgbImage};
 use crate::ply::Mesh;
@@ -160,6 +163,7 @@ impl SynthConfig {
 pub struct SyntheticGenerator {
     config: SynthConfig,
     objects: Vec<ProceduralObject>,
+    look_alikes: Vec<LookAlike>,
 }
 
 /// splitmix64: decorrelates (seed, scene, frame) into a per-frame seed.
@@ -178,7 +182,24 @@ impl SyntheticGenerator {
             .iter()
             .map(|o| o.build(config.detail))
             .collect();
-        Self::with_objects(config, objects)
+        let mut generator = Self::with_objects(config, objects)?;
+        let listed = &generator.config.objects;
+        generator.look_alikes = listed
+            .iter()
+            .enumerate()
+            .flat_map(|(i, o)| {
+                let twin = o.without_part();
+                listed
+                    .iter()
+                    .enumerate()
+                    .filter(move |&(_, t)| Some(*t) == twin)
+                    .map(move |(j, _)| LookAlike {
+                        object: i as u32 + 1,
+                        twin: j as u32 + 1,
+                    })
+            })
+            .collect();
+        Ok(generator)
     }
 
     /// A generator over the given objects (e.g. user PLY meshes through
@@ -199,7 +220,11 @@ impl SyntheticGenerator {
                 });
             }
         }
-        Ok(Self { config, objects })
+        Ok(Self {
+            config,
+            objects,
+            look_alikes: Vec::new(),
+        })
     }
 
     /// The configuration.
@@ -210,6 +235,27 @@ impl SyntheticGenerator {
     /// The objects; object id `i + 1` is `objects()[i]`.
     pub fn objects(&self) -> &[ProceduralObject] {
         &self.objects
+    }
+
+    /// Pairs of objects where one is the other plus a part, with one
+    /// texture (the built-in mug and cup when both are drawn; none for
+    /// user objects).
+    pub fn look_alikes(&self) -> &[LookAlike] {
+        &self.look_alikes
+    }
+
+    /// The catalog written beside the dataset: object names and
+    /// [`Self::look_alikes`].
+    pub fn catalog(&self) -> ObjectCatalog {
+        ObjectCatalog {
+            names: self
+                .objects
+                .iter()
+                .enumerate()
+                .map(|(i, o)| (i as u32 + 1, o.name.clone()))
+                .collect(),
+            look_alikes: self.look_alikes.clone(),
+        }
     }
 
     /// `models_info.json` for the objects (mm), with the declared symmetries.
@@ -292,7 +338,7 @@ impl SyntheticGenerator {
             ambient: rng.random_range(0.25..0.45),
         };
         let count = rng.random_range(c.min_objects_per_frame..=c.max_objects_per_frame);
-        let mut placed = Vec::with_capacity(count);
+        let mut placed: Vec<(usize, Pose)> = Vec::with_capacity(count);
         // Farthest first is not needed (z-buffer), but drawing order fixes ids.
         for _ in 0..count {
             let index = rng.random_range(0..self.objects.len());
@@ -304,18 +350,56 @@ impl SyntheticGenerator {
             let pose = Pose::new(random_rotation(&mut rng), k.back_project(&px, z).coords);
             placed.push((index, pose));
         }
+        self.draw_frame(scene, frame, buffers, &light, &placed, &mut rng)
+    }
+
+    /// Renders the objects `placed` (index into [`Self::objects`], pose in
+    /// the camera frame, metres) as frame `(scene, frame)`: the background,
+    /// light and noise come from the seed as in [`Self::render_frame`], the
+    /// objects do not. For scenes with set poses (tests, demonstrations).
+    pub fn render_placed(&self, scene: u32, frame: u32, placed: &[(usize, Pose)]) -> Result<Frame> {
+        if let Some((index, _)) = placed.iter().find(|(i, _)| *i >= self.objects.len()) {
+            return Err(DatasetError::Config {
+                field: "placed",
+                reason: format!(
+                    "object index {index} is out of range: {} objects",
+                    self.objects.len()
+                ),
+            });
+        }
+        let c = &self.config;
+        let mut rng = StdRng::seed_from_u64(mix(mix(mix(c.seed) ^ scene as u64) ^ frame as u64));
+        let mut buffers = RenderBuffers::new(c.width, c.height);
+        background(&mut buffers, &c.intrinsics, c.distance_m.1, &mut rng);
+        let light = Light {
+            direction: Vector3::new(0.3, -0.3, -1.0).normalize(),
+            ambient: 0.35,
+        };
+        Ok(self.draw_frame(scene, frame, buffers, &light, placed, &mut rng))
+    }
+
+    fn draw_frame(
+        &self,
+        scene: u32,
+        frame: u32,
+        mut buffers: RenderBuffers,
+        light: &Light,
+        placed: &[(usize, Pose)],
+        rng: &mut StdRng,
+    ) -> Frame {
+        let k = self.config.intrinsics;
         // Background pixels carry instance 0; objects draw over it.
         let background_depth = buffers.depth.clone();
         buffers.depth.iter_mut().for_each(|d| *d = f64::INFINITY);
-        for (index, pose) in &placed {
-            draw(&mut buffers, &self.objects[*index], pose, &k, &light);
+        for (index, pose) in placed {
+            draw(&mut buffers, &self.objects[*index], pose, &k, light);
         }
         for (i, d) in buffers.depth.iter_mut().enumerate() {
             if buffers.instance[i] == 0 {
                 *d = background_depth[i];
             }
         }
-        self.finish_frame(scene, frame, buffers, &placed, &mut rng)
+        self.finish_frame(scene, frame, buffers, placed, rng)
     }
 
     fn finish_frame(
@@ -401,6 +485,7 @@ impl SyntheticGenerator {
     pub fn write_bop(&self, root: &Path, split: &str) -> Result<SynthSummary> {
         let writer = BopWriter::new(root);
         writer.write_models_info(&self.models_info()?)?;
+        writer.write_catalog(&self.catalog())?;
         for (i, o) in self.objects.iter().enumerate() {
             let mm = Mesh {
                 positions: o.mesh.positions.iter().map(|p| p * 1000.0).collect(),

@@ -5,18 +5,30 @@
 //! and enlarged by `context`, resampled to `crop_size`. The paper crops "the
 //! target regions" from the segmentation; here the visible ground-truth mask
 //! plays the segmentation's part and (with `mask_background`) everything
-//! outside it is zeroed in both inputs. Colour is scaled to about unit
+//! outside it is blanked: zero colour, and depth [`DEPTH_FAR`] ("far
+//! behind"), so the depth branch sees the silhouette. Colour is scaled to about unit
 //! variance; depth becomes the distance from the median depth of the
 //! object's pixels, in units of `depth_unit_m`, so the depth branch sees
 //! shape rather than range.
+//!
+//! Labels are view classes, as in the paper ("cup" and "back of cup" are
+//! separate classes, seed-000-spec §3.4). For a pair of objects of which one
+//! is the other plus a part, with one texture (the generator's mug and cup,
+//! listed in the dataset's `posekit_objects.json`), a view of the object
+//! that shows none of its part is pixel for pixel a view of the twin, so
+//! [`ViewLabels`] labels it as the twin: a visible pixel shows the part when
+//! its back-projected depth lies more than `part_distance_m` from the
+//! twin's surface, and a view needs `part_min_share` of its pixels there.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use burn::nn::loss::CrossEntropyLossConfig;
 use burn::tensor::{Device, Int, Tensor, TensorData};
-use posekit_data::bop::{BopDataset, Frame};
+use posekit_data::bop::{BopDataset, Frame, LookAlike};
+use posekit_data::ply::Mesh;
 use posekit_data::targets::crop_frame;
+use posekit_geometry::points::PointIndex;
 use posekit_models::RgbdClassifier;
 use rand::{RngExt, rngs::StdRng};
 use serde::{Deserialize, Serialize};
@@ -38,8 +50,23 @@ pub struct CropConfig {
     pub min_visible_pixels: u64,
     /// Depth unit of the depth branch's input, metres.
     pub depth_unit_m: f64,
-    /// Zero everything outside the instance's visible mask.
+    /// Blank everything outside the instance's visible mask (zero colour,
+    /// depth [`DEPTH_FAR`]).
     pub mask_background: bool,
+    /// Objects of which one is the other plus a part, with one texture (see
+    /// [`LookAlike`]); a view of the object that shows none of the part is
+    /// labelled as its twin. `None` (the default) takes the pairs from the
+    /// dataset's catalog (`posekit_objects.json`, written by the synthetic
+    /// generator: its mug and cup); `Some([])` turns this off. \[PAPER\]
+    /// view classes: "cup" and "back of cup" (seed-000-spec §3.4).
+    pub look_alikes: Option<Vec<LookAlike>>,
+    /// A visible pixel of such an object shows the part when its
+    /// back-projected depth lies farther than this from the twin's surface,
+    /// metres. \[EXT\]: 5 mm, a few times the depth noise of RGB-D sensors.
+    pub part_distance_m: f64,
+    /// A view shows the part when at least this share of its visible pixels
+    /// with depth do. \[EXT\]: 2%, a handle edge-on shows about that much.
+    pub part_min_share: f64,
 }
 
 impl Default for CropConfig {
@@ -51,6 +78,198 @@ impl Default for CropConfig {
             min_visible_pixels: 600,
             depth_unit_m: 0.05,
             mask_background: true,
+            look_alikes: None,
+            part_distance_m: 0.005,
+            part_min_share: 0.02,
+        }
+    }
+}
+
+impl CropConfig {
+    /// Checks the value ranges.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, reason: String| {
+            Err(TrainError::Config {
+                field: format!("crop.{field}"),
+                reason,
+            })
+        };
+        if self.crop_size < 16 {
+            return bad(
+                "crop_size",
+                format!("{} must be at least 16", self.crop_size),
+            );
+        }
+        if !(self.context.is_finite() && self.context >= 1.0) {
+            return bad("context", format!("{} must be at least 1", self.context));
+        }
+        if !(self.depth_unit_m.is_finite() && self.depth_unit_m > 0.0) {
+            return bad(
+                "depth_unit_m",
+                format!("{} must be positive", self.depth_unit_m),
+            );
+        }
+        if !(self.part_distance_m.is_finite() && self.part_distance_m > 0.0) {
+            return bad(
+                "part_distance_m",
+                format!("{} must be positive", self.part_distance_m),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.part_min_share) {
+            return bad(
+                "part_min_share",
+                format!("{} must lie in [0, 1]", self.part_min_share),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// The surface of a look-alike's twin, for telling whether a view shows
+/// the part.
+struct TwinSurface {
+    pair: LookAlike,
+    /// Surface samples of the twin, metres, object frame.
+    surface: PointIndex,
+}
+
+/// Labels views of look-alike objects by what they show: a view of
+/// [`LookAlike::object`] that shows none of its part is a view of
+/// [`LookAlike::twin`].
+pub struct ViewLabels {
+    twins: Vec<TwinSurface>,
+    part_distance_m: f64,
+    part_min_share: f64,
+}
+
+impl std::fmt::Debug for ViewLabels {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ViewLabels")
+            .field(
+                "pairs",
+                &self.twins.iter().map(|t| t.pair).collect::<Vec<_>>(),
+            )
+            .field("part_distance_m", &self.part_distance_m)
+            .field("part_min_share", &self.part_min_share)
+            .finish()
+    }
+}
+
+/// Spacing of the twin's surface samples, metres.
+const TWIN_SAMPLE_SPACING_M: f64 = 0.001;
+
+fn twin_surface(
+    pair: LookAlike,
+    mesh: &Mesh,
+) -> std::result::Result<TwinSurface, posekit_geometry::GeometryError> {
+    // Seeded: the samples, and so the labels, are the same on every run.
+    let mut rng = <StdRng as rand::SeedableRng>::seed_from_u64(u64::from(pair.twin));
+    let points = mesh.surface_points(TWIN_SAMPLE_SPACING_M, 400_000, &mut rng);
+    Ok(TwinSurface {
+        pair,
+        surface: PointIndex::new(&points)?,
+    })
+}
+
+impl ViewLabels {
+    /// No look-alikes: every view keeps its object.
+    pub fn none() -> Self {
+        Self {
+            twins: Vec::new(),
+            part_distance_m: f64::INFINITY,
+            part_min_share: 0.0,
+        }
+    }
+
+    /// From twin meshes in metres (`(pair, mesh of pair.twin)`); a mesh
+    /// with NaN or no points is an error naming the twin.
+    pub fn new(twins: Vec<(LookAlike, Mesh)>, config: &CropConfig) -> Result<Self> {
+        let twins = twins
+            .into_iter()
+            .map(|(pair, mesh)| {
+                twin_surface(pair, &mesh).map_err(|e| TrainError::Config {
+                    field: "crop.look_alikes".into(),
+                    reason: format!("the mesh of twin {}: {e}", pair.twin),
+                })
+            })
+            .collect::<Result<_>>()?;
+        Ok(Self {
+            twins,
+            part_distance_m: config.part_distance_m,
+            part_min_share: config.part_min_share,
+        })
+    }
+
+    /// The pairs of `config.look_alikes`, or of the dataset's catalog when
+    /// that is `None`, with the twins' models read from the dataset.
+    pub fn for_dataset(ds: &BopDataset, config: &CropConfig) -> Result<Self> {
+        let pairs = match &config.look_alikes {
+            Some(p) => p.clone(),
+            None => ds.catalog()?.map(|c| c.look_alikes).unwrap_or_default(),
+        };
+        let twins = pairs
+            .into_iter()
+            .map(|pair| {
+                if !ds.models_info().contains_key(&pair.object) {
+                    return Err(TrainError::Config {
+                        field: "crop.look_alikes".into(),
+                        reason: format!("object {} is not in the dataset", pair.object),
+                    });
+                }
+                let mut mesh = ds.load_model(pair.twin)?;
+                mesh.positions.iter_mut().for_each(|p| *p *= 1e-3);
+                twin_surface(pair, &mesh).map_err(|source| {
+                    TrainError::Data(posekit_data::DatasetError::Geometry {
+                        path: ds.model_path(pair.twin),
+                        source,
+                    })
+                })
+            })
+            .collect::<Result<_>>()?;
+        Ok(Self {
+            twins,
+            part_distance_m: config.part_distance_m,
+            part_min_share: config.part_min_share,
+        })
+    }
+
+    /// The share of the visible pixels (with depth) of instance `index` of
+    /// `frame` that show the part, when the instance is the object of a
+    /// look-alike pair; `None` otherwise or when no visible pixel has depth.
+    pub fn part_share(&self, frame: &Frame, index: usize) -> Option<f64> {
+        let inst = &frame.instances[index];
+        let twin = self.twins.iter().find(|t| t.pair.object == inst.obj_id)?;
+        let mask = inst.mask_visib.as_ref()?;
+        let to_object = inst.pose.inverse();
+        let w = frame.width();
+        let (mut with_depth, mut on_part) = (0usize, 0usize);
+        for (i, (&inside, &raw)) in mask.data.iter().zip(&frame.depth.data).enumerate() {
+            if !inside || raw == 0 {
+                continue;
+            }
+            let z = raw as f64 * frame.depth_scale.metres_per_unit;
+            let pixel = nalgebra::Point2::new((i % w) as f64, (i / w) as f64);
+            let p = to_object.transform_point(&frame.intrinsics.back_project(&pixel, z));
+            with_depth += 1;
+            if twin.surface.nearest(&p).1 > self.part_distance_m {
+                on_part += 1;
+            }
+        }
+        (with_depth > 0).then(|| on_part as f64 / with_depth as f64)
+    }
+
+    /// The object whose view instance `index` of `frame` is: its own, or its
+    /// twin's when it is a look-alike whose part is hidden (its
+    /// [`Self::part_share`] is under `part_min_share`).
+    pub fn shown_object(&self, frame: &Frame, index: usize) -> u32 {
+        let inst = &frame.instances[index];
+        match self.part_share(frame, index) {
+            Some(share) if share < self.part_min_share => self
+                .twins
+                .iter()
+                .find(|t| t.pair.object == inst.obj_id)
+                .map_or(inst.obj_id, |t| t.pair.twin),
+            _ => inst.obj_id,
         }
     }
 }
@@ -64,6 +283,11 @@ pub struct ClassifierSample {
     pub depth: Vec<f32>,
     /// Class index.
     pub label: usize,
+    /// Where the crop comes from: scene, image, and the instance's index
+    /// in the frame's annotations.
+    pub source: (u32, u32, usize),
+    /// The annotated object.
+    pub obj_id: u32,
 }
 
 /// Crops of one split, with the class list.
@@ -73,31 +297,44 @@ pub struct ClassifierDataset {
     pub samples: Vec<ClassifierSample>,
     /// Crop side.
     pub crop_size: usize,
+    /// Views of look-alike objects labelled as their twin (see [`ViewLabels`]).
+    pub relabelled: usize,
 }
 
 impl ClassifierDataset {
     /// Crops every usable instance of `frames`; `class_of` maps object ids
-    /// to class indices (instances of other objects are left out).
+    /// to class indices (instances of other objects are left out) and
+    /// `views` relabels hidden-part views of look-alikes (when the twin is
+    /// a class too).
     pub fn from_frames<'a>(
         frames: impl IntoIterator<Item = &'a Frame>,
         class_of: &BTreeMap<u32, usize>,
+        views: &ViewLabels,
         config: &CropConfig,
     ) -> Result<Self> {
-        let mut samples = Vec::new();
+        let mut out = Self {
+            samples: Vec::new(),
+            crop_size: config.crop_size,
+            relabelled: 0,
+        };
         for frame in frames {
             for (i, inst) in frame.instances.iter().enumerate() {
-                let Some(&label) = class_of.get(&inst.obj_id) else {
+                let Some(&own) = class_of.get(&inst.obj_id) else {
                     continue;
                 };
-                if let Some(s) = crop_instance(frame, i, label, config)? {
-                    samples.push(s);
+                let Some(mut sample) = crop_instance(frame, i, own, config)? else {
+                    continue;
+                };
+                if let Some(&shown) = class_of.get(&views.shown_object(frame, i))
+                    && shown != own
+                {
+                    sample.label = shown;
+                    out.relabelled += 1;
                 }
+                out.samples.push(sample);
             }
         }
-        Ok(Self {
-            samples,
-            crop_size: config.crop_size,
-        })
+        Ok(out)
     }
 
     /// Crops every usable instance of a BOP split; classes are the
@@ -120,17 +357,21 @@ impl ClassifierDataset {
         class_of: &BTreeMap<u32, usize>,
         config: &CropConfig,
     ) -> Result<Self> {
+        config.validate()?;
         let ds = BopDataset::open(root)?;
+        let views = ViewLabels::for_dataset(&ds, config)?;
         let mut out = Self {
             samples: Vec::new(),
             crop_size: config.crop_size,
+            relabelled: 0,
         };
         for scene_id in ds.scene_ids(split)? {
             let scene = ds.scene(split, scene_id)?;
             for im in scene.image_ids() {
                 let frame = scene.load_frame(im)?;
-                out.samples
-                    .extend(Self::from_frames([&frame], class_of, config)?.samples);
+                let part = Self::from_frames([&frame], class_of, &views, config)?;
+                out.samples.extend(part.samples);
+                out.relabelled += part.relabelled;
             }
         }
         if out.samples.is_empty() {
@@ -146,6 +387,10 @@ impl ClassifierDataset {
         Ok(out)
     }
 }
+
+/// Relative depths are clamped to `±DEPTH_FAR` units; masked-out pixels
+/// (and shifted-in borders) take `DEPTH_FAR`, "far behind".
+pub const DEPTH_FAR: f32 = 4.0;
 
 /// The crop of instance `index` of `frame`, or `None` when it is too small
 /// or too occluded.
@@ -197,7 +442,10 @@ pub fn crop_instance(
         .1;
     let keep = |i: usize| !config.mask_background || m.data[i];
     let mut color = vec![0f32; 3 * s * s];
-    let mut depth = vec![0f32; s * s];
+    // Masked-out pixels read as far behind the object, as the real
+    // background would: the depth branch sees the silhouette (a handle's
+    // outline is geometry), not only the relief inside it.
+    let mut depth = vec![DEPTH_FAR; s * s];
     for (i, p) in crop.rgb.pixels().enumerate() {
         if !keep(i) {
             continue;
@@ -205,14 +453,19 @@ pub fn crop_instance(
         for c in 0..3 {
             color[c * s * s + i] = (p.0[c] as f32 / 255.0 - 0.5) / 0.25;
         }
-        if metres[i] > 0.0 {
-            depth[i] = (((metres[i] - median) / config.depth_unit_m) as f32).clamp(-4.0, 4.0);
-        }
+        depth[i] = if metres[i] > 0.0 {
+            (((metres[i] - median) / config.depth_unit_m) as f32).clamp(-DEPTH_FAR, DEPTH_FAR)
+        } else {
+            // A hole in the depth image: no information, the median.
+            0.0
+        };
     }
     Ok(Some(ClassifierSample {
         color,
         depth,
         label,
+        source: (frame.scene_id, frame.im_id, index),
+        obj_id: inst.obj_id,
     }))
 }
 
@@ -297,24 +550,29 @@ pub fn make_batch(
                 } else {
                     1.0
                 };
-                let moved = |plane: &[f32], out: &mut Vec<f32>, scale: f32| {
+                let moved = |plane: &[f32], out: &mut Vec<f32>, scale: f32, fill: f32| {
                     for y in 0..s as i64 {
                         for x in 0..s as i64 {
                             let sx = if flip { s as i64 - 1 - x } else { x } - dx;
                             let sy = y - dy;
                             let v = if (0..s as i64).contains(&sx) && (0..s as i64).contains(&sy) {
-                                plane[(sy * s as i64 + sx) as usize]
+                                plane[(sy * s as i64 + sx) as usize] * scale
                             } else {
-                                0.0
+                                fill
                             };
-                            out.push(v * scale);
+                            out.push(v);
                         }
                     }
                 };
                 for c in 0..3 {
-                    moved(&sample.color[c * s * s..(c + 1) * s * s], &mut color, gain);
+                    moved(
+                        &sample.color[c * s * s..(c + 1) * s * s],
+                        &mut color,
+                        gain,
+                        0.0,
+                    );
                 }
-                moved(&sample.depth, &mut depth, 1.0);
+                moved(&sample.depth, &mut depth, 1.0, DEPTH_FAR);
             }
         }
     }
@@ -376,6 +634,86 @@ impl ClassifierReport {
             right as f64 / all as f64
         }
     }
+}
+
+/// One crop's prediction.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ClassPrediction {
+    /// Predicted class.
+    pub class: usize,
+    /// Its softmax probability.
+    pub probability: f64,
+}
+
+/// The predicted class of every crop of `data`, in order (batches of 64).
+pub fn predict(
+    model: &RgbdClassifier,
+    data: &ClassifierDataset,
+    device: &Device,
+) -> Result<Vec<ClassPrediction>> {
+    let mut out = Vec::with_capacity(data.samples.len());
+    let all: Vec<usize> = (0..data.samples.len()).collect();
+    for chunk in all.chunks(64) {
+        let batch = make_batch(data, chunk, None, device);
+        let probs =
+            burn::tensor::activation::softmax(model.forward(batch.color, batch.depth).logits, 1);
+        let k = probs.dims()[1];
+        let values: Vec<f32> = probs
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec()
+            .map_err(|e| TrainError::Tensor {
+                what: "class probabilities",
+                reason: format!("{e:?}"),
+            })?;
+        for row in values.chunks(k) {
+            let (class, &p) = row
+                .iter()
+                .enumerate()
+                .max_by(|a, b| a.1.total_cmp(b.1))
+                .ok_or_else(|| TrainError::Tensor {
+                    what: "class probabilities",
+                    reason: "no classes".into(),
+                })?;
+            if !p.is_finite() {
+                return Err(TrainError::Tensor {
+                    what: "class probabilities",
+                    reason: format!("non-finite probability {p}"),
+                });
+            }
+            out.push(ClassPrediction {
+                class,
+                probability: p as f64,
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Writes predictions as CSV: `scene_id,im_id,instance,obj_id,label_obj_id,
+/// predicted_obj_id,probability` (`obj_id` = the annotated object,
+/// `label_obj_id` = the object its view is labelled as, see
+/// [`ViewLabels`]).
+pub fn write_predictions_csv(
+    path: &Path,
+    data: &ClassifierDataset,
+    predictions: &[ClassPrediction],
+    class_ids: &[u32],
+) -> Result<()> {
+    let id = |c: usize| class_ids.get(c).copied().unwrap_or(0);
+    let mut text =
+        String::from("scene_id,im_id,instance,obj_id,label_obj_id,predicted_obj_id,probability\n");
+    for (s, p) in data.samples.iter().zip(predictions) {
+        let (scene, im, inst) = s.source;
+        text.push_str(&format!(
+            "{scene},{im},{inst},{},{},{},{:.6}\n",
+            s.obj_id,
+            id(s.label),
+            id(p.class),
+            p.probability
+        ));
+    }
+    crate::run_dir::write_atomic(path, text.as_bytes())
 }
 
 /// Runs `model` over `data` in batches of 64.
@@ -561,6 +899,8 @@ pub struct ClassifierRunResult {
     pub train_samples: usize,
     /// Validation crops used.
     pub valid_samples: usize,
+    /// Training crops of look-alikes labelled as their twin.
+    pub train_relabelled: usize,
 }
 
 impl ClassifierArch {
@@ -586,14 +926,9 @@ impl RgbdClassifierRun {
         data: &Path,
         run: &Path,
         resume: bool,
-        quiet: bool,
+        output: crate::progress::Output,
     ) -> Result<ClassifierRunResult> {
-        if self.crop.crop_size < 16 {
-            return Err(TrainError::Config {
-                field: "crop.crop_size".into(),
-                reason: format!("{} must be at least 16", self.crop.crop_size),
-            });
-        }
+        self.crop.validate()?;
         let (train, class_ids) = ClassifierDataset::from_bop(data, &self.train_split, &self.crop)?;
         let valid = if self.valid_split.is_empty() {
             ClassifierDataset::default()
@@ -607,7 +942,7 @@ impl RgbdClassifierRun {
             train,
             valid,
         };
-        let trainer = crate::Trainer::new(self.train.clone(), run)?.quiet(quiet);
+        let trainer = crate::Trainer::new(self.train.clone(), run)?.output(output);
         let device = trainer.init_device()?;
         let model = self
             .model
@@ -631,8 +966,25 @@ impl RgbdClassifierRun {
             state: outcome.state,
             train_samples: task.train.samples.len(),
             valid_samples: task.valid.samples.len(),
+            train_relabelled: task.train.relabelled,
         })
     }
+}
+
+/// Display names of classes: the dataset catalog's name of each object id
+/// (`posekit_objects.json`), else `object ID`.
+pub fn class_names(data: &Path, class_ids: &[u32]) -> Result<Vec<String>> {
+    let catalog = BopDataset::open(data)?.catalog()?.unwrap_or_default();
+    Ok(class_ids
+        .iter()
+        .map(|id| {
+            catalog
+                .names
+                .get(id)
+                .cloned()
+                .unwrap_or_else(|| format!("object {id}"))
+        })
+        .collect())
 }
 
 /// A trained classifier loaded from a run directory.
@@ -680,6 +1032,18 @@ impl TrainedClassifier {
         })
     }
 
+    /// The crops of a BOP split as this run makes them (its classes and
+    /// crop settings).
+    pub fn crops(&self, data: &Path, split: &str) -> Result<ClassifierDataset> {
+        let class_of: BTreeMap<u32, usize> = self
+            .class_ids
+            .iter()
+            .enumerate()
+            .map(|(i, &o)| (o, i))
+            .collect();
+        ClassifierDataset::from_bop_classes(data, split, &class_of, &self.crop)
+    }
+
     /// Accuracy on a BOP split.
     pub fn evaluate_split(
         &self,
@@ -687,13 +1051,20 @@ impl TrainedClassifier {
         split: &str,
         device: &Device,
     ) -> Result<ClassifierReport> {
-        let class_of: BTreeMap<u32, usize> = self
-            .class_ids
-            .iter()
-            .enumerate()
-            .map(|(i, &o)| (o, i))
-            .collect();
-        let set = ClassifierDataset::from_bop_classes(data, split, &class_of, &self.crop)?;
-        evaluate(&self.model, &set, self.class_ids.len(), device)
+        self.evaluate(&self.crops(data, split)?, device)
+    }
+
+    /// The predicted class of each crop (from [`Self::crops`]).
+    pub fn predict(
+        &self,
+        crops: &ClassifierDataset,
+        device: &Device,
+    ) -> Result<Vec<ClassPrediction>> {
+        predict(&self.model, crops, device)
+    }
+
+    /// Accuracy on crops (from [`Self::crops`]).
+    pub fn evaluate(&self, crops: &ClassifierDataset, device: &Device) -> Result<ClassifierReport> {
+        evaluate(&self.model, crops, self.class_ids.len(), device)
     }
 }
