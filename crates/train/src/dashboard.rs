@@ -48,7 +48,8 @@ impl Dashboard {
     /// `epochs_done`; `label` names the run.
     pub fn open(epochs: usize, epochs_done: usize, label: &str) -> Self {
         let interrupter = Interrupter::new();
-        let renderer = TuiMetricsRendererWrapper::new(interrupter.clone(), None);
+        let checkpoint = (epochs_done > 0).then_some(epochs_done);
+        let renderer = TuiMetricsRendererWrapper::new(interrupter.clone(), checkpoint);
         Self::with_renderer(Box::new(renderer), interrupter, epochs, epochs_done, label)
     }
 
@@ -60,7 +61,11 @@ impl Dashboard {
         epochs_done: usize,
         label: &str,
     ) -> Self {
-        renderer.start(epochs, epochs_done, None, Some(label));
+        // burn's protocol (its learner's event processor): `start` takes the
+        // first epoch to run, 1-based; `update_epoch(e)` after epoch `e`
+        // moves to `e + 1`. The TUI's progress arithmetic underflows (a
+        // panic in its render thread) when the current epoch is 0.
+        renderer.start(epochs, epochs_done + 1, None, Some(label));
         let mut d = Self {
             renderer,
             interrupter,
@@ -299,7 +304,7 @@ mod tests {
         assert_eq!(d.finish(), vec!["warning: step 4 skipped".to_string()]);
         let calls = rec.calls.lock().unwrap().clone();
         let expected = [
-            "start 3 1 rgbd-classifier",
+            "start 3 2 rgbd-classifier",
             "register Loss higher=false",
             "register Learning rate higher=false",
             "split train 16",
