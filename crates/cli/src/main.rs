@@ -12,7 +12,7 @@ use posekit_data::synth::meshes::BuiltinObject;
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 use posekit_train::DeviceChoice;
 use posekit_train::tasks::rgbd_classifier::{
-    RgbdClassifierRun, TrainedClassifier, class_names, write_predictions_csv,
+    ClassifierDataset, RgbdClassifierRun, TrainedClassifier, class_names, write_predictions_csv,
 };
 
 #[derive(Parser)]
@@ -202,6 +202,23 @@ enum Model {
 }
 
 type Failure = Box<dyn std::error::Error>;
+
+/// The classifier of run directory `run` on device `device` (as the user
+/// spelled it), with the crops of BOP split `split` of `data`.
+fn classifier_on_split(
+    run: &Path,
+    data: &Path,
+    split: &str,
+    device: &str,
+) -> Result<(TrainedClassifier, ClassifierDataset, burn::tensor::Device), Failure> {
+    let choice: DeviceChoice = device
+        .parse()
+        .map_err(|e| Message(format!("--device: {e}")))?;
+    let device = choice.device()?;
+    let trained = TrainedClassifier::load(run, &device)?;
+    let crops = trained.crops(data, split)?;
+    Ok((trained, crops, device))
+}
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -427,12 +444,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             out,
             device,
         } => {
-            let choice: DeviceChoice = device
-                .parse()
-                .map_err(|e| Message(format!("--device: {e}")))?;
-            let device = choice.device()?;
-            let trained = TrainedClassifier::load(&run, &device)?;
-            let crops = trained.crops(&data, &split)?;
+            let (trained, crops, device) = classifier_on_split(&run, &data, &split, &device)?;
             let predictions = trained.predict(&crops, &device)?;
             write_predictions_csv(&out, &crops, &predictions, &trained.class_ids)?;
             println!(
@@ -449,12 +461,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             device,
             json,
         } => {
-            let choice: DeviceChoice = device
-                .parse()
-                .map_err(|e| Message(format!("--device: {e}")))?;
-            let device = choice.device()?;
-            let trained = TrainedClassifier::load(&run, &device)?;
-            let crops = trained.crops(&data, &split)?;
+            let (trained, crops, device) = classifier_on_split(&run, &data, &split, &device)?;
             let report = trained.evaluate(&crops, &device)?;
             let names = class_names(&data, &trained.class_ids)?;
             print!("{}", report.to_markdown(&names));
