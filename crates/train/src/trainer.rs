@@ -727,17 +727,23 @@ fn epoch_line(e: &EpochRecord, epochs: usize, best: bool) -> String {
     s
 }
 
-/// Reads a one-element tensor back to the host.
-pub fn scalar<const D: usize>(t: &Tensor<D>, what: &'static str) -> Result<f64> {
-    let v: Vec<f64> = t
-        .clone()
-        .into_data()
-        .convert::<f64>()
+/// A tensor's values copied to the host as `E`; a failed copy is a
+/// [`TrainError::Tensor`] naming `what`.
+pub fn host_values<E: burn::tensor::Element>(
+    data: burn::tensor::TensorData,
+    what: &'static str,
+) -> Result<Vec<E>> {
+    data.convert::<E>()
         .try_into_vec()
         .map_err(|e| TrainError::Tensor {
             what,
             reason: format!("{e:?}"),
-        })?;
+        })
+}
+
+/// Reads a one-element tensor back to the host.
+pub fn scalar<const D: usize>(t: &Tensor<D>, what: &'static str) -> Result<f64> {
+    let v: Vec<f64> = host_values(t.clone().into_data(), what)?;
     v.first().copied().ok_or(TrainError::Tensor {
         what,
         reason: "empty tensor".into(),

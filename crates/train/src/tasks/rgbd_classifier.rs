@@ -34,7 +34,7 @@ use rand::{RngExt, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, TrainError};
-use crate::trainer::TrainTask;
+use crate::trainer::{TrainTask, host_values};
 
 /// How instances become classifier samples.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -238,7 +238,7 @@ impl ViewLabels {
     /// look-alike pair; `None` otherwise or when no visible pixel has depth.
     pub fn part_share(&self, frame: &Frame, index: usize) -> Option<f64> {
         let inst = &frame.instances[index];
-        let twin = self.twins.iter().find(|t| t.pair.object == inst.obj_id)?;
+        let twin = self.twin_of(inst.obj_id)?;
         let mask = inst.mask_visib.as_ref()?;
         let to_object = inst.pose.inverse();
         let w = frame.width();
@@ -262,15 +262,15 @@ impl ViewLabels {
     /// twin's when it is a look-alike whose part is hidden (its
     /// [`Self::part_share`] is under `part_min_share`).
     pub fn shown_object(&self, frame: &Frame, index: usize) -> u32 {
-        let inst = &frame.instances[index];
-        match self.part_share(frame, index) {
-            Some(share) if share < self.part_min_share => self
-                .twins
-                .iter()
-                .find(|t| t.pair.object == inst.obj_id)
-                .map_or(inst.obj_id, |t| t.pair.twin),
-            _ => inst.obj_id,
+        let obj_id = frame.instances[index].obj_id;
+        match (self.twin_of(obj_id), self.part_share(frame, index)) {
+            (Some(t), Some(share)) if share < self.part_min_share => t.pair.twin,
+            _ => obj_id,
         }
+    }
+
+    fn twin_of(&self, obj_id: u32) -> Option<&TwinSurface> {
+        self.twins.iter().find(|t| t.pair.object == obj_id)
     }
 }
 
@@ -658,14 +658,7 @@ pub fn predict(
         let probs =
             burn::tensor::activation::softmax(model.forward(batch.color, batch.depth).logits, 1);
         let k = probs.dims()[1];
-        let values: Vec<f32> = probs
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec()
-            .map_err(|e| TrainError::Tensor {
-                what: "class probabilities",
-                reason: format!("{e:?}"),
-            })?;
+        let values: Vec<f32> = host_values(probs.into_data(), "class probabilities")?;
         for row in values.chunks(k) {
             let (class, &p) = row
                 .iter()
@@ -732,15 +725,7 @@ pub fn evaluate(
         let logits = model.forward(batch.color, batch.depth).logits;
         let loss = ce.forward(logits.clone(), batch.labels.clone());
         loss_sum += crate::trainer::scalar(&loss, "the validation loss")? * chunk.len() as f64;
-        let predicted: Vec<i64> = logits
-            .argmax(1)
-            .into_data()
-            .convert::<i64>()
-            .try_into_vec()
-            .map_err(|e| TrainError::Tensor {
-                what: "predictions",
-                reason: format!("{e:?}"),
-            })?;
+        let predicted: Vec<i64> = host_values(logits.argmax(1).into_data(), "predictions")?;
         for (&i, &p) in chunk.iter().zip(&predicted) {
             let truth = data.samples[i].label;
             if truth < num_classes && (p as usize) < num_classes {
