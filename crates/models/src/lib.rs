@@ -7,8 +7,16 @@
 //!
 //! - [`rgbd_classifier`]: the two-branch RGB-D object classifier of the UAV
 //!   system (seed 000, §3.4).
+//! - [`densefusion`]: the UAV system's RGB-D pose network, DenseFusion with
+//!   a ResNet-18-PPM-RRB colour stream, and its iterative refiner (seed 000,
+//!   §3.5).
 #![warn(missing_docs)]
 
+pub mod densefusion;
 pub mod rgbd_classifier;
 
+pub use densefusion::{
+    ColorStream, ColorStreamConfig, ColorStreamVariant, DenseFusionPoseNet,
+    DenseFusionPoseNetConfig, PoseNetOutput, PoseRefineNet, PoseRefineNetConfig, PoseRefineOutput,
+};
 pub use rgbd_classifier::{RgbdClassifier, RgbdClassifierConfig, RgbdClassifierOutput};

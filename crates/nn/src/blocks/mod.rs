@@ -20,9 +20,12 @@ pub use cross_modal::{
     SpatialGateConfig, SpatialGateKind,
 };
 pub use decoder::{DecoderStage, DecoderStageConfig, ResizeMode, Upsampling, resize};
-pub use drop_path::StochasticDepth;
+pub use drop_path::{ChannelDropout, StochasticDepth};
 pub use mbconv::{MbConv, MbConvConfig};
-pub use pointnet::{DenseFusionFeat, DenseFusionFeatConfig, DenseFusionFeatOutput};
+pub use pointnet::{
+    DenseFusionFeat, DenseFusionFeatConfig, DenseFusionFeatOutput, DenseFusionRefineFeat,
+    DenseFusionRefineFeatConfig,
+};
 pub use pool::{PooledWithIndices, max_pool2d_indexed, max_unpool2d};
 pub use psp::{Ppm, PpmConfig};
 pub use rrb::{Rrb, RrbConfig};

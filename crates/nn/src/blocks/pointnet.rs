@@ -115,23 +115,14 @@ impl DenseFusionFeat {
     /// - emb `[B, emb_channels, N]`
     /// - output `fused [B, out_channels, N]`, `global [B, global_width]`
     pub fn forward(&self, points: Tensor<3>, emb: Tensor<3>) -> DenseFusionFeatOutput {
+        check_point_inputs("DenseFusionFeat", &points, &emb);
         let [b, _, n] = points.dims();
-        assert_eq!(
-            emb.dims()[0],
-            b,
-            "DenseFusionFeat: batch of points and emb differ"
+        let [pointfeat_1, pointfeat_2] = two_streams(
+            [&self.conv1, &self.conv2],
+            [&self.e_conv1, &self.e_conv2],
+            points,
+            emb,
         );
-        assert_eq!(
-            emb.dims()[2],
-            n,
-            "DenseFusionFeat: point counts of points and emb differ"
-        );
-        let x = relu(self.conv1.forward(points));
-        let e = relu(self.e_conv1.forward(emb));
-        let pointfeat_1 = Tensor::cat(vec![x.clone(), e.clone()], 1); // [B, 2·w1, N]
-        let x = relu(self.conv2.forward(x));
-        let e = relu(self.e_conv2.forward(e));
-        let pointfeat_2 = Tensor::cat(vec![x, e], 1); // [B, 2·w2, N]
         let g = relu(
             self.conv6
                 .forward(relu(self.conv5.forward(pointfeat_2.clone()))),
@@ -143,6 +134,138 @@ impl DenseFusionFeat {
             fused: Tensor::cat(vec![pointfeat_1, pointfeat_2, repeated], 1),
             global: global.reshape([b, gw]),
         }
+    }
+}
+
+/// The geometry and colour streams of both DenseFusion feature networks:
+/// two 1×1 layers each, concatenated per point after each depth.
+/// Returns `[pointfeat_1 [B, 2·w1, N], pointfeat_2 [B, 2·w2, N]]`.
+fn two_streams(
+    geometry: [&Conv1d; 2],
+    color: [&Conv1d; 2],
+    points: Tensor<3>,
+    emb: Tensor<3>,
+) -> [Tensor<3>; 2] {
+    let x = relu(geometry[0].forward(points));
+    let e = relu(color[0].forward(emb));
+    let pointfeat_1 = Tensor::cat(vec![x.clone(), e.clone()], 1);
+    let x = relu(geometry[1].forward(x));
+    let e = relu(color[1].forward(e));
+    [pointfeat_1, Tensor::cat(vec![x, e], 1)]
+}
+
+fn check_point_inputs(block: &str, points: &Tensor<3>, emb: &Tensor<3>) {
+    let [b, _, n] = points.dims();
+    assert_eq!(emb.dims()[0], b, "{block}: batch of points and emb differ");
+    assert_eq!(
+        emb.dims()[2],
+        n,
+        "{block}: point counts of points and emb differ"
+    );
+}
+
+/// Widths of DenseFusion's `PoseRefineNetFeat`, the refiner's feature
+/// network. \[DF\] values as defaults.
+#[derive(Config, Debug)]
+pub struct DenseFusionRefineFeatConfig {
+    /// Point coordinate channels. \[DF\] 3.
+    #[config(default = 3)]
+    pub point_channels: usize,
+    /// Colour-embedding channels per point. \[DF\] 32.
+    #[config(default = 32)]
+    pub emb_channels: usize,
+    /// First per-point width (both streams). \[DF\] 64.
+    #[config(default = 64)]
+    pub width1: usize,
+    /// Second per-point width (both streams). \[DF\] 128.
+    #[config(default = 128)]
+    pub width2: usize,
+    /// Hidden width of the global branch. \[DF\] 512.
+    #[config(default = 512)]
+    pub global_hidden: usize,
+    /// Global feature width. \[DF\] 1024.
+    #[config(default = 1024)]
+    pub global_width: usize,
+}
+
+impl DenseFusionRefineFeatConfig {
+    /// Channels entering the global branch: `2·width1 + 2·width2` (384 with
+    /// the defaults; the refiner lifts both depths, not only the second).
+    pub fn per_point_channels(&self) -> usize {
+        2 * self.width1 + 2 * self.width2
+    }
+
+    /// # Panics
+    /// On any zero width.
+    pub fn assertions(&self) {
+        let widths = [
+            self.point_channels,
+            self.emb_channels,
+            self.width1,
+            self.width2,
+            self.global_hidden,
+            self.global_width,
+        ];
+        assert!(
+            widths.iter().all(|&w| w > 0),
+            "DenseFusionRefineFeat: all widths must be positive"
+        );
+    }
+
+    /// Builds the block.
+    pub fn init(&self, device: &Device) -> DenseFusionRefineFeat {
+        self.assertions();
+        let c = |i, o| Conv1dConfig::new(i, o, 1).init(device);
+        DenseFusionRefineFeat {
+            conv1: c(self.point_channels, self.width1),
+            conv2: c(self.width1, self.width2),
+            e_conv1: c(self.emb_channels, self.width1),
+            e_conv2: c(self.width1, self.width2),
+            conv5: c(self.per_point_channels(), self.global_hidden),
+            conv6: c(self.global_hidden, self.global_width),
+        }
+    }
+}
+
+/// DenseFusion's refiner feature network: the two point streams of
+/// [`DenseFusionFeat`], both depths lifted to one global vector (no
+/// per-point output).
+#[derive(Module, Debug)]
+pub struct DenseFusionRefineFeat {
+    /// Geometry stream, first layer.
+    pub conv1: Conv1d,
+    /// Geometry stream, second layer.
+    pub conv2: Conv1d,
+    /// Colour stream, first layer.
+    pub e_conv1: Conv1d,
+    /// Colour stream, second layer.
+    pub e_conv2: Conv1d,
+    /// Global branch, first layer.
+    pub conv5: Conv1d,
+    /// Global branch, second layer.
+    pub conv6: Conv1d,
+}
+
+impl DenseFusionRefineFeat {
+    /// **NOTE:** DenseFusion averages with `AvgPool1d(num_points)`; here it
+    /// is a mean over the point axis (any point count).
+    ///
+    /// # Shapes
+    /// - points `[B, point_channels, N]`, emb `[B, emb_channels, N]`
+    /// - output `[B, global_width]`
+    pub fn forward(&self, points: Tensor<3>, emb: Tensor<3>) -> Tensor<2> {
+        check_point_inputs("DenseFusionRefineFeat", &points, &emb);
+        let b = points.dims()[0];
+        let [pointfeat_1, pointfeat_2] = two_streams(
+            [&self.conv1, &self.conv2],
+            [&self.e_conv1, &self.e_conv2],
+            points,
+            emb,
+        );
+        let x = Tensor::cat(vec![pointfeat_1, pointfeat_2], 1); // [B, 2·w1 + 2·w2, N]
+        let g = relu(self.conv6.forward(relu(self.conv5.forward(x))));
+        let gw = g.dims()[1];
+        g.mean_dim(2).reshape([b, gw])
     }
 }
 
@@ -215,6 +338,43 @@ mod tests {
             &TensorData::new(vec![1.0f32, 1.0], [1, 2]),
             Tolerance::rel_abs(1e-6, 1e-6),
         );
+    }
+
+    #[test]
+    fn refiner_features_lift_both_depths_to_one_vector() {
+        let d = test_device();
+        assert_eq!(DenseFusionRefineFeatConfig::new().per_point_channels(), 384);
+        // Same tiny widths and weights as above, but conv5 (1/8) sees all 8
+        // channels [x1 x1 e1 e1 x2 x2 e2 e2] of each point:
+        // p1 = (2+2+0.5+0.5+2+2+0.5+0.5)/8 = 1.25, p2 = (1+1+0.5+0.5+1+1+0.5+0.5)/8 = 0.75;
+        // conv6 (1/4 over 4 equal values) keeps them; the mean over the points is 1.0.
+        let cfg = DenseFusionRefineFeatConfig::new()
+            .with_emb_channels(1)
+            .with_width1(2)
+            .with_width2(2)
+            .with_global_hidden(4)
+            .with_global_width(2);
+        let mut net = cfg.init(&d);
+        fill(&mut net.conv1, 1.0 / 3.0, 0.0);
+        fill(&mut net.e_conv1, 0.0, 0.5);
+        fill(&mut net.conv2, 0.5, 0.0);
+        fill(&mut net.e_conv2, 0.5, 0.0);
+        fill(&mut net.conv5, 0.125, 0.0);
+        fill(&mut net.conv6, 0.25, 0.0);
+        let points =
+            Tensor::<1>::from_floats([1.0, 0.0, 2.0, 0.0, 3.0, 3.0], &d).reshape([1, 3, 2]);
+        let g = net.forward(points, Tensor::zeros([1, 1, 2], &d));
+        g.into_data().assert_approx_eq::<f32>(
+            &TensorData::new(vec![1.0f32, 1.0], [1, 2]),
+            Tolerance::rel_abs(1e-6, 1e-6),
+        );
+        // Any point count and batch.
+        let net = DenseFusionRefineFeatConfig::new().init(&d);
+        let g = net.forward(
+            Tensor::zeros([3, 3, 17], &d),
+            Tensor::zeros([3, 32, 17], &d),
+        );
+        assert_eq!(g.dims(), [3, 1024]);
     }
 
     #[test]

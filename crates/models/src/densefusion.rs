@@ -1,0 +1,667 @@
+//! The RGB-D pose network of the UAV vision system
+//! (shared/specs/seed-000-spec.md §3.5): DenseFusion (Wang et al., CVPR 2019,
+//! <https://arxiv.org/abs/1901.04780>; reference `lib/network.py` and
+//! `lib/pspnet.py` at
+//! <https://github.com/j96w/DenseFusion/blob/cb3de3f/lib/network.py>) with
+//! the paper's stronger colour stream.
+//!
+//! - [`ColorStream`]: a dilated ResNet-18 (output stride 8) with a pyramid
+//!   pooling module; in the paper's variant the outputs of `layer2`, `layer3`,
+//!   `layer4` and the PPM each pass a refinement residual block and are
+//!   concatenated ("the features from different scales are then fused",
+//!   \[PAPER\]); three upsampling stages decode a per-pixel colour embedding
+//!   at the crop's resolution. [`ColorStreamVariant::PlainDenseFusion`] is
+//!   DenseFusion's own stream (PPM only), the paper's baseline.
+//! - [`DenseFusionPoseNet`]: the embeddings of `N` chosen pixels, fused per
+//!   point with their 3D points ([`DenseFusionFeat`], 1408 channels), three
+//!   1×1 heads per object class (quaternion, translation offset,
+//!   confidence), the object's slice gathered for the whole batch.
+//! - [`PoseRefineNet`]: DenseFusion's iterative refiner, one pose correction
+//!   per sample from the cloud expressed in the current estimate's frame and
+//!   the detached embeddings; [`PoseRefineNet::refine`] runs the iterations.
+//! - [`best_hypotheses`]: the pose of the most confident point (decoding
+//!   outside `forward`).
+//!
+//! Conventions (docs/conventions.md): quaternions `[w, x, y, z]`, points and
+//! translations in metres in the camera frame, a pose maps object to camera
+//! coordinates (`p_cam = R p_obj + t`).
+//!
+//! **NOTE:**
+//! - The backbone is torchvision's ResNet-18 with batch norm (so its
+//!   ImageNet weights load); DenseFusion's PSPNet ResNet-18 has no batch norm.
+//! - The PPM is PSPNet's own form ([`Ppm`]: branches of `in/4` channels with
+//!   batch norm, a 3×3 fusion); DenseFusion's branches keep 512 channels and
+//!   fuse with a 1×1 convolution.
+//! - The last upsampling stage resizes to the input's exact size, so crops
+//!   need not be multiples of 8 (DenseFusion upsamples ×2 three times).
+//! - The global point feature is a mean over the points, not
+//!   `AvgPool1d(num_points)`: any point count works.
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::nn::conv::{Conv1d, Conv1dConfig, Conv2d, Conv2dConfig};
+use burn::nn::{Linear, LinearConfig, PRelu, PReluConfig};
+use burn::tensor::activation::{log_softmax, relu, sigmoid};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use posekit_nn::backbones::{ResNet, ResNetConfig, ResNetDepth};
+use posekit_nn::blocks::conv_norm_act::conv_same;
+use posekit_nn::blocks::{
+    ChannelDropout, DenseFusionFeat, DenseFusionFeatConfig, DenseFusionRefineFeat,
+    DenseFusionRefineFeatConfig, Ppm, PpmConfig, ResizeMode, Rrb, RrbConfig, resize,
+};
+use posekit_nn::losses::{inverse_transform_points, quaternion_to_rotation};
+
+/// Which colour stream [`ColorStream`] builds.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum ColorStreamVariant {
+    /// The paper's stream: RRBs on `layer2`, `layer3`, `layer4` and the PPM,
+    /// concatenated (\[PAPER\] the RRBs and the fusion; \[VAGUE\] the fusion
+    /// operator, the spec's suggestion: concatenation).
+    RrbFusion,
+    /// DenseFusion's stream: the PPM output alone goes to the decoder
+    /// (\[DF\]; the paper's baseline).
+    PlainDenseFusion,
+}
+
+/// Configuration of [`ColorStream`].
+#[derive(Config, Debug)]
+pub struct ColorStreamConfig {
+    /// The stream's form. Default: the paper's.
+    #[config(default = "ColorStreamVariant::RrbFusion")]
+    pub variant: ColorStreamVariant,
+    /// Backbone depth. \[PAPER\] ResNet-18.
+    #[config(default = "ResNetDepth::R18")]
+    pub depth: ResNetDepth,
+    /// PPM output channels. \[DF\] 1024.
+    #[config(default = 1024)]
+    pub psp_channels: usize,
+    /// Output channels of each RRB. \[VAGUE\]; the spec suggests 256, so the
+    /// four concatenated RRBs give 1024 channels, the width DenseFusion's
+    /// decoder takes.
+    #[config(default = 256)]
+    pub rrb_channels: usize,
+    /// Widths of the three upsampling stages. \[DF\] 256, 64, 64.
+    #[config(default = "[256, 64, 64]")]
+    pub decoder_widths: [usize; 3],
+    /// Channels of the per-pixel colour embedding. \[DF\] 32.
+    #[config(default = 32)]
+    pub embedding_dim: usize,
+    /// Channel dropout after the PPM (or the fusion). \[DF\] 0.3.
+    #[config(default = 0.3)]
+    pub psp_dropout: f64,
+    /// Channel dropout after the first two upsampling stages. \[DF\] 0.15.
+    #[config(default = 0.15)]
+    pub decoder_dropout: f64,
+    /// Log-softmax over the embedding channels, as DenseFusion's `final`
+    /// layer does (\[DF\]; `false` leaves the 1×1 convolution's output).
+    #[config(default = true)]
+    pub log_softmax: bool,
+}
+
+impl ColorStreamConfig {
+    /// Channels entering the decoder: 4 RRB outputs, or the PPM's.
+    pub fn fused_channels(&self) -> usize {
+        match self.variant {
+            ColorStreamVariant::RrbFusion => 4 * self.rrb_channels,
+            ColorStreamVariant::PlainDenseFusion => self.psp_channels,
+        }
+    }
+
+    /// # Panics
+    /// On a zero width or a dropout outside `[0, 1)`.
+    pub fn assertions(&self) {
+        assert!(
+            self.psp_channels > 0
+                && self.rrb_channels > 0
+                && self.embedding_dim > 0
+                && self.decoder_widths.iter().all(|&w| w > 0),
+            "ColorStream: widths must be positive"
+        );
+        assert!(
+            (0.0..1.0).contains(&self.psp_dropout) && (0.0..1.0).contains(&self.decoder_dropout),
+            "ColorStream: dropout must be in [0, 1)"
+        );
+    }
+
+    /// Builds the stream (backbone with torchvision's initialisation).
+    pub fn init(&self, device: &Device) -> ColorStream {
+        self.assertions();
+        let backbone =
+            ResNetConfig::new(self.depth).with_replace_stride_with_dilation([false, true, true]);
+        let [_, c3, c4, c5] = backbone.stage_channels();
+        let rrbs = match self.variant {
+            ColorStreamVariant::RrbFusion => [c3, c4, c5, self.psp_channels]
+                .into_iter()
+                .map(|c| RrbConfig::new(c, self.rrb_channels).init(device))
+                .collect(),
+            ColorStreamVariant::PlainDenseFusion => Vec::new(),
+        };
+        let [w1, w2, w3] = self.decoder_widths;
+        let up = |i: usize, o: usize| PspUpsample {
+            conv: conv_same(i, o, 3, device),
+            prelu: PReluConfig::new().init(device),
+        };
+        ColorStream {
+            feats: backbone.init(device),
+            psp: PpmConfig::new(c5, self.psp_channels).init(device),
+            rrbs,
+            drop_1: ChannelDropout::new(self.psp_dropout),
+            up_1: up(self.fused_channels(), w1),
+            up_2: up(w1, w2),
+            up_3: up(w2, w3),
+            drop_2: ChannelDropout::new(self.decoder_dropout),
+            final_conv: Conv2dConfig::new([w3, self.embedding_dim], [1, 1]).init(device),
+            log_softmax: self.log_softmax,
+        }
+    }
+}
+
+/// DenseFusion's `PSPUpsample`: resize, 3×3 convolution, PReLU.
+#[derive(Module, Debug)]
+pub struct PspUpsample {
+    /// 3×3 convolution with bias.
+    pub conv: Conv2d,
+    /// Parametric ReLU (one slope, torch's default 0.25).
+    pub prelu: PRelu,
+}
+
+impl PspUpsample {
+    /// # Shapes
+    /// - input `[B, C_in, h, w]`, output `[B, C_out, size[0], size[1]]`
+    pub fn forward(&self, x: Tensor<4>, size: [usize; 2]) -> Tensor<4> {
+        self.prelu
+            .forward(self.conv.forward(resize(x, size, ResizeMode::Bilinear)))
+    }
+}
+
+/// The colour stream. Built by [`ColorStreamConfig::init`].
+#[derive(Module, Debug)]
+pub struct ColorStream {
+    /// Dilated ResNet (output stride 8).
+    pub feats: ResNet,
+    /// Pyramid pooling over `layer4`.
+    pub psp: Ppm,
+    /// RRBs on `layer2`, `layer3`, `layer4`, PPM; empty in the plain
+    /// DenseFusion variant.
+    pub rrbs: Vec<Rrb>,
+    /// Dropout after the PPM / fusion.
+    pub drop_1: ChannelDropout,
+    /// Upsampling to stride 4.
+    pub up_1: PspUpsample,
+    /// Upsampling to stride 2.
+    pub up_2: PspUpsample,
+    /// Upsampling to the input size.
+    pub up_3: PspUpsample,
+    /// Dropout after `up_1` and `up_2`.
+    pub drop_2: ChannelDropout,
+    /// 1×1 projection to the embedding (DenseFusion's `final`).
+    pub final_conv: Conv2d,
+    /// Log-softmax over the embedding channels.
+    #[module(skip)]
+    pub log_softmax: bool,
+}
+
+impl ColorStream {
+    /// Per-pixel colour embeddings of a batch of crops.
+    ///
+    /// # Shapes
+    /// - input `[B, 3, H, W]` (ImageNet-normalised RGB), `H, W ≥ 8`
+    /// - output `[B, embedding_dim, H, W]`
+    ///
+    /// # Panics
+    /// On crops smaller than 8 pixels (a caller's bug: the data pipeline
+    /// sizes crops).
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let [_, _, h, w] = x.dims();
+        assert!(
+            h >= 8 && w >= 8,
+            "ColorStream: crops must be at least 8×8, got {h}×{w}"
+        );
+        let f = self.feats.forward(x);
+        let psp = self.psp.forward(f.c5.clone()); // [B, psp, h/8, w/8]
+        let fused = if self.rrbs.is_empty() {
+            psp
+        } else {
+            let maps = [f.c3, f.c4, f.c5, psp];
+            Tensor::cat(
+                self.rrbs
+                    .iter()
+                    .zip(maps)
+                    .map(|(rrb, m)| rrb.forward(m))
+                    .collect(),
+                1,
+            ) // [B, 4·rrb, h/8, w/8]
+        };
+        let [_, _, fh, fw] = fused.dims();
+        let x = self.drop_1.forward(fused);
+        let x = self.drop_2.forward(self.up_1.forward(x, [2 * fh, 2 * fw]));
+        let x = self.drop_2.forward(self.up_2.forward(x, [4 * fh, 4 * fw]));
+        let x = self.final_conv.forward(self.up_3.forward(x, [h, w]));
+        if self.log_softmax {
+            log_softmax(x, 1)
+        } else {
+            x
+        }
+    }
+}
+
+/// Configuration of [`DenseFusionPoseNet`].
+#[derive(Config, Debug)]
+pub struct DenseFusionPoseNetConfig {
+    /// Object classes `K` (one head slice each). \[DF\] 21 on YCB-Video.
+    pub num_objects: usize,
+    /// The colour stream.
+    #[config(default = "ColorStreamConfig::new()")]
+    pub color: ColorStreamConfig,
+    /// The per-point fusion; its `emb_channels` must equal the colour
+    /// stream's `embedding_dim`. \[DF\] widths (1408 fused channels).
+    #[config(default = "DenseFusionFeatConfig::new()")]
+    pub fusion: DenseFusionFeatConfig,
+    /// Hidden widths of each head. \[DF\] 640, 256, 128.
+    #[config(default = "[640, 256, 128]")]
+    pub head_widths: [usize; 3],
+}
+
+/// Outputs of the quaternion, translation and confidence heads per class.
+const HEAD_OUTPUTS: [usize; 3] = [4, 3, 1];
+
+impl DenseFusionPoseNetConfig {
+    /// # Panics
+    /// On no objects, a zero head width, or embedding widths that differ
+    /// between the colour stream and the fusion.
+    pub fn assertions(&self) {
+        assert!(
+            self.num_objects > 0,
+            "DenseFusionPoseNet: num_objects must be positive"
+        );
+        assert!(
+            self.head_widths.iter().all(|&w| w > 0),
+            "DenseFusionPoseNet: head widths must be positive"
+        );
+        assert_eq!(
+            self.fusion.emb_channels, self.color.embedding_dim,
+            "DenseFusionPoseNet: fusion.emb_channels must equal color.embedding_dim"
+        );
+    }
+
+    /// Builds the network.
+    pub fn init(&self, device: &Device) -> DenseFusionPoseNet {
+        self.assertions();
+        let c = |i, o| Conv1dConfig::new(i, o, 1).init(device);
+        let [h1, h2, h3] = self.head_widths;
+        let fused = self.fusion.out_channels();
+        let k = self.num_objects;
+        let [qr, qt, qc] = HEAD_OUTPUTS;
+        DenseFusionPoseNet {
+            cnn: self.color.init(device),
+            feat: self.fusion.init(device),
+            conv1_r: c(fused, h1),
+            conv1_t: c(fused, h1),
+            conv1_c: c(fused, h1),
+            conv2_r: c(h1, h2),
+            conv2_t: c(h1, h2),
+            conv2_c: c(h1, h2),
+            conv3_r: c(h2, h3),
+            conv3_t: c(h2, h3),
+            conv3_c: c(h2, h3),
+            conv4_r: c(h3, qr * k),
+            conv4_t: c(h3, qt * k),
+            conv4_c: c(h3, qc * k),
+            num_objects: k,
+        }
+    }
+}
+
+/// DenseFusion's pose estimator (`PoseNet`). Field names follow the
+/// reference so its weights map one to one.
+#[derive(Module, Debug)]
+pub struct DenseFusionPoseNet {
+    /// Colour stream.
+    pub cnn: ColorStream,
+    /// Dense per-point fusion.
+    pub feat: DenseFusionFeat,
+    /// Rotation head, layer 1.
+    pub conv1_r: Conv1d,
+    /// Translation head, layer 1.
+    pub conv1_t: Conv1d,
+    /// Confidence head, layer 1.
+    pub conv1_c: Conv1d,
+    /// Rotation head, layer 2.
+    pub conv2_r: Conv1d,
+    /// Translation head, layer 2.
+    pub conv2_t: Conv1d,
+    /// Confidence head, layer 2.
+    pub conv2_c: Conv1d,
+    /// Rotation head, layer 3.
+    pub conv3_r: Conv1d,
+    /// Translation head, layer 3.
+    pub conv3_t: Conv1d,
+    /// Confidence head, layer 3.
+    pub conv3_c: Conv1d,
+    /// Rotation head output, 4 per class.
+    pub conv4_r: Conv1d,
+    /// Translation head output, 3 per class.
+    pub conv4_t: Conv1d,
+    /// Confidence head output, 1 per class.
+    pub conv4_c: Conv1d,
+    /// `K`.
+    #[module(skip)]
+    pub num_objects: usize,
+}
+
+/// What [`DenseFusionPoseNet::forward`] returns, per chosen point.
+#[derive(Debug, Clone)]
+pub struct PoseNetOutput {
+    /// Raw quaternions `[w, x, y, z]` (not normalised), `[B, N, 4]`.
+    pub rotation_quat: Tensor<3>,
+    /// Translation offsets from each point, metres, `[B, N, 3]`: the
+    /// point's translation hypothesis is `point + offset`.
+    pub translation_offset: Tensor<3>,
+    /// Confidence in `(0, 1)`, `[B, N]`.
+    pub confidence: Tensor<2>,
+    /// The colour embeddings of the chosen pixels, `[B, E, N]` (the
+    /// refiner's input, detached there).
+    pub color_embedding: Tensor<3>,
+}
+
+/// Picks class `obj[b]`'s `per` channels from `[B, per·K, N]`: `[B, per, N]`.
+fn class_slice(x: Tensor<3>, obj: &Tensor<1, Int>, per: usize) -> Tensor<3> {
+    let [b, pk, n] = x.dims();
+    let k = pk / per;
+    let idx = obj.clone().reshape([b, 1, 1, 1]).expand([b, 1, per, n]);
+    x.reshape([b, k, per, n])
+        .gather(1, idx)
+        .reshape([b, per, n])
+}
+
+/// Checks the object indices' batch size.
+fn check_objects(net: &str, obj: &Tensor<1, Int>, b: usize) {
+    assert_eq!(
+        obj.dims()[0],
+        b,
+        "{net}: one object index per sample is needed"
+    );
+}
+
+impl DenseFusionPoseNet {
+    /// Per-point pose hypotheses.
+    ///
+    /// `choose` holds, per sample, the flat pixel index (`y·W + x` in the
+    /// crop) of each of the `N` points; `obj` the class index (`< K`) of
+    /// each sample. The data pipeline guarantees both ranges.
+    ///
+    /// # Shapes
+    /// - `image` `[B, 3, H, W]`, `points` `[B, N, 3]` (metres, camera frame),
+    ///   `choose` `[B, N]`, `obj` `[B]`
+    /// - output: see [`PoseNetOutput`]
+    ///
+    /// # Panics
+    /// When the batch sizes or point counts of the inputs differ.
+    pub fn forward(
+        &self,
+        image: Tensor<4>,
+        points: Tensor<3>,
+        choose: Tensor<2, Int>,
+        obj: Tensor<1, Int>,
+    ) -> PoseNetOutput {
+        let [b, n, pc] = points.dims();
+        assert_eq!(pc, 3, "DenseFusionPoseNet: points must be [B, N, 3]");
+        assert_eq!(
+            image.dims()[0],
+            b,
+            "DenseFusionPoseNet: image and points batches differ"
+        );
+        assert_eq!(
+            choose.dims(),
+            [b, n],
+            "DenseFusionPoseNet: choose must be [B, N]"
+        );
+        check_objects("DenseFusionPoseNet", &obj, b);
+        let emb = self.cnn.forward(image); // [B, E, H, W]
+        let [_, e, h, w] = emb.dims();
+        let idx = choose.reshape([b, 1, n]).expand([b, e, n]);
+        let emb = emb.reshape([b, e, h * w]).gather(2, idx); // [B, E, N]
+        let x = self.feat.forward(points.swap_dims(1, 2), emb.clone()).fused; // [B, 1408, N]
+        let head = |l: [&Conv1d; 4]| {
+            let y = relu(l[0].forward(x.clone()));
+            let y = relu(l[1].forward(y));
+            l[3].forward(relu(l[2].forward(y)))
+        };
+        let r = head([&self.conv1_r, &self.conv2_r, &self.conv3_r, &self.conv4_r]);
+        let t = head([&self.conv1_t, &self.conv2_t, &self.conv3_t, &self.conv4_t]);
+        let c = sigmoid(head([
+            &self.conv1_c,
+            &self.conv2_c,
+            &self.conv3_c,
+            &self.conv4_c,
+        ]));
+        let [qr, qt, qc] = HEAD_OUTPUTS;
+        PoseNetOutput {
+            rotation_quat: class_slice(r, &obj, qr).swap_dims(1, 2),
+            translation_offset: class_slice(t, &obj, qt).swap_dims(1, 2),
+            confidence: class_slice(c, &obj, qc).reshape([b, n]),
+            color_embedding: emb,
+        }
+    }
+}
+
+/// The most confident hypothesis of each sample (DenseFusion's inference).
+#[derive(Debug, Clone)]
+pub struct BestHypotheses {
+    /// Unit quaternions `[w, x, y, z]`, `[B, 4]`.
+    pub quaternion: Tensor<2>,
+    /// Rotations, `[B, 3, 3]`.
+    pub rotation: Tensor<3>,
+    /// Translations `point + offset`, metres, `[B, 3]`.
+    pub translation: Tensor<2>,
+    /// Their confidences, `[B]`.
+    pub confidence: Tensor<1>,
+    /// `[B]` point index of each.
+    pub index: Tensor<1, Int>,
+}
+
+/// Picks, per sample, the hypothesis with the highest confidence.
+///
+/// # Shapes
+/// - `out` from [`DenseFusionPoseNet::forward`] with `points` `[B, N, 3]`
+pub fn best_hypotheses(out: &PoseNetOutput, points: Tensor<3>) -> BestHypotheses {
+    let [b, n] = out.confidence.dims();
+    let index = out.confidence.clone().argmax(1); // [B, 1]
+    let pick = |x: Tensor<3>, c: usize| {
+        x.gather(1, index.clone().reshape([b, 1, 1]).expand([b, 1, c]))
+            .reshape([b, c])
+    };
+    let q = pick(out.rotation_quat.clone(), 4);
+    let norm = q.clone().square().sum_dim(1).sqrt().clamp_min(1e-12);
+    let quaternion = q / norm;
+    let translation = pick(points + out.translation_offset.clone(), 3);
+    debug_assert_eq!(out.rotation_quat.dims(), [b, n, 4]);
+    BestHypotheses {
+        rotation: quaternion_to_rotation(quaternion.clone()),
+        quaternion,
+        translation,
+        confidence: out.confidence.clone().gather(1, index.clone()).reshape([b]),
+        index: index.reshape([b]),
+    }
+}
+
+/// Configuration of [`PoseRefineNet`].
+#[derive(Config, Debug)]
+pub struct PoseRefineNetConfig {
+    /// Object classes `K`.
+    pub num_objects: usize,
+    /// Feature widths. \[DF\] (384 per point, a 1024-d global vector).
+    #[config(default = "DenseFusionRefineFeatConfig::new()")]
+    pub feat: DenseFusionRefineFeatConfig,
+    /// Hidden widths of the two heads. \[DF\] 512, 128.
+    #[config(default = "[512, 128]")]
+    pub head_widths: [usize; 2],
+}
+
+impl PoseRefineNetConfig {
+    /// # Panics
+    /// On no objects or a zero head width.
+    pub fn assertions(&self) {
+        assert!(
+            self.num_objects > 0,
+            "PoseRefineNet: num_objects must be positive"
+        );
+        assert!(
+            self.head_widths.iter().all(|&w| w > 0),
+            "PoseRefineNet: head widths must be positive"
+        );
+    }
+
+    /// Builds the refiner.
+    pub fn init(&self, device: &Device) -> PoseRefineNet {
+        self.assertions();
+        let l = |i, o| LinearConfig::new(i, o).init(device);
+        let [h1, h2] = self.head_widths;
+        let g = self.feat.global_width;
+        let k = self.num_objects;
+        PoseRefineNet {
+            feat: self.feat.init(device),
+            conv1_r: l(g, h1),
+            conv1_t: l(g, h1),
+            conv2_r: l(h1, h2),
+            conv2_t: l(h1, h2),
+            conv3_r: l(h2, HEAD_OUTPUTS[0] * k),
+            conv3_t: l(h2, HEAD_OUTPUTS[1] * k),
+            num_objects: k,
+        }
+    }
+}
+
+/// DenseFusion's iterative refiner (`PoseRefineNet`). Field names follow
+/// the reference (its "conv" heads are linear layers).
+#[derive(Module, Debug)]
+pub struct PoseRefineNet {
+    /// Point and colour features to one global vector.
+    pub feat: DenseFusionRefineFeat,
+    /// Rotation head, layer 1.
+    pub conv1_r: Linear,
+    /// Translation head, layer 1.
+    pub conv1_t: Linear,
+    /// Rotation head, layer 2.
+    pub conv2_r: Linear,
+    /// Translation head, layer 2.
+    pub conv2_t: Linear,
+    /// Rotation output, 4 per class.
+    pub conv3_r: Linear,
+    /// Translation output, 3 per class.
+    pub conv3_t: Linear,
+    /// `K`.
+    #[module(skip)]
+    pub num_objects: usize,
+}
+
+/// One correction of [`PoseRefineNet::forward`].
+#[derive(Debug, Clone)]
+pub struct PoseRefineOutput {
+    /// Raw quaternion of the correction `[w, x, y, z]`, `[B, 4]`.
+    pub rotation_quat: Tensor<2>,
+    /// Translation of the correction (in the estimate's frame), `[B, 3]`.
+    pub translation: Tensor<2>,
+}
+
+/// A batch of poses: object → camera.
+#[derive(Debug, Clone)]
+pub struct PoseBatch {
+    /// Rotations `[B, 3, 3]`.
+    pub rotation: Tensor<3>,
+    /// Translations, metres, `[B, 3]`.
+    pub translation: Tensor<2>,
+}
+
+impl PoseRefineNet {
+    /// One pose correction per sample.
+    ///
+    /// # Shapes
+    /// - `points` `[B, N, 3]`: the observed cloud in the current estimate's
+    ///   frame, `Rᵀ(p − t)`; `embedding` `[B, E, N]`; `obj` `[B]`
+    /// - output: see [`PoseRefineOutput`]
+    pub fn forward(
+        &self,
+        points: Tensor<3>,
+        embedding: Tensor<3>,
+        obj: Tensor<1, Int>,
+    ) -> PoseRefineOutput {
+        let [b, _, pc] = points.dims();
+        assert_eq!(pc, 3, "PoseRefineNet: points must be [B, N, 3]");
+        check_objects("PoseRefineNet", &obj, b);
+        let g = self.feat.forward(points.swap_dims(1, 2), embedding); // [B, 1024]
+        let r = self.conv3_r.forward(relu(
+            self.conv2_r.forward(relu(self.conv1_r.forward(g.clone()))),
+        ));
+        let t = self
+            .conv3_t
+            .forward(relu(self.conv2_t.forward(relu(self.conv1_t.forward(g)))));
+        let k = self.num_objects;
+        let pick = |x: Tensor<2>, per: usize| {
+            class_slice(x.reshape([b, per * k, 1]), &obj, per).reshape([b, per])
+        };
+        PoseRefineOutput {
+            rotation_quat: pick(r, HEAD_OUTPUTS[0]),
+            translation: pick(t, HEAD_OUTPUTS[1]),
+        }
+    }
+
+    /// Runs `iterations` refinement steps from `start`: each re-frames the
+    /// cloud in the current estimate, predicts a correction `T_Δ` and
+    /// composes `T ← T · T_Δ` (`R ← R R_Δ`, `t ← R t_Δ + t`). The embedding
+    /// is detached (no gradient into the estimator, \[DF\]).
+    ///
+    /// # Shapes
+    /// - `points` `[B, N, 3]` (camera frame), `embedding` `[B, E, N]`,
+    ///   `obj` `[B]`; poses `[B, 3, 3]` / `[B, 3]`
+    pub fn refine(
+        &self,
+        points: Tensor<3>,
+        embedding: Tensor<3>,
+        obj: Tensor<1, Int>,
+        start: PoseBatch,
+        iterations: usize,
+    ) -> PoseBatch {
+        let embedding = embedding.detach();
+        let mut pose = start;
+        for _ in 0..iterations {
+            let framed = inverse_transform_points(
+                pose.rotation.clone(),
+                pose.translation.clone(),
+                points.clone(),
+            );
+            let delta = self.forward(framed, embedding.clone(), obj.clone());
+            pose = compose(
+                &pose,
+                quaternion_to_rotation(delta.rotation_quat),
+                delta.translation,
+            );
+        }
+        pose
+    }
+}
+
+/// `T · T_Δ`: `R R_Δ`, `R t_Δ + t`.
+fn compose(pose: &PoseBatch, rotation: Tensor<3>, translation: Tensor<2>) -> PoseBatch {
+    let b = translation.dims()[0];
+    let moved = pose
+        .rotation
+        .clone()
+        .matmul(translation.reshape([b, 3, 1]))
+        .reshape([b, 3]);
+    PoseBatch {
+        rotation: pose.rotation.clone().matmul(rotation),
+        translation: moved + pose.translation.clone(),
+    }
+}
+
+/// Object class indices as a tensor (helper for callers holding `usize`s).
+pub fn object_indices(obj: &[usize], device: &Device) -> Tensor<1, Int> {
+    Tensor::from_data(
+        TensorData::new(obj.iter().map(|&o| o as i64).collect(), [obj.len()]),
+        device,
+    )
+}
+
+#[cfg(test)]
+mod tests;
