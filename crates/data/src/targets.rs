@@ -229,14 +229,10 @@ pub fn densefusion_sample<R: Rng + ?Sized>(
             reason: format!("{}: no masked pixel has depth", where_()),
         });
     }
-    let choose: Vec<usize> = if valid.len() >= num_points {
-        rand::seq::index::sample(rng, valid.len(), num_points)
-            .into_iter()
-            .map(|k| valid[k])
-            .collect()
-    } else {
-        (0..num_points).map(|k| valid[k % valid.len()]).collect()
-    };
+    let choose: Vec<usize> = choose_wrapped(valid.len(), num_points, rng)
+        .into_iter()
+        .map(|k| valid[k])
+        .collect();
     let w = frame.width();
     let cloud = choose
         .iter()
@@ -247,16 +243,11 @@ pub fn densefusion_sample<R: Rng + ?Sized>(
                 .back_project(&Point2::new((i % w) as f64, (i / w) as f64), z)
         })
         .collect();
-    let model_points: Vec<Point3<f64>> = if model_points_m.len() >= num_model_points {
-        rand::seq::index::sample(rng, model_points_m.len(), num_model_points)
+    let model_points: Vec<Point3<f64>> =
+        choose_wrapped(model_points_m.len(), num_model_points, rng)
             .into_iter()
             .map(|k| model_points_m[k])
-            .collect()
-    } else {
-        (0..num_model_points)
-            .map(|k| model_points_m[k % model_points_m.len()])
-            .collect()
-    };
+            .collect();
     let target_points = inst.pose.transform_points(&model_points);
     Ok(DenseFusionSample {
         choose,
@@ -264,6 +255,19 @@ pub fn densefusion_sample<R: Rng + ?Sized>(
         model_points,
         target_points,
     })
+}
+
+/// DenseFusion's choice of `n` of `available` items: `n` distinct ones at
+/// random when there are enough, otherwise all of them repeated cyclically
+/// (numpy `pad(mode="wrap")`). Empty when `available` is 0.
+pub fn choose_wrapped<R: Rng + ?Sized>(available: usize, n: usize, rng: &mut R) -> Vec<usize> {
+    if available == 0 {
+        Vec::new()
+    } else if available >= n {
+        rand::seq::index::sample(rng, available, n).into_vec()
+    } else {
+        (0..n).map(|k| k % available).collect()
+    }
 }
 
 /// PVNet's vertex field: for each keypoint `k` (pixels), the unit vector

@@ -655,6 +655,30 @@ fn compose(pose: &PoseBatch, rotation: Tensor<3>, translation: Tensor<2>) -> Pos
     }
 }
 
+/// The estimator and the refiner as one module (one checkpoint). The
+/// refiner trains in its own phase (see posekit-train's DenseFusion task).
+#[derive(Module, Debug)]
+pub struct DenseFusion {
+    /// The per-point pose estimator.
+    pub estimator: DenseFusionPoseNet,
+    /// The iterative refiner.
+    pub refiner: PoseRefineNet,
+}
+
+impl DenseFusion {
+    /// Pairs an estimator with a refiner.
+    ///
+    /// # Panics
+    /// When they were built for different object counts.
+    pub fn new(estimator: DenseFusionPoseNet, refiner: PoseRefineNet) -> Self {
+        assert_eq!(
+            estimator.num_objects, refiner.num_objects,
+            "DenseFusion: the estimator and the refiner must have the same object count"
+        );
+        Self { estimator, refiner }
+    }
+}
+
 /// Object class indices as a tensor (helper for callers holding `usize`s).
 pub fn object_indices(obj: &[usize], device: &Device) -> Tensor<1, Int> {
     Tensor::from_data(

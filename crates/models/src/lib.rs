@@ -16,7 +16,7 @@ pub mod densefusion;
 pub mod rgbd_classifier;
 
 pub use densefusion::{
-    ColorStream, ColorStreamConfig, ColorStreamVariant, DenseFusionPoseNet,
+    ColorStream, ColorStreamConfig, ColorStreamVariant, DenseFusion, DenseFusionPoseNet,
     DenseFusionPoseNetConfig, PoseNetOutput, PoseRefineNet, PoseRefineNetConfig, PoseRefineOutput,
 };
 pub use rgbd_classifier::{RgbdClassifier, RgbdClassifierConfig, RgbdClassifierOutput};

@@ -196,6 +196,30 @@ impl TrainConfig {
     }
 }
 
+/// Where a staged schedule stands: DenseFusion decays its learning rate and
+/// starts its refiner once the validation distance drops under set margins.
+/// A task derives it from the epochs so far ([`TrainTask::stage`]), so a
+/// resumed run passes through the same stages at the same epochs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Stage {
+    /// Task-defined phase; 0 is the first (DenseFusion: 1 = the refiner's).
+    pub phase: usize,
+    /// How many margin-driven decays have fired.
+    pub decays: usize,
+    /// Factor on the scheduled learning rate.
+    pub lr_factor: f64,
+}
+
+impl Default for Stage {
+    fn default() -> Self {
+        Self {
+            phase: 0,
+            decays: 0,
+            lr_factor: 1.0,
+        }
+    }
+}
+
 /// A network's part of training. `Sync`: with several devices, shards of a
 /// batch are built and run on their own threads.
 pub trait TrainTask: Sync {
@@ -208,16 +232,34 @@ pub trait TrainTask: Sync {
     fn train_len(&self) -> usize;
 
     /// Builds the batch of samples `indices` on `device` (the autodiff
-    /// device). `rng` is seeded from `(seed, epoch, batch)`: use it for
-    /// augmentation.
-    fn batch(&self, indices: &[usize], rng: &mut StdRng, device: &Device) -> Result<Self::Batch>;
+    /// device) for `stage`. `rng` is seeded from `(seed, epoch, batch)`:
+    /// use it for augmentation.
+    fn batch(
+        &self,
+        indices: &[usize],
+        stage: &Stage,
+        rng: &mut StdRng,
+        device: &Device,
+    ) -> Result<Self::Batch>;
 
-    /// The scalar training loss of a batch.
-    fn loss(&self, model: &Self::Model, batch: Self::Batch) -> Tensor<1>;
+    /// The scalar training loss of a batch in `stage`.
+    fn loss(&self, model: &Self::Model, batch: Self::Batch, stage: &Stage) -> Tensor<1>;
 
-    /// Validation metrics of `model` (in validation mode, on the plain
-    /// device). Non-finite values are dropped from the logs with a warning.
-    fn validate(&self, model: &Self::Model, device: &Device) -> Result<BTreeMap<String, f64>>;
+    /// Validation metrics of `model` in `stage` (in validation mode, on the
+    /// plain device). Non-finite values are dropped from the logs with a
+    /// warning.
+    fn validate(
+        &self,
+        model: &Self::Model,
+        device: &Device,
+        stage: &Stage,
+    ) -> Result<BTreeMap<String, f64>>;
+
+    /// The stage of the next epoch, given the epochs so far (default: one
+    /// stage throughout).
+    fn stage(&self, _epochs: &[EpochRecord]) -> Stage {
+        Stage::default()
+    }
 
     /// The validation metric that selects the best checkpoint, and whether
     /// higher is better; `None` = keep the last epoch as best.
@@ -417,8 +459,17 @@ impl Trainer {
                 Some(k) => cfg.epochs.min(state.epochs_done + k),
                 None => cfg.epochs,
             };
+            let mut stage = task.stage(&state.epochs);
             for epoch in first_epoch..=last_epoch {
                 let t0 = Instant::now();
+                let next = task.stage(&state.epochs);
+                if next != stage {
+                    progress.line(&format!(
+                        "epoch {epoch}: stage {} (decays {}, learning rate ×{})",
+                        next.phase, next.decays, next.lr_factor
+                    ));
+                }
+                stage = next;
                 let epoch_seed = mix(cfg.seed, epoch as u64);
                 ad.seed(epoch_seed);
                 for (k, d) in extra.iter().enumerate() {
@@ -432,18 +483,18 @@ impl Trainer {
                     let step = state.steps_done + 1;
                     let indices = &order[b * bs..(b + 1) * bs];
                     let batch_seed = mix(epoch_seed, b as u64);
-                    let lr = cfg.lr_at(step, total, epoch);
+                    let lr = cfg.lr_at(step, total, epoch) * stage.lr_factor;
                     let (value, grads) = if extra.is_empty() {
                         let mut rng = StdRng::seed_from_u64(batch_seed);
-                        let batch = task.batch(indices, &mut rng, &ad)?;
-                        let loss = task.loss(&model, batch);
+                        let batch = task.batch(indices, &stage, &mut rng, &ad)?;
+                        let loss = task.loss(&model, batch, &stage);
                         let value = scalar(&loss, "the loss")?;
                         let grads = value
                             .is_finite()
                             .then(|| GradientsParams::from_grads(loss.backward(), &model));
                         (value, grads)
                     } else {
-                        parallel_step(task, &model, indices, batch_seed, &ad, &extra)?
+                        parallel_step(task, &model, indices, batch_seed, &stage, &ad, &extra)?
                     };
                     let record = if let Some(grads) = grads {
                         in_a_row = 0;
@@ -495,7 +546,7 @@ impl Trainer {
                     }
                 }
 
-                let mut valid = task.validate(&model.valid(), &device)?;
+                let mut valid = task.validate(&model.valid(), &device, &stage)?;
                 valid.retain(|name, v| {
                     let keep = v.is_finite();
                     if !keep {
@@ -657,6 +708,7 @@ fn parallel_step<T: TrainTask>(
     model: &T::Model,
     indices: &[usize],
     batch_seed: u64,
+    stage: &Stage,
     main: &Device,
     extra: &[Device],
 ) -> Result<(f64, Option<GradientsParams>)> {
@@ -676,9 +728,9 @@ fn parallel_step<T: TrainTask>(
                 };
                 scope.spawn(move || -> Result<(f64, Option<GradientsParams>)> {
                     let mut rng = StdRng::seed_from_u64(mix(batch_seed, k as u64));
-                    let batch = task.batch(shard, &mut rng, device)?;
+                    let batch = task.batch(shard, stage, &mut rng, device)?;
                     let share = shard.len() as f64 / n;
-                    let loss = task.loss(&local, batch).mul_scalar(share);
+                    let loss = task.loss(&local, batch, stage).mul_scalar(share);
                     let value = scalar(&loss, "the loss")?;
                     if !value.is_finite() {
                         return Ok((value, None));

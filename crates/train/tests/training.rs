@@ -12,7 +12,9 @@ use posekit_train::tasks::rgbd_classifier::{
     ClassifierBatch, ClassifierDataset, CropConfig, RgbdClassifierTask, TrainedClassifier,
     ViewLabels,
 };
-use posekit_train::{DeviceChoice, RunDir, Slot, TrainConfig, TrainError, TrainTask, Trainer};
+use posekit_train::{
+    DeviceChoice, RunDir, Slot, Stage, TrainConfig, TrainError, TrainTask, Trainer,
+};
 use rand::rngs::StdRng;
 
 /// Small frames (160×120) of the seven built-in objects.
@@ -243,15 +245,21 @@ impl TrainTask for Poisoned {
     fn batch(
         &self,
         indices: &[usize],
+        stage: &Stage,
         rng: &mut StdRng,
         device: &Device,
     ) -> posekit_train::Result<Self::Batch> {
         let poisoned = indices.iter().any(|i| self.bad.contains(i));
-        Ok((self.inner.batch(indices, rng, device)?, poisoned))
+        Ok((self.inner.batch(indices, stage, rng, device)?, poisoned))
     }
 
-    fn loss(&self, model: &Self::Model, (batch, poisoned): Self::Batch) -> Tensor<1> {
-        let loss = self.inner.loss(model, batch);
+    fn loss(
+        &self,
+        model: &Self::Model,
+        (batch, poisoned): Self::Batch,
+        stage: &Stage,
+    ) -> Tensor<1> {
+        let loss = self.inner.loss(model, batch, stage);
         if poisoned {
             loss.mul_scalar(f32::NAN)
         } else {
@@ -263,8 +271,9 @@ impl TrainTask for Poisoned {
         &self,
         model: &Self::Model,
         device: &Device,
+        stage: &Stage,
     ) -> posekit_train::Result<BTreeMap<String, f64>> {
-        self.inner.validate(model, device)
+        self.inner.validate(model, device, stage)
     }
 
     fn selection_metric(&self) -> Option<(&str, bool)> {

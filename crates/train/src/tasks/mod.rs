@@ -3,4 +3,6 @@
 //! | network | loop | why |
 //! |---|---|---|
 //! | RGB-D classifier ([`rgbd_classifier`]) | [`crate::Trainer`] | one supervised loss per batch |
+//! | DenseFusion pose network ([`densefusion`]) | [`crate::Trainer`] with a [`crate::Stage`] | the learning-rate decay and the refiner phase start when the validation distance crosses DenseFusion's margins |
+pub mod densefusion;
 pub mod rgbd_classifier;

@@ -34,7 +34,7 @@ use rand::{RngExt, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, TrainError};
-use crate::trainer::{TrainTask, host_values};
+use crate::trainer::{Stage, TrainTask, host_values};
 
 /// How instances become classifier samples.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -771,7 +771,13 @@ impl TrainTask for RgbdClassifierTask {
         self.train.samples.len()
     }
 
-    fn batch(&self, indices: &[usize], rng: &mut StdRng, device: &Device) -> Result<Self::Batch> {
+    fn batch(
+        &self,
+        indices: &[usize],
+        _stage: &Stage,
+        rng: &mut StdRng,
+        device: &Device,
+    ) -> Result<Self::Batch> {
         Ok(make_batch(
             &self.train,
             indices,
@@ -780,14 +786,19 @@ impl TrainTask for RgbdClassifierTask {
         ))
     }
 
-    fn loss(&self, model: &Self::Model, batch: Self::Batch) -> Tensor<1> {
+    fn loss(&self, model: &Self::Model, batch: Self::Batch, _stage: &Stage) -> Tensor<1> {
         let logits = model.forward(batch.color, batch.depth).logits;
         CrossEntropyLossConfig::new()
             .init(&logits.device())
             .forward(logits, batch.labels)
     }
 
-    fn validate(&self, model: &Self::Model, device: &Device) -> Result<BTreeMap<String, f64>> {
+    fn validate(
+        &self,
+        model: &Self::Model,
+        device: &Device,
+        _stage: &Stage,
+    ) -> Result<BTreeMap<String, f64>> {
         if self.valid.samples.is_empty() {
             return Ok(BTreeMap::new());
         }

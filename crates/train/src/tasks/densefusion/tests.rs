@@ -1,0 +1,201 @@
+use super::*;
+use posekit_data::synth::{SynthConfig, SyntheticGenerator};
+use posekit_geometry::points::PointIndex;
+
+fn record(epoch: usize, distance: f64) -> EpochRecord {
+    EpochRecord {
+        epoch,
+        train_loss: Some(1.0),
+        skipped_steps: 0,
+        valid: BTreeMap::from([(DISTANCE_METRIC.to_string(), distance)]),
+        seconds: 1.0,
+    }
+}
+
+#[test]
+fn the_stage_follows_densefusions_margins() {
+    let s = DenseFusionSchedule::default();
+    let h = [
+        record(1, 0.03),
+        record(2, 0.015),
+        record(3, 0.02),
+        record(4, 0.012),
+    ];
+    let at = |k: usize| s.stage(&h[..k]);
+    assert_eq!(at(0), Stage::default());
+    assert_eq!(at(1), Stage::default());
+    // 0.015 < 0.016: decayed once (lr and w × 0.3), and it stays so when
+    // the distance rises again; 0.012 < 0.013 starts the refiner.
+    for k in [2, 3] {
+        assert_eq!(
+            at(k),
+            Stage {
+                phase: 0,
+                decays: 1,
+                lr_factor: 0.3
+            }
+        );
+    }
+    assert_eq!(at(4).phase, REFINER_PHASE);
+    assert!((s.w_at(&at(2)) - 0.0045).abs() < 1e-12);
+    // The epoch counts force the switches on short runs.
+    let forced = DenseFusionSchedule {
+        decay_after_epochs: Some(1),
+        refine_after_epochs: Some(3),
+        ..DenseFusionSchedule::default()
+    };
+    let far = [record(1, 0.1), record(2, 0.1), record(3, 0.1)];
+    assert_eq!(forced.stage(&far[..1]).decays, 1);
+    assert_eq!(forced.stage(&far[..2]).phase, 0);
+    assert_eq!(forced.stage(&far[..3]).phase, REFINER_PHASE);
+}
+
+fn generator() -> SyntheticGenerator {
+    SyntheticGenerator::new(SynthConfig {
+        scenes: 1,
+        frames_per_scene: 2,
+        seed: 7,
+        ..SynthConfig::default()
+    })
+    .unwrap()
+}
+
+#[test]
+fn the_cloud_lies_on_the_object_under_its_pose() {
+    // Back-projecting the crop's depth with the crop's intrinsics must give
+    // camera-frame points on the object's surface: moved back into the
+    // object frame they lie on the model, up to the 1 mm spacing of the
+    // reference samples and the renderer's depth (0.1 mm steps).
+    let g = generator();
+    let frame = g.render_frame(0, 0);
+    let config = PoseCropConfig {
+        crop_size: 48,
+        ..PoseCropConfig::default()
+    };
+    let mut checked = 0;
+    for (i, inst) in frame.instances.iter().enumerate() {
+        let Some(sample) = pose_sample(&frame, i, 0, &config).unwrap() else {
+            continue;
+        };
+        let object = &g.objects()[inst.obj_id as usize - 1];
+        let mut rng = StdRng::seed_from_u64(1);
+        let surface =
+            PointIndex::new(&object.mesh.surface_points(0.001, 200_000, &mut rng)).unwrap();
+        let back = inst.pose.inverse();
+        let mut worst: f64 = 0.0;
+        for p in &sample.cloud {
+            let q = back.transform_point(&Point3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+            worst = worst.max(surface.nearest(&q).1);
+        }
+        // Measured: 1.3–1.4 mm.
+        assert!(
+            worst < 0.0025,
+            "instance {i}: a cloud point is {worst} m off the model"
+        );
+        assert_eq!(sample.pixels.len(), sample.cloud.len());
+        assert!(sample.pixels.iter().all(|&p| (p as usize) < 48 * 48));
+        checked += 1;
+    }
+    assert!(checked >= 2, "only {checked} instances were usable");
+}
+
+fn tiny_dataset(dir: &Path) -> PoseDataset {
+    generator().write_bop(dir, "train").unwrap();
+    let config = PoseCropConfig {
+        crop_size: 32,
+        num_points: 40,
+        num_model_points: 30,
+        ..PoseCropConfig::default()
+    };
+    PoseDataset::from_bop(dir, "train", &[1, 2, 3, 4, 5, 6, 7], &config).unwrap()
+}
+
+#[test]
+fn a_batch_shifts_cloud_and_target_by_one_translation() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = tiny_dataset(dir.path());
+    let d = posekit_nn::testing::test_device();
+    let aug = PoseAugment::default();
+    let spec = BatchSpec {
+        num_points: 40,
+        num_model_points: 30,
+        augment: Some(&aug),
+    };
+    let batch = make_batch(&data, &[0, 1], spec, &mut StdRng::seed_from_u64(3), &d);
+    assert_eq!(batch.image.dims(), [2, 3, 32, 32]);
+    assert_eq!(batch.points.dims(), [2, 40, 3]);
+    assert_eq!(batch.choose.dims(), [2, 40]);
+    assert_eq!(batch.target.dims(), [2, 30, 3]);
+    let points: Vec<f32> = batch.points.into_data().try_into_vec().unwrap();
+    let choose: Vec<i64> = batch
+        .choose
+        .into_data()
+        .convert::<i64>()
+        .try_into_vec()
+        .unwrap();
+    let model: Vec<f32> = batch.model_points.into_data().try_into_vec().unwrap();
+    let target: Vec<f32> = batch.target.into_data().try_into_vec().unwrap();
+    for b in 0..2 {
+        let sample = &data.samples[b];
+        // The cloud's shift: point − the sample's own point at that pixel.
+        let shift_of = |k: usize| {
+            let pixel = choose[b * 40 + k] as u32;
+            let at = sample.pixels.iter().position(|&p| p == pixel).unwrap();
+            let own = sample.cloud[at];
+            [0, 1, 2].map(|c| points[(b * 40 + k) * 3 + c] - own[c])
+        };
+        let shift = shift_of(0);
+        assert!(shift.iter().all(|v| v.abs() <= 0.03 + 1e-6));
+        assert!(shift.iter().any(|v| v.abs() > 1e-4), "no jitter drawn");
+        for k in 1..40 {
+            let s = shift_of(k);
+            assert!((0..3).all(|c| (s[c] - shift[c]).abs() < 1e-5));
+        }
+        // The target is the model under the true pose plus the same shift.
+        for j in 0..30 {
+            let m = Point3::from([0, 1, 2].map(|c| model[(b * 30 + j) * 3 + c] as f64));
+            let p = sample.pose.transform_point(&m);
+            for c in 0..3 {
+                let want = p[c] as f32 + shift[c];
+                assert!((target[(b * 30 + j) * 3 + c] - want).abs() < 1e-5);
+            }
+        }
+    }
+}
+
+#[test]
+fn the_refiner_phase_trains_only_the_refiner() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = tiny_dataset(dir.path());
+    let ad = posekit_nn::testing::test_device().autodiff();
+    let model = DenseFusionArch::tiny().init(7, &ad);
+    let schedule = DenseFusionSchedule::default();
+    let spec = BatchSpec {
+        num_points: 40,
+        num_model_points: 30,
+        augment: None,
+    };
+    let batch = || make_batch(&data, &[0, 1, 2], spec, &mut StdRng::seed_from_u64(5), &ad);
+    let estimator_weight = |m: &DenseFusion| m.estimator.conv4_r.weight.clone();
+    let refiner_weight = |m: &DenseFusion| m.refiner.conv3_t.weight.clone();
+
+    let loss = densefusion_loss(&model, batch(), &schedule, &Stage::default());
+    let value: f32 = loss.clone().into_scalar();
+    assert!(value.is_finite());
+    let grads = loss.backward();
+    assert!(estimator_weight(&model).grad(&grads).is_some());
+    assert!(refiner_weight(&model).grad(&grads).is_none());
+
+    let refine = Stage {
+        phase: REFINER_PHASE,
+        decays: 1,
+        lr_factor: 0.3,
+    };
+    let loss = densefusion_loss(&model, batch(), &schedule, &refine);
+    let value: f32 = loss.clone().into_scalar();
+    // Two iterations of a mean point distance of a few centimetres.
+    assert!(value.is_finite() && value > 0.0 && value < 2.0, "{value}");
+    let grads = loss.backward();
+    assert!(estimator_weight(&model).grad(&grads).is_none());
+    assert!(refiner_weight(&model).grad(&grads).is_some());
+}
