@@ -10,10 +10,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 use posekit_data::synth::meshes::BuiltinObject;
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
-use posekit_train::DeviceChoice;
+use posekit_train::tasks::densefusion::{DenseFusionRun, TrainedDenseFusion};
 use posekit_train::tasks::rgbd_classifier::{
     ClassifierDataset, RgbdClassifierRun, TrainedClassifier, class_names, write_predictions_csv,
 };
+use posekit_train::{DeviceChoice, TrainConfig};
 
 #[derive(Parser)]
 #[command(
@@ -119,6 +120,9 @@ enum Command {
     ///
     /// rgbd-classifier: one row per annotated instance crop
     /// (scene_id,im_id,instance,obj_id,label_obj_id,predicted_obj_id,probability).
+    /// densefusion: BOP results (scene_id,im_id,obj_id,score,R,t,time), one
+    /// row per annotated instance with enough visible depth, from its
+    /// visible mask.
     Predict {
         /// The network.
         model: Model,
@@ -137,6 +141,10 @@ enum Command {
         /// Device.
         #[arg(long, default_value = "flex")]
         device: String,
+        /// densefusion: the refined poses (`iter`) or the estimator's
+        /// (`per`).
+        #[arg(long, value_enum, default_value = "iter")]
+        stage: PoseStage,
     },
     /// Classification accuracy of a trained RGB-D classifier on a BOP split.
     EvalClassifier {
@@ -199,6 +207,51 @@ enum SourceFormat {
 enum Model {
     /// The two-branch RGB-D object classifier (seed 000 §3.4).
     RgbdClassifier,
+    /// The UAV system's pose network: DenseFusion with the ResNet-18-PPM-RRB
+    /// colour stream and the iterative refiner (seed 000 §3.5).
+    Densefusion,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum PoseStage {
+    /// The estimator's most confident hypothesis.
+    Per,
+    /// After the refiner's iterations.
+    Iter,
+}
+
+/// Applies `--device`, `--epochs` and `--seed` to a run's training settings.
+fn override_training(
+    train: &mut TrainConfig,
+    device: Option<&str>,
+    epochs: Option<usize>,
+    seed: Option<u64>,
+) -> Result<(), Failure> {
+    if let Some(d) = device {
+        let mut all = d.split(',').map(|one| {
+            one.trim()
+                .parse::<DeviceChoice>()
+                .map_err(|e| Message(format!("--device: {e}")))
+        });
+        if let Some(main) = all.next() {
+            train.device = main?;
+        }
+        train.extra_devices = all.collect::<Result<_, _>>()?;
+    }
+    if let Some(e) = epochs {
+        train.epochs = e;
+    }
+    if let Some(s) = seed {
+        train.seed = s;
+    }
+    Ok(())
+}
+
+fn parse_device(device: &str) -> Result<burn::tensor::Device, Failure> {
+    let choice: DeviceChoice = device
+        .parse()
+        .map_err(|e| Message(format!("--device: {e}")))?;
+    Ok(choice.device()?)
 }
 
 type Failure = Box<dyn std::error::Error>;
@@ -211,10 +264,7 @@ fn classifier_on_split(
     split: &str,
     device: &str,
 ) -> Result<(TrainedClassifier, ClassifierDataset, burn::tensor::Device), Failure> {
-    let choice: DeviceChoice = device
-        .parse()
-        .map_err(|e| Message(format!("--device: {e}")))?;
-    let device = choice.device()?;
+    let device = parse_device(device)?;
     let trained = TrainedClassifier::load(run, &device)?;
     let crops = trained.crops(data, split)?;
     Ok((trained, crops, device))
@@ -397,29 +447,8 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             seed,
         } => {
             let mut c: RgbdClassifierRun = settings_or_default(config.as_deref())?;
-            if let Some(d) = device {
-                let mut all = d.split(',').map(|one| {
-                    one.trim()
-                        .parse::<DeviceChoice>()
-                        .map_err(|e| Message(format!("--device: {e}")))
-                });
-                if let Some(main) = all.next() {
-                    c.train.device = main?;
-                }
-                c.train.extra_devices = all.collect::<Result<_, _>>()?;
-            }
-            if let Some(e) = epochs {
-                c.train.epochs = e;
-            }
-            if let Some(s) = seed {
-                c.train.seed = s;
-            }
-            let output = if plain {
-                posekit_train::Output::Lines
-            } else {
-                posekit_train::Output::Auto
-            };
-            let result = c.train(&data, &out, resume, output)?;
+            override_training(&mut c.train, device.as_deref(), epochs, seed)?;
+            let result = c.train(&data, &out, resume, output_of(plain))?;
             let last = result.state.epochs.last();
             println!(
                 "trained rgbd-classifier on {} crops ({} look-alike views labelled as their twin; {} validation) into {}; last epoch: train loss {}, best validation accuracy {}",
@@ -436,6 +465,52 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             );
             Ok(ExitCode::SUCCESS)
         }
+        Command::Train {
+            model: Model::Densefusion,
+            data,
+            config,
+            device,
+            out,
+            resume,
+            plain,
+            epochs,
+            seed,
+        } => {
+            let mut c: DenseFusionRun = settings_or_default(config.as_deref())?;
+            override_training(&mut c.train, device.as_deref(), epochs, seed)?;
+            let result = c.train(&data, &out, resume, output_of(plain))?;
+            let last = result.state.epochs.last();
+            println!(
+                "trained densefusion on {} samples ({} validation) into {}; last epoch: train loss {}, best validation ADD(-S) {}",
+                result.train_samples,
+                result.valid_samples,
+                out.display(),
+                last.and_then(|e| e.train_loss)
+                    .map_or("-".into(), |l| format!("{l:.4}")),
+                result.state.best.map_or("-".into(), |(v, e)| format!(
+                    "{:.2} cm (epoch {e})",
+                    v * 100.0
+                ))
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Predict {
+            model: Model::Densefusion,
+            run,
+            data,
+            split,
+            out,
+            device,
+            stage,
+        } => {
+            let device = parse_device(&device)?;
+            let trained = TrainedDenseFusion::load(&run, &device)?;
+            let (per, iter) = trained.predict_split(&data, &split, &device)?;
+            let rows = if stage == PoseStage::Per { per } else { iter };
+            posekit_data::bop::write_results_csv(&rows, &out)?;
+            println!("{} pose estimates written to {}", rows.len(), out.display());
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Predict {
             model: Model::RgbdClassifier,
             run,
@@ -443,6 +518,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             split,
             out,
             device,
+            stage: _,
         } => {
             let (trained, crops, device) = classifier_on_split(&run, &data, &split, &device)?;
             let predictions = trained.predict(&crops, &device)?;
@@ -524,6 +600,27 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             print_summary(&net, "rgbd-classifier");
             Ok(ExitCode::SUCCESS)
         }
+        Command::Info {
+            model: Model::Densefusion,
+            config,
+            classes,
+        } => {
+            let c: DenseFusionRun = settings_or_default(config.as_deref())?;
+            if classes == 0 {
+                return fail("--classes: must be at least 1");
+            }
+            let net = c.model.init(classes, &burn::tensor::Device::flex());
+            print_summary(&net, "densefusion");
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn output_of(plain: bool) -> posekit_train::Output {
+    if plain {
+        posekit_train::Output::Lines
+    } else {
+        posekit_train::Output::Auto
     }
 }
 

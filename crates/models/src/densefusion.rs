@@ -72,6 +72,14 @@ pub struct ColorStreamConfig {
     /// Backbone depth. \[PAPER\] ResNet-18.
     #[config(default = "ResNetDepth::R18")]
     pub depth: ResNetDepth,
+    /// Dilation in place of the stride of `layer2`, `layer3`, `layer4`
+    /// (torchvision's `replace_stride_with_dilation`). \[DF\]
+    /// `[false, true, true]`: output stride 8, where `layer2`, `layer3` and
+    /// `layer4` share one resolution. With less dilation (cheaper, for CPU
+    /// runs) the RRB outputs are upsampled to `layer2`'s resolution before
+    /// the fusion.
+    #[config(default = "[false, true, true]")]
+    pub dilation: [bool; 3],
     /// PPM output channels. \[DF\] 1024.
     #[config(default = 1024)]
     pub psp_channels: usize,
@@ -127,7 +135,7 @@ impl ColorStreamConfig {
     pub fn init(&self, device: &Device) -> ColorStream {
         self.assertions();
         let backbone =
-            ResNetConfig::new(self.depth).with_replace_stride_with_dilation([false, true, true]);
+            ResNetConfig::new(self.depth).with_replace_stride_with_dilation(self.dilation);
         let [_, c3, c4, c5] = backbone.stage_channels();
         let rrbs = match self.variant {
             ColorStreamVariant::RrbFusion => [c3, c4, c5, self.psp_channels]
@@ -177,7 +185,7 @@ impl PspUpsample {
 /// The colour stream. Built by [`ColorStreamConfig::init`].
 #[derive(Module, Debug)]
 pub struct ColorStream {
-    /// Dilated ResNet (output stride 8).
+    /// Dilated ResNet (output stride 8 by default).
     pub feats: ResNet,
     /// Pyramid pooling over `layer4`.
     pub psp: Ppm,
@@ -222,12 +230,13 @@ impl ColorStream {
         let fused = if self.rrbs.is_empty() {
             psp
         } else {
+            let [_, _, h3, w3] = f.c3.dims();
             let maps = [f.c3, f.c4, f.c5, psp];
             Tensor::cat(
                 self.rrbs
                     .iter()
                     .zip(maps)
-                    .map(|(rrb, m)| rrb.forward(m))
+                    .map(|(rrb, m)| resize(rrb.forward(m), [h3, w3], ResizeMode::Bilinear))
                     .collect(),
                 1,
             ) // [B, 4·rrb, h/8, w/8]

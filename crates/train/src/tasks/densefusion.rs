@@ -38,10 +38,10 @@ use burn::module::Module;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use nalgebra::{Point2, Point3, Vector3};
 use posekit_data::augment::{PhotometricConfig, photometric};
-use posekit_data::bop::{BopDataset, Frame};
-use posekit_data::image_io::RgbImage;
+use posekit_data::bop::{BopDataset, BopResult, Frame};
+use posekit_data::image_io::{DepthImage, Mask, RgbImage};
 use posekit_data::targets::{choose_wrapped, crop_frame};
-use posekit_geometry::Pose;
+use posekit_geometry::{DepthScale, Intrinsics, Pose};
 use posekit_models::densefusion::{
     ColorStreamConfig, DenseFusion, DenseFusionPoseNetConfig, PoseBatch, PoseRefineNetConfig,
     best_hypotheses,
@@ -296,6 +296,9 @@ pub struct PoseSample {
     pub pixels: Vec<u32>,
     /// Their camera-frame points, metres.
     pub cloud: Vec<[f32; 3]>,
+    /// Visible pixels with depth in the frame itself (before resampling;
+    /// what `min_points` counts, as DenseFusion does).
+    pub frame_points: usize,
     /// Class index.
     pub class: usize,
     /// Ground-truth pose, object → camera, metres.
@@ -363,18 +366,37 @@ pub fn pose_sample(
     class: usize,
     config: &PoseCropConfig,
 ) -> Result<Option<PoseSample>> {
-    let inst = &frame.instances[index];
-    let Some(mask) = inst.mask_visib.as_ref().or(inst.mask.as_ref()) else {
-        return Ok(None);
-    };
-    if let Some(info) = &inst.info
+    if let Some(info) = &frame.instances[index].info
         && info.visib_fract < config.min_visib_fract
     {
         return Ok(None);
     }
+    Ok(crop_sample(frame, index, class, config)?
+        .filter(|s| s.frame_points >= config.min_points && !s.pixels.is_empty()))
+}
+
+/// The crop of instance `index` of `frame` with every visible pixel that
+/// has depth (however few); `None` when the instance has no mask or an
+/// empty one.
+pub fn crop_sample(
+    frame: &Frame,
+    index: usize,
+    class: usize,
+    config: &PoseCropConfig,
+) -> Result<Option<PoseSample>> {
+    let inst = &frame.instances[index];
+    let Some(mask) = inst.mask_visib.as_ref().or(inst.mask.as_ref()) else {
+        return Ok(None);
+    };
     let Some([x, y, w, h]) = mask.bbox_xywh() else {
         return Ok(None);
     };
+    let frame_points = mask
+        .data
+        .iter()
+        .zip(&frame.depth.data)
+        .filter(|&(&inside, &d)| inside && d > 0)
+        .count();
     let side = (w.max(h) as f64 * config.context).max(1.0);
     let (cx, cy) = (x as f64 + w as f64 / 2.0, y as f64 + h as f64 / 2.0);
     let s = config.crop_size;
@@ -394,13 +416,11 @@ pub fn pose_sample(
         pixels.push(i as u32);
         cloud.push([p.x as f32, p.y as f32, p.z as f32]);
     }
-    if pixels.len() < config.min_points {
-        return Ok(None);
-    }
     Ok(Some(PoseSample {
         rgb: crop.rgb,
         pixels,
         cloud,
+        frame_points,
         class,
         pose: inst.pose,
         source: (frame.scene_id, frame.im_id, index),
@@ -485,7 +505,9 @@ pub struct BatchSpec<'a> {
     pub augment: Option<&'a PoseAugment>,
 }
 
-/// Stacks samples `indices` of `data` into a batch.
+/// Stacks samples `indices` of `data` into a batch. With
+/// `num_model_points` 0 (inference) the model and target tensors are empty
+/// and `data.objects` is not used.
 pub fn make_batch(
     data: &PoseDataset,
     indices: &[usize],
@@ -504,7 +526,6 @@ pub fn make_batch(
     let mut symmetric = Vec::with_capacity(b);
     for &i in indices {
         let sample = &data.samples[i];
-        let model = &data.objects[sample.class];
         let mut rgb = sample.rgb.clone();
         let mut shift = Vector3::zeros();
         if let Some(aug) = spec.augment {
@@ -527,8 +548,10 @@ pub fn make_batch(
             points.extend([x + shift.x as f32, y + shift.y as f32, z + shift.z as f32]);
             choose.push(i64::from(sample.pixels[k]));
         }
-        for k in choose_wrapped(model.points.len(), m, rng) {
-            let [x, y, z] = model.points[k];
+        // Inference batches have no model points (and may have no models).
+        let model = data.objects.get(sample.class).filter(|_| m > 0);
+        for k in model.map_or(Vec::new(), |o| choose_wrapped(o.points.len(), m, rng)) {
+            let [x, y, z] = model.map_or([0.0; 3], |o| o.points[k]);
             model_points.extend([x, y, z]);
             let p = sample
                 .pose
@@ -537,7 +560,7 @@ pub fn make_batch(
             target.extend([p.x as f32, p.y as f32, p.z as f32]);
         }
         obj.push(sample.class as i64);
-        symmetric.push(model.symmetric);
+        symmetric.push(model.is_some_and(|o| o.symmetric));
     }
     let t3 = |v: Vec<f32>, c: usize| Tensor::<3>::from_data(TensorData::new(v, [b, c, 3]), device);
     DenseFusionBatch {
@@ -624,21 +647,40 @@ pub fn densefusion_loss(
     total.unwrap_or_else(|| Tensor::zeros([1], &embedding.device()))
 }
 
-/// Per-sample distances of the estimator alone and after refinement.
+/// Estimates of every sample, by the estimator alone ("per" in the paper)
+/// and after refinement ("iter").
 #[derive(Debug, Clone, Default)]
-pub struct PoseDistances {
-    /// ADD(-S) of the most confident hypothesis, metres.
-    pub estimator: Vec<f64>,
-    /// ADD(-S) after `refine_iterations` (empty when not refined).
-    pub refined: Vec<f64>,
-    /// Estimated poses (refined when refined), in sample order.
-    pub poses: Vec<Pose>,
-    /// Confidence of each estimate.
+pub struct PoseEstimates {
+    /// The most confident hypothesis of each sample.
+    pub estimator: Vec<Pose>,
+    /// Its confidence.
     pub confidence: Vec<f64>,
+    /// ADD(-S) of `estimator` on the sample's model points, metres.
+    pub estimator_distance_m: Vec<f64>,
+    /// After `refine_iterations` (empty when not refined).
+    pub refined: Vec<Pose>,
+    /// ADD(-S) of `refined`, metres.
+    pub refined_distance_m: Vec<f64>,
 }
 
 /// Samples per validation / inference batch.
 const EVAL_BATCH: usize = 16;
+
+/// Host copies of a batch of poses.
+fn host_poses(pose: PoseBatch) -> Result<Vec<Pose>> {
+    let r: Vec<f32> = host_values(pose.rotation.into_data(), "rotations")?;
+    let t: Vec<f32> = host_values(pose.translation.into_data(), "translations")?;
+    Ok(r.chunks(9)
+        .zip(t.chunks(3))
+        .map(|(r, t)| {
+            let m = nalgebra::Matrix3::from_fn(|a, b| f64::from(r[a * 3 + b]));
+            Pose::new(
+                nalgebra::Rotation3::from_matrix(&m),
+                Vector3::new(f64::from(t[0]), f64::from(t[1]), f64::from(t[2])),
+            )
+        })
+        .collect())
+}
 
 /// Runs `model` over `data` (no augmentation, points drawn with a fixed
 /// seed) and scores every sample with ADD(-S) on its model points;
@@ -649,8 +691,8 @@ pub fn evaluate_poses(
     crop: &PoseCropConfig,
     refine_iterations: usize,
     device: &Device,
-) -> Result<PoseDistances> {
-    let mut out = PoseDistances::default();
+) -> Result<PoseEstimates> {
+    let mut out = PoseEstimates::default();
     let all: Vec<usize> = (0..data.samples.len()).collect();
     let spec = BatchSpec {
         num_points: crop.num_points,
@@ -660,16 +702,14 @@ pub fn evaluate_poses(
     for (k, chunk) in all.chunks(EVAL_BATCH).enumerate() {
         let mut rng = StdRng::seed_from_u64(k as u64);
         let batch = make_batch(data, chunk, spec, &mut rng, device);
-        let est = model.estimator.forward(
-            batch.image,
-            batch.points.clone(),
-            batch.choose,
-            batch.obj.clone(),
-        );
-        let best = best_hypotheses(&est, batch.points.clone());
-        let distance = |r: Tensor<3>, t: Tensor<2>| -> Result<Vec<f64>> {
+        let run = run_batch(model, &batch, refine_iterations);
+        let distance = |pose: &PoseBatch| -> Result<Vec<f64>> {
             let d = point_matching_distance(
-                transform_points(r, t, batch.model_points.clone()),
+                transform_points(
+                    pose.rotation.clone(),
+                    pose.translation.clone(),
+                    batch.model_points.clone(),
+                ),
                 batch.target.clone(),
                 &batch.symmetric,
             )
@@ -682,36 +722,73 @@ pub fn evaluate_poses(
                 .map(f64::from)
                 .collect())
         };
-        out.estimator
-            .extend(distance(best.rotation.clone(), best.translation.clone())?);
-        let mut pose = PoseBatch {
-            rotation: best.rotation,
-            translation: best.translation,
-        };
-        if refine_iterations > 0 {
-            pose = model.refiner.refine(
-                batch.points,
-                est.color_embedding,
-                batch.obj,
-                pose,
-                refine_iterations,
-            );
-            out.refined
-                .extend(distance(pose.rotation.clone(), pose.translation.clone())?);
-        }
-        let r: Vec<f32> = host_values(pose.rotation.into_data(), "rotations")?;
-        let t: Vec<f32> = host_values(pose.translation.into_data(), "translations")?;
-        let c: Vec<f32> = host_values(best.confidence.into_data(), "confidences")?;
-        for (j, conf) in c.iter().enumerate() {
-            let m = nalgebra::Matrix3::from_fn(|a, b| r[j * 9 + a * 3 + b] as f64);
-            let rotation = nalgebra::Rotation3::from_matrix(&m);
-            let translation =
-                Vector3::new(t[j * 3] as f64, t[j * 3 + 1] as f64, t[j * 3 + 2] as f64);
-            out.poses.push(Pose::new(rotation, translation));
-            out.confidence.push(f64::from(*conf));
+        let confidence: Vec<f32> = host_values(run.confidence.into_data(), "confidences")?;
+        out.confidence.extend(confidence.into_iter().map(f64::from));
+        out.estimator_distance_m.extend(distance(&run.estimator)?);
+        out.estimator.extend(host_poses(run.estimator)?);
+        if let Some(refined) = run.refined {
+            out.refined_distance_m.extend(distance(&refined)?);
+            out.refined.extend(host_poses(refined)?);
         }
     }
     Ok(out)
+}
+
+/// The estimator's and (with iterations) the refiner's poses of a batch.
+struct BatchRun {
+    estimator: PoseBatch,
+    confidence: Tensor<1>,
+    refined: Option<PoseBatch>,
+}
+
+fn run_batch(model: &DenseFusion, batch: &DenseFusionBatch, refine_iterations: usize) -> BatchRun {
+    let est = model.estimator.forward(
+        batch.image.clone(),
+        batch.points.clone(),
+        batch.choose.clone(),
+        batch.obj.clone(),
+    );
+    let best = best_hypotheses(&est, batch.points.clone());
+    let estimator = PoseBatch {
+        rotation: best.rotation,
+        translation: best.translation,
+    };
+    let refined = (refine_iterations > 0).then(|| {
+        model.refiner.refine(
+            batch.points.clone(),
+            est.color_embedding,
+            batch.obj.clone(),
+            estimator.clone(),
+            refine_iterations,
+        )
+    });
+    BatchRun {
+        estimator,
+        confidence: best.confidence,
+        refined,
+    }
+}
+
+/// BOP result rows of `poses` (one per sample of `data`, in order),
+/// scored by `confidence`.
+pub fn bop_results(
+    data: &PoseDataset,
+    class_ids: &[u32],
+    poses: &[Pose],
+    confidence: &[f64],
+) -> Vec<BopResult> {
+    data.samples
+        .iter()
+        .zip(poses.iter().zip(confidence))
+        .map(|(s, (pose, &score))| BopResult {
+            scene_id: s.source.0,
+            im_id: s.source.1,
+            obj_id: class_ids[s.class],
+            score,
+            pose: *pose,
+            time_s: -1.0,
+        })
+        .collect()
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -792,12 +869,12 @@ impl TrainTask for DenseFusionTask {
         };
         let d = evaluate_poses(model, &self.valid, &self.crop, iterations, device)?;
         let mut out = BTreeMap::new();
-        let estimator = mean(&d.estimator);
+        let estimator = mean(&d.estimator_distance_m);
         out.insert("estimator_distance_m".to_string(), estimator);
         if d.refined.is_empty() {
             out.insert(DISTANCE_METRIC.to_string(), estimator);
         } else {
-            let refined = mean(&d.refined);
+            let refined = mean(&d.refined_distance_m);
             out.insert("refined_distance_m".to_string(), refined);
             out.insert(DISTANCE_METRIC.to_string(), refined);
         }
@@ -932,6 +1009,42 @@ impl Default for DenseFusionRun {
     }
 }
 
+impl DenseFusionRun {
+    /// The small CPU configuration of `cargo run --example
+    /// train_densefusion`: [`DenseFusionArch::tiny`] with output stride 16,
+    /// 48-pixel crops, 256 points, 100 model points (500 for the refiner),
+    /// a larger learning rate with batch 8, and the decay and the refiner
+    /// phase forced after set epochs when the margins are not reached.
+    /// \[EXT\]
+    pub fn cpu_tiny() -> Self {
+        let mut model = DenseFusionArch::tiny();
+        model.color.dilation = [false, false, true];
+        Self {
+            model,
+            crop: PoseCropConfig {
+                crop_size: 48,
+                num_points: 256,
+                num_model_points: 100,
+                refine_model_points: 500,
+                ..PoseCropConfig::default()
+            },
+            schedule: DenseFusionSchedule {
+                decay_after_epochs: Some(4),
+                refine_after_epochs: Some(5),
+                ..DenseFusionSchedule::default()
+            },
+            train: TrainConfig {
+                epochs: 8,
+                batch_size: 8,
+                learning_rate: 1e-3,
+                lr_schedule: crate::trainer::LrSchedule::Constant,
+                ..TrainConfig::default()
+            },
+            ..Self::default()
+        }
+    }
+}
+
 /// The task section of a DenseFusion run's `config.json`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct SavedTask {
@@ -1018,6 +1131,57 @@ impl DenseFusionRun {
     }
 }
 
+/// A colour-and-depth view to estimate poses in.
+#[derive(Debug, Clone, Copy)]
+pub struct RgbdView<'a> {
+    /// Colour.
+    pub rgb: &'a RgbImage,
+    /// Raw depth, the colour image's size (0 = missing).
+    pub depth: &'a DepthImage,
+    /// Raw depth → metres.
+    pub depth_scale: DepthScale,
+    /// Camera intrinsics.
+    pub intrinsics: Intrinsics,
+}
+
+/// An estimated pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseEstimate {
+    /// The refined pose, object → camera, metres.
+    pub pose: Pose,
+    /// The estimator's pose before refinement.
+    pub estimator_pose: Pose,
+    /// Confidence of the chosen hypothesis, in `(0, 1)`.
+    pub confidence: f64,
+}
+
+/// Why an object got no pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NoPose {
+    /// The mask is empty.
+    EmptyMask,
+    /// Fewer visible pixels with depth under the mask than the run's
+    /// `min_points`.
+    TooFewPoints {
+        /// Pixels with depth.
+        valid: usize,
+        /// Needed.
+        needed: usize,
+    },
+}
+
+impl std::fmt::Display for NoPose {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            NoPose::EmptyMask => f.write_str("the mask is empty"),
+            NoPose::TooFewPoints { valid, needed } => write!(
+                f,
+                "{valid} visible pixels have depth; at least {needed} are needed"
+            ),
+        }
+    }
+}
+
 /// A trained DenseFusion loaded from a run directory.
 #[derive(Debug)]
 pub struct TrainedDenseFusion {
@@ -1067,9 +1231,173 @@ impl TrainedDenseFusion {
         PoseDataset::from_bop(data, split, &self.class_ids, &self.crop)
     }
 
+    /// The pose of object `obj_id` under `mask` in `view`, or why there is
+    /// none. Errors: a mask or depth image of another size than the colour
+    /// image, invalid intrinsics, an object the run was not trained on.
+    pub fn estimate(
+        &self,
+        view: &RgbdView<'_>,
+        mask: &Mask,
+        obj_id: u32,
+        device: &Device,
+    ) -> Result<std::result::Result<PoseEstimate, NoPose>> {
+        Ok(self
+            .estimate_batch(view, &[(mask, obj_id)], device)?
+            .pop()
+            .unwrap_or(Err(NoPose::EmptyMask)))
+    }
+
+    /// [`Self::estimate`] for several objects of one view, batched.
+    pub fn estimate_batch(
+        &self,
+        view: &RgbdView<'_>,
+        queries: &[(&Mask, u32)],
+        device: &Device,
+    ) -> Result<Vec<std::result::Result<PoseEstimate, NoPose>>> {
+        let (w, h) = (view.rgb.width() as usize, view.rgb.height() as usize);
+        let bad = |field: &str, reason: String| TrainError::Config {
+            field: field.into(),
+            reason,
+        };
+        if (view.depth.width, view.depth.height) != (w, h) {
+            return Err(bad(
+                "depth",
+                format!(
+                    "{}×{} does not match the {w}×{h} colour image",
+                    view.depth.width, view.depth.height
+                ),
+            ));
+        }
+        view.intrinsics
+            .validate()
+            .map_err(|e| bad("intrinsics", e.to_string()))?;
+        let mut instances = Vec::with_capacity(queries.len());
+        let mut classes = Vec::with_capacity(queries.len());
+        for (k, (mask, obj_id)) in queries.iter().enumerate() {
+            if (mask.width, mask.height) != (w, h) {
+                return Err(bad(
+                    "mask",
+                    format!(
+                        "mask {k} is {}×{}, the image {w}×{h}",
+                        mask.width, mask.height
+                    ),
+                ));
+            }
+            let class = self
+                .class_ids
+                .iter()
+                .position(|id| id == obj_id)
+                .ok_or_else(|| {
+                    bad(
+                        "obj_id",
+                        format!(
+                            "object {obj_id} is not one of the run's objects {:?}",
+                            self.class_ids
+                        ),
+                    )
+                })?;
+            classes.push(class);
+            instances.push(posekit_data::bop::Instance {
+                obj_id: *obj_id,
+                pose: Pose::identity(),
+                mask: None,
+                mask_visib: Some((*mask).clone()),
+                info: None,
+            });
+        }
+        let frame = Frame {
+            scene_id: 0,
+            im_id: 0,
+            rgb: view.rgb.clone(),
+            depth: view.depth.clone(),
+            depth_scale: view.depth_scale,
+            intrinsics: view.intrinsics,
+            instances,
+        };
+        let mut out: Vec<std::result::Result<PoseEstimate, NoPose>> =
+            vec![Err(NoPose::EmptyMask); queries.len()];
+        let mut data = PoseDataset {
+            samples: Vec::new(),
+            objects: Vec::new(),
+            crop_size: self.crop.crop_size,
+        };
+        let mut slots = Vec::new();
+        for (k, &class) in classes.iter().enumerate() {
+            match crop_sample(&frame, k, class, &self.crop)? {
+                None => {}
+                Some(s) if s.frame_points < self.crop.min_points || s.pixels.is_empty() => {
+                    out[k] = Err(NoPose::TooFewPoints {
+                        valid: if s.pixels.is_empty() {
+                            0
+                        } else {
+                            s.frame_points
+                        },
+                        needed: self.crop.min_points,
+                    });
+                }
+                Some(s) => {
+                    data.samples.push(s);
+                    slots.push(k);
+                }
+            }
+        }
+        let spec = BatchSpec {
+            num_points: self.crop.num_points,
+            num_model_points: 0,
+            augment: None,
+        };
+        let all: Vec<usize> = (0..data.samples.len()).collect();
+        let mut done = 0;
+        for (b, chunk) in all.chunks(EVAL_BATCH).enumerate() {
+            let mut rng = StdRng::seed_from_u64(b as u64);
+            let batch = make_batch(&data, chunk, spec, &mut rng, device);
+            let run = run_batch(&self.model, &batch, self.schedule.refine_iterations);
+            let confidence: Vec<f32> = host_values(run.confidence.into_data(), "confidences")?;
+            let estimator = host_poses(run.estimator)?;
+            let refined = match run.refined {
+                Some(r) => host_poses(r)?,
+                None => estimator.clone(),
+            };
+            for j in 0..chunk.len() {
+                let estimate = PoseEstimate {
+                    pose: refined[j],
+                    estimator_pose: estimator[j],
+                    confidence: f64::from(confidence[j]),
+                };
+                if !(estimate.pose.is_finite() && estimate.confidence.is_finite()) {
+                    return Err(TrainError::Tensor {
+                        what: "pose estimates",
+                        reason: format!("non-finite estimate for query {}", slots[done + j]),
+                    });
+                }
+                out[slots[done + j]] = Ok(estimate);
+            }
+            done += chunk.len();
+        }
+        Ok(out)
+    }
+
+    /// BOP result rows for every usable instance of split `split`: the
+    /// estimator's poses ("per") and the refined ones ("iter"). Instances
+    /// with fewer than `min_points` visible pixels with depth get no row
+    /// (the evaluation counts them as missed).
+    pub fn predict_split(
+        &self,
+        data: &Path,
+        split: &str,
+        device: &Device,
+    ) -> Result<(Vec<BopResult>, Vec<BopResult>)> {
+        let samples = self.samples(data, split)?;
+        let e = self.evaluate(&samples, device)?;
+        Ok((
+            bop_results(&samples, &self.class_ids, &e.estimator, &e.confidence),
+            bop_results(&samples, &self.class_ids, &e.refined, &e.confidence),
+        ))
+    }
+
     /// Estimates and scores every sample of `data`, without and with
     /// refinement.
-    pub fn evaluate(&self, data: &PoseDataset, device: &Device) -> Result<PoseDistances> {
+    pub fn evaluate(&self, data: &PoseDataset, device: &Device) -> Result<PoseEstimates> {
         evaluate_poses(
             &self.model,
             data,

@@ -199,3 +199,112 @@ fn the_refiner_phase_trains_only_the_refiner() {
     assert!(estimator_weight(&model).grad(&grads).is_none());
     assert!(refiner_weight(&model).grad(&grads).is_some());
 }
+
+/// Zeroes a 1×1 convolution's weights and sets its bias.
+fn constant_output(conv: &mut burn::nn::conv::Conv1d, bias: Vec<f32>) {
+    use burn::module::Param;
+    let d = conv.weight.val().device();
+    conv.weight = Param::from_tensor(Tensor::zeros(conv.weight.val().dims(), &d));
+    let n = bias.len();
+    conv.bias = Some(Param::from_tensor(Tensor::from_data(
+        TensorData::new(bias, [n]),
+        &d,
+    )));
+}
+
+#[test]
+fn the_inference_path_runs_on_the_real_ycbv_frame() {
+    use posekit_data::ycbv::YcbFrame;
+    // The real YCB-Video frame, its intrinsics, depth factor and label
+    // masks. An untrained network with zero translation offsets puts each
+    // object at one of its own cloud points: within the object's size of
+    // the annotated centre if the units and intrinsics are right (a
+    // millimetre/metre mix-up would be off by metres).
+    let root =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/ycbv-sample/data/000001");
+    let frame = YcbFrame::read(&root).unwrap();
+    let d = posekit_nn::testing::test_device();
+    let mut model = DenseFusionArch::tiny().init(21, &d);
+    constant_output(&mut model.estimator.conv4_t, vec![0.0; 3 * 21]);
+    let trained = TrainedDenseFusion {
+        model,
+        class_ids: (1..=21).collect(),
+        crop: PoseCropConfig {
+            crop_size: 48,
+            num_points: 128,
+            ..PoseCropConfig::default()
+        },
+        schedule: DenseFusionSchedule::default(),
+    };
+    let view = RgbdView {
+        rgb: &frame.rgb,
+        depth: &frame.depth,
+        depth_scale: frame.depth_scale().unwrap(),
+        intrinsics: frame.meta.intrinsics,
+    };
+    let ids = frame.meta.class_ids.clone();
+    assert!(
+        ids.len() >= 3,
+        "the sample frame shows {} objects",
+        ids.len()
+    );
+    let masks: Vec<Mask> = ids.iter().map(|&id| frame.mask(id)).collect();
+    let queries: Vec<(&Mask, u32)> = masks.iter().zip(ids.iter().copied()).collect();
+    let out = trained.estimate_batch(&view, &queries, &d).unwrap();
+    assert_eq!(out.len(), ids.len());
+    for ((est, &id), gt) in out.iter().zip(&ids).zip(&frame.meta.poses) {
+        let est = est.as_ref().unwrap_or_else(|e| panic!("object {id}: {e}"));
+        assert!(est.confidence > 0.0 && est.confidence < 1.0);
+        let off = (est.estimator_pose.translation - gt.translation).norm();
+        assert!(off < 0.2, "object {id}: {off} m from the annotated centre");
+        let r = est.pose.rotation.matrix();
+        assert!((r.determinant() - 1.0).abs() < 1e-4);
+        assert!(est.pose.is_finite());
+    }
+    // The single-object form agrees with the batch.
+    let one = trained
+        .estimate(&view, &masks[0], ids[0], &d)
+        .unwrap()
+        .unwrap();
+    assert!(
+        (one.estimator_pose.translation - out[0].as_ref().unwrap().estimator_pose.translation)
+            .norm()
+            < 1e-6
+    );
+
+    // No pose, with the reason: an empty mask, a mask of a few pixels.
+    let mut tiny = masks[0].clone();
+    let keep: Vec<usize> = (0..tiny.data.len())
+        .filter(|&i| tiny.data[i])
+        .take(5)
+        .collect();
+    tiny.data.iter_mut().for_each(|v| *v = false);
+    let empty = tiny.clone();
+    keep.iter().for_each(|&i| tiny.data[i] = true);
+    assert_eq!(
+        trained.estimate(&view, &empty, ids[0], &d).unwrap(),
+        Err(NoPose::EmptyMask)
+    );
+    match trained.estimate(&view, &tiny, ids[0], &d).unwrap() {
+        Err(NoPose::TooFewPoints { valid, needed }) => {
+            assert!(valid <= 5 && needed == 50, "{valid} / {needed}");
+        }
+        other => panic!("a 5-pixel mask gave {other:?}"),
+    }
+    // Errors: a mask of the wrong size, an object the run does not know.
+    let small = Mask {
+        width: 10,
+        height: 10,
+        data: vec![true; 100],
+    };
+    let e = trained
+        .estimate(&view, &small, ids[0], &d)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("mask") && e.contains("10×10"), "{e}");
+    let e = trained
+        .estimate(&view, &masks[0], 99, &d)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("object 99"), "{e}");
+}
