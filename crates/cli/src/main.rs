@@ -298,25 +298,33 @@ fn fail<T>(msg: impl Into<String>) -> Result<T, Failure> {
 }
 
 /// The settings in `path` (see [`read_settings`]), or the defaults.
-fn settings_or_default<T: serde::de::DeserializeOwned + Default>(
-    path: Option<&Path>,
-) -> Result<T, Failure> {
+fn settings_or_default<T>(path: Option<&Path>) -> Result<T, Failure>
+where
+    T: serde::de::DeserializeOwned + serde::Serialize + Default,
+{
     path.map_or_else(|| Ok(T::default()), read_settings)
 }
 
-/// Reads a JSON or TOML settings file (by extension; JSON otherwise).
-fn read_settings<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, Failure> {
+/// Reads a JSON or TOML settings file (by extension; JSON otherwise) that
+/// names only what it changes: the rest keeps its defaults, and a key the
+/// settings do not have is an error naming it.
+fn read_settings<T>(path: &Path) -> Result<T, Failure>
+where
+    T: serde::de::DeserializeOwned + serde::Serialize + Default,
+{
     let text =
         std::fs::read_to_string(path).map_err(|e| Message(format!("{}: {e}", path.display())))?;
     let is_toml = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("toml"));
-    let parsed = if is_toml {
-        toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), e.message()))
+    let value: serde_json::Value = if is_toml {
+        toml::from_str(&text)
+            .map_err(|e| Message(format!("{}: {}", path.display(), e.message())))?
     } else {
-        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+        serde_json::from_str(&text).map_err(|e| Message(format!("{}: {e}", path.display())))?
     };
-    parsed.map_err(|m| Box::new(Message(m)) as Failure)
+    posekit_train::settings::from_partial(value)
+        .map_err(|e| Box::new(Message(format!("{}: {e}", path.display()))) as Failure)
 }
 
 fn write_file(path: &Path, text: &str) -> Result<(), Failure> {

@@ -175,6 +175,144 @@ fn synth_doctor_train_eval_info() {
 }
 
 #[test]
+fn densefusion_trains_through_both_phases_predicts_and_evaluates() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    for (split, scenes, seed) in [("train", "2", "1"), ("val", "1", "2")] {
+        ok(&[
+            "synth",
+            "--out",
+            s(&data),
+            "--split",
+            split,
+            "--scenes",
+            scenes,
+            "--frames-per-scene",
+            "3",
+            "--seed",
+            seed,
+        ]);
+    }
+    // A partial TOML file: a very small network, one estimator epoch, then
+    // the refiner phase (forced after one epoch); everything else defaults.
+    let cfg = dir.path().join("df.toml");
+    std::fs::write(
+        &cfg,
+        r#"
+[model]
+head_widths = [16, 16, 16]
+refiner_head_widths = [16, 16]
+[model.color]
+psp_channels = 32
+rrb_channels = 8
+decoder_widths = [16, 8, 8]
+embedding_dim = 8
+dilation = [false, false, true]
+[model.fusion]
+emb_channels = 8
+width1 = 8
+width2 = 16
+global_hidden = 16
+global_width = 32
+[model.refiner_feat]
+emb_channels = 8
+width1 = 8
+width2 = 16
+global_hidden = 16
+global_width = 32
+[crop]
+crop_size = 24
+num_points = 48
+num_model_points = 40
+refine_model_points = 60
+[schedule]
+decay_after_epochs = 1
+refine_after_epochs = 1
+[train]
+epochs = 2
+batch_size = 4
+learning_rate = 1e-3
+"#,
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let out = ok(&[
+        "train",
+        "densefusion",
+        "--data",
+        s(&data),
+        "--out",
+        s(&run),
+        "--config",
+        s(&cfg),
+        "--plain",
+    ]);
+    assert!(out.contains("trained densefusion on"), "{out}");
+    // Epoch 1 trains the estimator, epoch 2 the refiner: only then are the
+    // refined distances logged.
+    let epochs = std::fs::read_to_string(run.join("epochs.csv")).unwrap();
+    let header: Vec<&str> = epochs.lines().next().unwrap().split(',').collect();
+    assert!(header.contains(&"refined_distance_m"), "{epochs}");
+    let col = header
+        .iter()
+        .position(|h| *h == "refined_distance_m")
+        .unwrap();
+    let rows: Vec<Vec<&str>> = epochs
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 2);
+    assert!(rows[0][col].is_empty(), "{epochs}");
+    assert!(rows[1][col].parse::<f64>().unwrap() > 0.0, "{epochs}");
+
+    let results = dir.path().join("results.csv");
+    let out = ok(&[
+        "predict",
+        "densefusion",
+        "--run",
+        s(&run),
+        "--data",
+        s(&data),
+        "--split",
+        "val",
+        "--out",
+        s(&results),
+    ]);
+    assert!(out.contains("pose estimates written"), "{out}");
+    let text = std::fs::read_to_string(&results).unwrap();
+    assert_eq!(
+        text.lines().next(),
+        Some("scene_id,im_id,obj_id,score,R,t,time")
+    );
+    assert!(text.lines().count() > 3, "{text}");
+    let report = ok(&[
+        "eval",
+        "--data",
+        s(&data),
+        "--split",
+        "val",
+        "--results",
+        s(&results),
+    ]);
+    assert!(report.contains("ALL (pooled)"), "{report}");
+    let info = ok(&["info", "densefusion", "--classes", "3", "--config", s(&cfg)]);
+    assert!(
+        info.contains("densefusion:") && info.contains("refiner.conv3_t"),
+        "{info}"
+    );
+    fails_with(
+        &[
+            "info",
+            "densefusion",
+            "--config",
+            s(&data.join("nope.toml")),
+        ],
+        "nope.toml",
+    );
+}
+
+#[test]
 fn eval_scores_ground_truth_as_perfect_and_writes_a_plot() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");

@@ -22,6 +22,7 @@ pub mod history;
 pub mod plot;
 pub mod progress;
 pub mod run_dir;
+pub mod settings;
 pub mod tasks;
 pub mod trainer;
 

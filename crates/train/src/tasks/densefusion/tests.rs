@@ -1,6 +1,7 @@
 use super::*;
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 use posekit_geometry::points::PointIndex;
+use posekit_models::densefusion::ColorStreamVariant;
 
 fn record(epoch: usize, distance: f64) -> EpochRecord {
     EpochRecord {
@@ -307,4 +308,37 @@ fn the_inference_path_runs_on_the_real_ycbv_frame() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("object 99"), "{e}");
+}
+
+#[test]
+fn a_run_config_file_sets_only_what_it_names() {
+    // A partial file: everything it leaves out keeps the defaults, nested
+    // network configs included; unknown fields are refused.
+    let r: DenseFusionRun = crate::settings::from_partial(serde_json::json!({
+        "model": {"color": {"variant": "PlainDenseFusion", "psp_channels": 64}},
+        "crop": {"num_points": 500}
+    }))
+    .unwrap();
+    assert_eq!(r.model.color.variant, ColorStreamVariant::PlainDenseFusion);
+    assert_eq!(r.model.color.psp_channels, 64);
+    assert_eq!(r.model.color.embedding_dim, 32);
+    assert_eq!(r.model.head_widths, [640, 256, 128]);
+    assert_eq!(r.crop.num_points, 500);
+    assert_eq!(r.crop.num_model_points, 500);
+    assert!((r.schedule.refine_margin_m - 0.013).abs() < 1e-12);
+    assert!((r.train.learning_rate - 1e-4).abs() < 1e-12);
+    let e = crate::settings::from_partial::<DenseFusionRun>(
+        serde_json::json!({"model": {"color": {"psp_chanels": 5}}}),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("model.color.psp_chanels"), "{e}");
+    // The saved form reads back to the same run.
+    let tiny = DenseFusionRun::cpu_tiny();
+    let back: DenseFusionRun =
+        serde_json::from_str(&serde_json::to_string(&tiny).unwrap()).unwrap();
+    assert_eq!(
+        serde_json::to_value(&back).unwrap(),
+        serde_json::to_value(&tiny).unwrap()
+    );
 }
