@@ -13,7 +13,8 @@
 //! refinement ("iter"), and evaluates both with every pose metric, as
 //! `posekit eval` does. `--variant both` trains the paper's RRB stream and
 //! plain DenseFusion one after the other and prints them side by side.
-//! Everything goes under `target/posekit-examples/densefusion/`.
+//! Everything goes under `target/posekit-examples/densefusion/`, with a
+//! Markdown report (`report.md`) that points to the plots.
 
 use std::path::Path;
 use std::time::Instant;
@@ -119,10 +120,23 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             run_dir.display()
         );
     }
-    println!(
-        "\nDenseFusion on held-out synthetic scenes, all instances pooled (total {:.0}s):\n",
-        t0.elapsed().as_secs_f64()
+    let total_s = t0.elapsed().as_secs_f64();
+    let report = format!(
+        "# DenseFusion on held-out synthetic scenes\n\n\
+         `cargo run --release --example train_densefusion`: {} test frames of the built-in \
+         generator's seven objects, all instances pooled; \"per\" is the estimator's most \
+         confident hypothesis, \"iter\" after the refiner. Total time {total_s:.0} s.\n\n{}\n\n\
+         Per run directory: `loss.png` (training loss and validation distance), \
+         `accuracy-per.png` and `accuracy-iter.png` (accuracy vs. threshold), `test-*.csv` \
+         (BOP results), `epochs.csv`, `config.json`.\n",
+        SPLITS[2].1 * 10,
+        table.join("\n")
     );
-    println!("{}", table.join("\n"));
+    std::fs::write(root.join("report.md"), &report)?;
+    println!("\n{}", table.join("\n"));
+    println!(
+        "\ntotal {total_s:.0}s; report: {}",
+        root.join("report.md").display()
+    );
     Ok(())
 }

@@ -601,10 +601,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                 return fail("--classes: must be at least 1");
             }
             let device = burn::tensor::Device::flex();
-            let net = c
-                .model
-                .model_config(classes, c.crop.crop_size)
-                .init(&device);
+            let net = c.model.model_config(classes, &c.crop).init(&device);
             print_summary(&net, "rgbd-classifier");
             Ok(ExitCode::SUCCESS)
         }

@@ -248,6 +248,9 @@ learning_rate = 1e-3
         "--plain",
     ]);
     assert!(out.contains("trained densefusion on"), "{out}");
+    // The best checkpoint comes from the refiner phase, whatever the
+    // estimator's distance was (its refiner would be untrained).
+    assert!(out.contains("(epoch 2)"), "{out}");
     // Epoch 1 trains the estimator, epoch 2 the refiner: only then are the
     // refined distances logged.
     let epochs = std::fs::read_to_string(run.join("epochs.csv")).unwrap();

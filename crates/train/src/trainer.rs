@@ -256,7 +256,9 @@ pub trait TrainTask: Sync {
     ) -> Result<BTreeMap<String, f64>>;
 
     /// The stage of the next epoch, given the epochs so far (default: one
-    /// stage throughout).
+    /// stage throughout). The best checkpoint is chosen within the latest
+    /// phase: the first epoch of a new phase replaces the best of the
+    /// earlier ones.
     fn stage(&self, _epochs: &[EpochRecord]) -> Stage {
         Stage::default()
     }
@@ -567,9 +569,18 @@ impl Trainer {
                 let selected = task
                     .selection_metric()
                     .map(|(name, higher)| (record.valid.get(name).copied(), higher));
+                // A later phase supersedes the best of an earlier one
+                // (DenseFusion's refiner phase: its metric is the refined
+                // distance, and a checkpoint from before it has an untrained
+                // refiner).
+                let best_phase = state.best.map(|(_, e)| {
+                    let before = state.epochs.get(..e.saturating_sub(1));
+                    task.stage(before.unwrap_or(&state.epochs)).phase
+                });
                 let improved = match selected {
                     None => true,
                     Some((None, _)) => false,
+                    Some((Some(_), _)) if best_phase.is_some_and(|p| stage.phase > p) => true,
                     Some((Some(v), higher)) => state
                         .best
                         .is_none_or(|(b, _)| if higher { v > b } else { v < b }),

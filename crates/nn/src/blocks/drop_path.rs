@@ -150,7 +150,7 @@ mod tests {
         assert!((40..=88).contains(&kept), "kept {kept} of 128");
         assert!(
             maps.chunks(16)
-                .any(|row| row.iter().any(|s| *s == 0.0) && row.iter().any(|s| *s > 0.0))
+                .any(|row| row.contains(&0.0) && row.iter().any(|s| *s > 0.0))
         );
     }
 

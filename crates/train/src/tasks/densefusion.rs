@@ -1029,12 +1029,12 @@ impl DenseFusionRun {
                 ..PoseCropConfig::default()
             },
             schedule: DenseFusionSchedule {
-                decay_after_epochs: Some(4),
+                decay_after_epochs: Some(5),
                 refine_after_epochs: Some(5),
                 ..DenseFusionSchedule::default()
             },
             train: TrainConfig {
-                epochs: 8,
+                epochs: 9,
                 batch_size: 8,
                 learning_rate: 1e-3,
                 lr_schedule: crate::trainer::LrSchedule::Constant,

@@ -67,6 +67,18 @@ pub struct CropConfig {
     /// A view shows the part when at least this share of its visible pixels
     /// with depth do. \[EXT\]: 2%, a handle edge-on shows about that much.
     pub part_min_share: f64,
+    /// Add the surface normals (camera frame, from the depth's
+    /// back-projected neighbours) as three more channels of the depth
+    /// branch. \[EXT\]: the paper's depth branch sees depth alone; a part
+    /// in front of the body (a mug's handle seen from the side) barely
+    /// changes the relative depth but turns the normals.
+    pub surface_normals: bool,
+}
+
+/// Channels of the depth branch's input for `config`: relative depth, plus
+/// the normal's x, y, z with `surface_normals`.
+pub fn depth_channels(config: &CropConfig) -> usize {
+    if config.surface_normals { 4 } else { 1 }
 }
 
 impl Default for CropConfig {
@@ -81,6 +93,7 @@ impl Default for CropConfig {
             look_alikes: None,
             part_distance_m: 0.005,
             part_min_share: 0.02,
+            surface_normals: false,
         }
     }
 }
@@ -392,6 +405,49 @@ impl ClassifierDataset {
 /// (and shifted-in borders) take `DEPTH_FAR`, "far behind".
 pub const DEPTH_FAR: f32 = 4.0;
 
+/// Unit surface normals of an `s × s` depth map in metres (0 = missing),
+/// facing the camera: the cross product of the back-projected neighbours'
+/// differences along x and y (central where both neighbours have depth,
+/// one-sided otherwise); zero where a pixel or both neighbours along an
+/// axis lack depth.
+fn surface_normals(metres: &[f64], k: &posekit_geometry::Intrinsics, s: usize) -> Vec<[f32; 3]> {
+    use nalgebra::{Point2, Vector3};
+    let point = |x: usize, y: usize| -> Option<Vector3<f64>> {
+        let z = metres[y * s + x];
+        (z > 0.0).then(|| k.back_project(&Point2::new(x as f64, y as f64), z).coords)
+    };
+    let diff = |a: Option<Vector3<f64>>, c: Vector3<f64>, b: Option<Vector3<f64>>| match (a, b) {
+        (Some(a), Some(b)) => Some(b - a),
+        (None, Some(b)) => Some(b - c),
+        (Some(a), None) => Some(c - a),
+        (None, None) => None,
+    };
+    let mut out = vec![[0.0f32; 3]; s * s];
+    for y in 0..s {
+        for x in 0..s {
+            let Some(c) = point(x, y) else { continue };
+            let left = (x > 0).then(|| point(x - 1, y)).flatten();
+            let right = (x + 1 < s).then(|| point(x + 1, y)).flatten();
+            let up = (y > 0).then(|| point(x, y - 1)).flatten();
+            let down = (y + 1 < s).then(|| point(x, y + 1)).flatten();
+            let (Some(dx), Some(dy)) = (diff(left, c, right), diff(up, c, down)) else {
+                continue;
+            };
+            let mut n = dx.cross(&dy);
+            let len = n.norm();
+            if !(len.is_finite() && len > 0.0) {
+                continue;
+            }
+            n /= len;
+            if n.dot(&c) > 0.0 {
+                n = -n;
+            }
+            out[y * s + x] = [n.x as f32, n.y as f32, n.z as f32];
+        }
+    }
+    out
+}
+
 /// The crop of instance `index` of `frame`, or `None` when it is too small
 /// or too occluded.
 pub fn crop_instance(
@@ -446,6 +502,7 @@ pub fn crop_instance(
     // background would: the depth branch sees the silhouette (a handle's
     // outline is geometry), not only the relief inside it.
     let mut depth = vec![DEPTH_FAR; s * s];
+    depth.resize(depth_channels(config) * s * s, 0.0);
     for (i, p) in crop.rgb.pixels().enumerate() {
         if !keep(i) {
             continue;
@@ -459,6 +516,14 @@ pub fn crop_instance(
             // A hole in the depth image: no information, the median.
             0.0
         };
+    }
+    if config.surface_normals {
+        let normals = surface_normals(&metres, &crop.intrinsics, s);
+        for i in (0..s * s).filter(|&i| keep(i)) {
+            for c in 0..3 {
+                depth[(1 + c) * s * s + i] = normals[i][c];
+            }
+        }
     }
     Ok(Some(ClassifierSample {
         color,
@@ -510,7 +575,7 @@ pub struct RgbdClassifierTask {
 pub struct ClassifierBatch {
     /// `[B, 3, S, S]`.
     pub color: Tensor<4>,
-    /// `[B, 1, S, S]`.
+    /// `[B, 1, S, S]`, or `[B, 4, S, S]` with surface normals.
     pub depth: Tensor<4>,
     /// `[B]`.
     pub labels: Tensor<1, Int>,
@@ -525,8 +590,12 @@ pub fn make_batch(
 ) -> ClassifierBatch {
     let s = data.crop_size;
     let b = indices.len();
+    let dc = data
+        .samples
+        .first()
+        .map_or(1, |x| x.depth.len() / (s * s).max(1));
     let mut color = Vec::with_capacity(b * 3 * s * s);
-    let mut depth = Vec::with_capacity(b * s * s);
+    let mut depth = Vec::with_capacity(b * dc * s * s);
     let mut labels = Vec::with_capacity(b);
     let mut augment = augment;
     for &i in indices {
@@ -572,13 +641,23 @@ pub fn make_batch(
                         0.0,
                     );
                 }
-                moved(&sample.depth, &mut depth, 1.0, DEPTH_FAR);
+                moved(&sample.depth[..s * s], &mut depth, 1.0, DEPTH_FAR);
+                // Normals: a mirror turns the x component over.
+                for c in 1..dc {
+                    let sign = if flip && c == 1 { -1.0 } else { 1.0 };
+                    moved(
+                        &sample.depth[c * s * s..(c + 1) * s * s],
+                        &mut depth,
+                        sign,
+                        0.0,
+                    );
+                }
             }
         }
     }
     ClassifierBatch {
         color: Tensor::from_data(TensorData::new(color, [b, 3, s, s]), device),
-        depth: Tensor::from_data(TensorData::new(depth, [b, 1, s, s]), device),
+        depth: Tensor::from_data(TensorData::new(depth, [b, dc, s, s]), device),
         labels: Tensor::from_data(TensorData::new(labels, [b]), device),
     }
 }
@@ -900,17 +979,18 @@ pub struct ClassifierRunResult {
 }
 
 impl ClassifierArch {
-    /// The network's config for `num_classes` classes and crops of
-    /// `input_size` pixels.
+    /// The network's config for `num_classes` classes and the crops
+    /// `crop` makes (their size and depth channels).
     pub fn model_config(
         &self,
         num_classes: usize,
-        input_size: usize,
+        crop: &CropConfig,
     ) -> posekit_models::RgbdClassifierConfig {
         posekit_models::RgbdClassifierConfig::new(num_classes)
             .with_widths(self.widths)
             .with_batch_norm(self.batch_norm)
-            .with_input_size(input_size)
+            .with_input_size(crop.crop_size)
+            .with_depth_channels(depth_channels(crop))
     }
 }
 
@@ -942,7 +1022,7 @@ impl RgbdClassifierRun {
         let device = trainer.init_device()?;
         let model = self
             .model
-            .model_config(num_classes, self.crop.crop_size)
+            .model_config(num_classes, &self.crop)
             .init(&device);
         let saved = SavedTask {
             model: self.model.clone(),
@@ -1013,7 +1093,7 @@ impl TrainedClassifier {
             })?;
         let model = task
             .model
-            .model_config(task.class_ids.len(), task.crop.crop_size)
+            .model_config(task.class_ids.len(), &task.crop)
             .init(device);
         let slot = if dir.slot_dir(crate::Slot::Best).is_some() {
             crate::Slot::Best
@@ -1062,5 +1142,88 @@ impl TrainedClassifier {
     /// Accuracy on crops (from [`Self::crops`]).
     pub fn evaluate(&self, crops: &ClassifierDataset, device: &Device) -> Result<ClassifierReport> {
         evaluate(&self.model, crops, self.class_ids.len(), device)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use posekit_geometry::Intrinsics;
+
+    #[test]
+    fn normals_of_a_tilted_plane_are_its_unit_normal_facing_the_camera() {
+        // The plane z = 1 + 0.5·X (metres, camera frame) seen through
+        // fx = fy = 100, c = (8, 8): a pixel (u, v) looks along
+        // ((u − 8)/100, (v − 8)/100, 1), so its depth is
+        // z = 1 / (1 − 0.5·(u − 8)/100). The plane's normal is
+        // (0.5, 0, −1)/√1.25 = (0.447, 0, −0.894) toward the camera.
+        let k = Intrinsics::new(100.0, 100.0, 8.0, 8.0).unwrap();
+        let s = 16;
+        let mut metres: Vec<f64> = (0..s * s)
+            .map(|i| 1.0 / (1.0 - 0.5 * ((i % s) as f64 - 8.0) / 100.0))
+            .collect();
+        // A hole: no normal there; its neighbours fall back to one-sided
+        // differences and stay exact (the surface is planar).
+        metres[5 * s + 5] = 0.0;
+        let n = surface_normals(&metres, &k, s);
+        let want = [0.5 / 1.25f32.sqrt(), 0.0, -1.0 / 1.25f32.sqrt()];
+        for (i, v) in n.iter().enumerate() {
+            if i == 5 * s + 5 {
+                assert_eq!(*v, [0.0; 3]);
+                continue;
+            }
+            for c in 0..3 {
+                assert!((v[c] - want[c]).abs() < 1e-4, "pixel {i}: {v:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn normal_channels_follow_the_mirror_and_the_shift() {
+        // One 16×16 sample whose normal x channel is +1 on the left half:
+        // mirrored, the right half holds −1 (the x axis turned over).
+        let s = 16;
+        let mut depth = vec![0.0f32; 4 * s * s];
+        for i in 0..s * s {
+            if i % s < 8 {
+                depth[s * s + i] = 1.0;
+            }
+        }
+        let sample = ClassifierSample {
+            color: vec![0.0; 3 * s * s],
+            depth,
+            label: 0,
+            source: (0, 0, 0),
+            obj_id: 1,
+        };
+        let data = ClassifierDataset {
+            samples: vec![sample],
+            crop_size: s,
+            relabelled: 0,
+        };
+        let augment = ClassifierAugment {
+            flip: true,
+            max_shift: 0,
+            brightness: 0.0,
+        };
+        let d = posekit_nn::testing::test_device();
+        // Draw until a mirrored batch comes (probability ½ each).
+        for seed in 0..64 {
+            let mut rng = <StdRng as rand::SeedableRng>::seed_from_u64(seed);
+            let batch = make_batch(&data, &[0], Some((&augment, &mut rng)), &d);
+            assert_eq!(batch.depth.dims(), [1, 4, s, s]);
+            let v: Vec<f32> = batch.depth.into_data().try_into_vec().unwrap();
+            let nx = &v[s * s..2 * s * s];
+            if nx[0] == 1.0 {
+                continue; // not mirrored
+            }
+            assert!(nx.iter().enumerate().all(|(i, &x)| if i % s < 8 {
+                x == 0.0
+            } else {
+                x == -1.0
+            }));
+            return;
+        }
+        panic!("no mirrored batch in 64 draws");
     }
 }

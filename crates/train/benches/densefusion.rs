@@ -1,0 +1,116 @@
+//! DenseFusion on `flex`: the estimator's forward pass, one refiner
+//! iteration, and one training step (forward, backward, Adam) of the
+//! estimator, for the CPU configuration (`DenseFusionRun::cpu_tiny`:
+//! crops of 48 px, 256 points, 100 model points) and the paper's
+//! (`DenseFusionRun::default`: output stride 8, crops of 80 px, 1000
+//! points, 500 model points), batches of 8, half the samples symmetric
+//! (ADD-S). The PyTorch figures for the same networks and shapes come from
+//! `scripts/bench_torch_densefusion.py`; both are in `docs/performance.md`.
+//!
+//! Run: `cargo bench -p posekit-train --bench densefusion`
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
+use criterion::{Criterion, criterion_group, criterion_main};
+use posekit_models::densefusion::{PoseBatch, best_hypotheses, object_indices};
+use posekit_train::Stage;
+use posekit_train::tasks::densefusion::{DenseFusionBatch, DenseFusionRun, densefusion_loss};
+
+const BATCH: usize = 8;
+const OBJECTS: usize = 7;
+
+fn batch(run: &DenseFusionRun, device: &Device) -> DenseFusionBatch {
+    let (s, n, m) = (
+        run.crop.crop_size,
+        run.crop.num_points,
+        run.crop.num_model_points,
+    );
+    let image = Tensor::<4>::random([BATCH, 3, s, s], Distribution::Normal(0.0, 1.0), device);
+    // Points in a 10 cm cube 0.7 m in front of the camera, model points in
+    // a 10 cm cube about the origin, the target shifted by the cube's centre.
+    let cube =
+        |n: usize| Tensor::<3>::random([BATCH, n, 3], Distribution::Uniform(-0.05, 0.05), device);
+    let centre = Tensor::<1>::from_floats([0.0, 0.0, 0.7], device).reshape([1, 1, 3]);
+    let model_points = cube(m);
+    let choose: Vec<i64> = (0..BATCH * n)
+        .map(|i| ((i * 7919) % (s * s)) as i64)
+        .collect();
+    DenseFusionBatch {
+        image,
+        points: cube(n) + centre.clone(),
+        choose: Tensor::<2, Int>::from_data(TensorData::new(choose, [BATCH, n]), device),
+        obj: object_indices(&(0..BATCH).map(|i| i % OBJECTS).collect::<Vec<_>>(), device),
+        target: model_points.clone() + centre,
+        model_points,
+        symmetric: (0..BATCH).map(|i| i % 2 == 0).collect(),
+    }
+}
+
+fn densefusion(c: &mut Criterion) {
+    for (name, run) in [
+        ("cpu_tiny", DenseFusionRun::cpu_tiny()),
+        ("paper", DenseFusionRun::default()),
+    ] {
+        let mut group = c.benchmark_group(format!("densefusion_{name}_b{BATCH}_flex"));
+        group.sample_size(10);
+        let device = Device::flex();
+        let model = run.model.init(OBJECTS, &device);
+        let b = batch(&run, &device);
+        group.bench_function("estimator_forward", |bench| {
+            bench.iter(|| {
+                let out = model.estimator.forward(
+                    b.image.clone(),
+                    b.points.clone(),
+                    b.choose.clone(),
+                    b.obj.clone(),
+                );
+                best_hypotheses(&out, b.points.clone())
+                    .translation
+                    .into_data()
+            })
+        });
+        let out = model.estimator.forward(
+            b.image.clone(),
+            b.points.clone(),
+            b.choose.clone(),
+            b.obj.clone(),
+        );
+        let start = best_hypotheses(&out, b.points.clone());
+        let start = PoseBatch {
+            rotation: start.rotation,
+            translation: start.translation,
+        };
+        group.bench_function("refiner_iteration", |bench| {
+            bench.iter(|| {
+                model
+                    .refiner
+                    .refine(
+                        b.points.clone(),
+                        out.color_embedding.clone(),
+                        b.obj.clone(),
+                        start.clone(),
+                        1,
+                    )
+                    .translation
+                    .into_data()
+            })
+        });
+        let ad = device.autodiff();
+        let mut trained = model.fork(&ad).train();
+        let mut optim = AdamConfig::new().init();
+        let b_ad = batch(&run, &ad);
+        group.bench_function("train_step", |bench| {
+            bench.iter(|| {
+                let loss =
+                    densefusion_loss(&trained, b_ad.clone(), &run.schedule, &Stage::default());
+                let grads = GradientsParams::from_grads(loss.backward(), &trained);
+                trained = optim.step(1e-4, trained.clone(), grads);
+            })
+        });
+        group.finish();
+    }
+}
+
+criterion_group!(benches, densefusion);
+criterion_main!(benches);
