@@ -20,7 +20,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use posekit_data::bop::write_results_csv;
-use posekit_data::synth::{SynthConfig, SyntheticGenerator};
+use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
 use posekit_metrics::pose_eval::PoseMetricsConfig;
 use posekit_metrics::report::PoseRow;
 use posekit_models::ColorStreamVariant;
@@ -72,21 +72,18 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/posekit-examples/densefusion");
     let data = root.join("data");
     let t0 = Instant::now();
-    for (split, scenes, seed) in SPLITS {
-        let config = SynthConfig {
-            scenes,
-            frames_per_scene: 10,
-            seed,
-            ..SynthConfig::default()
-        };
-        let summary = SyntheticGenerator::new(config)?.write_bop(&data, split)?;
+    let base = SynthConfig {
+        frames_per_scene: 10,
+        ..SynthConfig::default()
+    };
+    let splits = SPLITS.map(|(name, scenes, seed)| SplitSpec { name, scenes, seed });
+    for (split, summary) in splits.iter().zip(write_splits(&data, &base, &splits)?) {
         eprintln!(
-            "{split}: {} frames, {} instances ({:.1}s)",
-            summary.frames,
-            summary.instances,
-            t0.elapsed().as_secs_f64()
+            "{}: {} frames, {} instances",
+            split.name, summary.frames, summary.instances
         );
     }
+    eprintln!("data written in {:.1}s", t0.elapsed().as_secs_f64());
     let device = burn::tensor::Device::flex();
     let mut table = vec![
         "| run | instances | ADD-S AUC | ADD-S < 2 cm | ADD(-S) AUC | ADD(-S) < 10% d | median ADD-S (cm) |".to_string(),

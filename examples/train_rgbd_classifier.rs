@@ -28,7 +28,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use posekit_data::synth::{SynthConfig, SyntheticGenerator};
+use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
 use posekit_train::Output;
 use posekit_train::tasks::rgbd_classifier::{RgbdClassifierRun, TrainedClassifier, class_names};
 
@@ -48,21 +48,18 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let data = root.join("data");
     let run_dir = root.join("run");
     let t0 = Instant::now();
-    for (split, scenes, seed) in SPLITS {
-        let config = SynthConfig {
-            scenes,
-            frames_per_scene: 10,
-            seed,
-            ..SynthConfig::default()
-        };
-        let summary = SyntheticGenerator::new(config)?.write_bop(&data, split)?;
+    let base = SynthConfig {
+        frames_per_scene: 10,
+        ..SynthConfig::default()
+    };
+    let splits = SPLITS.map(|(name, scenes, seed)| SplitSpec { name, scenes, seed });
+    for (split, summary) in splits.iter().zip(write_splits(&data, &base, &splits)?) {
         eprintln!(
-            "{split}: {} frames, {} instances ({:.1}s)",
-            summary.frames,
-            summary.instances,
-            t0.elapsed().as_secs_f64()
+            "{}: {} frames, {} instances",
+            split.name, summary.frames, summary.instances
         );
     }
+    eprintln!("data written in {:.1}s", t0.elapsed().as_secs_f64());
     if run_dir.exists() {
         std::fs::remove_dir_all(&run_dir)?;
     }

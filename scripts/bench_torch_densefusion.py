@@ -14,16 +14,16 @@ symmetric). Two configurations: `cpu_tiny` (output stride 16, 48-px crops,
 of 8 on the CPU with PyTorch's default threads. Timed: the estimator's
 forward (eval mode, no_grad) with the most-confident pick, one refiner
 iteration, and one training step (forward, backward, Adam). Prints the
-median and the spread of 10 runs after 2 warm-ups.
+median and the spread of 10 runs after 2 warm-ups (the timing helper of
+bench_torch_resnet18.py, beside this file).
 
 Usage: python3 scripts/bench_torch_densefusion.py
 """
-import statistics
-import time
-
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+
+from bench_torch_resnet18 import measure
 
 BATCH = 8
 OBJECTS = 7
@@ -230,17 +230,6 @@ def df_loss(q, t, c, model_points, target, symmetric, w=0.015):
     return (dist * c - w * torch.log(c)).mean()
 
 
-def measure(fn, runs=10, warmup=2):
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times) * 1e3, min(times) * 1e3, max(times) * 1e3
-
-
 def main():
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}")
@@ -286,7 +275,7 @@ def main():
             optim.step()
 
         for label, fn in [("estimator_forward", forward), ("refiner_iteration", refine), ("train_step", train_step)]:
-            med, lo, hi = measure(fn)
+            med, lo, hi = measure(fn, runs=10, warmup=2)
             print(f"densefusion {name} b{BATCH} {label}: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
 
 

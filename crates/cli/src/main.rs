@@ -457,19 +457,13 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             let mut c: RgbdClassifierRun = settings_or_default(config.as_deref())?;
             override_training(&mut c.train, device.as_deref(), epochs, seed)?;
             let result = c.train(&data, &out, resume, output_of(plain))?;
-            let last = result.state.epochs.last();
             println!(
-                "trained rgbd-classifier on {} crops ({} look-alike views labelled as their twin; {} validation) into {}; last epoch: train loss {}, best validation accuracy {}",
+                "trained rgbd-classifier on {} crops ({} look-alike views labelled as their twin; {} validation) into {}; {}",
                 result.train_samples,
                 result.train_relabelled,
                 result.valid_samples,
                 out.display(),
-                last.and_then(|e| e.train_loss)
-                    .map_or("-".into(), |l| format!("{l:.4}")),
-                result.state.best.map_or("-".into(), |(v, e)| format!(
-                    "{:.1}% (epoch {e})",
-                    v * 100.0
-                ))
+                run_summary(&result.state, "accuracy", |v| format!("{:.1}%", v * 100.0))
             );
             Ok(ExitCode::SUCCESS)
         }
@@ -487,18 +481,12 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             let mut c: DenseFusionRun = settings_or_default(config.as_deref())?;
             override_training(&mut c.train, device.as_deref(), epochs, seed)?;
             let result = c.train(&data, &out, resume, output_of(plain))?;
-            let last = result.state.epochs.last();
             println!(
-                "trained densefusion on {} samples ({} validation) into {}; last epoch: train loss {}, best validation ADD(-S) {}",
+                "trained densefusion on {} samples ({} validation) into {}; {}",
                 result.train_samples,
                 result.valid_samples,
                 out.display(),
-                last.and_then(|e| e.train_loss)
-                    .map_or("-".into(), |l| format!("{l:.4}")),
-                result.state.best.map_or("-".into(), |(v, e)| format!(
-                    "{:.2} cm (epoch {e})",
-                    v * 100.0
-                ))
+                run_summary(&result.state, "ADD(-S)", |v| format!("{:.2} cm", v * 100.0))
             );
             Ok(ExitCode::SUCCESS)
         }
@@ -619,6 +607,25 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// "last epoch: train loss L, best validation METRIC V (epoch E)".
+fn run_summary(
+    state: &posekit_train::TrainState,
+    metric: &str,
+    value: impl Fn(f64) -> String,
+) -> String {
+    format!(
+        "last epoch: train loss {}, best validation {metric} {}",
+        state
+            .epochs
+            .last()
+            .and_then(|e| e.train_loss)
+            .map_or("-".into(), |l| format!("{l:.4}")),
+        state
+            .best
+            .map_or("-".into(), |(v, e)| format!("{} (epoch {e})", value(v)))
+    )
 }
 
 fn output_of(plain: bool) -> posekit_train::Output {

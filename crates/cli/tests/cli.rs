@@ -36,6 +36,32 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// `posekit synth` of one split into `data`, with `extra` flags.
+fn synth(
+    data: &Path,
+    split: &str,
+    scenes: &str,
+    frames: &str,
+    seed: &str,
+    extra: &[&str],
+) -> String {
+    let mut args = vec![
+        "synth",
+        "--out",
+        s(data),
+        "--split",
+        split,
+        "--scenes",
+        scenes,
+        "--frames-per-scene",
+        frames,
+        "--seed",
+        seed,
+    ];
+    args.extend_from_slice(extra);
+    ok(&args)
+}
+
 #[test]
 fn synth_doctor_train_eval_info() {
     let dir = tempfile::tempdir().unwrap();
@@ -46,37 +72,9 @@ fn synth_doctor_train_eval_info() {
         "width = 160\nheight = 120\ndetail = 10\n[intrinsics]\nfx = 143.1\nfy = 143.4\ncx = 81.3\ncy = 60.5\nskew = 0.0\n",
     )
     .unwrap();
-    let out = ok(&[
-        "synth",
-        "--out",
-        s(&data),
-        "--split",
-        "train",
-        "--scenes",
-        "2",
-        "--frames-per-scene",
-        "4",
-        "--seed",
-        "1",
-        "--config",
-        s(&cfg),
-    ]);
+    let out = synth(&data, "train", "2", "4", "1", &["--config", s(&cfg)]);
     assert!(out.contains("2 scenes, 8 frames"), "{out}");
-    ok(&[
-        "synth",
-        "--out",
-        s(&data),
-        "--split",
-        "val",
-        "--scenes",
-        "1",
-        "--frames-per-scene",
-        "3",
-        "--seed",
-        "2",
-        "--config",
-        s(&cfg),
-    ]);
+    synth(&data, "val", "1", "3", "2", &["--config", s(&cfg)]);
     let report = ok(&[
         "doctor",
         s(&data),
@@ -179,19 +177,7 @@ fn densefusion_trains_through_both_phases_predicts_and_evaluates() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
     for (split, scenes, seed) in [("train", "2", "1"), ("val", "1", "2")] {
-        ok(&[
-            "synth",
-            "--out",
-            s(&data),
-            "--split",
-            split,
-            "--scenes",
-            scenes,
-            "--frames-per-scene",
-            "3",
-            "--seed",
-            seed,
-        ]);
+        synth(&data, split, scenes, "3", seed, &[]);
     }
     // A partial TOML file: a very small network, one estimator epoch, then
     // the refiner phase (forced after one epoch); everything else defaults.
@@ -319,21 +305,7 @@ learning_rate = 1e-3
 fn eval_scores_ground_truth_as_perfect_and_writes_a_plot() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
-    ok(&[
-        "synth",
-        "--out",
-        s(&data),
-        "--split",
-        "test",
-        "--scenes",
-        "1",
-        "--frames-per-scene",
-        "2",
-        "--seed",
-        "4",
-        "--objects",
-        "box,mug",
-    ]);
+    synth(&data, "test", "1", "2", "4", &["--objects", "box,mug"]);
     // A results file that repeats the ground truth (mm), as another tool would write it.
     let gt: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(data.join("test/000000/scene_gt.json")).unwrap(),
@@ -432,7 +404,7 @@ fn user_mistakes_are_one_line_errors() {
             "--config",
             s(&bad),
         ],
-        "unknown field `bogus`",
+        "train.bogus: unknown setting",
     );
     fails_with(
         &["eval", "--data", s(&missing), "--results", s(&bad)],

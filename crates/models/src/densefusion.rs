@@ -46,8 +46,8 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use posekit_nn::backbones::{ResNet, ResNetConfig, ResNetDepth};
 use posekit_nn::blocks::conv_norm_act::conv_same;
 use posekit_nn::blocks::{
-    ChannelDropout, DenseFusionFeat, DenseFusionFeatConfig, DenseFusionRefineFeat,
-    DenseFusionRefineFeatConfig, Ppm, PpmConfig, ResizeMode, Rrb, RrbConfig, resize,
+    ChannelDropout, DenseFusionFeat, DenseFusionFeatConfig, DenseFusionRefineFeat, Ppm, PpmConfig,
+    ResizeMode, Rrb, RrbConfig, resize,
 };
 use posekit_nn::losses::{inverse_transform_points, quaternion_to_rotation};
 
@@ -500,8 +500,8 @@ pub struct PoseRefineNetConfig {
     /// Object classes `K`.
     pub num_objects: usize,
     /// Feature widths. \[DF\] (384 per point, a 1024-d global vector).
-    #[config(default = "DenseFusionRefineFeatConfig::new()")]
-    pub feat: DenseFusionRefineFeatConfig,
+    #[config(default = "DenseFusionFeatConfig::new()")]
+    pub feat: DenseFusionFeatConfig,
     /// Hidden widths of the two heads. \[DF\] 512, 128.
     #[config(default = "[512, 128]")]
     pub head_widths: [usize; 2],
@@ -529,7 +529,7 @@ impl PoseRefineNetConfig {
         let g = self.feat.global_width;
         let k = self.num_objects;
         PoseRefineNet {
-            feat: self.feat.init(device),
+            feat: self.feat.init_refiner(device),
             conv1_r: l(g, h1),
             conv1_t: l(g, h1),
             conv2_r: l(h1, h2),

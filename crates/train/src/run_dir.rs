@@ -120,6 +120,34 @@ impl RunDir {
         old.join(STATE_FILE).is_file().then_some(old)
     }
 
+    /// The task section of the run's `config.json`, as saved by `kind`
+    /// (`"an rgbd-classifier"`, named in the error when it does not parse as
+    /// one).
+    pub fn read_task<T: serde::de::DeserializeOwned>(&self, kind: &str) -> Result<T> {
+        let path = self.file(CONFIG_FILE);
+        let text = fs::read_to_string(&path).map_err(io_err(&path))?;
+        let mut value: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| TrainError::Checkpoint {
+                path: path.clone(),
+                reason: format!("corrupt run config: {e}"),
+            })?;
+        serde_json::from_value(value["task"].take()).map_err(|e| TrainError::Checkpoint {
+            path,
+            reason: format!("not {kind} run: {e}"),
+        })
+    }
+
+    /// The best checkpoint's weights loaded into `model`, or the latest
+    /// ones when the run keeps no best (no validation set).
+    pub fn load_best_model<M: Module>(&self, model: M) -> Result<M> {
+        let slot = if self.slot_dir(Slot::Best).is_some() {
+            Slot::Best
+        } else {
+            Slot::Latest
+        };
+        self.load_model(slot, model)
+    }
+
     /// The directory of a checkpoint slot, or an error naming it.
     fn require_slot(&self, slot: Slot) -> Result<PathBuf> {
         self.slot_dir(slot).ok_or_else(|| TrainError::Checkpoint {

@@ -549,6 +549,38 @@ pub struct SynthSummary {
     pub instances: usize,
 }
 
+/// One split of a generated dataset: its name, scene count and seed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SplitSpec<'a> {
+    /// Split name (`train`, `val`, `test`).
+    pub name: &'a str,
+    /// Scenes.
+    pub scenes: usize,
+    /// Seed: splits with different seeds share no scene.
+    pub seed: u64,
+}
+
+/// Writes several splits of `base` (each with its own scene count and seed)
+/// into one BOP dataset at `root`: the examples' train / validation / test
+/// data. Returns each split's summary, in order.
+pub fn write_splits(
+    root: &Path,
+    base: &SynthConfig,
+    splits: &[SplitSpec<'_>],
+) -> Result<Vec<SynthSummary>> {
+    splits
+        .iter()
+        .map(|split| {
+            let config = SynthConfig {
+                scenes: split.scenes,
+                seed: split.seed,
+                ..base.clone()
+            };
+            SyntheticGenerator::new(config)?.write_bop(root, split.name)
+        })
+        .collect()
+}
+
 /// A tilted background plane 0.3–0.8 m behind the farthest objects, with
 /// a procedural colour pattern.
 fn background<R: Rng>(buffers: &mut RenderBuffers, k: &Intrinsics, far_m: f64, rng: &mut R) {

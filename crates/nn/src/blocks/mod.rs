@@ -24,7 +24,6 @@ pub use drop_path::{ChannelDropout, StochasticDepth};
 pub use mbconv::{MbConv, MbConvConfig};
 pub use pointnet::{
     DenseFusionFeat, DenseFusionFeatConfig, DenseFusionFeatOutput, DenseFusionRefineFeat,
-    DenseFusionRefineFeatConfig,
 };
 pub use pool::{PooledWithIndices, max_pool2d_indexed, max_unpool2d};
 pub use psp::{Ppm, PpmConfig};

@@ -69,16 +69,52 @@ impl DenseFusionFeatConfig {
 
     /// Builds the block.
     pub fn init(&self, device: &Device) -> DenseFusionFeat {
+        let [conv1, conv2, e_conv1, e_conv2, conv5, conv6] = self.layers(2 * self.width2, device);
+        DenseFusionFeat {
+            conv1,
+            conv2,
+            e_conv1,
+            e_conv2,
+            conv5,
+            conv6,
+        }
+    }
+
+    /// Channels entering the refiner's global branch: `2·width1 + 2·width2`
+    /// (384 with the defaults; the refiner lifts both depths, not only the
+    /// second).
+    pub fn refiner_global_in(&self) -> usize {
+        2 * self.width1 + 2 * self.width2
+    }
+
+    /// Builds the refiner's feature block (DenseFusion's
+    /// `PoseRefineNetFeat`) with these widths.
+    pub fn init_refiner(&self, device: &Device) -> DenseFusionRefineFeat {
+        let [conv1, conv2, e_conv1, e_conv2, conv5, conv6] =
+            self.layers(self.refiner_global_in(), device);
+        DenseFusionRefineFeat {
+            conv1,
+            conv2,
+            e_conv1,
+            e_conv2,
+            conv5,
+            conv6,
+        }
+    }
+
+    /// `conv1, conv2, e_conv1, e_conv2, conv5, conv6` with `global_in`
+    /// channels into `conv5`.
+    fn layers(&self, global_in: usize, device: &Device) -> [Conv1d; 6] {
         self.assertions();
         let c = |i, o| Conv1dConfig::new(i, o, 1).init(device);
-        DenseFusionFeat {
-            conv1: c(self.point_channels, self.width1),
-            conv2: c(self.width1, self.width2),
-            e_conv1: c(self.emb_channels, self.width1),
-            e_conv2: c(self.width1, self.width2),
-            conv5: c(2 * self.width2, self.global_hidden),
-            conv6: c(self.global_hidden, self.global_width),
-        }
+        [
+            c(self.point_channels, self.width1),
+            c(self.width1, self.width2),
+            c(self.emb_channels, self.width1),
+            c(self.width1, self.width2),
+            c(global_in, self.global_hidden),
+            c(self.global_hidden, self.global_width),
+        ]
     }
 }
 
@@ -164,70 +200,8 @@ fn check_point_inputs(block: &str, points: &Tensor<3>, emb: &Tensor<3>) {
     );
 }
 
-/// Widths of DenseFusion's `PoseRefineNetFeat`, the refiner's feature
-/// network. \[DF\] values as defaults.
-#[derive(Config, Debug)]
-pub struct DenseFusionRefineFeatConfig {
-    /// Point coordinate channels. \[DF\] 3.
-    #[config(default = 3)]
-    pub point_channels: usize,
-    /// Colour-embedding channels per point. \[DF\] 32.
-    #[config(default = 32)]
-    pub emb_channels: usize,
-    /// First per-point width (both streams). \[DF\] 64.
-    #[config(default = 64)]
-    pub width1: usize,
-    /// Second per-point width (both streams). \[DF\] 128.
-    #[config(default = 128)]
-    pub width2: usize,
-    /// Hidden width of the global branch. \[DF\] 512.
-    #[config(default = 512)]
-    pub global_hidden: usize,
-    /// Global feature width. \[DF\] 1024.
-    #[config(default = 1024)]
-    pub global_width: usize,
-}
-
-impl DenseFusionRefineFeatConfig {
-    /// Channels entering the global branch: `2·width1 + 2·width2` (384 with
-    /// the defaults; the refiner lifts both depths, not only the second).
-    pub fn per_point_channels(&self) -> usize {
-        2 * self.width1 + 2 * self.width2
-    }
-
-    /// # Panics
-    /// On any zero width.
-    pub fn assertions(&self) {
-        let widths = [
-            self.point_channels,
-            self.emb_channels,
-            self.width1,
-            self.width2,
-            self.global_hidden,
-            self.global_width,
-        ];
-        assert!(
-            widths.iter().all(|&w| w > 0),
-            "DenseFusionRefineFeat: all widths must be positive"
-        );
-    }
-
-    /// Builds the block.
-    pub fn init(&self, device: &Device) -> DenseFusionRefineFeat {
-        self.assertions();
-        let c = |i, o| Conv1dConfig::new(i, o, 1).init(device);
-        DenseFusionRefineFeat {
-            conv1: c(self.point_channels, self.width1),
-            conv2: c(self.width1, self.width2),
-            e_conv1: c(self.emb_channels, self.width1),
-            e_conv2: c(self.width1, self.width2),
-            conv5: c(self.per_point_channels(), self.global_hidden),
-            conv6: c(self.global_hidden, self.global_width),
-        }
-    }
-}
-
-/// DenseFusion's refiner feature network: the two point streams of
+/// DenseFusion's refiner feature network (`PoseRefineNetFeat`, built by
+/// [`DenseFusionFeatConfig::init_refiner`]): the two point streams of
 /// [`DenseFusionFeat`], both depths lifted to one global vector (no
 /// per-point output).
 #[derive(Module, Debug)]
@@ -343,18 +317,18 @@ mod tests {
     #[test]
     fn refiner_features_lift_both_depths_to_one_vector() {
         let d = test_device();
-        assert_eq!(DenseFusionRefineFeatConfig::new().per_point_channels(), 384);
+        assert_eq!(DenseFusionFeatConfig::new().refiner_global_in(), 384);
         // Same tiny widths and weights as above, but conv5 (1/8) sees all 8
         // channels [x1 x1 e1 e1 x2 x2 e2 e2] of each point:
         // p1 = (2+2+0.5+0.5+2+2+0.5+0.5)/8 = 1.25, p2 = (1+1+0.5+0.5+1+1+0.5+0.5)/8 = 0.75;
         // conv6 (1/4 over 4 equal values) keeps them; the mean over the points is 1.0.
-        let cfg = DenseFusionRefineFeatConfig::new()
+        let cfg = DenseFusionFeatConfig::new()
             .with_emb_channels(1)
             .with_width1(2)
             .with_width2(2)
             .with_global_hidden(4)
             .with_global_width(2);
-        let mut net = cfg.init(&d);
+        let mut net = cfg.init_refiner(&d);
         fill(&mut net.conv1, 1.0 / 3.0, 0.0);
         fill(&mut net.e_conv1, 0.0, 0.5);
         fill(&mut net.conv2, 0.5, 0.0);
@@ -369,7 +343,7 @@ mod tests {
             Tolerance::rel_abs(1e-6, 1e-6),
         );
         // Any point count and batch.
-        let net = DenseFusionRefineFeatConfig::new().init(&d);
+        let net = DenseFusionFeatConfig::new().init_refiner(&d);
         let g = net.forward(
             Tensor::zeros([3, 3, 17], &d),
             Tensor::zeros([3, 32, 17], &d),

@@ -46,7 +46,7 @@ use posekit_models::densefusion::{
     ColorStreamConfig, DenseFusion, DenseFusionPoseNetConfig, PoseBatch, PoseRefineNetConfig,
     best_hypotheses,
 };
-use posekit_nn::blocks::{DenseFusionFeatConfig, DenseFusionRefineFeatConfig};
+use posekit_nn::blocks::DenseFusionFeatConfig;
 use posekit_nn::losses::{
     DenseFusionLossConfig, inverse_transform_points, point_matching_distance, refiner_loss,
     transform_points,
@@ -902,7 +902,7 @@ pub struct DenseFusionArch {
     /// Hidden widths of the estimator's heads. \[DF\] 640, 256, 128.
     pub head_widths: [usize; 3],
     /// The refiner's features.
-    pub refiner_feat: DenseFusionRefineFeatConfig,
+    pub refiner_feat: DenseFusionFeatConfig,
     /// Hidden widths of the refiner's heads. \[DF\] 512, 128.
     pub refiner_head_widths: [usize; 2],
 }
@@ -913,7 +913,7 @@ impl Default for DenseFusionArch {
             color: ColorStreamConfig::new(),
             fusion: DenseFusionFeatConfig::new(),
             head_widths: [640, 256, 128],
-            refiner_feat: DenseFusionRefineFeatConfig::new(),
+            refiner_feat: DenseFusionFeatConfig::new(),
             refiner_head_widths: [512, 128],
         }
     }
@@ -937,7 +937,7 @@ impl DenseFusionArch {
                 .with_global_hidden(128)
                 .with_global_width(256),
             head_widths: [160, 64, 32],
-            refiner_feat: DenseFusionRefineFeatConfig::new()
+            refiner_feat: DenseFusionFeatConfig::new()
                 .with_emb_channels(16)
                 .with_width1(32)
                 .with_width2(64)
@@ -1200,26 +1200,10 @@ impl TrainedDenseFusion {
     /// `device`.
     pub fn load(run: &Path, device: &Device) -> Result<Self> {
         let dir = crate::RunDir::open(run)?;
-        let path = dir.file(crate::run_dir::CONFIG_FILE);
-        let text = std::fs::read_to_string(&path).map_err(crate::error::io_err(&path))?;
-        let value: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| TrainError::Checkpoint {
-                path: path.clone(),
-                reason: format!("corrupt run config: {e}"),
-            })?;
-        let task: SavedTask =
-            serde_json::from_value(value["task"].clone()).map_err(|e| TrainError::Checkpoint {
-                path: path.clone(),
-                reason: format!("not a densefusion run: {e}"),
-            })?;
+        let task: SavedTask = dir.read_task("a densefusion")?;
         let model = task.model.init(task.class_ids.len(), device);
-        let slot = if dir.slot_dir(crate::Slot::Best).is_some() {
-            crate::Slot::Best
-        } else {
-            crate::Slot::Latest
-        };
         Ok(Self {
-            model: dir.load_model(slot, model)?,
+            model: dir.load_best_model(model)?,
             class_ids: task.class_ids,
             crop: task.crop,
             schedule: task.schedule,

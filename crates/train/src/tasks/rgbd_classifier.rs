@@ -1079,30 +1079,13 @@ impl TrainedClassifier {
     /// `device`.
     pub fn load(run: &Path, device: &Device) -> Result<Self> {
         let dir = crate::RunDir::open(run)?;
-        let path = dir.file(crate::run_dir::CONFIG_FILE);
-        let text = std::fs::read_to_string(&path).map_err(crate::error::io_err(&path))?;
-        let value: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| TrainError::Checkpoint {
-                path: path.clone(),
-                reason: format!("corrupt run config: {e}"),
-            })?;
-        let task: SavedTask =
-            serde_json::from_value(value["task"].clone()).map_err(|e| TrainError::Checkpoint {
-                path: path.clone(),
-                reason: format!("not an rgbd-classifier run: {e}"),
-            })?;
+        let task: SavedTask = dir.read_task("an rgbd-classifier")?;
         let model = task
             .model
             .model_config(task.class_ids.len(), &task.crop)
             .init(device);
-        let slot = if dir.slot_dir(crate::Slot::Best).is_some() {
-            crate::Slot::Best
-        } else {
-            crate::Slot::Latest
-        };
-        let model = dir.load_model(slot, model)?;
         Ok(Self {
-            model,
+            model: dir.load_best_model(model)?,
             class_ids: task.class_ids,
             crop: task.crop,
         })
