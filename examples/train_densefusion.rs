@@ -28,8 +28,24 @@ use posekit_train::Output;
 use posekit_train::evaluate::evaluate_results;
 use posekit_train::tasks::densefusion::{DenseFusionRun, TrainedDenseFusion};
 
-/// `(split, scenes, seed)` of the example's data; 10 frames per scene.
-const SPLITS: [(&str, usize, u64); 3] = [("train", 30, 1), ("val", 3, 2), ("test", 6, 3)];
+/// The example's data: scenes and seed per split, 10 frames per scene.
+const SPLITS: [SplitSpec<'static>; 3] = [
+    SplitSpec {
+        name: "train",
+        scenes: 30,
+        seed: 1,
+    },
+    SplitSpec {
+        name: "val",
+        scenes: 3,
+        seed: 2,
+    },
+    SplitSpec {
+        name: "test",
+        scenes: 6,
+        seed: 3,
+    },
+];
 
 fn main() {
     if let Err(e) = run() {
@@ -76,14 +92,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         frames_per_scene: 10,
         ..SynthConfig::default()
     };
-    let splits = SPLITS.map(|(name, scenes, seed)| SplitSpec { name, scenes, seed });
-    for (split, summary) in splits.iter().zip(write_splits(&data, &base, &splits)?) {
+    for (split, w) in SPLITS.iter().zip(write_splits(&data, &base, &SPLITS)?) {
         eprintln!(
             "{}: {} frames, {} instances",
-            split.name, summary.frames, summary.instances
+            split.name, w.frames, w.instances
         );
     }
-    eprintln!("data written in {:.1}s", t0.elapsed().as_secs_f64());
     let device = burn::tensor::Device::flex();
     let mut table = vec![
         "| run | instances | ADD-S AUC | ADD-S < 2 cm | ADD(-S) AUC | ADD(-S) < 10% d | median ADD-S (cm) |".to_string(),
@@ -126,7 +140,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
          Per run directory: `loss.png` (training loss and validation distance), \
          `accuracy-per.png` and `accuracy-iter.png` (accuracy vs. threshold), `test-*.csv` \
          (BOP results), `epochs.csv`, `config.json`.\n",
-        SPLITS[2].1 * 10,
+        SPLITS[2].scenes * 10,
         table.join("\n")
     );
     std::fs::write(root.join("report.md"), &report)?;

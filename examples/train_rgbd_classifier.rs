@@ -32,8 +32,24 @@ use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
 use posekit_train::Output;
 use posekit_train::tasks::rgbd_classifier::{RgbdClassifierRun, TrainedClassifier, class_names};
 
-/// `(split, scenes, seed)` of the example's data; 10 frames per scene.
-const SPLITS: [(&str, usize, u64); 3] = [("train", 40, 1), ("val", 4, 2), ("test", 12, 3)];
+/// The example's data: scenes and seed per split, 10 frames per scene.
+const SPLITS: [SplitSpec<'static>; 3] = [
+    SplitSpec {
+        name: "train",
+        scenes: 40,
+        seed: 1,
+    },
+    SplitSpec {
+        name: "val",
+        scenes: 4,
+        seed: 2,
+    },
+    SplitSpec {
+        name: "test",
+        scenes: 12,
+        seed: 3,
+    },
+];
 
 fn main() {
     if let Err(e) = run() {
@@ -52,14 +68,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         frames_per_scene: 10,
         ..SynthConfig::default()
     };
-    let splits = SPLITS.map(|(name, scenes, seed)| SplitSpec { name, scenes, seed });
-    for (split, summary) in splits.iter().zip(write_splits(&data, &base, &splits)?) {
+    for (split, w) in SPLITS.iter().zip(write_splits(&data, &base, &SPLITS)?) {
         eprintln!(
             "{}: {} frames, {} instances",
-            split.name, summary.frames, summary.instances
+            split.name, w.frames, w.instances
         );
     }
-    eprintln!("data written in {:.1}s", t0.elapsed().as_secs_f64());
     if run_dir.exists() {
         std::fs::remove_dir_all(&run_dir)?;
     }

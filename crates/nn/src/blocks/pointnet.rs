@@ -260,6 +260,21 @@ mod tests {
         )));
     }
 
+    /// Tiny widths: w1 = 2, w2 = 2, hidden 4, global 2, emb 1.
+    fn tiny() -> DenseFusionFeatConfig {
+        DenseFusionFeatConfig::new()
+            .with_emb_channels(1)
+            .with_width1(2)
+            .with_width2(2)
+            .with_global_hidden(4)
+            .with_global_width(2)
+    }
+
+    /// p1 = (1, 2, 3), p2 = (0, 0, 3) as `[1, 3, 2]`.
+    fn two_points(d: &burn::tensor::Device) -> Tensor<3> {
+        Tensor::<1>::from_floats([1.0, 0.0, 2.0, 0.0, 3.0, 3.0], d).reshape([1, 3, 2])
+    }
+
     #[test]
     fn default_widths_give_densefusions_1408_channels() {
         let d = test_device();
@@ -283,22 +298,14 @@ mod tests {
         // conv5 = 1/4 over [x2, x2, e2, e2]: (2·x2 + 1)/4 = (1.25, 0.75)
         // conv6 = 1/4 over 4 equal values: same, (1.25, 0.75); mean over points = 1.0.
         let d = test_device();
-        let cfg = DenseFusionFeatConfig::new()
-            .with_emb_channels(1)
-            .with_width1(2)
-            .with_width2(2)
-            .with_global_hidden(4)
-            .with_global_width(2);
-        let mut net = cfg.init(&d);
+        let mut net = tiny().init(&d);
         fill(&mut net.conv1, 1.0 / 3.0, 0.0);
         fill(&mut net.e_conv1, 0.0, 0.5);
         fill(&mut net.conv2, 0.5, 0.0);
         fill(&mut net.e_conv2, 0.5, 0.0);
         fill(&mut net.conv5, 0.25, 0.0);
         fill(&mut net.conv6, 0.25, 0.0);
-        let points =
-            Tensor::<1>::from_floats([1.0, 0.0, 2.0, 0.0, 3.0, 3.0], &d).reshape([1, 3, 2]);
-        let out = net.forward(points, Tensor::zeros([1, 1, 2], &d));
+        let out = net.forward(two_points(&d), Tensor::zeros([1, 1, 2], &d));
         // Channels: x1 x1 e1 e1 | x2 x2 e2 e2 | g g ; columns p1, p2.
         let expected = [
             2.0, 1.0, 2.0, 1.0, 0.5, 0.5, 0.5, 0.5, 2.0, 1.0, 2.0, 1.0, 0.5, 0.5, 0.5, 0.5, 1.0,
@@ -322,22 +329,14 @@ mod tests {
         // channels [x1 x1 e1 e1 x2 x2 e2 e2] of each point:
         // p1 = (2+2+0.5+0.5+2+2+0.5+0.5)/8 = 1.25, p2 = (1+1+0.5+0.5+1+1+0.5+0.5)/8 = 0.75;
         // conv6 (1/4 over 4 equal values) keeps them; the mean over the points is 1.0.
-        let cfg = DenseFusionFeatConfig::new()
-            .with_emb_channels(1)
-            .with_width1(2)
-            .with_width2(2)
-            .with_global_hidden(4)
-            .with_global_width(2);
-        let mut net = cfg.init_refiner(&d);
+        let mut net = tiny().init_refiner(&d);
         fill(&mut net.conv1, 1.0 / 3.0, 0.0);
         fill(&mut net.e_conv1, 0.0, 0.5);
         fill(&mut net.conv2, 0.5, 0.0);
         fill(&mut net.e_conv2, 0.5, 0.0);
         fill(&mut net.conv5, 0.125, 0.0);
         fill(&mut net.conv6, 0.25, 0.0);
-        let points =
-            Tensor::<1>::from_floats([1.0, 0.0, 2.0, 0.0, 3.0, 3.0], &d).reshape([1, 3, 2]);
-        let g = net.forward(points, Tensor::zeros([1, 1, 2], &d));
+        let g = net.forward(two_points(&d), Tensor::zeros([1, 1, 2], &d));
         g.into_data().assert_approx_eq::<f32>(
             &TensorData::new(vec![1.0f32, 1.0], [1, 2]),
             Tolerance::rel_abs(1e-6, 1e-6),
