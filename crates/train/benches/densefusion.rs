@@ -7,6 +7,17 @@
 //! (ADD-S). The PyTorch figures for the same networks and shapes come from
 //! `scripts/bench_torch_densefusion.py`; both are in `docs/performance.md`.
 //!
+//! Measured 2026-12-12 on the project's 2-core machine (flex / PyTorch 2.15):
+//!
+//! | configuration | benchmark | flex | PyTorch | ratio |
+//! |---|---|---:|---:|---:|
+//! | cpu_tiny | estimator forward | 264 ms | 48.2 ms | 0.18× |
+//! | cpu_tiny | refiner iteration | 7.8 ms | 4.1 ms | 0.53× |
+//! | cpu_tiny | training step | 1.35 s | 0.281 s | 0.21× |
+//! | paper | estimator forward | 2.80 s | 0.624 s | 0.22× |
+//! | paper | refiner iteration | 311 ms | 58.1 ms | 0.19× |
+//! | paper | training step | 25.2 s | 5.82 s | 0.23× |
+//!
 //! Run: `cargo bench -p posekit-train --bench densefusion`
 
 use burn::module::Module;
