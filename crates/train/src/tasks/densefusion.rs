@@ -244,6 +244,12 @@ impl DenseFusionSchedule {
                 "must be positive (the confidences would grow unbounded)".into(),
             );
         }
+        if self.refine_iterations == 0 {
+            return bad(
+                "refine_iterations",
+                "must be at least 1 (the refiner phase would have no loss)".into(),
+            );
+        }
         Ok(())
     }
 
@@ -550,14 +556,16 @@ pub fn make_batch(
         }
         // Inference batches have no model points (and may have no models).
         let model = data.objects.get(sample.class).filter(|_| m > 0);
-        for k in model.map_or(Vec::new(), |o| choose_wrapped(o.points.len(), m, rng)) {
-            let [x, y, z] = model.map_or([0.0; 3], |o| o.points[k]);
-            model_points.extend([x, y, z]);
-            let p = sample
-                .pose
-                .transform_point(&Point3::new(x as f64, y as f64, z as f64))
-                + shift;
-            target.extend([p.x as f32, p.y as f32, p.z as f32]);
+        if let Some(o) = model {
+            for k in choose_wrapped(o.points.len(), m, rng) {
+                let [x, y, z] = o.points[k];
+                model_points.extend([x, y, z]);
+                let p = sample
+                    .pose
+                    .transform_point(&Point3::new(x as f64, y as f64, z as f64))
+                    + shift;
+                target.extend([p.x as f32, p.y as f32, p.z as f32]);
+            }
         }
         obj.push(sample.class as i64);
         symmetric.push(model.is_some_and(|o| o.symmetric));

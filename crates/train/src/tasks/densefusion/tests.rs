@@ -49,6 +49,14 @@ fn the_stage_follows_densefusions_margins() {
     assert_eq!(forced.stage(&far[..1]).decays, 1);
     assert_eq!(forced.stage(&far[..2]).phase, 0);
     assert_eq!(forced.stage(&far[..3]).phase, REFINER_PHASE);
+    // A refiner phase without iterations has no loss: refused up front.
+    let none = DenseFusionSchedule {
+        refine_iterations: 0,
+        ..DenseFusionSchedule::default()
+    };
+    let e = none.validate().unwrap_err().to_string();
+    assert!(e.contains("schedule.refine_iterations"), "{e}");
+    assert!(s.validate().is_ok());
 }
 
 fn generator() -> SyntheticGenerator {
