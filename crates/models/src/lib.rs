@@ -10,13 +10,18 @@
 //! - [`densefusion`]: the UAV system's RGB-D pose network, DenseFusion with
 //!   a ResNet-18-PPM-RRB colour stream, and its iterative refiner (seed 000,
 //!   §3.5).
+//! - [`ssd`]: the UAV system's detector, SSD300 on VGG16 as torchvision's
+//!   `ssd300_vgg16`, with its default boxes, box coder, matcher and
+//!   post-processing (seed 000, §3.1).
 #![warn(missing_docs)]
 
 pub mod densefusion;
 pub mod rgbd_classifier;
+pub mod ssd;
 
 pub use densefusion::{
     ColorStream, ColorStreamConfig, ColorStreamVariant, DenseFusion, DenseFusionPoseNet,
     DenseFusionPoseNetConfig, PoseNetOutput, PoseRefineNet, PoseRefineNetConfig, PoseRefineOutput,
 };
 pub use rgbd_classifier::{RgbdClassifier, RgbdClassifierConfig, RgbdClassifierOutput};
+pub use ssd::{Ssd300, Ssd300Config, SsdError, SsdOutput};

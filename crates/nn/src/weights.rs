@@ -27,6 +27,30 @@ pub struct TorchLayout {
     pub contiguous_indices: bool,
 }
 
+impl TorchLayout {
+    /// The module path that checkpoint key `key` loads into under
+    /// [`Self::remap`] (the patterns applied in order, as a load does;
+    /// `contiguous_indices` renumbering is not applied). For key-set tests
+    /// and for debugging a layout.
+    ///
+    /// # Errors
+    /// A pattern that is not a valid regular expression.
+    pub fn remap_key(&self, key: &str) -> Result<String, String> {
+        let remapper = KeyRemapper::from_patterns(
+            self.remap
+                .iter()
+                .map(|(from, to)| (from.as_str(), to.as_str()))
+                .collect(),
+        )
+        .map_err(|e| e.to_string())?;
+        let mut out = key.to_string();
+        for (pattern, replacement) in &remapper.patterns {
+            out = pattern.replace_all(&out, replacement.as_str()).into_owned();
+        }
+        Ok(out)
+    }
+}
+
 /// Backbones whose parameters load from a torchvision/timm checkpoint.
 pub trait TorchWeights: Module + Clone {
     /// The key mapping for this backbone.
@@ -290,6 +314,19 @@ pub fn parameter_paths<M: Module>(module: &M) -> Vec<String> {
         .collect(None, None, false)
         .into_iter()
         .map(|t| t.name)
+        .collect()
+}
+
+/// Every parameter path of a module with its shape, in visiting order
+/// (batch-norm running statistics included, as torch's state dict).
+pub fn parameter_shapes<M: Module>(module: &M) -> Vec<(String, Vec<usize>)> {
+    module
+        .collect(None, None, false)
+        .into_iter()
+        .map(|t| {
+            let shape = t.shape.to_vec();
+            (t.name, shape)
+        })
         .collect()
 }
 

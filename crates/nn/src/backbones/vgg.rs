@@ -12,7 +12,9 @@
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
-use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig2d};
+use burn::nn::{
+    BatchNorm, BatchNormConfig, Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig2d,
+};
 use burn::tensor::activation::relu;
 use burn::tensor::module::{adaptive_avg_pool2d, max_pool2d};
 use burn::tensor::ops::MaxPoolOptions;
@@ -207,13 +209,42 @@ pub struct SsdVggBaseConfig {
     /// Dilation of `fc6`. \[PAPER\] SSD: 6.
     #[config(default = 6)]
     pub fc6_dilation: usize,
+    /// Every width (64 … 512 of VGG16, 1024 of `fc6`/`fc7`) is divided by
+    /// this. \[EXT\]: 1 is SSD300 (and loads torchvision's weights); 4 or 8
+    /// give the reduced-width bases of CPU-budget configs.
+    #[config(default = 1)]
+    pub width_divisor: usize,
+    /// Batch norm after every convolution (before its ReLU). \[EXT\]: off in
+    /// SSD and torchvision; on helps training from scratch.
+    #[config(default = false)]
+    pub batch_norm: bool,
 }
 
 impl SsdVggBaseConfig {
+    /// The widths of the 13 VGG16 convolutions and of `fc6`/`fc7`.
+    ///
+    /// # Panics
+    /// When the divisor is zero or leaves a width of zero.
+    pub fn widths(&self) -> ([usize; 13], usize) {
+        assert!(
+            self.width_divisor > 0 && self.width_divisor <= 64,
+            "SsdVggBase: width_divisor must be in 1..=64"
+        );
+        let mut widths = [0; 13];
+        let mut i = 0;
+        for (n, w) in VggDepth::Vgg16.blocks().into_iter().zip(WIDTHS) {
+            for _ in 0..n {
+                widths[i] = w / self.width_divisor;
+                i += 1;
+            }
+        }
+        (widths, 1024 / self.width_divisor)
+    }
+
     /// Builds the base network.
     ///
     /// # Panics
-    /// On zero input channels or dilation.
+    /// On zero input channels or dilation, or a divisor outside 1..=64.
     pub fn init(&self, device: &Device) -> SsdVggBase {
         assert!(
             self.in_channels > 0,
@@ -223,10 +254,30 @@ impl SsdVggBaseConfig {
             self.fc6_dilation > 0,
             "SsdVggBase: fc6_dilation must be positive"
         );
+        let (widths, fc) = self.widths();
+        let mut c = self.in_channels;
+        let features = widths
+            .iter()
+            .map(|&w| {
+                let conv = conv3x3(c, w, 1, device);
+                c = w;
+                conv
+            })
+            .collect();
+        let norms = if self.batch_norm {
+            widths
+                .iter()
+                .chain([&fc, &fc])
+                .map(|&w| BatchNormConfig::new(w).init(device))
+                .collect()
+        } else {
+            Vec::new()
+        };
         SsdVggBase {
-            features: build_features(VggDepth::Vgg16, self.in_channels, device),
-            fc6: conv3x3(512, 1024, self.fc6_dilation, device),
-            fc7: Conv2dConfig::new([1024, 1024], [1, 1]).init(device),
+            features,
+            fc6: conv3x3(c, fc, self.fc6_dilation, device),
+            fc7: Conv2dConfig::new([fc, fc], [1, 1]).init(device),
+            norms,
         }
     }
 }
@@ -234,9 +285,9 @@ impl SsdVggBaseConfig {
 /// SSD300's outputs of the base network.
 #[derive(Debug, Clone)]
 pub struct SsdVggFeatures {
-    /// `conv4_3` (512 channels; 38×38 for a 300×300 input).
+    /// `conv4_3` (512 channels at full width; 38×38 for a 300×300 input).
     pub conv4_3: Tensor<4>,
-    /// `fc7` (1024 channels; 19×19 for 300×300).
+    /// `fc7` (1024 channels at full width; 19×19 for 300×300).
     pub fc7: Tensor<4>,
 }
 
@@ -244,27 +295,57 @@ pub struct SsdVggFeatures {
 /// VGG16 checkpoint (the classifier keys are reported as unused).
 #[derive(Module, Debug)]
 pub struct SsdVggBase {
-    /// The 13 VGG16 convolutions.
+    /// The 13 VGG16 convolutions, `conv1_1` … `conv5_3`.
     pub features: Vec<Conv2d>,
     /// `fc6` as a dilated 3×3 convolution, 512 → 1024.
     pub fc6: Conv2d,
     /// `fc7` as a 1×1 convolution, 1024 → 1024.
     pub fc7: Conv2d,
+    /// With batch norm, one per convolution (the 13, then `fc6`, `fc7`);
+    /// empty without.
+    pub norms: Vec<BatchNorm>,
 }
 
 impl SsdVggBase {
+    fn act(&self, i: usize, x: Tensor<4>) -> Tensor<4> {
+        match self.norms.get(i) {
+            Some(norm) => relu(norm.forward(x)),
+            None => relu(x),
+        }
+    }
+
     /// # Shapes
     /// - input `[B, C_in, 300, 300]`
-    /// - output `conv4_3: [B, 512, 38, 38]`, `fc7: [B, 1024, 19, 19]`
+    /// - output `conv4_3: [B, 512, 38, 38]`, `fc7: [B, 1024, 19, 19]` (widths
+    ///   divided by `width_divisor`)
     pub fn forward(&self, x: Tensor<4>) -> SsdVggFeatures {
-        let [_, _, _, conv4_3, conv5_3] = run_blocks(&self.features, VggDepth::Vgg16, x, true);
+        let mut h = x;
+        let mut i = 0;
+        let mut conv4_3 = None;
+        for (b, n) in VggDepth::Vgg16.blocks().into_iter().enumerate() {
+            if b > 0 {
+                // pool3 in ceil mode: 75 → 38.
+                h = pool2(h, b == 3);
+            }
+            for _ in 0..n {
+                h = self.act(i, self.features[i].forward(h));
+                i += 1;
+            }
+            if b == 3 {
+                conv4_3 = Some(h.clone());
+            }
+        }
         let pool5 = max_pool2d(
-            conv5_3,
+            h,
             MaxPoolOptions::new([3, 3])
                 .with_stride([1, 1])
                 .with_padding([1, 1]),
         );
-        let fc7 = relu(self.fc7.forward(relu(self.fc6.forward(pool5))));
-        SsdVggFeatures { conv4_3, fc7 }
+        let fc6 = self.act(13, self.fc6.forward(pool5));
+        let fc7 = self.act(14, self.fc7.forward(fc6));
+        SsdVggFeatures {
+            conv4_3: conv4_3.expect("VGG16 has a fourth block"),
+            fc7,
+        }
     }
 }
