@@ -14,6 +14,8 @@ use posekit_train::tasks::densefusion::{DenseFusionRun, TrainedDenseFusion};
 use posekit_train::tasks::rgbd_classifier::{
     ClassifierDataset, RgbdClassifierRun, TrainedClassifier, class_names, write_predictions_csv,
 };
+use posekit_train::tasks::ssd::tiling::TilingConfig;
+use posekit_train::tasks::ssd::{SsdRun, TrainedSsd, write_detections_json};
 use posekit_train::{DeviceChoice, TrainConfig};
 
 #[derive(Parser)]
@@ -123,6 +125,9 @@ enum Command {
     /// densefusion: BOP results (scene_id,im_id,obj_id,score,R,t,time), one
     /// row per annotated instance with enough visible depth, from its
     /// visible mask.
+    /// ssd300: a JSON array of COCO-style detections (scene_id, image_id,
+    /// category_id, category, bbox as [x, y, w, h], score); frames larger
+    /// than 300×300 are detected tile by tile.
     Predict {
         /// The network.
         model: Model,
@@ -210,6 +215,8 @@ enum Model {
     /// The UAV system's pose network: DenseFusion with the ResNet-18-PPM-RRB
     /// colour stream and the iterative refiner (seed 000 §3.5).
     Densefusion,
+    /// The UAV system's detector: SSD300 on VGG16 (seed 000 §3.1).
+    Ssd300,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -490,6 +497,46 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             );
             Ok(ExitCode::SUCCESS)
         }
+        Command::Train {
+            model: Model::Ssd300,
+            data,
+            config,
+            device,
+            out,
+            resume,
+            plain,
+            epochs,
+            seed,
+        } => {
+            let mut c: SsdRun = settings_or_default(config.as_deref())?;
+            override_training(&mut c.train, device.as_deref(), epochs, seed)?;
+            let result = c.train(&data, &out, resume, output_of(plain))?;
+            println!(
+                "trained ssd300 ({} classes) on {} frames ({} validation) into {}; {}",
+                result.classes.names.len(),
+                result.train_samples,
+                result.valid_samples,
+                out.display(),
+                run_summary(&result.state, "mAP@0.5", |v| format!("{v:.3}"))
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Predict {
+            model: Model::Ssd300,
+            run,
+            data,
+            split,
+            out,
+            device,
+            stage: _,
+        } => {
+            let device = parse_device(&device)?;
+            let trained = TrainedSsd::load(&run, &device)?;
+            let dets = trained.predict_split(&data, &split, &TilingConfig::default())?;
+            write_detections_json(&out, &dets)?;
+            println!("{} detections written to {}", dets.len(), out.display());
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Predict {
             model: Model::Densefusion,
             run,
@@ -604,6 +651,23 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             }
             let net = c.model.init(classes, &burn::tensor::Device::flex());
             print_summary(&net, "densefusion");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Info {
+            model: Model::Ssd300,
+            config,
+            classes,
+        } => {
+            let c: SsdRun = settings_or_default(config.as_deref())?;
+            if classes == 0 {
+                return fail("--classes: must be at least 1");
+            }
+            // --classes counts objects; the network adds the background.
+            let net = c
+                .model
+                .model_config(classes + 1)?
+                .init(&burn::tensor::Device::flex());
+            print_summary(&net, "ssd300");
             Ok(ExitCode::SUCCESS)
         }
     }

@@ -302,6 +302,87 @@ learning_rate = 1e-3
 }
 
 #[test]
+fn ssd300_trains_predicts_coco_json_and_reports_torchvision_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    for (split, seed) in [("train", "1"), ("val", "2")] {
+        synth(&data, split, "1", "2", seed, &[]);
+    }
+    // A partial TOML: SSD300 at width/32, one epoch of batch 2.
+    let cfg = dir.path().join("ssd.toml");
+    std::fs::write(
+        &cfg,
+        "[model]\nwidth_divisor = 32\nbatch_norm = true\n[train]\nepochs = 1\nbatch_size = 2\n",
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let out = ok(&[
+        "train",
+        "ssd300",
+        "--data",
+        s(&data),
+        "--out",
+        s(&run),
+        "--config",
+        s(&cfg),
+        "--plain",
+    ]);
+    // Seven built-in objects, the mug and cup merged: six classes.
+    assert!(
+        out.contains("trained ssd300 (6 classes) on 2 frames (2 validation)"),
+        "{out}"
+    );
+    assert!(out.contains("mAP@0.5"), "{out}");
+    let json = dir.path().join("detections.json");
+    let out = ok(&[
+        "predict",
+        "ssd300",
+        "--run",
+        s(&run),
+        "--data",
+        s(&data),
+        "--split",
+        "val",
+        "--out",
+        s(&json),
+    ]);
+    assert!(out.contains("detections written"), "{out}");
+    let dets: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let dets = dets.as_array().unwrap();
+    assert!(!dets.is_empty());
+    for d in dets {
+        let b: Vec<f64> = d["bbox"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        // COCO [x, y, w, h] inside the 640×480 frame.
+        assert!(
+            b[0] >= 0.0 && b[1] >= 0.0 && b[2] >= 0.0 && b[3] >= 0.0,
+            "{d}"
+        );
+        assert!(
+            b[0] + b[2] <= 640.0 + 1e-6 && b[1] + b[3] <= 480.0 + 1e-6,
+            "{d}"
+        );
+        assert!((1..=7).contains(&d["category_id"].as_u64().unwrap()), "{d}");
+        assert_eq!(d["scene_id"], 0, "{d}");
+        let score = d["score"].as_f64().unwrap();
+        assert!(score > 0.01 && score <= 1.0, "{d}");
+    }
+    // torchvision's ssd300_vgg16 with its 91 classes (90 + background).
+    let info = ok(&["info", "ssd300", "--classes", "90"]);
+    assert!(
+        info.contains("ssd300: 35641826 trainable parameters"),
+        "{}",
+        &info[info.len().saturating_sub(200)..]
+    );
+    assert!(info.contains("backbone.base.fc7.weight"), "fc7 missing");
+}
+
+#[test]
 fn eval_scores_ground_truth_as_perfect_and_writes_a_plot() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");

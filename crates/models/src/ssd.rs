@@ -13,7 +13,7 @@
 //! The pieces around the network are separate, pure and tested on their
 //! own: [`priors`] (the default boxes), [`coder`] (centre-size offsets with
 //! variances 0.1/0.2), [`matcher`] (IoU 0.5, every ground truth keeps its
-//! best prior) and [`postprocess`] (softmax, decoding, per-class top-k and
+//! best prior) and [`postprocess()`] (softmax, decoding, per-class top-k and
 //! NMS). The multibox loss with 3:1 hard-negative mining is
 //! [`posekit_nn::losses::MultiboxLoss`].
 //!
@@ -294,7 +294,7 @@ pub struct Ssd300 {
 }
 
 impl Ssd300 {
-    /// Raw head outputs; decoding and NMS are [`postprocess`]'s.
+    /// Raw head outputs; decoding and NMS are [`postprocess()`]'s.
     pub fn forward(&self, images: Tensor<4>) -> SsdOutput {
         let device = images.device();
         let mean = Tensor::<1>::from_floats(self.image_mean.map(|v| v as f32), &device)

@@ -3,6 +3,8 @@
 //! | network | loop | why |
 //! |---|---|---|
 //! | RGB-D classifier ([`rgbd_classifier`]) | [`crate::Trainer`] | one supervised loss per batch |
+//! | SSD300 detector ([`ssd`]) | [`crate::Trainer`] | one supervised loss per batch (multibox with hard negatives) |
 //! | DenseFusion pose network ([`densefusion`]) | [`crate::Trainer`] with a [`crate::Stage`] | the learning-rate decay and the refiner phase start when the validation distance crosses DenseFusion's margins |
 pub mod densefusion;
 pub mod rgbd_classifier;
+pub mod ssd;

@@ -1,0 +1,118 @@
+//! SSD300 on `flex`: tiled detection of one 960×1280 frame (20 tiles of
+//! 300×300, one batch; network, decoding, NMS and the seam merge) and one
+//! training step (forward, multibox loss, backward, Adam; batch 8), for the
+//! CPU configuration (`SsdRun::cpu_tiny`: width/8 with batch norm) and
+//! torchvision's full-width SSD300. Untrained weights: the post-processing
+//! then sees many low-score candidates, about as many as a trained network
+//! sees at the default score threshold of 0.01.
+//!
+//! Figures in `docs/performance.md`. Run:
+//! `cargo bench -p posekit-train --bench ssd` (set `POSEKIT_BENCH_FULL=1`
+//! for the full-width network, about a minute per sample).
+
+use std::collections::BTreeMap;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
+use criterion::{Criterion, criterion_group, criterion_main};
+use image::RgbImage;
+use posekit_models::ssd::PostprocessConfig;
+use posekit_nn::losses::MultiboxLossConfig;
+use posekit_train::tasks::ssd::tiling::{TilingConfig, detect_tiled};
+use posekit_train::tasks::ssd::{DetectionClasses, DetectionDataConfig, SsdArch, TrainedSsd};
+
+const CLASSES: usize = 6;
+
+fn frame() -> RgbImage {
+    RgbImage::from_fn(1280, 960, |x, y| {
+        image::Rgb([
+            (x * 7 % 251) as u8,
+            (y * 5 % 241) as u8,
+            ((x + y) * 3 % 239) as u8,
+        ])
+    })
+}
+
+fn classes() -> DetectionClasses {
+    DetectionClasses {
+        class_of: (1..=CLASSES as u32)
+            .map(|i| (i, i as usize))
+            .collect::<BTreeMap<_, _>>(),
+        names: (1..=CLASSES).map(|i| format!("object {i}")).collect(),
+    }
+}
+
+fn bench_config(c: &mut Criterion, name: &str, arch: &SsdArch) {
+    let device = Device::flex();
+    let config = arch.model_config(CLASSES + 1).unwrap();
+    let det = TrainedSsd::new(
+        config.init(&device),
+        classes(),
+        DetectionDataConfig::default(),
+        PostprocessConfig::default(),
+        &device,
+    )
+    .unwrap();
+    let image = frame();
+    let tiling = TilingConfig::default();
+    let tiles = detect_tiled(&det, &image, &tiling).unwrap().tiles.len();
+    println!("{name}: a 1280×960 frame is {tiles} tiles of 300×300");
+    let mut g = c.benchmark_group(format!("ssd300_{name}"));
+    g.sample_size(10);
+    g.bench_function("tiled_detection_960x1280", |b| {
+        b.iter(|| {
+            detect_tiled(&det, &image, &tiling)
+                .unwrap()
+                .detections
+                .len()
+        })
+    });
+
+    let ad = device.clone().autodiff();
+    let mut model = config.init(&ad);
+    let mut optim = AdamConfig::new().init();
+    let loss = MultiboxLossConfig::new().init();
+    let images = Tensor::<4>::random([8, 3, 300, 300], Distribution::Default, &ad);
+    let offsets = Tensor::<3>::random([8, 8732, 4], Distribution::Normal(0.0, 1.0), &ad);
+    // One positive prior in 50, the rest background.
+    let labels: Vec<i64> = (0..8 * 8732)
+        .map(|i| if i % 50 == 0 { 2 } else { 0 })
+        .collect();
+    let labels = Tensor::<2, Int>::from_data(TensorData::new(labels, [8, 8732]), &ad);
+    g.bench_function("train_step_batch8", |b| {
+        b.iter(|| {
+            let out = model.forward(images.clone());
+            let l = loss
+                .forward(
+                    out.bbox_regression,
+                    out.cls_logits,
+                    offsets.clone(),
+                    labels.clone(),
+                )
+                .unwrap()
+                .loss;
+            let grads = GradientsParams::from_grads(l.backward(), &model);
+            model = optim.step(1e-4, model.clone(), grads);
+        })
+    });
+    g.finish();
+    let _ = model.num_params();
+}
+
+fn ssd(c: &mut Criterion) {
+    bench_config(
+        c,
+        "cpu_tiny",
+        &SsdArch {
+            width_divisor: 8,
+            batch_norm: true,
+        },
+    );
+    if std::env::var_os("POSEKIT_BENCH_FULL").is_some() {
+        bench_config(c, "full", &SsdArch::default());
+    }
+}
+
+criterion_group!(benches, ssd);
+criterion_main!(benches);
