@@ -35,10 +35,9 @@ use std::time::Instant;
 
 use posekit_data::synth::{SplitSpec, SynthConfig, SyntheticGenerator, write_splits};
 use posekit_geometry::Intrinsics;
-use posekit_geometry::boxes::BBox;
 use posekit_train::Output;
 use posekit_train::tasks::ssd::tiling::{TiledCheck, TilingConfig, check_tiled};
-use posekit_train::tasks::ssd::{SsdRun, TrainedSsd, visible_box};
+use posekit_train::tasks::ssd::{SsdRun, TrainedSsd};
 
 const TRAIN: [SplitSpec<'static>; 1] = [SplitSpec {
     name: "train",
@@ -148,13 +147,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut check = TiledCheck::default();
     for im in 0..4 {
         let frame = big.render_frame(0, im);
-        let objects: Vec<(BBox, usize)> = (0..frame.instances.len())
-            .filter_map(|i| {
-                let class = *trained.classes.class_of.get(&frame.instances[i].obj_id)?;
-                let (b, _) = visible_box(&frame, i)?;
-                (b.area() >= min_area).then_some((b, class))
-            })
-            .collect();
+        let objects = trained.classes.frame_objects(&frame, min_area);
         check.add(&check_tiled(&trained, &frame.rgb, &objects, &tiling, 0.3)?);
     }
     let tiled_s = t2.elapsed().as_secs_f64();

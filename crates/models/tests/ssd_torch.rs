@@ -31,12 +31,7 @@ fn torchvision_keys_map_one_to_one_with_equal_shapes() {
     let mut mapped = BTreeMap::new();
     for e in keys["tensors"].as_array().unwrap() {
         let key = e[0].as_str().unwrap();
-        let shape: Vec<usize> = e[1]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|d| d.as_u64().unwrap() as usize)
-            .collect();
+        let shape = shape_of(&e[1]);
         let path = layout.remap_key(key).unwrap();
         let Some(our_shape) = ours.get(&path) else {
             panic!("{key} → {path}: no such parameter");

@@ -14,9 +14,8 @@ use std::path::Path;
 
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 use posekit_geometry::Intrinsics;
-use posekit_geometry::boxes::BBox;
+use posekit_train::tasks::ssd::TrainedSsd;
 use posekit_train::tasks::ssd::tiling::{TiledCheck, TilingConfig, check_tiled};
-use posekit_train::tasks::ssd::{TrainedSsd, visible_box};
 
 #[test]
 fn tiled_detection_matches_detection_alone_without_seam_duplicates() {
@@ -44,13 +43,7 @@ fn tiled_detection_matches_detection_alone_without_seam_duplicates() {
     let mut check = TiledCheck::default();
     for im in 0..4 {
         let frame = generator.render_frame(0, im);
-        let objects: Vec<(BBox, usize)> = (0..frame.instances.len())
-            .filter_map(|i| {
-                let class = *trained.classes.class_of.get(&frame.instances[i].obj_id)?;
-                let (b, _) = visible_box(&frame, i)?;
-                (b.area() >= min_area).then_some((b, class))
-            })
-            .collect();
+        let objects = trained.classes.frame_objects(&frame, min_area);
         check.add(
             &check_tiled(
                 &trained,

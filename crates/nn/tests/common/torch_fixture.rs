@@ -36,6 +36,15 @@ pub fn input(shape: [usize; 4], device: &Device) -> Tensor<4> {
     Tensor::from_data(TensorData::new(v, shape), device)
 }
 
+/// A JSON array of dimensions.
+pub fn shape_of(v: &serde_json::Value) -> Vec<usize> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d.as_u64().unwrap() as usize)
+        .collect()
+}
+
 pub fn load_fixture(name: &str) -> Fixture {
     let dir = fixture_dir();
     let keys: serde_json::Value = serde_json::from_str(
@@ -46,12 +55,7 @@ pub fn load_fixture(name: &str) -> Fixture {
     let mut data: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     for (ti, e) in entries.iter().enumerate() {
         let key = e[0].as_str().unwrap().to_string();
-        let shape: Vec<usize> = e[1]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|d| d.as_u64().unwrap() as usize)
-            .collect();
+        let shape = shape_of(&e[1]);
         let n = shape.iter().product::<usize>().max(1);
         let v = formula(n, ti, e[2].as_f64().unwrap(), e[3].as_f64().unwrap());
         data.push((key, shape, v.iter().flat_map(|f| f.to_le_bytes()).collect()));

@@ -159,6 +159,18 @@ impl DetectionClasses {
     pub fn num_classes(&self) -> usize {
         self.names.len() + 1
     }
+
+    /// The visible boxes (frame pixels) and classes of `frame`'s instances
+    /// of these classes whose box covers at least `min_area` pixels².
+    pub fn frame_objects(&self, frame: &Frame, min_area: f64) -> Vec<(BBox, usize)> {
+        (0..frame.instances.len())
+            .filter_map(|i| {
+                let class = *self.class_of.get(&frame.instances[i].obj_id)?;
+                let (b, _) = visible_box(frame, i)?;
+                (b.area() >= min_area).then_some((b, class))
+            })
+            .collect()
+    }
 }
 
 /// One frame (at its own scale, or resized to 300×300), with its targets.
@@ -279,15 +291,19 @@ impl DetectionSample {
     }
 
     /// The 300×300 window with top-left corner `(x0, y0)` (clamped so the
-    /// window lies inside the sample).
+    /// window lies inside the sample; a sample smaller than the window, or
+    /// with fewer bytes than its size says, is padded with black).
     pub fn window(&self, x0: usize, y0: usize, config: &DetectionDataConfig) -> DetectionWindow {
         let s = INPUT_SIZE;
-        let x0 = x0.min(self.width - s);
-        let y0 = y0.min(self.height - s);
-        let mut rgb = Vec::with_capacity(s * s * 3);
-        for y in y0..y0 + s {
-            let row = (y * self.width + x0) * 3;
-            rgb.extend_from_slice(&self.rgb[row..row + s * 3]);
+        let x0 = x0.min(self.width.saturating_sub(s));
+        let y0 = y0.min(self.height.saturating_sub(s));
+        let mut rgb = vec![0u8; s * s * 3];
+        let cols = s.min(self.width - x0);
+        for y in 0..s.min(self.height - y0) {
+            let from = ((y0 + y) * self.width + x0) * 3;
+            if let Some(src) = self.rgb.get(from..from + cols * 3) {
+                rgb[y * s * 3..(y * s + cols) * 3].copy_from_slice(src);
+            }
         }
         let (fx, fy) = (x0 as f64, y0 as f64);
         let area = (s * s) as f64;
@@ -456,8 +472,8 @@ pub fn make_batch(
                 jitter.push((false, 1.0, 1.0));
             }
             Some((a, rng)) => {
-                let x0 = rng.random_range(0..=sample.width - s);
-                let y0 = rng.random_range(0..=sample.height - s);
+                let x0 = rng.random_range(0..=sample.width.saturating_sub(s));
+                let y0 = rng.random_range(0..=sample.height.saturating_sub(s));
                 windows.push(sample.window(x0, y0, config));
                 let flip = a.flip && rng.random_bool(0.5);
                 let mut draw = |r: f32| {
@@ -624,6 +640,57 @@ pub struct SsdLossSettings {
     pub alpha: f64,
 }
 
+impl SsdLossSettings {
+    /// Checks the value ranges.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, reason: String| {
+            Err(TrainError::Config {
+                field: format!("loss.{field}"),
+                reason,
+            })
+        };
+        if !(self.match_iou > 0.0 && self.match_iou <= 1.0) {
+            return bad("match_iou", format!("{} must be in (0, 1]", self.match_iou));
+        }
+        if !(self.alpha.is_finite() && self.alpha >= 0.0) {
+            return bad(
+                "alpha",
+                format!("{} must be finite and non-negative", self.alpha),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Checks post-processing settings.
+pub fn validate_postprocess(p: &PostprocessConfig) -> Result<()> {
+    let bad = |field: &str, reason: String| {
+        Err(TrainError::Config {
+            field: format!("postprocess.{field}"),
+            reason,
+        })
+    };
+    if !(p.score_threshold.is_finite() && (0.0..1.0).contains(&p.score_threshold)) {
+        return bad(
+            "score_threshold",
+            format!("{} must be in [0, 1)", p.score_threshold),
+        );
+    }
+    if !(p.nms_threshold.is_finite() && (0.0..=1.0).contains(&p.nms_threshold)) {
+        return bad(
+            "nms_threshold",
+            format!("{} must be in [0, 1]", p.nms_threshold),
+        );
+    }
+    if p.topk_candidates == 0 || p.max_detections == 0 {
+        return bad(
+            "topk_candidates",
+            "topk_candidates and max_detections must be positive".into(),
+        );
+    }
+    Ok(())
+}
+
 impl Default for SsdLossSettings {
     fn default() -> Self {
         Self {
@@ -704,9 +771,11 @@ impl TrainTask for SsdTask {
             8,
             device,
         )?;
+        // No object to score (every box difficult): NaN, which the trainer
+        // leaves out of the logs with a warning, rather than a made-up 0.
         Ok(BTreeMap::from([(
             MAP_METRIC.to_string(),
-            r.mean_ap.unwrap_or(0.0),
+            r.mean_ap.unwrap_or(f64::NAN),
         )]))
     }
 
@@ -831,6 +900,8 @@ impl SsdRun {
         output: crate::progress::Output,
     ) -> Result<SsdRunResult> {
         self.data.validate()?;
+        self.loss.validate()?;
+        validate_postprocess(&self.postprocess)?;
         let ds = BopDataset::open(data)?;
         let classes = DetectionClasses::for_dataset(&ds, self.data.merge_look_alikes)?;
         let config = self.model.model_config(classes.num_classes())?;
@@ -939,6 +1010,7 @@ impl TrainedSsd {
         postprocess: PostprocessConfig,
         device: &Device,
     ) -> Result<Self> {
+        validate_postprocess(&postprocess)?;
         if classes.num_classes() != model.num_classes {
             return Err(TrainError::Config {
                 field: "classes".into(),
@@ -1195,6 +1267,49 @@ mod tests {
         // Evaluation tiles of 640×480: 3 × 2 (48 px least overlap).
         assert_eq!(s.tiles(&config).len(), 6);
         assert_eq!(sample(300, 300, vec![]).tiles(&config).len(), 1);
+        // A sample smaller than the window is padded with black.
+        let small = sample(100, 50, vec![]).window(0, 0, &config);
+        assert_eq!(
+            small.rgb[(49 * 300 + 99) * 3],
+            ((49 * 100 + 99) * 3 % 251) as u8
+        );
+        assert_eq!(small.rgb[(49 * 300 + 100) * 3], 0);
+        assert_eq!(small.rgb[(50 * 300) * 3], 0);
+    }
+
+    #[test]
+    fn out_of_range_settings_are_config_errors() {
+        let loss = SsdLossSettings {
+            alpha: -1.0,
+            ..SsdLossSettings::default()
+        };
+        let e = loss.validate().unwrap_err().to_string();
+        assert!(e.contains("loss.alpha"), "{e}");
+        let iou = SsdLossSettings {
+            match_iou: 0.0,
+            ..SsdLossSettings::default()
+        };
+        assert!(
+            iou.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("loss.match_iou")
+        );
+        let post = PostprocessConfig {
+            nms_threshold: f64::NAN,
+            ..PostprocessConfig::default()
+        };
+        let e = validate_postprocess(&post).unwrap_err().to_string();
+        assert!(e.contains("postprocess.nms_threshold"), "{e}");
+        let arch = SsdArch {
+            width_divisor: 3,
+            batch_norm: false,
+        };
+        let e = arch.model_config(7).unwrap_err().to_string();
+        assert!(
+            e.contains("model.width_divisor") && e.contains("must divide 64"),
+            "{e}"
+        );
     }
 
     #[test]
