@@ -24,7 +24,7 @@
 //! classes both have 35,641,826 parameters (tested against the key list and
 //! shapes of torchvision 0.29). To start from ImageNet instead, load a
 //! torchvision VGG16 checkpoint into the base alone:
-//! `net.backbone.base.load_torch(path, &LoadOptions { allow_missing: true, .. })`
+//! `net.backbone.base.load_torch(path, &LoadOptions { allow_missing: true, ..Default::default() })`
 //! (its 13 convolutions load; `fc6`/`fc7` keep their initialisation).
 //!
 //! \[VAGUE\] in the paper (seed-000-spec §3.1): the SSD variant, backbone,
