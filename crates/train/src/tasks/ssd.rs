@@ -448,33 +448,31 @@ fn image_tensor(
     Tensor::from_data(TensorData::new(out, [windows.len(), 3, s, s]), device)
 }
 
-/// Builds a training batch: one window per sample (random with
-/// `augment`, else the top-left one), mirrored and colour-jittered with
+/// Builds a training batch: one random window per sample (the whole
+/// sample when it is 300×300), mirrored and colour-jittered with
 /// `augment`, and the matched targets of every prior.
+#[allow(clippy::too_many_arguments)]
 pub fn make_batch(
     data: &DetectionDataset,
     indices: &[usize],
     priors: &DefaultBoxes,
     matching: &MatchConfig,
     config: &DetectionDataConfig,
-    augment: Option<(&DetectionAugment, &mut StdRng)>,
+    augment: Option<&DetectionAugment>,
+    rng: &mut StdRng,
     device: &Device,
 ) -> Result<SsdBatch> {
     let s = INPUT_SIZE;
     let mut windows = Vec::with_capacity(indices.len());
     let mut jitter = Vec::with_capacity(indices.len());
-    let mut augment = augment;
     for &i in indices {
         let sample = &data.samples[i];
-        match augment.as_mut() {
-            None => {
-                windows.push(sample.window(0, 0, config));
-                jitter.push((false, 1.0, 1.0));
-            }
-            Some((a, rng)) => {
-                let x0 = rng.random_range(0..=sample.width.saturating_sub(s));
-                let y0 = rng.random_range(0..=sample.height.saturating_sub(s));
-                windows.push(sample.window(x0, y0, config));
+        let x0 = rng.random_range(0..=sample.width.saturating_sub(s));
+        let y0 = rng.random_range(0..=sample.height.saturating_sub(s));
+        windows.push(sample.window(x0, y0, config));
+        jitter.push(match augment {
+            None => (false, 1.0, 1.0),
+            Some(a) => {
                 let flip = a.flip && rng.random_bool(0.5);
                 let mut draw = |r: f32| {
                     if r > 0.0 {
@@ -484,9 +482,9 @@ pub fn make_batch(
                     }
                 };
                 let gain = draw(a.brightness);
-                jitter.push((flip, gain, draw(a.contrast)));
+                (flip, gain, draw(a.contrast))
             }
-        }
+        });
     }
     let coder = BoxCoder::default();
     let p = priors.len();
@@ -725,7 +723,8 @@ impl TrainTask for SsdTask {
             &self.priors,
             &self.matching,
             &self.data,
-            self.augment.as_ref().map(|a| (a, rng)),
+            self.augment.as_ref(),
+            rng,
             device,
         )
     }
@@ -1334,7 +1333,8 @@ mod tests {
                 &priors,
                 &MatchConfig::default(),
                 &DetectionDataConfig::default(),
-                Some((&augment, &mut rng)),
+                Some(&augment),
+                &mut rng,
                 &d,
             )
             .unwrap()
