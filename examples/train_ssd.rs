@@ -16,11 +16,11 @@
 //! [`SsdRun::cpu_tiny`]: SSD300 at width/8 with batch norm.
 //!
 //! Then four 1280×960 frames with 8–12 objects each (0.5–1.2 m) are
-//! detected tile by tile ([`detect_tiled`], 20 tiles) and each object is
-//! also detected alone, in a 300×300 crop centred on it. The report gives
-//! the share of the objects found alone that the tiled pass finds, and the
-//! objects that the tiled pass reports twice (seam duplicates). Everything
-//! goes under `target/posekit-examples/ssd/` (`report.md`).
+//! detected tile by tile (20 tiles), and each object also alone in a
+//! 300×300 crop centred on it ([`check_tiled`]). The report gives the share
+//! of the objects found alone that the tiled pass finds, and the objects
+//! that the tiled pass reports twice (seam duplicates). Everything goes
+//! under `target/posekit-examples/ssd/` (`report.md`).
 //!
 //! The same training from the command line:
 //!
