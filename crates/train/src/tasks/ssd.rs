@@ -1010,6 +1010,19 @@ impl TrainedSsd {
         device: &Device,
     ) -> Result<Self> {
         validate_postprocess(&postprocess)?;
+        let k = classes.names.len();
+        if let Some((obj, class)) = classes.class_of.iter().find(|(_, c)| !(1..=k).contains(*c)) {
+            return Err(TrainError::Config {
+                field: "classes".into(),
+                reason: format!("object {obj} maps to class {class}, outside 1..={k}"),
+            });
+        }
+        if let Some(empty) = (1..=k).find(|c| !classes.class_of.values().any(|v| v == c)) {
+            return Err(TrainError::Config {
+                field: "classes".into(),
+                reason: format!("class {empty} ({}) has no object", classes.names[empty - 1]),
+            });
+        }
         if classes.num_classes() != model.num_classes {
             return Err(TrainError::Config {
                 field: "classes".into(),
@@ -1309,6 +1322,32 @@ mod tests {
             e.contains("model.width_divisor") && e.contains("must divide 64"),
             "{e}"
         );
+        // Classes that do not fit the network or name no object.
+        let d = Device::flex();
+        let classes = |class_of: Vec<(u32, usize)>| DetectionClasses {
+            class_of: class_of.into_iter().collect(),
+            names: vec!["a".into(), "b".into()],
+        };
+        let new = |c| {
+            TrainedSsd::new(
+                Ssd300Config::new(3).with_width_divisor(32).init(&d),
+                c,
+                DetectionDataConfig::default(),
+                PostprocessConfig::default(),
+                &d,
+            )
+        };
+        assert!(new(classes(vec![(1, 1), (2, 2)])).is_ok());
+        let e = new(classes(vec![(1, 1)])).unwrap_err().to_string();
+        assert!(e.contains("class 2 (b) has no object"), "{e}");
+        let e = new(classes(vec![(1, 1), (2, 3)])).unwrap_err().to_string();
+        assert!(e.contains("object 2 maps to class 3"), "{e}");
+        let three = DetectionClasses {
+            class_of: [(1, 1), (2, 2), (3, 3)].into_iter().collect(),
+            names: vec!["a".into(), "b".into(), "c".into()],
+        };
+        let e = new(three).unwrap_err().to_string();
+        assert!(e.contains("the network has 3 outputs"), "{e}");
     }
 
     #[test]
