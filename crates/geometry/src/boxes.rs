@@ -1,6 +1,6 @@
 //! Axis-aligned 2D boxes `[x1, y1, x2, y2]` in pixels: IoU, clipping,
 //! non-maximum suppression, and tiling of a large image into fixed-size
-//! tiles with the detections mapped back and merged by a global NMS (the
+//! tiles with the detections mapped back and merged across the seams (the
 //! UAV detector's 960×1280 frames in 300×300 tiles; seed-000-spec §3.1).
 //!
 //! Boxes are continuous: `x1 ≤ x2`, `y1 ≤ y2`, area `(x2 − x1)(y2 − y1)`
@@ -115,6 +115,27 @@ impl BBox {
             y1: self.y1 + dy,
             x2: self.x2 + dx,
             y2: self.y2 + dy,
+        }
+    }
+
+    /// The box with its coordinates multiplied by `sx` (x) and `sy` (y): the
+    /// same box in an image resized by those factors.
+    pub fn scale(&self, sx: f64, sy: f64) -> BBox {
+        BBox {
+            x1: self.x1 * sx,
+            y1: self.y1 * sy,
+            x2: self.x2 * sx,
+            y2: self.y2 * sy,
+        }
+    }
+
+    /// The smallest box holding both.
+    pub fn union(&self, other: &BBox) -> BBox {
+        BBox {
+            x1: self.x1.min(other.x1),
+            y1: self.y1.min(other.y1),
+            x2: self.x2.max(other.x2),
+            y2: self.y2.max(other.y2),
         }
     }
 
@@ -264,26 +285,104 @@ impl TileGrid {
     }
 }
 
-/// Maps per-tile detections (in tile pixels) back to the image and merges
-/// them with a class-aware global NMS at `iou_threshold`. Returns the
-/// kept detections, highest score first.
+/// How [`merge_tile_detections`] merges boxes across tile seams.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TileMerge {
+    /// IoU above which a box is suppressed (plain NMS). \[EXT\] SSD's 0.45.
+    pub nms_threshold: f64,
+    /// Two boxes of a class are one object when either is cut by a tile
+    /// edge and more than this share of the smaller lies inside the other.
+    /// \[EXT\] 0.6; 1 turns the rule off (a plain NMS).
+    pub min_cover: f64,
+    /// A box edge within this many pixels of a tile's inner edge is cut.
+    /// \[EXT\] 2.
+    pub edge_margin: f64,
+}
+
+impl Default for TileMerge {
+    fn default() -> Self {
+        Self {
+            nms_threshold: 0.45,
+            min_cover: 0.6,
+            edge_margin: 2.0,
+        }
+    }
+}
+
+/// Whether `b` (image pixels) touches an edge of `tile` that is not the
+/// edge of the `width × height` image.
+fn is_cut(b: &BBox, tile: &Tile, (width, height): (usize, usize), margin: f64) -> bool {
+    let (x0, y0) = (tile.x0 as f64, tile.y0 as f64);
+    let (x1, y1) = (x0 + tile.width as f64, y0 + tile.height as f64);
+    (tile.x0 > 0 && b.x1 <= x0 + margin)
+        || (tile.y0 > 0 && b.y1 <= y0 + margin)
+        || (tile.x0 + tile.width < width && b.x2 >= x1 - margin)
+        || (tile.y0 + tile.height < height && b.y2 >= y1 - margin)
+}
+
+/// Maps per-tile detections (in tile pixels) back to the `width × height`
+/// image and merges them, best score first. An object that crosses a seam
+/// shows whole in one tile and cut in its neighbour, and the cut box
+/// overlaps the whole one by little IoU, so a plain NMS keeps both. Here a
+/// candidate of the same class as a kept box is one object with it when
+/// either touches an inner tile edge and more than `min_cover` of the
+/// smaller lies inside the other: a whole view then replaces a kept piece,
+/// two pieces (of an object larger than the overlap) merge into their
+/// union, and a piece of a kept whole box is dropped. Otherwise a
+/// candidate is suppressed at IoU above `nms_threshold`. Detections with a
+/// non-finite score or an invalid box are dropped.
 pub fn merge_tile_detections(
     per_tile: &[(Tile, Vec<Detection>)],
-    iou_threshold: f64,
+    image: (usize, usize),
+    merge: &TileMerge,
 ) -> Vec<Detection> {
-    let all: Vec<Detection> = per_tile
+    let candidates: Vec<(Detection, bool)> = per_tile
         .iter()
         .flat_map(|(tile, dets)| {
-            dets.iter().map(move |d| Detection {
-                bbox: d.bbox.translate(tile.x0 as f64, tile.y0 as f64),
-                ..*d
+            dets.iter().map(move |d| {
+                let bbox = d.bbox.translate(tile.x0 as f64, tile.y0 as f64);
+                (
+                    Detection { bbox, ..*d },
+                    is_cut(&bbox, tile, image, merge.edge_margin),
+                )
             })
         })
+        .filter(|(d, _)| d.score.is_finite() && d.bbox.is_valid())
         .collect();
-    nms(&all, iou_threshold, true)
-        .into_iter()
-        .map(|i| all[i])
-        .collect()
+    let mut order: Vec<usize> = (0..candidates.len()).collect();
+    order.sort_by(|&a, &b| candidates[b].0.score.total_cmp(&candidates[a].0.score));
+    let mut kept: Vec<(Detection, bool)> = Vec::new();
+    for i in order {
+        let (d, cut) = candidates[i];
+        let mut suppressed = false;
+        for (k, k_cut) in kept.iter_mut().filter(|(k, _)| k.class_id == d.class_id) {
+            let smaller = d.bbox.area().min(k.bbox.area());
+            let same_object = (cut || *k_cut)
+                && smaller > 0.0
+                && k.bbox.intersection_area(&d.bbox) / smaller > merge.min_cover;
+            if same_object {
+                match (*k_cut, cut) {
+                    (true, false) => {
+                        k.bbox = d.bbox;
+                        *k_cut = false;
+                    }
+                    (true, true) => k.bbox = k.bbox.union(&d.bbox),
+                    (false, _) => {}
+                }
+                suppressed = true;
+                break;
+            }
+            if k.bbox.iou(&d.bbox) > merge.nms_threshold {
+                suppressed = true;
+                break;
+            }
+        }
+        if !suppressed {
+            kept.push((d, cut));
+        }
+    }
+    kept.into_iter().map(|(d, _)| d).collect()
 }
 
 #[cfg(test)]
@@ -392,9 +491,68 @@ mod tests {
                 (t0, vec![det(b(230.0, 20.0, 290.0, 80.0), 0.9)]),
                 (t1, vec![det(b(0.0, 20.0, 45.0, 80.0), 0.7)]),
             ],
-            0.5,
+            (1280, 960),
+            &TileMerge::default(),
         );
         assert_eq!(merged.len(), 1);
         assert_eq!(merged[0].bbox.to_array(), [230.0, 20.0, 290.0, 80.0]);
+    }
+
+    #[test]
+    fn seam_pieces_merge_with_their_object() {
+        let tile = |x0| Tile {
+            x0,
+            y0: 0,
+            width: 300,
+            height: 300,
+        };
+        let det = |bbox, score| Detection {
+            bbox,
+            score,
+            class_id: 1,
+        };
+        let image = (1280, 960);
+        // Object [280, 100, 340, 150]: tile 0 sees the piece [280, 300]
+        // (IoU 1/3 with the whole box, all of it inside) at a higher score
+        // than tile 1's whole view. The whole box replaces the piece.
+        let seam = [
+            (tile(0), vec![det(b(280.0, 100.0, 300.0, 150.0), 0.9)]),
+            (tile(245), vec![det(b(35.0, 100.0, 95.0, 150.0), 0.6)]),
+        ];
+        let merged = merge_tile_detections(&seam, image, &TileMerge::default());
+        assert_eq!(merged.len(), 1);
+        assert_eq!(merged[0].bbox.to_array(), [280.0, 100.0, 340.0, 150.0]);
+        assert_eq!(merged[0].score, 0.9);
+        // A plain NMS (cover rule off) keeps both.
+        let plain = TileMerge {
+            min_cover: 1.0,
+            ..TileMerge::default()
+        };
+        assert_eq!(merge_tile_detections(&seam, image, &plain).len(), 2);
+        // An object wider than the overlap is cut in both tiles: the pieces
+        // [220, 300] and [245, 400] (55 of the smaller's 80 px shared, IoU
+        // 0.31) merge into [220, 400].
+        let wide = [
+            (tile(0), vec![det(b(220.0, 100.0, 300.0, 150.0), 0.8)]),
+            (tile(245), vec![det(b(0.0, 100.0, 155.0, 150.0), 0.7)]),
+        ];
+        let merged = merge_tile_detections(&wide, image, &TileMerge::default());
+        assert_eq!(merged.len(), 1);
+        assert_eq!(merged[0].bbox.to_array(), [220.0, 100.0, 400.0, 150.0]);
+        // Another class or a box away from the seam is not merged.
+        let apart = [
+            (tile(0), vec![det(b(280.0, 100.0, 300.0, 150.0), 0.9)]),
+            (
+                tile(245),
+                vec![Detection {
+                    class_id: 2,
+                    ..det(b(35.0, 100.0, 95.0, 150.0), 0.6)
+                }],
+            ),
+        ];
+        assert_eq!(
+            merge_tile_detections(&apart, image, &TileMerge::default()).len(),
+            2
+        );
     }
 }

@@ -34,8 +34,8 @@ use posekit_data::bop::{BopDataset, Frame, GtInfo};
 use posekit_geometry::boxes::{BBox, Detection, TileGrid};
 use posekit_metrics::{DetectionEvaluator, DetectionReport, GroundTruthBox};
 use posekit_models::ssd::{
-    BoxCoder, DefaultBoxes, MatchConfig, PostprocessConfig, Ssd300, Ssd300Config, match_priors,
-    postprocess,
+    BoxCoder, DefaultBoxConfig, DefaultBoxes, MatchConfig, PostprocessConfig, Ssd300, Ssd300Config,
+    match_priors, postprocess,
 };
 use posekit_nn::losses::MultiboxLossConfig;
 use rand::{RngExt, rngs::StdRng};
@@ -270,12 +270,7 @@ impl DetectionSample {
                 let class_id = *classes.class_of.get(&frame.instances[i].obj_id)?;
                 let (b, visible) = visible_box(frame, i)?;
                 (visible >= config.min_visible_pixels).then_some(GroundTruthBox {
-                    bbox: BBox {
-                        x1: b.x1 * sx,
-                        y1: b.y1 * sy,
-                        x2: b.x2 * sx,
-                        y2: b.y2 * sy,
-                    },
+                    bbox: b.scale(sx, sy),
                     class_id,
                     difficult: false,
                 })
@@ -290,55 +285,87 @@ impl DetectionSample {
         }
     }
 
+    /// The corner of the window at `(x0, y0)` clamped so the window lies
+    /// inside the sample.
+    fn clamp_corner(&self, x0: usize, y0: usize) -> (usize, usize) {
+        (
+            x0.min(self.width.saturating_sub(INPUT_SIZE)),
+            y0.min(self.height.saturating_sub(INPUT_SIZE)),
+        )
+    }
+
+    /// The targets of the window at `(x0, y0)` (see [`Self::window`]).
+    pub fn window_targets(
+        &self,
+        x0: usize,
+        y0: usize,
+        config: &DetectionDataConfig,
+    ) -> Vec<GroundTruthBox> {
+        let s = INPUT_SIZE as f64;
+        let (x0, y0) = self.clamp_corner(x0, y0);
+        let (fx, fy) = (x0 as f64, y0 as f64);
+        self.targets
+            .iter()
+            .filter_map(|t| {
+                let (cx, cy) = t.bbox.center();
+                if cx < fx || cy < fy || cx >= fx + s || cy >= fy + s {
+                    return None;
+                }
+                let bbox = t.bbox.translate(-fx, -fy).clip(s, s);
+                (bbox.width() >= config.min_box_side && bbox.height() >= config.min_box_side).then(
+                    || GroundTruthBox {
+                        bbox,
+                        class_id: t.class_id,
+                        difficult: bbox.area() < config.difficult_below * s * s,
+                    },
+                )
+            })
+            .collect()
+    }
+
     /// The 300×300 window with top-left corner `(x0, y0)` (clamped so the
     /// window lies inside the sample; a sample smaller than the window, or
     /// with fewer bytes than its size says, is padded with black).
     pub fn window(&self, x0: usize, y0: usize, config: &DetectionDataConfig) -> DetectionWindow {
         let s = INPUT_SIZE;
-        let x0 = x0.min(self.width.saturating_sub(s));
-        let y0 = y0.min(self.height.saturating_sub(s));
+        let (cx0, cy0) = self.clamp_corner(x0, y0);
         let mut rgb = vec![0u8; s * s * 3];
-        let cols = s.min(self.width - x0);
-        for y in 0..s.min(self.height - y0) {
-            let from = ((y0 + y) * self.width + x0) * 3;
+        let cols = s.min(self.width - cx0);
+        for y in 0..s.min(self.height - cy0) {
+            let from = ((cy0 + y) * self.width + cx0) * 3;
             if let Some(src) = self.rgb.get(from..from + cols * 3) {
                 rgb[y * s * 3..(y * s + cols) * 3].copy_from_slice(src);
             }
         }
-        let (fx, fy) = (x0 as f64, y0 as f64);
-        let area = (s * s) as f64;
-        let targets =
-            self.targets
-                .iter()
-                .filter_map(|t| {
-                    let (cx, cy) = t.bbox.center();
-                    if cx < fx || cy < fy || cx >= fx + s as f64 || cy >= fy + s as f64 {
-                        return None;
-                    }
-                    let bbox = t.bbox.translate(-fx, -fy).clip(s as f64, s as f64);
-                    (bbox.width() >= config.min_box_side && bbox.height() >= config.min_box_side)
-                        .then(|| GroundTruthBox {
-                            bbox,
-                            class_id: t.class_id,
-                            difficult: bbox.area() < config.difficult_below * area,
-                        })
-                })
-                .collect();
-        DetectionWindow { rgb, targets }
+        DetectionWindow {
+            rgb,
+            targets: self.window_targets(x0, y0, config),
+        }
     }
 
-    /// The evaluation windows: the tiles of a grid with at least 48 px
-    /// overlap (one window for a 300×300 sample).
-    pub fn tiles(&self, config: &DetectionDataConfig) -> Vec<DetectionWindow> {
-        match TileGrid::new(self.width, self.height, INPUT_SIZE, INPUT_SIZE, 48) {
-            Ok(grid) => grid
-                .tiles()
-                .iter()
-                .map(|t| self.window(t.x0, t.y0, config))
-                .collect(),
+    /// The top-left corners of [`Self::tiles`].
+    fn tile_corners(&self) -> Vec<(usize, usize)> {
+        match TileGrid::new(
+            self.width,
+            self.height,
+            INPUT_SIZE,
+            INPUT_SIZE,
+            tiling::DEFAULT_MIN_OVERLAP,
+        ) {
+            Ok(grid) => grid.tiles().iter().map(|t| (t.x0, t.y0)).collect(),
             // Sizes are at least 300 by construction.
-            Err(_) => vec![self.window(0, 0, config)],
+            Err(_) => vec![(0, 0)],
         }
+    }
+
+    /// The evaluation windows: the tiles of a grid with at least
+    /// [`tiling::DEFAULT_MIN_OVERLAP`] px overlap (one window for a 300×300
+    /// sample).
+    pub fn tiles(&self, config: &DetectionDataConfig) -> Vec<DetectionWindow> {
+        self.tile_corners()
+            .into_iter()
+            .map(|(x, y)| self.window(x, y, config))
+            .collect()
     }
 }
 
@@ -378,8 +405,11 @@ impl DetectionDataset {
     pub fn objects(&self, config: &DetectionDataConfig) -> usize {
         self.samples
             .iter()
-            .flat_map(|s| s.tiles(config))
-            .flat_map(|w| w.targets)
+            .flat_map(|s| {
+                s.tile_corners()
+                    .into_iter()
+                    .flat_map(move |(x, y)| s.window_targets(x, y, config))
+            })
             .filter(|t| !t.difficult)
             .count()
     }
@@ -528,10 +558,10 @@ pub fn make_batch(
     })
 }
 
-/// The default boxes of SSD300 for `config`'s box shapes.
-pub fn ssd300_priors(config: &Ssd300Config) -> Result<DefaultBoxes> {
+/// The default boxes of a 300×300 input for the box shapes `boxes`.
+pub fn ssd300_priors(boxes: &DefaultBoxConfig) -> Result<DefaultBoxes> {
     DefaultBoxes::generate(
-        &config.default_boxes,
+        boxes,
         [INPUT_SIZE, INPUT_SIZE],
         &DefaultBoxes::ssd300_feature_sizes(),
     )
@@ -589,11 +619,20 @@ pub fn evaluate_detections(
         reason: e.to_string(),
     };
     let mut ev = DetectionEvaluator::new(model.num_classes, 0.5).map_err(metric_err)?;
-    let windows: Vec<DetectionWindow> = data.samples.iter().flat_map(|s| s.tiles(config)).collect();
-    for chunk in windows.chunks(batch_size.max(1)) {
-        let rgb: Vec<&[u8]> = chunk.iter().map(|w| w.rgb.as_slice()).collect();
+    // Windows are cut a batch at a time, not all at once.
+    let corners: Vec<(&DetectionSample, (usize, usize))> = data
+        .samples
+        .iter()
+        .flat_map(|s| s.tile_corners().into_iter().map(move |c| (s, c)))
+        .collect();
+    for chunk in corners.chunks(batch_size.max(1)) {
+        let windows: Vec<DetectionWindow> = chunk
+            .iter()
+            .map(|(s, (x, y))| s.window(*x, *y, config))
+            .collect();
+        let rgb: Vec<&[u8]> = windows.iter().map(|w| w.rgb.as_slice()).collect();
         let dets = detect_batch(model, image_tensor(&rgb, None, device), priors, post)?;
-        for (w, d) in chunk.iter().zip(dets) {
+        for (w, d) in windows.iter().zip(dets) {
             ev.update(&d, &w.targets).map_err(metric_err)?;
         }
     }
@@ -699,6 +738,9 @@ impl Default for SsdLossSettings {
     }
 }
 
+/// Windows per forward pass in evaluation.
+const EVAL_BATCH: usize = 8;
+
 /// Name of the validation metric (mean AP at IoU 0.5).
 pub const MAP_METRIC: &str = "map50";
 
@@ -767,7 +809,7 @@ impl TrainTask for SsdTask {
             &self.data,
             &self.priors,
             &self.postprocess,
-            8,
+            EVAL_BATCH,
             device,
         )?;
         // No object to score (every box difficult): NaN, which the trainer
@@ -911,7 +953,7 @@ impl SsdRun {
             DetectionDataset::from_bop(data, &self.valid_split, &classes, &self.data)?
         };
         let task = SsdTask {
-            priors: ssd300_priors(&config)?,
+            priors: ssd300_priors(&config.default_boxes)?,
             matching: MatchConfig {
                 iou_threshold: self.loss.match_iou,
                 ..MatchConfig::default()
@@ -1033,7 +1075,7 @@ impl TrainedSsd {
                 ),
             });
         }
-        let boxes = posekit_models::ssd::DefaultBoxConfig::ssd300();
+        let boxes = DefaultBoxConfig::ssd300();
         let heads: Vec<usize> = model
             .head
             .regression
@@ -1049,15 +1091,7 @@ impl TrainedSsd {
                 ),
             });
         }
-        let priors = DefaultBoxes::generate(
-            &boxes,
-            [INPUT_SIZE, INPUT_SIZE],
-            &DefaultBoxes::ssd300_feature_sizes(),
-        )
-        .map_err(|e| TrainError::Config {
-            field: "model.default_boxes".into(),
-            reason: e.to_string(),
-        })?;
+        let priors = ssd300_priors(&boxes)?;
         Ok(Self {
             model,
             classes,
@@ -1081,7 +1115,7 @@ impl TrainedSsd {
             &self.data,
             &self.priors,
             &self.postprocess,
-            8,
+            EVAL_BATCH,
             &self.device,
         )
     }
@@ -1110,12 +1144,7 @@ impl tiling::Detector for TrainedSsd {
                 let sy = im.height() as f64 / INPUT_SIZE as f64;
                 d.into_iter()
                     .map(|d| Detection {
-                        bbox: BBox {
-                            x1: d.bbox.x1 * sx,
-                            y1: d.bbox.y1 * sy,
-                            x2: d.bbox.x2 * sx,
-                            y2: d.bbox.y2 * sy,
-                        },
+                        bbox: d.bbox.scale(sx, sy),
                         ..d
                     })
                     .collect()
@@ -1357,7 +1386,7 @@ mod tests {
             samples: vec![s.clone(), s],
         };
         let config = Ssd300Config::new(3);
-        let priors = ssd300_priors(&config).unwrap();
+        let priors = ssd300_priors(&config.default_boxes).unwrap();
         let d = Device::flex();
         let augment = DetectionAugment {
             flip: true,

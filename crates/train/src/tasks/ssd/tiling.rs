@@ -7,7 +7,7 @@
 //! are mapped back and merged. An object that crosses a seam shows whole in
 //! one tile and cut in its neighbour; the cut box touches the neighbour's
 //! inner edge and overlaps the whole one by little IoU, so a plain NMS
-//! keeps both. The merge ([`merge_tiles`]) therefore treats two boxes of a
+//! keeps both. The merge ([`merge_tile_detections`]) therefore treats two boxes of a
 //! class as one object when either is cut and the smaller lies mostly
 //! (`min_cover`) inside the other: the whole view replaces the piece, and
 //! the pieces of an object larger than the overlap (cut in every tile)
@@ -24,7 +24,7 @@
 
 use image::RgbImage;
 use image::imageops::crop_imm;
-use posekit_geometry::boxes::{BBox, Detection, Tile, TileGrid};
+use posekit_geometry::boxes::{BBox, Detection, Tile, TileGrid, TileMerge, merge_tile_detections};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, TrainError};
@@ -35,34 +35,29 @@ pub trait Detector {
     fn detect(&self, images: &[RgbImage]) -> Result<Vec<Vec<Detection>>>;
 }
 
+/// Least overlap of neighbouring tiles by default, pixels. \[GAP\]: 48, so
+/// an object up to 48 px across lies whole in some tile (2 % of a tile is
+/// a 42 px square).
+pub const DEFAULT_MIN_OVERLAP: usize = 48;
+
 /// Settings of [`detect_tiled`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TilingConfig {
     /// Tile side, pixels. \[PAPER\] 300.
     pub tile: usize,
-    /// Least overlap of neighbouring tiles, pixels. \[GAP\]: 48, so an
-    /// object up to 48 px across lies whole in some tile (2 % of a tile is
-    /// a 42 px square).
+    /// Least overlap of neighbouring tiles, pixels ([`DEFAULT_MIN_OVERLAP`]).
     pub min_overlap: usize,
-    /// IoU above which the merge suppresses a box. \[EXT\] SSD's 0.45.
-    pub nms_threshold: f64,
-    /// Share of a box inside a kept box of its class above which it is
-    /// suppressed when either is cut by a tile edge. \[EXT\] 0.6.
-    pub min_cover: f64,
-    /// A box edge within this many pixels of a tile's inner edge is cut.
-    /// \[EXT\] 2.
-    pub edge_margin: f64,
+    /// How boxes merge across seams.
+    pub merge: TileMerge,
 }
 
 impl Default for TilingConfig {
     fn default() -> Self {
         Self {
             tile: 300,
-            min_overlap: 48,
-            nms_threshold: 0.45,
-            min_cover: 0.6,
-            edge_margin: 2.0,
+            min_overlap: DEFAULT_MIN_OVERLAP,
+            merge: TileMerge::default(),
         }
     }
 }
@@ -81,70 +76,6 @@ fn config_err(field: &str, reason: String) -> TrainError {
         field: field.into(),
         reason,
     }
-}
-
-/// Whether `b` (frame pixels) touches an edge of `tile` that is not the
-/// frame's edge.
-fn is_cut(b: &BBox, tile: &Tile, frame: (usize, usize), margin: f64) -> bool {
-    let (x0, y0) = (tile.x0 as f64, tile.y0 as f64);
-    let (x1, y1) = (x0 + tile.width as f64, y0 + tile.height as f64);
-    (tile.x0 > 0 && b.x1 <= x0 + margin)
-        || (tile.y0 > 0 && b.y1 <= y0 + margin)
-        || (tile.x0 + tile.width < frame.0 && b.x2 >= x1 - margin)
-        || (tile.y0 + tile.height < frame.1 && b.y2 >= y1 - margin)
-}
-
-/// Merges per-tile detections (already in frame pixels, each flagged cut
-/// or whole), best score first. A candidate of the same class as a kept
-/// box is one object with it when either is cut and more than
-/// `min_cover` of the smaller lies inside the other: a whole view then
-/// replaces a kept piece, two pieces (of an object larger than the
-/// overlap) merge into their union, and a piece of a kept whole box is
-/// dropped. Otherwise a candidate is suppressed at IoU above
-/// `nms_threshold`, as in a plain NMS.
-pub fn merge_tiles(candidates: &[(Detection, bool)], config: &TilingConfig) -> Vec<Detection> {
-    let mut order: Vec<usize> = (0..candidates.len())
-        .filter(|&i| candidates[i].0.score.is_finite() && candidates[i].0.bbox.is_valid())
-        .collect();
-    order.sort_by(|&a, &b| candidates[b].0.score.total_cmp(&candidates[a].0.score));
-    let mut kept: Vec<(Detection, bool)> = Vec::new();
-    for i in order {
-        let (d, cut) = candidates[i];
-        let mut suppressed = false;
-        for (k, k_cut) in kept.iter_mut().filter(|(k, _)| k.class_id == d.class_id) {
-            let smaller = d.bbox.area().min(k.bbox.area());
-            let same_object = (cut || *k_cut)
-                && smaller > 0.0
-                && k.bbox.intersection_area(&d.bbox) / smaller > config.min_cover;
-            if same_object {
-                match (*k_cut, cut) {
-                    (true, false) => {
-                        k.bbox = d.bbox;
-                        *k_cut = false;
-                    }
-                    (true, true) => {
-                        k.bbox = BBox {
-                            x1: k.bbox.x1.min(d.bbox.x1),
-                            y1: k.bbox.y1.min(d.bbox.y1),
-                            x2: k.bbox.x2.max(d.bbox.x2),
-                            y2: k.bbox.y2.max(d.bbox.y2),
-                        };
-                    }
-                    (false, _) => {}
-                }
-                suppressed = true;
-                break;
-            }
-            if k.bbox.iou(&d.bbox) > config.nms_threshold {
-                suppressed = true;
-                break;
-            }
-        }
-        if !suppressed {
-            kept.push((d, cut));
-        }
-    }
-    kept.into_iter().map(|(d, _)| d).collect()
 }
 
 /// Detects `frame` tile by tile (one batch) and merges the boxes.
@@ -180,18 +111,9 @@ pub fn detect_tiled<D: Detector + ?Sized>(
             format!("{} results for {} tiles", per_tile.len(), tiles.len()),
         ));
     }
-    let mut candidates = Vec::new();
-    for (tile, dets) in tiles.iter().zip(per_tile) {
-        for d in dets {
-            let bbox = d.bbox.translate(tile.x0 as f64, tile.y0 as f64);
-            candidates.push((
-                Detection { bbox, ..d },
-                is_cut(&bbox, tile, (w, h), config.edge_margin),
-            ));
-        }
-    }
+    let per_tile: Vec<(Tile, Vec<Detection>)> = tiles.iter().copied().zip(per_tile).collect();
     Ok(TiledDetections {
-        detections: merge_tiles(&candidates, config),
+        detections: merge_tile_detections(&per_tile, (w, h), &config.merge),
         tiles,
     })
 }
@@ -584,7 +506,10 @@ mod tests {
         );
         // Without the cover rule the seam object is reported twice.
         let plain = TilingConfig {
-            min_cover: 1.0,
+            merge: TileMerge {
+                min_cover: 1.0,
+                ..TileMerge::default()
+            },
             ..TilingConfig::default()
         };
         let c = check_tiled(&oracle, &frame, &objects, &plain, 0.3).unwrap();
@@ -606,7 +531,10 @@ mod tests {
         };
         let frame = coded_frame(1280, 960);
         let plain = TilingConfig {
-            min_cover: 1.0,
+            merge: TileMerge {
+                min_cover: 1.0,
+                ..TileMerge::default()
+            },
             ..TilingConfig::default()
         };
         let out = detect_tiled(&oracle, &frame, &plain).unwrap();
