@@ -285,6 +285,16 @@ pub struct ObjectCatalog {
     pub look_alikes: Vec<LookAlike>,
 }
 
+impl ObjectCatalog {
+    /// The display name of object `id`: its catalog name, else `object ID`.
+    pub fn name(&self, id: u32) -> String {
+        self.names
+            .get(&id)
+            .cloned()
+            .unwrap_or_else(|| format!("object {id}"))
+    }
+}
+
 /// Two objects with one texture, where `object` is `twin` plus a part (a mug
 /// and the same mug without its handle): a view of `object` that hides the
 /// part shows exactly what a view of `twin` shows. The RGB-D classifier

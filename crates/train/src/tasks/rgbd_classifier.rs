@@ -1051,16 +1051,7 @@ impl RgbdClassifierRun {
 /// (`posekit_objects.json`), else `object ID`.
 pub fn class_names(data: &Path, class_ids: &[u32]) -> Result<Vec<String>> {
     let catalog = BopDataset::open(data)?.catalog()?.unwrap_or_default();
-    Ok(class_ids
-        .iter()
-        .map(|id| {
-            catalog
-                .names
-                .get(id)
-                .cloned()
-                .unwrap_or_else(|| format!("object {id}"))
-        })
-        .collect())
+    Ok(class_ids.iter().map(|&id| catalog.name(id)).collect())
 }
 
 /// A trained classifier loaded from a run directory.

@@ -121,13 +121,6 @@ impl DetectionClasses {
     /// twin's class when `merge_look_alikes` (named `twin/object`).
     pub fn for_dataset(ds: &BopDataset, merge_look_alikes: bool) -> Result<Self> {
         let catalog = ds.catalog()?.unwrap_or_default();
-        let name = |id: u32| {
-            catalog
-                .names
-                .get(&id)
-                .cloned()
-                .unwrap_or_else(|| format!("object {id}"))
-        };
         let merged: BTreeMap<u32, u32> = if merge_look_alikes {
             catalog
                 .look_alikes
@@ -143,13 +136,13 @@ impl DetectionClasses {
             if merged.contains_key(&id) {
                 continue;
             }
-            names.push(name(id));
+            names.push(catalog.name(id));
             class_of.insert(id, names.len());
         }
         for (&object, &twin) in &merged {
             if let Some(&k) = class_of.get(&twin) {
                 class_of.insert(object, k);
-                names[k - 1] = format!("{}/{}", names[k - 1], name(object));
+                names[k - 1] = format!("{}/{}", names[k - 1], catalog.name(object));
             }
         }
         Ok(Self { class_of, names })
