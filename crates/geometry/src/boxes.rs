@@ -465,31 +465,33 @@ mod tests {
         assert!(TileGrid::new(1280, 960, 300, 300, 300).is_err());
     }
 
+    /// A 300×300 tile of the top row at column `x0`.
+    fn tile(x0: usize) -> Tile {
+        Tile {
+            x0,
+            y0: 0,
+            width: 300,
+            height: 300,
+        }
+    }
+
+    /// A class-1 detection.
+    fn det(bbox: BBox, score: f64) -> Detection {
+        Detection {
+            bbox,
+            score,
+            class_id: 1,
+        }
+    }
+
     #[test]
     fn tile_detections_map_back_and_merge() {
         // An object at image [230, 20, 290, 80] seen by tile 0 (x0 = 0) and
         // tile 1 (x0 = 245, where it is at [−15, 20, 45, 80] clipped to [0, …]).
-        let t0 = Tile {
-            x0: 0,
-            y0: 0,
-            width: 300,
-            height: 300,
-        };
-        let t1 = Tile {
-            x0: 245,
-            y0: 0,
-            width: 300,
-            height: 300,
-        };
-        let det = |bbox, score| Detection {
-            bbox,
-            score,
-            class_id: 2,
-        };
         let merged = merge_tile_detections(
             &[
-                (t0, vec![det(b(230.0, 20.0, 290.0, 80.0), 0.9)]),
-                (t1, vec![det(b(0.0, 20.0, 45.0, 80.0), 0.7)]),
+                (tile(0), vec![det(b(230.0, 20.0, 290.0, 80.0), 0.9)]),
+                (tile(245), vec![det(b(0.0, 20.0, 45.0, 80.0), 0.7)]),
             ],
             (1280, 960),
             &TileMerge::default(),
@@ -500,17 +502,6 @@ mod tests {
 
     #[test]
     fn seam_pieces_merge_with_their_object() {
-        let tile = |x0| Tile {
-            x0,
-            y0: 0,
-            width: 300,
-            height: 300,
-        };
-        let det = |bbox, score| Detection {
-            bbox,
-            score,
-            class_id: 1,
-        };
         let image = (1280, 960);
         // Object [280, 100, 340, 150]: tile 0 sees the piece [280, 300]
         // (IoU 1/3 with the whole box, all of it inside) at a higher score
