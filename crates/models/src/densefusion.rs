@@ -39,7 +39,6 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::conv::{Conv1d, Conv1dConfig, Conv2d, Conv2dConfig};
 use burn::nn::{Linear, LinearConfig, PRelu, PReluConfig};
 use burn::tensor::activation::{log_softmax, relu, sigmoid};
 use burn::tensor::{Device, Int, Tensor, TensorData};
@@ -49,6 +48,7 @@ use posekit_nn::blocks::{
     ChannelDropout, DenseFusionFeat, DenseFusionFeatConfig, DenseFusionRefineFeat, Ppm, PpmConfig,
     ResizeMode, Rrb, RrbConfig, resize,
 };
+use posekit_nn::conv::{Conv1d, Conv1dConfig, Conv2d, Conv2dConfig};
 use posekit_nn::losses::{inverse_transform_points, quaternion_to_rotation};
 
 /// Which colour stream [`ColorStream`] builds.

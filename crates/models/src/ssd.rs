@@ -41,11 +41,11 @@ pub mod priors;
 
 use burn::config::Config;
 use burn::module::{Module, Param};
-use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 use posekit_nn::backbones::{SsdVggBase, SsdVggBaseConfig};
+use posekit_nn::conv::{Conv2d, Conv2dConfig};
 use posekit_nn::weights::{TorchLayout, TorchWeights};
 
 pub use coder::BoxCoder;

@@ -23,6 +23,8 @@
 
 pub mod backbones;
 pub mod blocks;
+pub mod conv;
 pub mod losses;
+pub mod ops;
 pub mod testing;
 pub mod weights;

@@ -1,8 +1,8 @@
 //! Test helpers: the device every unit test runs on, and parameter setters
 //! for exact-value tests.
 
+use crate::conv::Conv2d;
 use burn::module::Param;
-use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor, TensorData};
 
 /// The CPU test device: burn's `flex` backend.

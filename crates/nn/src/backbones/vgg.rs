@@ -9,9 +9,9 @@
 //! lists of just the parametrised layers, and loading renumbers the indices
 //! contiguously ([`crate::weights::TorchLayout::contiguous_indices`]).
 
+use crate::conv::{Conv2d, Conv2dConfig};
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{
     BatchNorm, BatchNormConfig, Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig2d,
 };

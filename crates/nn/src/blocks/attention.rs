@@ -3,9 +3,9 @@
 //! al., CVPR 2018, <https://arxiv.org/abs/1709.01507>; torchvision
 //! `SqueezeExcitation` naming `fc1`, `fc2`).
 
+use crate::conv::{Conv2d, Conv2dConfig};
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::tensor::activation::{relu, sigmoid};
 use burn::tensor::module::adaptive_avg_pool2d;
 use burn::tensor::{Device, Tensor};

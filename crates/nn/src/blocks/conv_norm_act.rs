@@ -1,9 +1,9 @@
 //! Convolution → batch norm → activation, the basic unit of every backbone
 //! and head (torchvision `Conv2dNormActivation`).
 
+use crate::conv::{Conv2d, Conv2dConfig};
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::tensor::activation::{leaky_relu, relu, sigmoid, silu};
 use burn::tensor::{Device, Tensor};

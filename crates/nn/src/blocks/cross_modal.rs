@@ -18,9 +18,9 @@
 //! the channel mean and max, concatenated, fused by a 1×1 convolution) with
 //! a ReLU or sigmoid.
 
+use crate::conv::Conv2d;
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::conv::Conv2d;
 use burn::tensor::activation::relu;
 use burn::tensor::module::max_pool2d;
 use burn::tensor::ops::MaxPoolOptions;

@@ -14,9 +14,9 @@
 //! Field names follow the reference (`conv1`, `e_conv1`, …) so that its
 //! weights map one to one.
 
+use crate::conv::{Conv1d, Conv1dConfig};
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 

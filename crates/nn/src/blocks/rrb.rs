@@ -3,9 +3,9 @@
 //! channels, then a residual branch 3×3 conv → BN → ReLU → 3×3 conv added
 //! back, then ReLU.
 
+use crate::conv::Conv2d;
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::conv::Conv2d;
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 

@@ -210,7 +210,7 @@ fn the_refiner_phase_trains_only_the_refiner() {
 }
 
 /// Zeroes a 1×1 convolution's weights and sets its bias.
-fn constant_output(conv: &mut burn::nn::conv::Conv1d, bias: Vec<f32>) {
+fn constant_output(conv: &mut posekit_nn::conv::Conv1d, bias: Vec<f32>) {
     use burn::module::Param;
     let d = conv.weight.val().device();
     conv.weight = Param::from_tensor(Tensor::zeros(conv.weight.val().dims(), &d));

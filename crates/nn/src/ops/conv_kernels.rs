@@ -1,0 +1,1156 @@
+//! Direct 2D convolution kernels on `f32` slices: the forward pass, the
+//! input gradient and the weight gradient, as im2col/col2im + gemm.
+//!
+//! Layouts are row-major and contiguous: input `[N, C_in, H, W]`, weight
+//! `[C_out, C_in / groups, KH, KW]`, output `[N, C_out, OH, OW]`.
+//!
+//! Every group of every image is one gemm per block of output rows, so a
+//! column buffer never holds more than [`COL_BUDGET`] floats, however large
+//! the image. Work is split over (image, group) pairs when there are enough
+//! of them for the thread pool; otherwise the gemm itself runs threaded.
+//! Pointwise convolutions (1×1, stride 1, no padding) skip the column buffer
+//! and multiply the input in place, and depthwise ones (one input and one
+//! output channel per group) use a direct stencil instead of a gemm of
+//! inner size `KH·KW`.
+//!
+//! The weight gradient accumulates per thread and the partial sums are added
+//! at the end; results therefore differ from a sequential sum by rounding
+//! only.
+
+use gemm::{Parallelism, gemm};
+use rayon::prelude::*;
+
+/// Largest column-buffer block, in floats (1 MiB, so that a block stays in
+/// a core's L2 cache while the gemm reads it), per task. Measured on the
+/// 2-core machine: 2^16, 2^18 and 2^22 floats give 96, 104 and 84 GFLOP/s
+/// for conv3x3 64→64 at 8×64×128×128 (forward + both gradients).
+pub const COL_BUDGET: usize = 1 << 18;
+
+/// The shape of one convolution: everything the kernels need, checked once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConvGeometry {
+    /// Batch size.
+    pub batch: usize,
+    /// Input channels.
+    pub c_in: usize,
+    /// Input height and width.
+    pub input: [usize; 2],
+    /// Output channels.
+    pub c_out: usize,
+    /// Kernel height and width.
+    pub kernel: [usize; 2],
+    /// Stride (rows, columns).
+    pub stride: [usize; 2],
+    /// Padding before the first row and column (the end padding only
+    /// changes the output size, which is stored in `output`).
+    pub pad: [usize; 2],
+    /// Dilation (rows, columns).
+    pub dilation: [usize; 2],
+    /// Channel groups.
+    pub groups: usize,
+    /// Output height and width.
+    pub output: [usize; 2],
+}
+
+/// Why a convolution's shapes do not fit together.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ConvShapeError {
+    /// A stride, dilation or group count of zero.
+    #[error("convolution {what} must be non-zero")]
+    Zero {
+        /// Which setting.
+        what: &'static str,
+    },
+    /// The channels do not divide into the groups.
+    #[error(
+        "convolution channels do not match: input {c_in}, weight {w_in} per group × {groups} groups, {c_out} outputs"
+    )]
+    Channels {
+        /// Input channels.
+        c_in: usize,
+        /// Weight input channels per group.
+        w_in: usize,
+        /// Groups.
+        groups: usize,
+        /// Output channels.
+        c_out: usize,
+    },
+    /// The (padded) input is smaller than the dilated kernel.
+    #[error("convolution input {input:?} (padded) is smaller than the dilated kernel {kernel:?}")]
+    TooSmall {
+        /// Padded input size.
+        input: [usize; 2],
+        /// Dilated kernel extent.
+        kernel: [usize; 2],
+    },
+}
+
+impl ConvGeometry {
+    /// Builds the geometry from the input and weight shapes and burn-style
+    /// options (`padding` as `(begin, end)` pairs).
+    pub fn new(
+        x: [usize; 4],
+        w: [usize; 4],
+        stride: [usize; 2],
+        padding: [(usize, usize); 2],
+        dilation: [usize; 2],
+        groups: usize,
+    ) -> Result<Self, ConvShapeError> {
+        for (what, v) in [
+            ("stride", stride[0].min(stride[1])),
+            ("dilation", dilation[0].min(dilation[1])),
+            ("groups", groups),
+        ] {
+            if v == 0 {
+                return Err(ConvShapeError::Zero { what });
+            }
+        }
+        let [batch, c_in, h, wd] = x;
+        let [c_out, w_in, kh, kw] = w;
+        if w_in * groups != c_in || c_out % groups != 0 || c_out == 0 || w_in == 0 {
+            return Err(ConvShapeError::Channels {
+                c_in,
+                w_in,
+                groups,
+                c_out,
+            });
+        }
+        let padded = [
+            h + padding[0].0 + padding[0].1,
+            wd + padding[1].0 + padding[1].1,
+        ];
+        let extent = [
+            dilation[0] * kh.saturating_sub(1) + 1,
+            dilation[1] * kw.saturating_sub(1) + 1,
+        ];
+        if kh == 0 || kw == 0 || padded[0] < extent[0] || padded[1] < extent[1] {
+            return Err(ConvShapeError::TooSmall {
+                input: padded,
+                kernel: extent,
+            });
+        }
+        Ok(Self {
+            batch,
+            c_in,
+            input: [h, wd],
+            c_out,
+            kernel: [kh, kw],
+            stride,
+            pad: [padding[0].0, padding[1].0],
+            dilation,
+            groups,
+            output: [
+                (padded[0] - extent[0]) / stride[0] + 1,
+                (padded[1] - extent[1]) / stride[1] + 1,
+            ],
+        })
+    }
+
+    /// Input channels per group.
+    pub fn cg(&self) -> usize {
+        self.c_in / self.groups
+    }
+
+    /// Output channels per group.
+    pub fn og(&self) -> usize {
+        self.c_out / self.groups
+    }
+
+    /// Rows of the column matrix: `C_in / groups · KH · KW`.
+    pub fn k(&self) -> usize {
+        self.cg() * self.kernel[0] * self.kernel[1]
+    }
+
+    /// Input pixels per channel.
+    pub fn in_plane(&self) -> usize {
+        self.input[0] * self.input[1]
+    }
+
+    /// Output pixels per channel.
+    pub fn out_plane(&self) -> usize {
+        self.output[0] * self.output[1]
+    }
+
+    /// Elements of the input, weight and output tensors.
+    pub fn sizes(&self) -> (usize, usize, usize) {
+        (
+            self.batch * self.c_in * self.in_plane(),
+            self.c_out * self.k(),
+            self.batch * self.c_out * self.out_plane(),
+        )
+    }
+
+    /// Multiply-adds of the forward pass (each gradient costs the same).
+    pub fn macs(&self) -> usize {
+        self.batch * self.c_out * self.out_plane() * self.k()
+    }
+
+    /// 1×1, stride 1, no padding: the input is its own column matrix.
+    fn pointwise(&self) -> bool {
+        self.kernel == [1, 1] && self.stride == [1, 1] && self.pad == [0, 0]
+    }
+
+    /// One input and one output channel per group.
+    fn depthwise(&self) -> bool {
+        self.groups > 1 && self.cg() == 1 && self.og() == 1
+    }
+
+    /// Output rows per column block.
+    fn rows_per_block(&self) -> usize {
+        let per_row = self.k() * self.output[1];
+        (COL_BUDGET / per_row.max(1)).clamp(1, self.output[0])
+    }
+
+    /// For output column `ox`, the input column of kernel column `kx`
+    /// (`None` in the padding). The kernels work on whole row ranges from
+    /// [`Self::valid_cols`]; the reference convolution of the tests uses this.
+    #[cfg(test)]
+    fn in_col(&self, ox: usize, kx: usize) -> Option<usize> {
+        (ox * self.stride[1] + kx * self.dilation[1])
+            .checked_sub(self.pad[1])
+            .filter(|&i| i < self.input[1])
+    }
+
+    /// For output row `oy`, the input row of kernel row `ky` (`None` in the
+    /// padding).
+    #[inline]
+    fn in_row(&self, oy: usize, ky: usize) -> Option<usize> {
+        (oy * self.stride[0] + ky * self.dilation[0])
+            .checked_sub(self.pad[0])
+            .filter(|&i| i < self.input[0])
+    }
+
+    /// The range of output columns whose kernel column `kx` lands inside the
+    /// input: `ox` in `lo..hi`.
+    fn valid_cols(&self, kx: usize) -> (usize, usize) {
+        let [_, w] = self.input;
+        let off = kx * self.dilation[1];
+        let s = self.stride[1];
+        // ox * s + off >= pad  <=>  ox >= ceil((pad - off) / s)
+        let lo = self.pad[1].saturating_sub(off).div_ceil(s);
+        // ox * s + off - pad < w  <=>  ox * s < w + pad - off
+        let hi = if w + self.pad[1] > off {
+            (w + self.pad[1] - off).div_ceil(s)
+        } else {
+            0
+        };
+        (
+            lo.min(self.output[1]),
+            hi.min(self.output[1]).max(lo.min(self.output[1])),
+        )
+    }
+}
+
+fn threads() -> usize {
+    rayon::current_num_threads().max(1)
+}
+
+/// Row-major matrix view for [`gemm_acc`]: base pointer, row and column
+/// strides.
+#[derive(Clone, Copy)]
+struct Mat {
+    ptr: *const f32,
+    rs: isize,
+    cs: isize,
+}
+
+/// `dst[m×n] = (accumulate ? dst : 0) + lhs[m×k] · rhs[k×n]`.
+///
+/// # Safety
+/// The views must cover `m×k`, `k×n` and `m×n` elements at their strides,
+/// and `dst` must not alias the operands.
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_acc(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: *mut f32,
+    dst_rs: isize,
+    lhs: Mat,
+    rhs: Mat,
+    accumulate: bool,
+    par: Parallelism,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            for i in 0..m {
+                for j in 0..n {
+                    // SAFETY: in range by the caller's contract.
+                    unsafe { *dst.offset(i as isize * dst_rs + j as isize) = 0.0 };
+                }
+            }
+        }
+        return;
+    }
+    // SAFETY: forwarded from the caller.
+    unsafe {
+        gemm(
+            m, n, k, dst, 1, dst_rs, accumulate, lhs.ptr, lhs.cs, lhs.rs, rhs.ptr, rhs.cs, rhs.rs,
+            1.0, 1.0, false, false, false, par,
+        )
+    }
+}
+
+/// Fills `col` (`[K, rows·OW]`) with the patches of output rows
+/// `oy0..oy0+rows` of one group's input planes `x` (`[C/groups, H, W]`).
+fn im2col(g: &ConvGeometry, x: &[f32], oy0: usize, rows: usize, col: &mut [f32]) {
+    let [kh, kw] = g.kernel;
+    let [h, w] = g.input;
+    let ow = g.output[1];
+    let len = rows * ow;
+    for ci in 0..g.cg() {
+        let plane = &x[ci * h * w..(ci + 1) * h * w];
+        for ky in 0..kh {
+            for kx in 0..kw {
+                let r = (ci * kh + ky) * kw + kx;
+                let dst = &mut col[r * len..(r + 1) * len];
+                let (lo, hi) = g.valid_cols(kx);
+                for (j, oy) in (oy0..oy0 + rows).enumerate() {
+                    let out = &mut dst[j * ow..(j + 1) * ow];
+                    let Some(iy) = g.in_row(oy, ky) else {
+                        out.fill(0.0);
+                        continue;
+                    };
+                    let src = &plane[iy * w..(iy + 1) * w];
+                    out[..lo].fill(0.0);
+                    out[hi..].fill(0.0);
+                    if lo < hi {
+                        let start = lo * g.stride[1] + kx * g.dilation[1] - g.pad[1];
+                        if g.stride[1] == 1 {
+                            out[lo..hi].copy_from_slice(&src[start..start + hi - lo]);
+                        } else {
+                            for (o, v) in out[lo..hi]
+                                .iter_mut()
+                                .zip(src[start..].iter().step_by(g.stride[1]))
+                            {
+                                *o = *v;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Adds the column matrix `col` (`[K, rows·OW]`, as built by [`im2col`])
+/// back into one group's input planes `dx`.
+fn col2im_add(g: &ConvGeometry, col: &[f32], oy0: usize, rows: usize, dx: &mut [f32]) {
+    let [kh, kw] = g.kernel;
+    let [h, w] = g.input;
+    let ow = g.output[1];
+    let len = rows * ow;
+    for ci in 0..g.cg() {
+        let plane = &mut dx[ci * h * w..(ci + 1) * h * w];
+        for ky in 0..kh {
+            for kx in 0..kw {
+                let r = (ci * kh + ky) * kw + kx;
+                let src = &col[r * len..(r + 1) * len];
+                let (lo, hi) = g.valid_cols(kx);
+                if lo >= hi {
+                    continue;
+                }
+                for (j, oy) in (oy0..oy0 + rows).enumerate() {
+                    let Some(iy) = g.in_row(oy, ky) else {
+                        continue;
+                    };
+                    let row = &src[j * ow + lo..j * ow + hi];
+                    let dst = &mut plane[iy * w..(iy + 1) * w];
+                    let start = lo * g.stride[1] + kx * g.dilation[1] - g.pad[1];
+                    if g.stride[1] == 1 {
+                        for (d, v) in dst[start..start + hi - lo].iter_mut().zip(row) {
+                            *d += *v;
+                        }
+                    } else {
+                        for (d, v) in dst[start..].iter_mut().step_by(g.stride[1]).zip(row) {
+                            *d += *v;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// How to spread `tasks` independent jobs: in parallel with single-threaded
+/// gemms, or one after another with threaded gemms.
+fn plan(tasks: usize) -> (bool, Parallelism) {
+    let t = threads();
+    if t == 1 {
+        (false, Parallelism::None)
+    } else if tasks >= t {
+        (true, Parallelism::None)
+    } else {
+        (false, Parallelism::Rayon(t))
+    }
+}
+
+/// Runs `f(task, chunk)` over the `chunk`-sized pieces of `out`, in parallel
+/// or not.
+fn for_each_chunk<F>(out: &mut [f32], chunk: usize, parallel: bool, f: F)
+where
+    F: Fn(usize, &mut [f32]) + Sync + Send,
+{
+    if chunk == 0 {
+        return;
+    }
+    if parallel {
+        out.par_chunks_mut(chunk)
+            .enumerate()
+            .for_each(|(i, c)| f(i, c));
+    } else {
+        out.chunks_mut(chunk).enumerate().for_each(|(i, c)| f(i, c));
+    }
+}
+
+/// The forward pass: `out = conv(x, weight) + bias`.
+///
+/// Panics if the slices do not have the sizes of `g` (callers build `g`
+/// from the tensors' own shapes).
+pub fn conv2d_forward(
+    g: &ConvGeometry,
+    x: &[f32],
+    weight: &[f32],
+    bias: Option<&[f32]>,
+) -> Vec<f32> {
+    let (nx, nw, ny) = g.sizes();
+    assert_eq!(
+        (x.len(), weight.len()),
+        (nx, nw),
+        "conv2d_forward: slice sizes"
+    );
+    let mut out = vec![0.0f32; ny];
+    if g.depthwise() {
+        depthwise_forward(g, x, weight, &mut out);
+    } else {
+        let (og, cg, k, np) = (g.og(), g.cg(), g.k(), g.out_plane());
+        let (parallel, par) = plan(g.batch * g.groups);
+        let rows_block = g.rows_per_block();
+        for_each_chunk(&mut out, og * np, parallel, |task, dst| {
+            let (b, grp) = (task / g.groups, task % g.groups);
+            let xg = &x[(b * g.c_in + grp * cg) * g.in_plane()..][..cg * g.in_plane()];
+            let wg = &weight[grp * og * k..(grp + 1) * og * k];
+            let lhs = Mat {
+                ptr: wg.as_ptr(),
+                rs: k as isize,
+                cs: 1,
+            };
+            if g.pointwise() {
+                let rhs = Mat {
+                    ptr: xg.as_ptr(),
+                    rs: np as isize,
+                    cs: 1,
+                };
+                // SAFETY: dst is og×np, wg og×k, xg k×np (k = cg).
+                unsafe {
+                    gemm_acc(
+                        og,
+                        np,
+                        k,
+                        dst.as_mut_ptr(),
+                        np as isize,
+                        lhs,
+                        rhs,
+                        false,
+                        par,
+                    )
+                };
+                return;
+            }
+            let ow = g.output[1];
+            let mut col = vec![0.0f32; k * rows_block * ow];
+            let mut oy0 = 0;
+            while oy0 < g.output[0] {
+                let rows = rows_block.min(g.output[0] - oy0);
+                let len = rows * ow;
+                im2col(g, xg, oy0, rows, &mut col[..k * len]);
+                let rhs = Mat {
+                    ptr: col.as_ptr(),
+                    rs: len as isize,
+                    cs: 1,
+                };
+                // SAFETY: dst block is og×len at row stride np, col k×len.
+                unsafe {
+                    gemm_acc(
+                        og,
+                        len,
+                        k,
+                        dst[oy0 * ow..].as_mut_ptr(),
+                        np as isize,
+                        lhs,
+                        rhs,
+                        false,
+                        par,
+                    )
+                };
+                oy0 += rows;
+            }
+        });
+    }
+    if let Some(bias) = bias {
+        assert_eq!(bias.len(), g.c_out, "conv2d_forward: bias size");
+        let np = g.out_plane();
+        out.chunks_mut(np)
+            .enumerate()
+            .for_each(|(i, plane)| plane.iter_mut().for_each(|v| *v += bias[i % g.c_out]));
+    }
+    out
+}
+
+/// The gradient of the loss with respect to the input, given the gradient
+/// `dy` of the output.
+pub fn conv2d_input_grad(g: &ConvGeometry, weight: &[f32], dy: &[f32]) -> Vec<f32> {
+    let (nx, nw, ny) = g.sizes();
+    assert_eq!(
+        (weight.len(), dy.len()),
+        (nw, ny),
+        "conv2d_input_grad: slice sizes"
+    );
+    if let Some((gt, wt)) = transposed(g, weight) {
+        return conv2d_forward(&gt, dy, &wt, None);
+    }
+    let mut dx = vec![0.0f32; nx];
+    if g.depthwise() {
+        depthwise_input_grad(g, weight, dy, &mut dx);
+        return dx;
+    }
+    let (og, cg, k, np) = (g.og(), g.cg(), g.k(), g.out_plane());
+    let (parallel, par) = plan(g.batch * g.groups);
+    let rows_block = g.rows_per_block();
+    for_each_chunk(&mut dx, cg * g.in_plane(), parallel, |task, dst| {
+        let (b, grp) = (task / g.groups, task % g.groups);
+        let dyg = &dy[(b * g.c_out + grp * og) * np..][..og * np];
+        let wg = &weight[grp * og * k..(grp + 1) * og * k];
+        // W_gᵀ: [k, og].
+        let lhs = Mat {
+            ptr: wg.as_ptr(),
+            rs: 1,
+            cs: k as isize,
+        };
+        if g.pointwise() {
+            let rhs = Mat {
+                ptr: dyg.as_ptr(),
+                rs: np as isize,
+                cs: 1,
+            };
+            // SAFETY: dst is k×np (k = cg, np = H·W), W_gᵀ k×og, dy og×np.
+            unsafe {
+                gemm_acc(
+                    k,
+                    np,
+                    og,
+                    dst.as_mut_ptr(),
+                    np as isize,
+                    lhs,
+                    rhs,
+                    false,
+                    par,
+                )
+            };
+            return;
+        }
+        let ow = g.output[1];
+        let mut col = vec![0.0f32; k * rows_block * ow];
+        let mut oy0 = 0;
+        while oy0 < g.output[0] {
+            let rows = rows_block.min(g.output[0] - oy0);
+            let len = rows * ow;
+            let rhs = Mat {
+                ptr: dyg[oy0 * ow..].as_ptr(),
+                rs: np as isize,
+                cs: 1,
+            };
+            // SAFETY: col is k×len, W_gᵀ k×og, dy block og×len at stride np.
+            unsafe {
+                gemm_acc(
+                    k,
+                    len,
+                    og,
+                    col.as_mut_ptr(),
+                    len as isize,
+                    lhs,
+                    rhs,
+                    false,
+                    par,
+                )
+            };
+            col2im_add(g, &col[..k * len], oy0, rows, dst);
+            oy0 += rows;
+        }
+    });
+    dx
+}
+
+/// For a stride-1 convolution whose padding is at most the dilated kernel
+/// extent, the input gradient is itself a forward convolution: of `dy`,
+/// with the kernel flipped and its channel axes swapped within each group,
+/// padded by `extent - 1 - pad`. That runs at forward-pass speed, where
+/// gemm + col2im would write and re-read a column matrix of `K` rows.
+/// Returns that convolution's geometry and weight.
+fn transposed(g: &ConvGeometry, weight: &[f32]) -> Option<(ConvGeometry, Vec<f32>)> {
+    if g.stride != [1, 1] {
+        return None;
+    }
+    let [kh, kw] = g.kernel;
+    let ext = [g.dilation[0] * (kh - 1), g.dilation[1] * (kw - 1)];
+    // Stride 1: output = input + pad_begin + pad_end - extent.
+    let pad_end = [
+        (g.output[0] + ext[0]).checked_sub(g.input[0] + g.pad[0])?,
+        (g.output[1] + ext[1]).checked_sub(g.input[1] + g.pad[1])?,
+    ];
+    let padding = [
+        (
+            ext[0].checked_sub(g.pad[0])?,
+            ext[0].checked_sub(pad_end[0])?,
+        ),
+        (
+            ext[1].checked_sub(g.pad[1])?,
+            ext[1].checked_sub(pad_end[1])?,
+        ),
+    ];
+    let (cg, og, taps) = (g.cg(), g.og(), kh * kw);
+    let gt = ConvGeometry::new(
+        [g.batch, g.c_out, g.output[0], g.output[1]],
+        [g.c_in, og, kh, kw],
+        [1, 1],
+        padding,
+        g.dilation,
+        g.groups,
+    )
+    .ok()?;
+    debug_assert_eq!(gt.output, g.input);
+    let mut wt = vec![0.0f32; weight.len()];
+    for grp in 0..g.groups {
+        for co in 0..og {
+            for ci in 0..cg {
+                let src = &weight[((grp * og + co) * cg + ci) * taps..][..taps];
+                let dst = &mut wt[((grp * cg + ci) * og + co) * taps..][..taps];
+                for (d, s) in dst.iter_mut().zip(src.iter().rev()) {
+                    *d = *s;
+                }
+            }
+        }
+    }
+    Some((gt, wt))
+}
+
+/// The gradients of the loss with respect to the weight and the bias
+/// (`Σ dy` over batch and pixels), given the input `x` and the output
+/// gradient `dy`.
+pub fn conv2d_weight_grad(g: &ConvGeometry, x: &[f32], dy: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let (nx, nw, ny) = g.sizes();
+    assert_eq!(
+        (x.len(), dy.len()),
+        (nx, ny),
+        "conv2d_weight_grad: slice sizes"
+    );
+    let np = g.out_plane();
+    let db: Vec<f32> = (0..g.c_out)
+        .map(|c| {
+            (0..g.batch)
+                .map(|b| dy[(b * g.c_out + c) * np..][..np].iter().sum::<f32>())
+                .sum()
+        })
+        .collect();
+    if g.depthwise() {
+        return (depthwise_weight_grad(g, x, dy), db);
+    }
+    let t = threads();
+    // Split the batch into at most `t` parts, each with its own accumulator.
+    let parts = if t > 1 && g.batch >= t { t } else { 1 };
+    let par = if parts == 1 && t > 1 {
+        Parallelism::Rayon(t)
+    } else {
+        Parallelism::None
+    };
+    let per = g.batch.div_ceil(parts);
+    let partial = |p: usize| -> Vec<f32> {
+        let mut dw = vec![0.0f32; nw];
+        let mut started = false;
+        for b in p * per..((p + 1) * per).min(g.batch) {
+            weight_grad_image(g, x, dy, b, &mut dw, started, par);
+            started = true;
+        }
+        dw
+    };
+    let mut sums: Vec<Vec<f32>> = if parts > 1 {
+        (0..parts).into_par_iter().map(partial).collect()
+    } else {
+        vec![partial(0)]
+    };
+    let mut dw = sums.swap_remove(0);
+    for s in sums {
+        dw.iter_mut().zip(s).for_each(|(a, b)| *a += b);
+    }
+    (dw, db)
+}
+
+/// Adds image `b`'s contribution to `dw` (overwriting it when `accumulate`
+/// is false).
+fn weight_grad_image(
+    g: &ConvGeometry,
+    x: &[f32],
+    dy: &[f32],
+    b: usize,
+    dw: &mut [f32],
+    accumulate: bool,
+    par: Parallelism,
+) {
+    let (og, cg, k, np) = (g.og(), g.cg(), g.k(), g.out_plane());
+    let ow = g.output[1];
+    let rows_block = g.rows_per_block();
+    let mut col = if g.pointwise() {
+        Vec::new()
+    } else {
+        vec![0.0f32; k * rows_block * ow]
+    };
+    for grp in 0..g.groups {
+        let xg = &x[(b * g.c_in + grp * cg) * g.in_plane()..][..cg * g.in_plane()];
+        let dyg = &dy[(b * g.c_out + grp * og) * np..][..og * np];
+        let dst = dw[grp * og * k..(grp + 1) * og * k].as_mut_ptr();
+        if g.pointwise() {
+            let lhs = Mat {
+                ptr: dyg.as_ptr(),
+                rs: np as isize,
+                cs: 1,
+            };
+            // xᵀ: [np, cg].
+            let rhs = Mat {
+                ptr: xg.as_ptr(),
+                rs: 1,
+                cs: np as isize,
+            };
+            // SAFETY: dst og×k (k = cg), dy og×np, xᵀ np×k.
+            unsafe { gemm_acc(og, k, np, dst, k as isize, lhs, rhs, accumulate, par) };
+            continue;
+        }
+        let mut oy0 = 0;
+        let mut acc = accumulate;
+        while oy0 < g.output[0] {
+            let rows = rows_block.min(g.output[0] - oy0);
+            let len = rows * ow;
+            im2col(g, xg, oy0, rows, &mut col[..k * len]);
+            let lhs = Mat {
+                ptr: dyg[oy0 * ow..].as_ptr(),
+                rs: np as isize,
+                cs: 1,
+            };
+            let rhs = Mat {
+                ptr: col.as_ptr(),
+                rs: 1,
+                cs: len as isize,
+            };
+            // SAFETY: dst og×k, dy block og×len at stride np, colᵀ len×k.
+            unsafe { gemm_acc(og, k, len, dst, k as isize, lhs, rhs, acc, par) };
+            acc = true;
+            oy0 += rows;
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Depthwise: one input and one output channel per group.
+
+/// Calls `f(plane_index, out_plane)` for every (image, channel) plane of
+/// `out`, in parallel.
+fn planes<F>(out: &mut [f32], plane: usize, f: F)
+where
+    F: Fn(usize, &mut [f32]) + Sync + Send,
+{
+    for_each_chunk(out, plane, threads() > 1, f);
+}
+
+fn depthwise_forward(g: &ConvGeometry, x: &[f32], weight: &[f32], out: &mut [f32]) {
+    let [kh, kw] = g.kernel;
+    let (hw, np, ow) = (g.in_plane(), g.out_plane(), g.output[1]);
+    let w = g.input[1];
+    planes(out, np, |i, dst| {
+        let c = i % g.c_out;
+        let src = &x[i * hw..(i + 1) * hw];
+        let taps = &weight[c * kh * kw..(c + 1) * kh * kw];
+        for ky in 0..kh {
+            for kx in 0..kw {
+                let t = taps[ky * kw + kx];
+                let (lo, hi) = g.valid_cols(kx);
+                if lo >= hi {
+                    continue;
+                }
+                for oy in 0..g.output[0] {
+                    let Some(iy) = g.in_row(oy, ky) else {
+                        continue;
+                    };
+                    let row = &src[iy * w..(iy + 1) * w];
+                    let start = lo * g.stride[1] + kx * g.dilation[1] - g.pad[1];
+                    let d = &mut dst[oy * ow + lo..oy * ow + hi];
+                    if g.stride[1] == 1 {
+                        d.iter_mut()
+                            .zip(&row[start..start + hi - lo])
+                            .for_each(|(o, v)| *o += t * v);
+                    } else {
+                        d.iter_mut()
+                            .zip(row[start..].iter().step_by(g.stride[1]))
+                            .for_each(|(o, v)| *o += t * v);
+                    }
+                }
+            }
+        }
+    });
+}
+
+fn depthwise_input_grad(g: &ConvGeometry, weight: &[f32], dy: &[f32], dx: &mut [f32]) {
+    let [kh, kw] = g.kernel;
+    let (hw, np, ow) = (g.in_plane(), g.out_plane(), g.output[1]);
+    let w = g.input[1];
+    planes(dx, hw, |i, dst| {
+        let c = i % g.c_in;
+        let src = &dy[i * np..(i + 1) * np];
+        let taps = &weight[c * kh * kw..(c + 1) * kh * kw];
+        for ky in 0..kh {
+            for kx in 0..kw {
+                let t = taps[ky * kw + kx];
+                let (lo, hi) = g.valid_cols(kx);
+                if lo >= hi {
+                    continue;
+                }
+                for oy in 0..g.output[0] {
+                    let Some(iy) = g.in_row(oy, ky) else {
+                        continue;
+                    };
+                    let grad = &src[oy * ow + lo..oy * ow + hi];
+                    let start = lo * g.stride[1] + kx * g.dilation[1] - g.pad[1];
+                    let row = &mut dst[iy * w..(iy + 1) * w];
+                    if g.stride[1] == 1 {
+                        row[start..start + hi - lo]
+                            .iter_mut()
+                            .zip(grad)
+                            .for_each(|(o, v)| *o += t * v);
+                    } else {
+                        row[start..]
+                            .iter_mut()
+                            .step_by(g.stride[1])
+                            .zip(grad)
+                            .for_each(|(o, v)| *o += t * v);
+                    }
+                }
+            }
+        }
+    });
+}
+
+fn depthwise_weight_grad(g: &ConvGeometry, x: &[f32], dy: &[f32]) -> Vec<f32> {
+    let [kh, kw] = g.kernel;
+    let (hw, np, ow) = (g.in_plane(), g.out_plane(), g.output[1]);
+    let w = g.input[1];
+    let taps = kh * kw;
+    let mut dw = vec![0.0f32; g.c_out * taps];
+    // One task per channel: it sums over the batch itself, so no partial
+    // accumulators are needed.
+    planes(&mut dw, taps, |c, dst| {
+        for b in 0..g.batch {
+            let i = b * g.c_in + c;
+            let src = &x[i * hw..(i + 1) * hw];
+            let grad = &dy[i * np..(i + 1) * np];
+            for ky in 0..kh {
+                for kx in 0..kw {
+                    let (lo, hi) = g.valid_cols(kx);
+                    if lo >= hi {
+                        continue;
+                    }
+                    let mut acc = 0.0f32;
+                    for oy in 0..g.output[0] {
+                        let Some(iy) = g.in_row(oy, ky) else {
+                            continue;
+                        };
+                        let row = &src[iy * w..(iy + 1) * w];
+                        let start = lo * g.stride[1] + kx * g.dilation[1] - g.pad[1];
+                        let gr = &grad[oy * ow + lo..oy * ow + hi];
+                        acc += if g.stride[1] == 1 {
+                            gr.iter()
+                                .zip(&row[start..start + hi - lo])
+                                .map(|(a, b)| a * b)
+                                .sum::<f32>()
+                        } else {
+                            gr.iter()
+                                .zip(row[start..].iter().step_by(g.stride[1]))
+                                .map(|(a, b)| a * b)
+                                .sum::<f32>()
+                        };
+                    }
+                    dst[ky * kw + kx] += acc;
+                }
+            }
+        }
+    });
+    dw
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Direct loops over every output pixel and kernel tap: the forward
+    /// output and, for an output gradient `dy`, the input and weight
+    /// gradients by scattering. The reference for every kernel.
+    fn naive(g: &ConvGeometry, x: &[f32], w: &[f32], dy: &[f32]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let [kh, kw] = g.kernel;
+        let (cg, og) = (g.cg(), g.og());
+        let (nx, nw, ny) = g.sizes();
+        let (mut out, mut dx, mut dw) = (vec![0.0f64; ny], vec![0.0f64; nx], vec![0.0f64; nw]);
+        for b in 0..g.batch {
+            for co in 0..g.c_out {
+                let grp = co / og;
+                for oy in 0..g.output[0] {
+                    for ox in 0..g.output[1] {
+                        let oi = ((b * g.c_out + co) * g.output[0] + oy) * g.output[1] + ox;
+                        for ci in 0..cg {
+                            for ky in 0..kh {
+                                for kx in 0..kw {
+                                    let (Some(iy), Some(ix)) = (g.in_row(oy, ky), g.in_col(ox, kx))
+                                    else {
+                                        continue;
+                                    };
+                                    let xi = ((b * g.c_in + grp * cg + ci) * g.input[0] + iy)
+                                        * g.input[1]
+                                        + ix;
+                                    let wi = ((co * cg + ci) * kh + ky) * kw + kx;
+                                    out[oi] += (x[xi] * w[wi]) as f64;
+                                    dx[xi] += (w[wi] * dy[oi]) as f64;
+                                    dw[wi] += (x[xi] * dy[oi]) as f64;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let f = |v: Vec<f64>| v.into_iter().map(|v| v as f32).collect();
+        (f(out), f(dx), f(dw))
+    }
+
+    fn data(n: usize, seed: u32) -> Vec<f32> {
+        // A small LCG: the values only need to be varied and reproducible.
+        let mut s = seed.wrapping_mul(2654435761).wrapping_add(12345);
+        (0..n)
+            .map(|_| {
+                s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+                (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+            })
+            .collect()
+    }
+
+    fn close(a: &[f32], b: &[f32], tol: f32) {
+        assert_eq!(a.len(), b.len());
+        let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!(
+                (x - y).abs() <= tol * scale,
+                "element {i}: {x} vs {y} (scale {scale})"
+            );
+        }
+    }
+
+    /// Checks all three kernels against [`naive`] on varied data.
+    fn check(
+        x: [usize; 4],
+        w: [usize; 4],
+        s: [usize; 2],
+        p: [(usize, usize); 2],
+        d: [usize; 2],
+        groups: usize,
+    ) {
+        let g = ConvGeometry::new(x, w, s, p, d, groups).unwrap();
+        let (nx, nw, ny) = g.sizes();
+        let (xs, ws, bias, dy) = (data(nx, 1), data(nw, 2), data(g.c_out, 3), data(ny, 4));
+        let (mut want, want_dx, want_dw) = naive(&g, &xs, &ws, &dy);
+        for (i, v) in want.iter_mut().enumerate() {
+            *v += bias[(i / g.out_plane()) % g.c_out];
+        }
+        close(&conv2d_forward(&g, &xs, &ws, Some(&bias)), &want, 1e-5);
+        close(&conv2d_input_grad(&g, &ws, &dy), &want_dx, 1e-5);
+        let (dw, db) = conv2d_weight_grad(&g, &xs, &dy);
+        close(&dw, &want_dw, 1e-5);
+        let want_db: Vec<f32> = (0..g.c_out)
+            .map(|c| {
+                (0..g.batch)
+                    .flat_map(|b| dy[(b * g.c_out + c) * g.out_plane()..][..g.out_plane()].iter())
+                    .sum()
+            })
+            .collect();
+        close(&db, &want_db, 1e-5);
+    }
+
+    #[test]
+    fn plain_3x3_padded() {
+        check(
+            [2, 3, 7, 6],
+            [4, 3, 3, 3],
+            [1, 1],
+            [(1, 1), (1, 1)],
+            [1, 1],
+            1,
+        );
+    }
+
+    #[test]
+    fn strided_and_asymmetric() {
+        check(
+            [3, 2, 9, 8],
+            [5, 2, 3, 2],
+            [2, 2],
+            [(1, 0), (0, 1)],
+            [1, 1],
+            1,
+        );
+        check(
+            [1, 2, 8, 9],
+            [3, 2, 7, 7],
+            [2, 3],
+            [(3, 3), (3, 2)],
+            [1, 1],
+            1,
+        );
+    }
+
+    #[test]
+    fn dilated() {
+        check(
+            [2, 3, 11, 10],
+            [2, 3, 3, 3],
+            [1, 1],
+            [(2, 2), (2, 2)],
+            [2, 2],
+            1,
+        );
+        check(
+            [1, 2, 9, 9],
+            [2, 2, 3, 3],
+            [2, 1],
+            [(0, 0), (4, 4)],
+            [1, 4],
+            1,
+        );
+    }
+
+    #[test]
+    fn grouped_and_depthwise() {
+        check(
+            [2, 6, 7, 7],
+            [4, 3, 3, 3],
+            [1, 1],
+            [(1, 1), (1, 1)],
+            [1, 1],
+            2,
+        );
+        check(
+            [3, 5, 8, 7],
+            [5, 1, 3, 3],
+            [2, 2],
+            [(1, 1), (1, 1)],
+            [1, 1],
+            5,
+        );
+        check(
+            [2, 4, 9, 9],
+            [4, 1, 5, 5],
+            [1, 1],
+            [(2, 2), (2, 2)],
+            [2, 2],
+            4,
+        );
+        // Channel multiplier 2: grouped, not depthwise.
+        check(
+            [2, 3, 6, 6],
+            [6, 1, 3, 3],
+            [1, 1],
+            [(1, 1), (1, 1)],
+            [1, 1],
+            3,
+        );
+    }
+
+    #[test]
+    fn pointwise_and_kernel_larger_than_input() {
+        check(
+            [3, 5, 4, 6],
+            [7, 5, 1, 1],
+            [1, 1],
+            [(0, 0), (0, 0)],
+            [1, 1],
+            1,
+        );
+        check(
+            [2, 4, 5, 5],
+            [3, 4, 1, 1],
+            [2, 2],
+            [(0, 0), (0, 0)],
+            [1, 1],
+            1,
+        );
+        check(
+            [2, 2, 2, 3],
+            [3, 2, 5, 5],
+            [1, 1],
+            [(2, 2), (2, 2)],
+            [1, 1],
+            1,
+        );
+        // Padding wider than the kernel: whole output rows see only zeros.
+        check(
+            [1, 2, 3, 3],
+            [2, 2, 3, 3],
+            [1, 1],
+            [(4, 4), (4, 4)],
+            [1, 1],
+            1,
+        );
+    }
+
+    #[test]
+    fn blocks_of_output_rows() {
+        // K·OW large enough that one column block holds a few rows only.
+        let g = ConvGeometry::new(
+            [1, 128, 40, 1100],
+            [2, 128, 3, 3],
+            [1, 1],
+            [(1, 1), (1, 1)],
+            [1, 1],
+            1,
+        )
+        .unwrap();
+        assert!(g.rows_per_block() < g.output[0]);
+        check(
+            [1, 128, 11, 1100],
+            [2, 128, 3, 3],
+            [1, 1],
+            [(1, 1), (1, 1)],
+            [1, 1],
+            1,
+        );
+    }
+
+    #[test]
+    fn shape_errors() {
+        let e = ConvGeometry::new([1, 3, 8, 8], [4, 2, 3, 3], [1, 1], [(0, 0); 2], [1, 1], 1);
+        assert!(matches!(
+            e,
+            Err(ConvShapeError::Channels {
+                c_in: 3,
+                w_in: 2,
+                ..
+            })
+        ));
+        let e = ConvGeometry::new([1, 3, 2, 8], [4, 3, 3, 3], [1, 1], [(0, 0); 2], [1, 1], 1);
+        assert_eq!(
+            e,
+            Err(ConvShapeError::TooSmall {
+                input: [2, 8],
+                kernel: [3, 3]
+            })
+        );
+        let e = ConvGeometry::new([1, 3, 8, 8], [4, 3, 3, 3], [0, 1], [(0, 0); 2], [1, 1], 1);
+        assert_eq!(e, Err(ConvShapeError::Zero { what: "stride" }));
+    }
+}

@@ -1,0 +1,326 @@
+//! Tensor operations posekit implements itself.
+//!
+//! [`conv2d`] is burn's `conv2d` with one difference: on the `flex` backend
+//! (with or without autodiff) and `f32` tensors, the forward pass and both
+//! gradients run posekit's own kernels ([`conv_kernels`]: im2col + gemm,
+//! the input gradient as a flipped-kernel convolution, a direct stencil
+//! for depthwise convolutions). flex has no convolution backward of its
+//! own; burn's generic fallback for it runs at about a third of PyTorch's
+//! speed on a CPU, posekit's kernels at PyTorch's (`docs/performance.md`).
+//! On every other backend, dtype or autodiff checkpointing strategy it is
+//! burn's `conv2d`, unchanged.
+//!
+//! The flex path goes through burn 0.22's backend-extension API
+//! (`Tensor::try_into_primitive` / `from_primitive`) and registers its own
+//! backward step with burn-autodiff, so gradients flow through it exactly
+//! as through burn's operation. `posekit_nn::conv::Conv2d` calls it; so
+//! does everything built from that module.
+
+pub mod conv_kernels;
+
+use burn::backend::DispatchDevice;
+use burn::backend::autodiff::Autodiff;
+use burn::backend::autodiff::NodeId;
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::{Flex, FlexTensor, Layout};
+use burn::tensor::ops::ConvOptions;
+use burn::tensor::{Bytes, DType, Shape, Tensor};
+
+use conv_kernels::ConvGeometry;
+
+/// burn's autodiff backend over flex, with the default (no) checkpointing:
+/// what `Device::flex().autodiff()` creates.
+type FlexAd = Autodiff<Flex, NoCheckpointing>;
+
+/// Two-dimensional convolution; see the [module docs](self) for when
+/// posekit's kernels run instead of burn's.
+///
+/// # Shapes
+/// - `x`: `[batch, channels_in, height, width]`
+/// - `weight`: `[channels_out, channels_in / groups, kernel_h, kernel_w]`
+/// - `bias`: `[channels_out]`
+/// - output: `[batch, channels_out, out_h, out_w]`
+///
+/// Shapes that do not fit together are handed to burn's `conv2d`, which
+/// panics with its own message, so the two paths fail alike.
+pub fn conv2d(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    bias: Option<Tensor<1>>,
+    options: ConvOptions<2>,
+) -> Tensor<4> {
+    match Route::of(&x, &weight, bias.as_ref(), &options) {
+        Some((Route::Flex, geometry)) => flex_forward(x, weight, bias, options, geometry),
+        Some((Route::FlexAutodiff, geometry)) => {
+            flex_autodiff_forward(x, weight, bias, options, geometry)
+        }
+        None => burn::tensor::module::conv2d(x, weight, bias, options),
+    }
+}
+
+/// burn's own `conv2d`, whatever the backend: the reference for posekit's
+/// kernels in tests and benchmarks.
+pub fn conv2d_burn(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    bias: Option<Tensor<1>>,
+    options: ConvOptions<2>,
+) -> Tensor<4> {
+    burn::tensor::module::conv2d(x, weight, bias, options)
+}
+
+/// Whether [`conv2d`] runs posekit's kernels for tensors on `device` (flex,
+/// with or without autodiff, and no gradient checkpointing).
+pub fn uses_posekit_kernels(device: &burn::tensor::Device) -> bool {
+    device_route(device).is_some()
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Route {
+    Flex,
+    FlexAutodiff,
+}
+
+fn device_route(device: &burn::tensor::Device) -> Option<Route> {
+    let autodiff = device.is_autodiff();
+    if autodiff
+        && device.gradient_checkpointing_strategy()
+            != Some(burn::tensor::GradientCheckpointingStrategy::Disabled)
+    {
+        return None;
+    }
+    match device.clone().inner().as_dispatch() {
+        DispatchDevice::Flex(_) if autodiff => Some(Route::FlexAutodiff),
+        DispatchDevice::Flex(_) => Some(Route::Flex),
+        _ => None,
+    }
+}
+
+impl Route {
+    fn of(
+        x: &Tensor<4>,
+        weight: &Tensor<4>,
+        bias: Option<&Tensor<1>>,
+        options: &ConvOptions<2>,
+    ) -> Option<(Self, ConvGeometry)> {
+        let device = x.device();
+        let route = device_route(&device)?;
+        let f32_on_device =
+            |dtype: DType, d: burn::tensor::Device| dtype == DType::F32 && d == device;
+        if !f32_on_device(x.dtype(), x.device())
+            || !f32_on_device(weight.dtype(), weight.device())
+            || bias.is_some_and(|b| {
+                !f32_on_device(b.dtype(), b.device()) || b.dims()[0] != weight.dims()[0]
+            })
+        {
+            return None;
+        }
+        let geometry = ConvGeometry::new(
+            x.dims(),
+            weight.dims(),
+            options.stride,
+            options.padding,
+            options.dilation,
+            options.groups,
+        )
+        .ok()?;
+        Some((route, geometry))
+    }
+}
+
+/// The `f32` elements of a flex tensor in row-major order (copied only when
+/// the tensor is a strided view).
+fn contiguous(t: &FlexTensor) -> FlexTensor {
+    t.to_contiguous()
+}
+
+fn slice(t: &FlexTensor) -> &[f32] {
+    t.as_slice::<f32>()
+        .expect("posekit conv2d: a contiguous f32 flex tensor")
+}
+
+fn flex_tensor(data: Vec<f32>, shape: [usize; 4]) -> FlexTensor {
+    FlexTensor::new(
+        Bytes::from_elems(data),
+        Layout::contiguous(Shape::new(shape)),
+        DType::F32,
+    )
+}
+
+fn flex_vector(data: Vec<f32>) -> FlexTensor {
+    let n = data.len();
+    FlexTensor::new(
+        Bytes::from_elems(data),
+        Layout::contiguous(Shape::new([n])),
+        DType::F32,
+    )
+}
+
+fn output_shape(g: &ConvGeometry) -> [usize; 4] {
+    [g.batch, g.c_out, g.output[0], g.output[1]]
+}
+
+/// The forward kernel on flex primitives.
+fn forward_primitive(
+    g: &ConvGeometry,
+    x: &FlexTensor,
+    weight: &FlexTensor,
+    bias: Option<&FlexTensor>,
+) -> FlexTensor {
+    let (x, weight) = (contiguous(x), contiguous(weight));
+    let bias = bias.map(contiguous);
+    let out = conv_kernels::conv2d_forward(g, slice(&x), slice(&weight), bias.as_ref().map(slice));
+    flex_tensor(out, output_shape(g))
+}
+
+fn flex_forward(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    bias: Option<Tensor<1>>,
+    options: ConvOptions<2>,
+    g: ConvGeometry,
+) -> Tensor<4> {
+    let prim = |t: Tensor<4>| t.try_into_primitive::<Flex>();
+    let (Ok(xp), Ok(wp)) = (prim(x.clone()), prim(weight.clone())) else {
+        return conv2d_burn(x, weight, bias, options);
+    };
+    let bp = match &bias {
+        Some(b) => match b.clone().try_into_primitive::<Flex>() {
+            Ok(b) => Some(b),
+            Err(_) => return conv2d_burn(x, weight, bias, options),
+        },
+        None => None,
+    };
+    Tensor::from_primitive::<Flex>(forward_primitive(&g, &xp, &wp, bp.as_ref()))
+}
+
+/// State of a recorded convolution: the input and weight checkpoints and the
+/// geometry.
+type ConvState = (NodeId, NodeId, ConvGeometry);
+
+/// The backward step of a convolution with a bias.
+#[derive(Debug)]
+struct ConvWithBias;
+
+/// The backward step of a convolution without a bias.
+#[derive(Debug)]
+struct ConvNoBias;
+
+/// Computes and registers the gradients the parents need.
+fn backward_step<const N: usize>(
+    ops: Ops<ConvState, N>,
+    grads: &mut Gradients,
+    checkpointer: &mut Checkpointer,
+) {
+    let dy = contiguous(&grads.consume::<Flex>(&ops.node));
+    let (x_id, w_id, g) = ops.state;
+    let x = contiguous(&checkpointer.retrieve_node_output::<FlexTensor>(x_id));
+    let weight = contiguous(&checkpointer.retrieve_node_output::<FlexTensor>(w_id));
+    let mut parents = ops.parents.into_iter();
+    let (node_x, node_w, node_b) = (
+        parents.next().flatten(),
+        parents.next().flatten(),
+        parents.next().flatten(),
+    );
+    if let Some(node) = node_x {
+        let dx = conv_kernels::conv2d_input_grad(&g, slice(&weight), slice(&dy));
+        grads.register::<Flex>(
+            node.id,
+            flex_tensor(dx, [g.batch, g.c_in, g.input[0], g.input[1]]),
+        );
+    }
+    if node_w.is_some() || node_b.is_some() {
+        let (dw, db) = conv_kernels::conv2d_weight_grad(&g, slice(&x), slice(&dy));
+        if let Some(node) = node_w {
+            grads.register::<Flex>(
+                node.id,
+                flex_tensor(dw, [g.c_out, g.cg(), g.kernel[0], g.kernel[1]]),
+            );
+        }
+        if let Some(node) = node_b {
+            grads.register::<Flex>(node.id, flex_vector(db));
+        }
+    }
+}
+
+impl Backward<Flex, 3> for ConvWithBias {
+    type State = ConvState;
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        backward_step(ops, grads, checkpointer);
+    }
+}
+
+impl Backward<Flex, 2> for ConvNoBias {
+    type State = ConvState;
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 2>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        backward_step(ops, grads, checkpointer);
+    }
+}
+
+fn flex_autodiff_forward(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    bias: Option<Tensor<1>>,
+    options: ConvOptions<2>,
+    g: ConvGeometry,
+) -> Tensor<4> {
+    let prim = |t: Tensor<4>| t.try_into_primitive::<FlexAd>();
+    let (Ok(xp), Ok(wp)) = (prim(x.clone()), prim(weight.clone())) else {
+        return conv2d_burn(x, weight, bias, options);
+    };
+    let out = match &bias {
+        Some(b) => {
+            let Ok(bp) = b.clone().try_into_primitive::<FlexAd>() else {
+                return conv2d_burn(x, weight, bias, options);
+            };
+            match ConvWithBias
+                .prepare::<NoCheckpointing>([xp.node(), wp.node(), bp.node()])
+                .compute_bound()
+                .stateful()
+            {
+                OpsKind::Tracked(mut prep) => {
+                    let state = (prep.checkpoint(&xp), prep.checkpoint(&wp), g);
+                    let out =
+                        forward_primitive(&g, xp.primitive(), wp.primitive(), Some(bp.primitive()));
+                    prep.finish(state, out)
+                }
+                OpsKind::UnTracked(prep) => prep.finish(forward_primitive(
+                    &g,
+                    xp.primitive(),
+                    wp.primitive(),
+                    Some(bp.primitive()),
+                )),
+            }
+        }
+        None => match ConvNoBias
+            .prepare::<NoCheckpointing>([xp.node(), wp.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                let state = (prep.checkpoint(&xp), prep.checkpoint(&wp), g);
+                let out = forward_primitive(&g, xp.primitive(), wp.primitive(), None);
+                prep.finish(state, out)
+            }
+            OpsKind::UnTracked(prep) => {
+                prep.finish(forward_primitive(&g, xp.primitive(), wp.primitive(), None))
+            }
+        },
+    };
+    Tensor::from_primitive::<FlexAd>(out)
+}

@@ -1,0 +1,342 @@
+//! posekit's flex convolution (`posekit_nn::ops::conv2d`) against burn's:
+//! the forward output and the gradients of the input, weight and bias,
+//! within 1e-4 relative, on hand-picked shapes (odd sizes, stride 2,
+//! dilation 2, groups = channels, asymmetric padding) and on random ones
+//! (proptest), plus a finite-difference check of the gradients.
+
+use burn::tensor::ops::ConvOptions;
+use burn::tensor::{Device, Distribution, Tensor, TensorData};
+use posekit_nn::ops::{conv2d, conv2d_burn, uses_posekit_kernels};
+use posekit_nn::testing::check_gradient;
+use proptest::prelude::*;
+
+#[derive(Debug, Clone)]
+struct Case {
+    x: [usize; 4],
+    w: [usize; 4],
+    stride: [usize; 2],
+    padding: [(usize, usize); 2],
+    dilation: [usize; 2],
+    groups: usize,
+    bias: bool,
+}
+
+impl Case {
+    fn options(&self) -> ConvOptions<2> {
+        ConvOptions::new_with_padding(self.stride, self.padding, self.dilation, self.groups)
+    }
+}
+
+/// Largest |a − b| over the largest |b|.
+fn rel_diff(a: TensorData, b: TensorData) -> f32 {
+    let a = a.try_to_vec::<f32>().unwrap();
+    let b = b.try_to_vec::<f32>().unwrap();
+    assert_eq!(a.len(), b.len());
+    let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-12);
+    a.iter()
+        .zip(&b)
+        .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()))
+        / scale
+}
+
+/// Runs the convolution both ways on autodiff flex and returns the largest
+/// relative difference of the output and of each gradient.
+fn compare(case: &Case, seed: u64) -> [f32; 4] {
+    let device = Device::flex().autodiff();
+    assert!(uses_posekit_kernels(&device));
+    device.seed(seed);
+    let x = Tensor::<4>::random(case.x, Distribution::Normal(0.0, 1.0), &device).into_data();
+    let w = Tensor::<4>::random(case.w, Distribution::Normal(0.0, 1.0), &device).into_data();
+    let b = Tensor::<1>::random([case.w[0]], Distribution::Normal(0.0, 1.0), &device).into_data();
+    let run = |f: fn(Tensor<4>, Tensor<4>, Option<Tensor<1>>, ConvOptions<2>) -> Tensor<4>| {
+        let x = Tensor::<4>::from_data(x.clone(), &device).require_grad();
+        let w = Tensor::<4>::from_data(w.clone(), &device).require_grad();
+        let b = Tensor::<1>::from_data(b.clone(), &device).require_grad();
+        let y = f(
+            x.clone(),
+            w.clone(),
+            case.bias.then(|| b.clone()),
+            case.options(),
+        );
+        // A loss whose output gradient is not constant: Σ y² / 2 + Σ y·r.
+        let r = Tensor::<4>::from_data(
+            TensorData::new(
+                (0..y.shape().num_elements())
+                    .map(|i| ((i * 37 % 11) as f32) - 5.0)
+                    .collect::<Vec<_>>(),
+                y.shape(),
+            ),
+            &device,
+        );
+        let loss = (y.clone().powi_scalar(2) / 2.0 + y.clone() * r).sum();
+        let grads = loss.backward();
+        (
+            y.into_data(),
+            x.grad(&grads).unwrap().into_data(),
+            w.grad(&grads).unwrap().into_data(),
+            case.bias.then(|| b.grad(&grads).unwrap().into_data()),
+        )
+    };
+    let ours = run(conv2d);
+    let theirs = run(conv2d_burn);
+    [
+        rel_diff(ours.0, theirs.0),
+        rel_diff(ours.1, theirs.1),
+        rel_diff(ours.2, theirs.2),
+        match (ours.3, theirs.3) {
+            (Some(a), Some(b)) => rel_diff(a, b),
+            _ => 0.0,
+        },
+    ]
+}
+
+fn assert_matches(case: Case) {
+    let d = compare(&case, 7);
+    assert!(
+        d.iter().all(|&d| d <= 1e-4),
+        "{case:?}: output/dx/dw/db differ by {d:?}"
+    );
+}
+
+#[test]
+fn plain_padded_3x3_with_bias() {
+    assert_matches(Case {
+        x: [2, 5, 13, 11],
+        w: [6, 5, 3, 3],
+        stride: [1, 1],
+        padding: [(1, 1), (1, 1)],
+        dilation: [1, 1],
+        groups: 1,
+        bias: true,
+    });
+}
+
+#[test]
+fn stride_two_odd_sizes_asymmetric_padding() {
+    assert_matches(Case {
+        x: [3, 4, 15, 9],
+        w: [7, 4, 3, 3],
+        stride: [2, 2],
+        padding: [(1, 0), (0, 1)],
+        dilation: [1, 1],
+        groups: 1,
+        bias: true,
+    });
+    // ResNet's stem: 7×7, stride 2, padding 3.
+    assert_matches(Case {
+        x: [2, 3, 33, 31],
+        w: [8, 3, 7, 7],
+        stride: [2, 2],
+        padding: [(3, 3), (3, 3)],
+        dilation: [1, 1],
+        groups: 1,
+        bias: false,
+    });
+}
+
+#[test]
+fn dilation_two() {
+    assert_matches(Case {
+        x: [2, 4, 17, 14],
+        w: [5, 4, 3, 3],
+        stride: [1, 1],
+        padding: [(2, 2), (2, 2)],
+        dilation: [2, 2],
+        groups: 1,
+        bias: true,
+    });
+}
+
+#[test]
+fn depthwise_and_grouped() {
+    // groups = channels (EfficientNet's depthwise 3×3 and 5×5, stride 1 and 2).
+    assert_matches(Case {
+        x: [2, 8, 12, 13],
+        w: [8, 1, 3, 3],
+        stride: [1, 1],
+        padding: [(1, 1), (1, 1)],
+        dilation: [1, 1],
+        groups: 8,
+        bias: false,
+    });
+    assert_matches(Case {
+        x: [3, 6, 15, 15],
+        w: [6, 1, 5, 5],
+        stride: [2, 2],
+        padding: [(2, 2), (2, 2)],
+        dilation: [1, 1],
+        groups: 6,
+        bias: true,
+    });
+    assert_matches(Case {
+        x: [2, 6, 9, 10],
+        w: [9, 2, 3, 3],
+        stride: [1, 1],
+        padding: [(1, 1), (1, 1)],
+        dilation: [1, 1],
+        groups: 3,
+        bias: true,
+    });
+}
+
+#[test]
+fn pointwise() {
+    assert_matches(Case {
+        x: [4, 16, 7, 5],
+        w: [9, 16, 1, 1],
+        stride: [1, 1],
+        padding: [(0, 0), (0, 0)],
+        dilation: [1, 1],
+        groups: 1,
+        bias: true,
+    });
+    // ResNet's strided 1×1 downsample.
+    assert_matches(Case {
+        x: [2, 8, 9, 9],
+        w: [12, 8, 1, 1],
+        stride: [2, 2],
+        padding: [(0, 0), (0, 0)],
+        dilation: [1, 1],
+        groups: 1,
+        bias: false,
+    });
+}
+
+#[test]
+fn forward_without_autodiff_and_strided_views() {
+    let device = Device::flex();
+    assert!(uses_posekit_kernels(&device));
+    let x = Tensor::<4>::random([2, 9, 6, 3], Distribution::Normal(0.0, 1.0), &device);
+    // A permuted (non-contiguous) input: [2, 3, 9, 6].
+    let x = x.permute([0, 3, 1, 2]);
+    let w = Tensor::<4>::random([4, 3, 3, 2], Distribution::Normal(0.0, 1.0), &device);
+    let b = Tensor::<1>::random([4], Distribution::Normal(0.0, 1.0), &device);
+    let options = ConvOptions::new([2, 1], [1, 0], [1, 2], 1);
+    let ours = conv2d(x.clone(), w.clone(), Some(b.clone()), options.clone());
+    let theirs = conv2d_burn(x, w, Some(b), options);
+    assert_eq!(ours.dims(), theirs.dims());
+    assert!(rel_diff(ours.into_data(), theirs.into_data()) <= 1e-5);
+}
+
+#[test]
+#[allow(deprecated)] // ndarray: the second CPU backend, to show the fallback.
+fn other_devices_use_burn() {
+    assert!(!uses_posekit_kernels(&Device::ndarray()));
+    assert!(!uses_posekit_kernels(&Device::ndarray().autodiff()));
+    assert!(!uses_posekit_kernels(
+        &Device::flex().autodiff().gradient_checkpointing()
+    ));
+    // On ndarray the call is burn's, and agrees with flex.
+    let x = TensorData::new(
+        (0..2 * 3 * 5 * 5)
+            .map(|i| (i % 7) as f32 - 3.0)
+            .collect::<Vec<_>>(),
+        [2, 3, 5, 5],
+    );
+    let w = TensorData::new(
+        (0..4 * 3 * 3 * 3)
+            .map(|i| (i % 5) as f32 - 2.0)
+            .collect::<Vec<_>>(),
+        [4, 3, 3, 3],
+    );
+    let options = ConvOptions::new([1, 1], [1, 1], [1, 1], 1);
+    let on = |device: &Device| {
+        conv2d(
+            Tensor::from_data(x.clone(), device),
+            Tensor::from_data(w.clone(), device),
+            None,
+            options.clone(),
+        )
+        .into_data()
+    };
+    assert_eq!(rel_diff(on(&Device::ndarray()), on(&Device::flex())), 0.0);
+}
+
+#[test]
+fn finite_differences() {
+    // d/dx and d/dw of a non-linear loss through a strided, dilated,
+    // grouped convolution, against central differences (f64 sums of f32
+    // values; eps 1e-2 on inputs of order 1).
+    let device = Device::flex();
+    device.seed(3);
+    let x = Tensor::<4>::random([2, 4, 7, 6], Distribution::Normal(0.0, 1.0), &device).into_data();
+    let w = Tensor::<4>::random([6, 2, 3, 3], Distribution::Normal(0.0, 0.5), &device).into_data();
+    let options = ConvOptions::new_with_padding([2, 1], [(2, 1), (1, 2)], [1, 2], 2);
+    let wd = w.clone();
+    let o = options.clone();
+    check_gradient(
+        move |x: Tensor<4>, d: &Device| {
+            let w = Tensor::<4>::from_data(wd.clone(), d);
+            conv2d(x, w, None, o.clone()).tanh().sum()
+        },
+        x.clone(),
+        1e-2,
+        1e-2,
+    );
+    check_gradient(
+        move |w: Tensor<4>, d: &Device| {
+            let x = Tensor::<4>::from_data(x.clone(), d);
+            conv2d(x, w, None, options.clone()).tanh().sum()
+        },
+        w,
+        1e-2,
+        1e-2,
+    );
+}
+
+fn case_strategy() -> impl Strategy<Value = Case> {
+    (
+        1usize..4,              // batch
+        1usize..4,              // groups
+        1usize..4,              // input channels per group
+        1usize..4,              // output channels per group
+        (1usize..6, 1usize..6), // kernel
+        (1usize..3, 1usize..3), // stride
+        (1usize..3, 1usize..3), // dilation
+        (0usize..3, 0usize..3, 0usize..3, 0usize..3),
+        (1usize..14, 1usize..14),
+        any::<bool>(),
+        any::<bool>(),
+    )
+        .prop_filter_map(
+            "the padded input holds the dilated kernel",
+            |(
+                n,
+                g,
+                cg,
+                og,
+                (kh, kw),
+                (sh, sw),
+                (dh, dw),
+                (pt, pb, pl, pr),
+                (h, w),
+                bias,
+                depthwise,
+            )| {
+                let (g, cg, og) = if depthwise {
+                    (g + 2, 1, 1)
+                } else {
+                    (g, cg, og)
+                };
+                let fits = h + pt + pb > dh * (kh - 1) && w + pl + pr > dw * (kw - 1);
+                fits.then_some(Case {
+                    x: [n, g * cg, h, w],
+                    w: [g * og, cg, kh, kw],
+                    stride: [sh, sw],
+                    padding: [(pt, pb), (pl, pr)],
+                    dilation: [dh, dw],
+                    groups: g,
+                    bias,
+                })
+            },
+        )
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+    #[test]
+    fn random_shapes_match_burn(case in case_strategy(), seed in 0u64..1000) {
+        let d = compare(&case, seed);
+        prop_assert!(d.iter().all(|&d| d <= 1e-4), "{:?}: output/dx/dw/db differ by {:?}", case, d);
+    }
+}
