@@ -32,6 +32,11 @@ use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
 use posekit_train::Output;
 use posekit_train::tasks::rgbd_classifier::{RgbdClassifierRun, TrainedClassifier, class_names};
 
+/// mimalloc keeps freed activation buffers for reuse; glibc unmaps every
+/// block above 32 MiB, so each step would page-fault them in again.
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// The example's data: scenes and seed per split, 10 frames per scene.
 const SPLITS: [SplitSpec<'static>; 3] = [
     SplitSpec {

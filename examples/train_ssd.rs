@@ -39,6 +39,11 @@ use posekit_train::Output;
 use posekit_train::tasks::ssd::tiling::{TiledCheck, TilingConfig, check_tiled};
 use posekit_train::tasks::ssd::{SsdRun, TrainedSsd};
 
+/// mimalloc keeps freed activation buffers for reuse; glibc unmaps every
+/// block above 32 MiB, so each step would page-fault them in again.
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 const TRAIN: [SplitSpec<'static>; 1] = [SplitSpec {
     name: "train",
     scenes: 45,

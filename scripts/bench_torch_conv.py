@@ -11,11 +11,10 @@ GFLOP/s (2 flops per multiply-add; forward + backward counts three passes).
 
 Usage: python3 scripts/bench_torch_conv.py
 """
-import statistics
-import time
-
 import torch
 import torch.nn.functional as F
+
+from benchutil import measure
 
 # (name, input shape, weight shape, stride, padding, groups): keep in step
 # with crates/nn/benches/conv.rs.
@@ -26,17 +25,6 @@ CASES = [
     ("conv1x1_64_256_8x64x32x32", (8, 64, 32, 32), (256, 64, 1, 1), 1, 0, 1),
     ("dwconv3x3_144_8x144x32x32", (8, 144, 32, 32), (144, 1, 3, 3), 1, 1, 144),
 ]
-
-
-def measure(fn, runs=20, warmup=3):
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), min(times), max(times)
 
 
 def main():

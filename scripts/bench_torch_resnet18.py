@@ -9,22 +9,10 @@ train mode. Prints the median and the spread of 20 timed runs after 3 warm-ups.
 
 Usage: python3 scripts/bench_torch_resnet18.py
 """
-import statistics
-import time
-
 import torch
 import torchvision
 
-
-def measure(fn, runs=20, warmup=3):
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times) * 1e3, min(times) * 1e3, max(times) * 1e3
+from benchutil import measure
 
 
 def main():
@@ -47,7 +35,7 @@ def main():
 
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}")
     for name, fn in [("forward", forward), ("forward_backward", forward_backward)]:
-        med, lo, hi = measure(fn)
+        med, lo, hi = (t * 1e3 for t in measure(fn))
         print(f"resnet18 8x3x128x128 {name}: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
 
 

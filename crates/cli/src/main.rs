@@ -18,6 +18,11 @@ use posekit_train::tasks::ssd::tiling::TilingConfig;
 use posekit_train::tasks::ssd::{SsdRun, TrainedSsd, write_detections_json};
 use posekit_train::{DeviceChoice, TrainConfig};
 
+/// mimalloc keeps freed activation buffers for reuse; glibc unmaps every
+/// block above 32 MiB, so each step would page-fault them in again.
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(
     name = "posekit",

@@ -4,12 +4,15 @@
 //! machine come from `scripts/bench_torch_resnet18.py`; both are in
 //! `docs/performance.md`.
 //!
-//! Measured 2026-12-12 on the project's 2-core machine:
+//! Measured on the project's 2-core machine (medians; noisy, see
+//! `docs/performance.md`):
 //!
-//! | workload | flex | PyTorch 2.15 | ratio |
+//! | workload | burn's conv (12-12) | posekit's conv (12-13) | PyTorch 2.15 (12-13) |
 //! |---|---:|---:|---:|
-//! | forward | 182.8 ms | 66.2 ms | 0.36× |
-//! | forward + backward | 685.7 ms | 174.2 ms | 0.25× |
+//! | forward | 182.8 ms | 97.8 ms | 56.7 ms |
+//! | forward + backward | 685.7 ms | 467.2 ms (316–467) | 233.9 ms |
+//!
+//! `POSEKIT_CONV=burn` runs the same network on burn's convolution.
 //!
 //! Run: `cargo bench -p posekit-nn --bench resnet18`
 
@@ -17,6 +20,11 @@ use burn::module::Module;
 use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
 use posekit_nn::backbones::{ResNetConfig, ResNetDepth};
+
+/// mimalloc keeps freed activation buffers for reuse; glibc unmaps every
+/// block above 32 MiB, so each step would page-fault them in again.
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn resnet18(c: &mut Criterion) {
     let mut group = c.benchmark_group("resnet18_8x3x128x128_flex");

@@ -13,6 +13,10 @@
 //!   decoder stages ([`blocks::DecoderStage`]).
 //! - [`backbones`]: VGG11–19 and the SSD300 base, ResNet-18/34/50/101 with
 //!   dilation, pre-activation ResNet-50 v2, EfficientNet-B0…B4.
+//! - [`conv`]: the `Conv2d` / `Conv1d` layers every network here uses
+//!   (burn-nn's fields and records), computed by [`ops::conv2d`]: posekit's
+//!   own convolution kernels and backward step on flex, burn's convolution
+//!   elsewhere.
 //! - [`weights`]: loading torchvision/timm checkpoints (`.safetensors`,
 //!   `.pth`) with a report of missing and unused keys.
 //! - [`losses`]: the pose, segmentation, voting and detection losses.

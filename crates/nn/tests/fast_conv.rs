@@ -21,6 +21,28 @@ struct Case {
     bias: bool,
 }
 
+/// Input, weight, stride, padding `(begin, end)` per axis, dilation,
+/// groups, whether there is a bias.
+fn case(
+    x: [usize; 4],
+    w: [usize; 4],
+    stride: [usize; 2],
+    padding: [(usize, usize); 2],
+    dilation: [usize; 2],
+    groups: usize,
+    bias: bool,
+) -> Case {
+    Case {
+        x,
+        w,
+        stride,
+        padding,
+        dilation,
+        groups,
+        bias,
+    }
+}
+
 impl Case {
     fn options(&self) -> ConvOptions<2> {
         ConvOptions::new_with_padding(self.stride, self.padding, self.dilation, self.groups)
@@ -90,116 +112,31 @@ fn compare(case: &Case, seed: u64) -> [f32; 4] {
     ]
 }
 
-fn assert_matches(case: Case) {
-    let d = compare(&case, 7);
-    assert!(
-        d.iter().all(|&d| d <= 1e-4),
-        "{case:?}: output/dx/dw/db differ by {d:?}"
-    );
+/// What each case covers, and the case.
+#[rustfmt::skip]
+fn hand_picked() -> Vec<(&'static str, Case)> {
+    vec![
+        ("3×3, padded, bias", case([2, 5, 13, 11], [6, 5, 3, 3], [1, 1], [(1, 1), (1, 1)], [1, 1], 1, true)),
+        ("stride 2, odd sizes, asymmetric padding", case([3, 4, 15, 9], [7, 4, 3, 3], [2, 2], [(1, 0), (0, 1)], [1, 1], 1, true)),
+        ("ResNet's stem: 7×7, stride 2, padding 3", case([2, 3, 33, 31], [8, 3, 7, 7], [2, 2], [(3, 3), (3, 3)], [1, 1], 1, false)),
+        ("dilation 2", case([2, 4, 17, 14], [5, 4, 3, 3], [1, 1], [(2, 2), (2, 2)], [2, 2], 1, true)),
+        ("depthwise 3×3 (groups = channels)", case([2, 8, 12, 13], [8, 1, 3, 3], [1, 1], [(1, 1), (1, 1)], [1, 1], 8, false)),
+        ("depthwise 5×5, stride 2", case([3, 6, 15, 15], [6, 1, 5, 5], [2, 2], [(2, 2), (2, 2)], [1, 1], 6, true)),
+        ("3 groups of 2 → 3", case([2, 6, 9, 10], [9, 2, 3, 3], [1, 1], [(1, 1), (1, 1)], [1, 1], 3, true)),
+        ("pointwise", case([4, 16, 7, 5], [9, 16, 1, 1], [1, 1], [(0, 0), (0, 0)], [1, 1], 1, true)),
+        ("ResNet's strided 1×1 downsample", case([2, 8, 9, 9], [12, 8, 1, 1], [2, 2], [(0, 0), (0, 0)], [1, 1], 1, false)),
+    ]
 }
 
 #[test]
-fn plain_padded_3x3_with_bias() {
-    assert_matches(Case {
-        x: [2, 5, 13, 11],
-        w: [6, 5, 3, 3],
-        stride: [1, 1],
-        padding: [(1, 1), (1, 1)],
-        dilation: [1, 1],
-        groups: 1,
-        bias: true,
-    });
-}
-
-#[test]
-fn stride_two_odd_sizes_asymmetric_padding() {
-    assert_matches(Case {
-        x: [3, 4, 15, 9],
-        w: [7, 4, 3, 3],
-        stride: [2, 2],
-        padding: [(1, 0), (0, 1)],
-        dilation: [1, 1],
-        groups: 1,
-        bias: true,
-    });
-    // ResNet's stem: 7×7, stride 2, padding 3.
-    assert_matches(Case {
-        x: [2, 3, 33, 31],
-        w: [8, 3, 7, 7],
-        stride: [2, 2],
-        padding: [(3, 3), (3, 3)],
-        dilation: [1, 1],
-        groups: 1,
-        bias: false,
-    });
-}
-
-#[test]
-fn dilation_two() {
-    assert_matches(Case {
-        x: [2, 4, 17, 14],
-        w: [5, 4, 3, 3],
-        stride: [1, 1],
-        padding: [(2, 2), (2, 2)],
-        dilation: [2, 2],
-        groups: 1,
-        bias: true,
-    });
-}
-
-#[test]
-fn depthwise_and_grouped() {
-    // groups = channels (EfficientNet's depthwise 3×3 and 5×5, stride 1 and 2).
-    assert_matches(Case {
-        x: [2, 8, 12, 13],
-        w: [8, 1, 3, 3],
-        stride: [1, 1],
-        padding: [(1, 1), (1, 1)],
-        dilation: [1, 1],
-        groups: 8,
-        bias: false,
-    });
-    assert_matches(Case {
-        x: [3, 6, 15, 15],
-        w: [6, 1, 5, 5],
-        stride: [2, 2],
-        padding: [(2, 2), (2, 2)],
-        dilation: [1, 1],
-        groups: 6,
-        bias: true,
-    });
-    assert_matches(Case {
-        x: [2, 6, 9, 10],
-        w: [9, 2, 3, 3],
-        stride: [1, 1],
-        padding: [(1, 1), (1, 1)],
-        dilation: [1, 1],
-        groups: 3,
-        bias: true,
-    });
-}
-
-#[test]
-fn pointwise() {
-    assert_matches(Case {
-        x: [4, 16, 7, 5],
-        w: [9, 16, 1, 1],
-        stride: [1, 1],
-        padding: [(0, 0), (0, 0)],
-        dilation: [1, 1],
-        groups: 1,
-        bias: true,
-    });
-    // ResNet's strided 1×1 downsample.
-    assert_matches(Case {
-        x: [2, 8, 9, 9],
-        w: [12, 8, 1, 1],
-        stride: [2, 2],
-        padding: [(0, 0), (0, 0)],
-        dilation: [1, 1],
-        groups: 1,
-        bias: false,
-    });
+fn hand_picked_shapes_match_burn() {
+    for (what, case) in hand_picked() {
+        let d = compare(&case, 7);
+        assert!(
+            d.iter().all(|&d| d <= 1e-4),
+            "{what} {case:?}: output/dx/dw/db differ by {d:?}"
+        );
+    }
 }
 
 #[test]

@@ -7,18 +7,21 @@
 //! (ADD-S). The PyTorch figures for the same networks and shapes come from
 //! `scripts/bench_torch_densefusion.py`; both are in `docs/performance.md`.
 //!
-//! Measured 2026-12-12 on the project's 2-core machine (flex / PyTorch 2.15):
+//! Measured 2026-12-13 on the project's 2-core machine, posekit's
+//! convolution (flex / PyTorch 2.15; the 12-12 figures on burn's
+//! convolution are in `docs/performance.md`):
 //!
 //! | configuration | benchmark | flex | PyTorch | ratio |
 //! |---|---|---:|---:|---:|
-//! | cpu_tiny | estimator forward | 264 ms | 48.2 ms | 0.18× |
-//! | cpu_tiny | refiner iteration | 7.8 ms | 4.1 ms | 0.53× |
-//! | cpu_tiny | training step | 1.35 s | 0.281 s | 0.21× |
-//! | paper | estimator forward | 2.80 s | 0.624 s | 0.22× |
-//! | paper | refiner iteration | 311 ms | 58.1 ms | 0.19× |
-//! | paper | training step | 25.2 s | 5.82 s | 0.23× |
+//! | cpu_tiny | estimator forward | 128 ms | 47.7 ms | 0.37× |
+//! | cpu_tiny | refiner iteration | 6.3 ms | 3.7 ms | 0.59× |
+//! | cpu_tiny | training step | 0.866 s | 0.285 s | 0.33× |
+//! | paper | estimator forward | 2.82 s | 0.740 s | 0.26× |
+//! | paper | refiner iteration | 220 ms | 53.0 ms | 0.24× |
+//! | paper | training step | 16.5 s | 8.58 s | 0.52× |
 //!
-//! Run: `cargo bench -p posekit-train --bench densefusion`
+//! Run: `cargo bench -p posekit-train --bench densefusion` (`--profile dev
+//! --workspace` reuses the test build's dependencies)
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
@@ -27,6 +30,11 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use posekit_models::densefusion::{PoseBatch, best_hypotheses, object_indices};
 use posekit_train::Stage;
 use posekit_train::tasks::densefusion::{DenseFusionBatch, DenseFusionRun, densefusion_loss};
+
+/// mimalloc keeps freed activation buffers for reuse; glibc unmaps every
+/// block above 32 MiB, so each step would page-fault them in again.
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 const BATCH: usize = 8;
 const OBJECTS: usize = 7;

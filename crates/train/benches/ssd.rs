@@ -22,6 +22,11 @@ use posekit_nn::losses::MultiboxLossConfig;
 use posekit_train::tasks::ssd::tiling::{TilingConfig, detect_tiled};
 use posekit_train::tasks::ssd::{DetectionClasses, DetectionDataConfig, SsdArch, TrainedSsd};
 
+/// mimalloc keeps freed activation buffers for reuse; glibc unmaps every
+/// block above 32 MiB, so each step would page-fault them in again.
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 const CLASSES: usize = 6;
 
 fn frame() -> RgbImage {

@@ -195,6 +195,14 @@ impl ConvGeometry {
         self.groups > 1 && self.cg() == 1 && self.og() == 1
     }
 
+    /// The blocks of output rows, as `(first row, rows)`.
+    fn row_blocks(&self) -> impl Iterator<Item = (usize, usize)> + use<> {
+        let (n, step) = (self.output[0], self.rows_per_block());
+        (0..n)
+            .step_by(step)
+            .map(move |oy0| (oy0, step.min(n - oy0)))
+    }
+
     /// Output rows per column block.
     fn rows_per_block(&self) -> usize {
         let per_row = self.k() * self.output[1];
@@ -252,6 +260,16 @@ struct Mat {
     ptr: *const f32,
     rs: isize,
     cs: isize,
+}
+
+impl Mat {
+    fn new(ptr: *const f32, rs: usize, cs: usize) -> Self {
+        Self {
+            ptr,
+            rs: rs as isize,
+            cs: cs as isize,
+        }
+    }
 }
 
 /// `dst[m×n] = (accumulate ? dst : 0) + lhs[m×k] · rhs[k×n]`.
@@ -433,17 +451,9 @@ pub fn conv2d_forward(
             let (b, grp) = (task / g.groups, task % g.groups);
             let xg = &x[(b * g.c_in + grp * cg) * g.in_plane()..][..cg * g.in_plane()];
             let wg = &weight[grp * og * k..(grp + 1) * og * k];
-            let lhs = Mat {
-                ptr: wg.as_ptr(),
-                rs: k as isize,
-                cs: 1,
-            };
+            let lhs = Mat::new(wg.as_ptr(), k, 1);
             if g.pointwise() {
-                let rhs = Mat {
-                    ptr: xg.as_ptr(),
-                    rs: np as isize,
-                    cs: 1,
-                };
+                let rhs = Mat::new(xg.as_ptr(), np, 1);
                 // SAFETY: dst is og×np, wg og×k, xg k×np (k = cg).
                 unsafe {
                     gemm_acc(
@@ -462,16 +472,10 @@ pub fn conv2d_forward(
             }
             let ow = g.output[1];
             let mut col = vec![0.0f32; k * rows_block * ow];
-            let mut oy0 = 0;
-            while oy0 < g.output[0] {
-                let rows = rows_block.min(g.output[0] - oy0);
+            for (oy0, rows) in g.row_blocks() {
                 let len = rows * ow;
                 im2col(g, xg, oy0, rows, &mut col[..k * len]);
-                let rhs = Mat {
-                    ptr: col.as_ptr(),
-                    rs: len as isize,
-                    cs: 1,
-                };
+                let rhs = Mat::new(col.as_ptr(), len, 1);
                 // SAFETY: dst block is og×len at row stride np, col k×len.
                 unsafe {
                     gemm_acc(
@@ -486,16 +490,19 @@ pub fn conv2d_forward(
                         par,
                     )
                 };
-                oy0 += rows;
             }
         });
     }
     if let Some(bias) = bias {
         assert_eq!(bias.len(), g.c_out, "conv2d_forward: bias size");
         let np = g.out_plane();
-        out.chunks_mut(np)
-            .enumerate()
-            .for_each(|(i, plane)| plane.iter_mut().for_each(|v| *v += bias[i % g.c_out]));
+        // One task per image: the planes are large enough to amortise it.
+        for_each_chunk(&mut out, g.c_out * np, threads() > 1, |_, image| {
+            image
+                .chunks_mut(np)
+                .zip(bias)
+                .for_each(|(plane, b)| plane.iter_mut().for_each(|v| *v += b));
+        });
     }
     out
 }
@@ -525,17 +532,9 @@ pub fn conv2d_input_grad(g: &ConvGeometry, weight: &[f32], dy: &[f32]) -> Vec<f3
         let dyg = &dy[(b * g.c_out + grp * og) * np..][..og * np];
         let wg = &weight[grp * og * k..(grp + 1) * og * k];
         // W_gᵀ: [k, og].
-        let lhs = Mat {
-            ptr: wg.as_ptr(),
-            rs: 1,
-            cs: k as isize,
-        };
+        let lhs = Mat::new(wg.as_ptr(), 1, k);
         if g.pointwise() {
-            let rhs = Mat {
-                ptr: dyg.as_ptr(),
-                rs: np as isize,
-                cs: 1,
-            };
+            let rhs = Mat::new(dyg.as_ptr(), np, 1);
             // SAFETY: dst is k×np (k = cg, np = H·W), W_gᵀ k×og, dy og×np.
             unsafe {
                 gemm_acc(
@@ -554,15 +553,9 @@ pub fn conv2d_input_grad(g: &ConvGeometry, weight: &[f32], dy: &[f32]) -> Vec<f3
         }
         let ow = g.output[1];
         let mut col = vec![0.0f32; k * rows_block * ow];
-        let mut oy0 = 0;
-        while oy0 < g.output[0] {
-            let rows = rows_block.min(g.output[0] - oy0);
+        for (oy0, rows) in g.row_blocks() {
             let len = rows * ow;
-            let rhs = Mat {
-                ptr: dyg[oy0 * ow..].as_ptr(),
-                rs: np as isize,
-                cs: 1,
-            };
+            let rhs = Mat::new(dyg[oy0 * ow..].as_ptr(), np, 1);
             // SAFETY: col is k×len, W_gᵀ k×og, dy block og×len at stride np.
             unsafe {
                 gemm_acc(
@@ -578,7 +571,6 @@ pub fn conv2d_input_grad(g: &ConvGeometry, weight: &[f32], dy: &[f32]) -> Vec<f3
                 )
             };
             col2im_add(g, &col[..k * len], oy0, rows, dst);
-            oy0 += rows;
         }
     });
     dx
@@ -649,6 +641,7 @@ pub fn conv2d_weight_grad(g: &ConvGeometry, x: &[f32], dy: &[f32]) -> (Vec<f32>,
     );
     let np = g.out_plane();
     let db: Vec<f32> = (0..g.c_out)
+        .into_par_iter()
         .map(|c| {
             (0..g.batch)
                 .map(|b| dy[(b * g.c_out + c) * np..][..np].iter().sum::<f32>())
@@ -712,41 +705,22 @@ fn weight_grad_image(
         let dyg = &dy[(b * g.c_out + grp * og) * np..][..og * np];
         let dst = dw[grp * og * k..(grp + 1) * og * k].as_mut_ptr();
         if g.pointwise() {
-            let lhs = Mat {
-                ptr: dyg.as_ptr(),
-                rs: np as isize,
-                cs: 1,
-            };
+            let lhs = Mat::new(dyg.as_ptr(), np, 1);
             // xᵀ: [np, cg].
-            let rhs = Mat {
-                ptr: xg.as_ptr(),
-                rs: 1,
-                cs: np as isize,
-            };
+            let rhs = Mat::new(xg.as_ptr(), 1, np);
             // SAFETY: dst og×k (k = cg), dy og×np, xᵀ np×k.
             unsafe { gemm_acc(og, k, np, dst, k as isize, lhs, rhs, accumulate, par) };
             continue;
         }
-        let mut oy0 = 0;
         let mut acc = accumulate;
-        while oy0 < g.output[0] {
-            let rows = rows_block.min(g.output[0] - oy0);
+        for (oy0, rows) in g.row_blocks() {
             let len = rows * ow;
             im2col(g, xg, oy0, rows, &mut col[..k * len]);
-            let lhs = Mat {
-                ptr: dyg[oy0 * ow..].as_ptr(),
-                rs: np as isize,
-                cs: 1,
-            };
-            let rhs = Mat {
-                ptr: col.as_ptr(),
-                rs: 1,
-                cs: len as isize,
-            };
+            let lhs = Mat::new(dyg[oy0 * ow..].as_ptr(), np, 1);
+            let rhs = Mat::new(col.as_ptr(), 1, len);
             // SAFETY: dst og×k, dy block og×len at stride np, colᵀ len×k.
             unsafe { gemm_acc(og, k, len, dst, k as isize, lhs, rhs, acc, par) };
             acc = true;
-            oy0 += rows;
         }
     }
 }
@@ -763,88 +737,116 @@ where
     for_each_chunk(out, plane, threads() > 1, f);
 }
 
-fn depthwise_forward(g: &ConvGeometry, x: &[f32], weight: &[f32], out: &mut [f32]) {
+/// One kernel tap's contiguous run of one output row: output columns
+/// `out.start..out.end` of row `oy` read input row `iy` from column `start`
+/// on, every `stride` columns.
+struct Span {
+    tap: usize,
+    oy: usize,
+    iy: usize,
+    out: std::ops::Range<usize>,
+    start: usize,
+}
+
+/// Calls `f` for every (tap, output row) pair whose input row and columns
+/// fall inside the image: the iteration every depthwise stencil shares.
+fn for_each_span(g: &ConvGeometry, mut f: impl FnMut(Span)) {
     let [kh, kw] = g.kernel;
-    let (hw, np, ow) = (g.in_plane(), g.out_plane(), g.output[1]);
-    let w = g.input[1];
-    planes(out, np, |i, dst| {
-        let c = i % g.c_out;
-        let src = &x[i * hw..(i + 1) * hw];
-        let taps = &weight[c * kh * kw..(c + 1) * kh * kw];
-        for ky in 0..kh {
-            for kx in 0..kw {
-                let t = taps[ky * kw + kx];
-                let (lo, hi) = g.valid_cols(kx);
-                if lo >= hi {
-                    continue;
-                }
-                for oy in 0..g.output[0] {
-                    let Some(iy) = g.in_row(oy, ky) else {
-                        continue;
-                    };
-                    let row = &src[iy * w..(iy + 1) * w];
-                    let start = lo * g.stride[1] + kx * g.dilation[1] - g.pad[1];
-                    let d = &mut dst[oy * ow + lo..oy * ow + hi];
-                    if g.stride[1] == 1 {
-                        d.iter_mut()
-                            .zip(&row[start..start + hi - lo])
-                            .for_each(|(o, v)| *o += t * v);
-                    } else {
-                        d.iter_mut()
-                            .zip(row[start..].iter().step_by(g.stride[1]))
-                            .for_each(|(o, v)| *o += t * v);
-                    }
+    for ky in 0..kh {
+        for kx in 0..kw {
+            let (lo, hi) = g.valid_cols(kx);
+            if lo >= hi {
+                continue;
+            }
+            let start = lo * g.stride[1] + kx * g.dilation[1] - g.pad[1];
+            for oy in 0..g.output[0] {
+                if let Some(iy) = g.in_row(oy, ky) {
+                    f(Span {
+                        tap: ky * kw + kx,
+                        oy,
+                        iy,
+                        out: lo..hi,
+                        start,
+                    });
                 }
             }
         }
+    }
+}
+
+/// `dst[j] += t · src[start + j·stride]`, contiguous when `stride` is 1 (so
+/// that it vectorises).
+fn axpy_from(dst: &mut [f32], src: &[f32], start: usize, stride: usize, t: f32) {
+    if stride == 1 {
+        let src = &src[start..start + dst.len()];
+        dst.iter_mut().zip(src).for_each(|(o, v)| *o += t * v);
+    } else {
+        let src = src[start..].iter().step_by(stride);
+        dst.iter_mut().zip(src).for_each(|(o, v)| *o += t * v);
+    }
+}
+
+/// `dst[start + j·stride] += t · src[j]`.
+fn axpy_into(dst: &mut [f32], start: usize, stride: usize, src: &[f32], t: f32) {
+    if stride == 1 {
+        let dst = &mut dst[start..start + src.len()];
+        dst.iter_mut().zip(src).for_each(|(o, v)| *o += t * v);
+    } else {
+        let dst = dst[start..].iter_mut().step_by(stride);
+        dst.zip(src).for_each(|(o, v)| *o += t * v);
+    }
+}
+
+/// `Σ_j a[j] · b[start + j·stride]`.
+fn dot_from(a: &[f32], b: &[f32], start: usize, stride: usize) -> f32 {
+    if stride == 1 {
+        a.iter()
+            .zip(&b[start..start + a.len()])
+            .map(|(x, y)| x * y)
+            .sum()
+    } else {
+        a.iter()
+            .zip(b[start..].iter().step_by(stride))
+            .map(|(x, y)| x * y)
+            .sum()
+    }
+}
+
+fn depthwise_forward(g: &ConvGeometry, x: &[f32], weight: &[f32], out: &mut [f32]) {
+    let taps = g.kernel[0] * g.kernel[1];
+    let (hw, np, ow, w) = (g.in_plane(), g.out_plane(), g.output[1], g.input[1]);
+    planes(out, np, |i, dst| {
+        let c = i % g.c_out;
+        let src = &x[i * hw..(i + 1) * hw];
+        let taps = &weight[c * taps..(c + 1) * taps];
+        for_each_span(g, |span| {
+            let t = taps[span.tap];
+            let row = &src[span.iy * w..(span.iy + 1) * w];
+            let d = &mut dst[span.oy * ow + span.out.start..span.oy * ow + span.out.end];
+            axpy_from(d, row, span.start, g.stride[1], t);
+        });
     });
 }
 
 fn depthwise_input_grad(g: &ConvGeometry, weight: &[f32], dy: &[f32], dx: &mut [f32]) {
-    let [kh, kw] = g.kernel;
-    let (hw, np, ow) = (g.in_plane(), g.out_plane(), g.output[1]);
-    let w = g.input[1];
+    let taps = g.kernel[0] * g.kernel[1];
+    let (hw, np, ow, w) = (g.in_plane(), g.out_plane(), g.output[1], g.input[1]);
     planes(dx, hw, |i, dst| {
         let c = i % g.c_in;
         let src = &dy[i * np..(i + 1) * np];
-        let taps = &weight[c * kh * kw..(c + 1) * kh * kw];
-        for ky in 0..kh {
-            for kx in 0..kw {
-                let t = taps[ky * kw + kx];
-                let (lo, hi) = g.valid_cols(kx);
-                if lo >= hi {
-                    continue;
-                }
-                for oy in 0..g.output[0] {
-                    let Some(iy) = g.in_row(oy, ky) else {
-                        continue;
-                    };
-                    let grad = &src[oy * ow + lo..oy * ow + hi];
-                    let start = lo * g.stride[1] + kx * g.dilation[1] - g.pad[1];
-                    let row = &mut dst[iy * w..(iy + 1) * w];
-                    if g.stride[1] == 1 {
-                        row[start..start + hi - lo]
-                            .iter_mut()
-                            .zip(grad)
-                            .for_each(|(o, v)| *o += t * v);
-                    } else {
-                        row[start..]
-                            .iter_mut()
-                            .step_by(g.stride[1])
-                            .zip(grad)
-                            .for_each(|(o, v)| *o += t * v);
-                    }
-                }
-            }
-        }
+        let taps = &weight[c * taps..(c + 1) * taps];
+        for_each_span(g, |span| {
+            let t = taps[span.tap];
+            let grad = &src[span.oy * ow + span.out.start..span.oy * ow + span.out.end];
+            let row = &mut dst[span.iy * w..(span.iy + 1) * w];
+            axpy_into(row, span.start, g.stride[1], grad, t);
+        });
     });
 }
 
 fn depthwise_weight_grad(g: &ConvGeometry, x: &[f32], dy: &[f32]) -> Vec<f32> {
-    let [kh, kw] = g.kernel;
-    let (hw, np, ow) = (g.in_plane(), g.out_plane(), g.output[1]);
-    let w = g.input[1];
-    let taps = kh * kw;
+    let taps = g.kernel[0] * g.kernel[1];
+    let (hw, np, ow, w) = (g.in_plane(), g.out_plane(), g.output[1], g.input[1]);
     let mut dw = vec![0.0f32; g.c_out * taps];
     // One task per channel: it sums over the batch itself, so no partial
     // accumulators are needed.
@@ -853,35 +855,11 @@ fn depthwise_weight_grad(g: &ConvGeometry, x: &[f32], dy: &[f32]) -> Vec<f32> {
             let i = b * g.c_in + c;
             let src = &x[i * hw..(i + 1) * hw];
             let grad = &dy[i * np..(i + 1) * np];
-            for ky in 0..kh {
-                for kx in 0..kw {
-                    let (lo, hi) = g.valid_cols(kx);
-                    if lo >= hi {
-                        continue;
-                    }
-                    let mut acc = 0.0f32;
-                    for oy in 0..g.output[0] {
-                        let Some(iy) = g.in_row(oy, ky) else {
-                            continue;
-                        };
-                        let row = &src[iy * w..(iy + 1) * w];
-                        let start = lo * g.stride[1] + kx * g.dilation[1] - g.pad[1];
-                        let gr = &grad[oy * ow + lo..oy * ow + hi];
-                        acc += if g.stride[1] == 1 {
-                            gr.iter()
-                                .zip(&row[start..start + hi - lo])
-                                .map(|(a, b)| a * b)
-                                .sum::<f32>()
-                        } else {
-                            gr.iter()
-                                .zip(row[start..].iter().step_by(g.stride[1]))
-                                .map(|(a, b)| a * b)
-                                .sum::<f32>()
-                        };
-                    }
-                    dst[ky * kw + kx] += acc;
-                }
-            }
+            for_each_span(g, |span| {
+                let row = &src[span.iy * w..(span.iy + 1) * w];
+                let gr = &grad[span.oy * ow + span.out.start..span.oy * ow + span.out.end];
+                dst[span.tap] += dot_from(gr, row, span.start, g.stride[1]);
+            });
         }
     });
     dw
@@ -952,15 +930,18 @@ mod tests {
         }
     }
 
+    /// Input shape, weight shape, stride, padding, dilation, groups.
+    type Case = (
+        [usize; 4],
+        [usize; 4],
+        [usize; 2],
+        [(usize, usize); 2],
+        [usize; 2],
+        usize,
+    );
+
     /// Checks all three kernels against [`naive`] on varied data.
-    fn check(
-        x: [usize; 4],
-        w: [usize; 4],
-        s: [usize; 2],
-        p: [(usize, usize); 2],
-        d: [usize; 2],
-        groups: usize,
-    ) {
+    fn check((x, w, s, p, d, groups): Case) {
         let g = ConvGeometry::new(x, w, s, p, d, groups).unwrap();
         let (nx, nw, ny) = g.sizes();
         let (xs, ws, bias, dy) = (data(nx, 1), data(nw, 2), data(g.c_out, 3), data(ny, 4));
@@ -982,153 +963,44 @@ mod tests {
         close(&db, &want_db, 1e-5);
     }
 
-    #[test]
-    fn plain_3x3_padded() {
-        check(
-            [2, 3, 7, 6],
-            [4, 3, 3, 3],
-            [1, 1],
-            [(1, 1), (1, 1)],
-            [1, 1],
-            1,
-        );
-    }
+    const P1: [(usize, usize); 2] = [(1, 1), (1, 1)];
+    const P0: [(usize, usize); 2] = [(0, 0), (0, 0)];
+
+    /// What each case covers, and the case.
+    #[rustfmt::skip]
+    const CASES: &[(&str, Case)] = &[
+        ("3×3 padded", ([2, 3, 7, 6], [4, 3, 3, 3], [1, 1], P1, [1, 1], 1)),
+        ("stride 2, asymmetric padding", ([3, 2, 9, 8], [5, 2, 3, 2], [2, 2], [(1, 0), (0, 1)], [1, 1], 1)),
+        ("7×7, stride (2, 3)", ([1, 2, 8, 9], [3, 2, 7, 7], [2, 3], [(3, 3), (3, 2)], [1, 1], 1)),
+        ("dilation 2", ([2, 3, 11, 10], [2, 3, 3, 3], [1, 1], [(2, 2), (2, 2)], [2, 2], 1)),
+        ("dilation (1, 4), stride (2, 1)", ([1, 2, 9, 9], [2, 2, 3, 3], [2, 1], [(0, 0), (4, 4)], [1, 4], 1)),
+        ("2 groups", ([2, 6, 7, 7], [4, 3, 3, 3], [1, 1], P1, [1, 1], 2)),
+        ("depthwise, stride 2", ([3, 5, 8, 7], [5, 1, 3, 3], [2, 2], P1, [1, 1], 5)),
+        ("depthwise 5×5, dilation 2", ([2, 4, 9, 9], [4, 1, 5, 5], [1, 1], [(2, 2), (2, 2)], [2, 2], 4)),
+        ("channel multiplier 2 (grouped, not depthwise)", ([2, 3, 6, 6], [6, 1, 3, 3], [1, 1], P1, [1, 1], 3)),
+        ("pointwise", ([3, 5, 4, 6], [7, 5, 1, 1], [1, 1], P0, [1, 1], 1)),
+        ("strided pointwise", ([2, 4, 5, 5], [3, 4, 1, 1], [2, 2], P0, [1, 1], 1)),
+        ("kernel larger than the input", ([2, 2, 2, 3], [3, 2, 5, 5], [1, 1], [(2, 2), (2, 2)], [1, 1], 1)),
+        // Whole output rows see only zeros; the input gradient takes the
+        // col2im path.
+        ("padding wider than the kernel", ([1, 2, 3, 3], [2, 2, 3, 3], [1, 1], [(4, 4), (4, 4)], [1, 1], 1)),
+    ];
 
     #[test]
-    fn strided_and_asymmetric() {
-        check(
-            [3, 2, 9, 8],
-            [5, 2, 3, 2],
-            [2, 2],
-            [(1, 0), (0, 1)],
-            [1, 1],
-            1,
-        );
-        check(
-            [1, 2, 8, 9],
-            [3, 2, 7, 7],
-            [2, 3],
-            [(3, 3), (3, 2)],
-            [1, 1],
-            1,
-        );
-    }
-
-    #[test]
-    fn dilated() {
-        check(
-            [2, 3, 11, 10],
-            [2, 3, 3, 3],
-            [1, 1],
-            [(2, 2), (2, 2)],
-            [2, 2],
-            1,
-        );
-        check(
-            [1, 2, 9, 9],
-            [2, 2, 3, 3],
-            [2, 1],
-            [(0, 0), (4, 4)],
-            [1, 4],
-            1,
-        );
-    }
-
-    #[test]
-    fn grouped_and_depthwise() {
-        check(
-            [2, 6, 7, 7],
-            [4, 3, 3, 3],
-            [1, 1],
-            [(1, 1), (1, 1)],
-            [1, 1],
-            2,
-        );
-        check(
-            [3, 5, 8, 7],
-            [5, 1, 3, 3],
-            [2, 2],
-            [(1, 1), (1, 1)],
-            [1, 1],
-            5,
-        );
-        check(
-            [2, 4, 9, 9],
-            [4, 1, 5, 5],
-            [1, 1],
-            [(2, 2), (2, 2)],
-            [2, 2],
-            4,
-        );
-        // Channel multiplier 2: grouped, not depthwise.
-        check(
-            [2, 3, 6, 6],
-            [6, 1, 3, 3],
-            [1, 1],
-            [(1, 1), (1, 1)],
-            [1, 1],
-            3,
-        );
-    }
-
-    #[test]
-    fn pointwise_and_kernel_larger_than_input() {
-        check(
-            [3, 5, 4, 6],
-            [7, 5, 1, 1],
-            [1, 1],
-            [(0, 0), (0, 0)],
-            [1, 1],
-            1,
-        );
-        check(
-            [2, 4, 5, 5],
-            [3, 4, 1, 1],
-            [2, 2],
-            [(0, 0), (0, 0)],
-            [1, 1],
-            1,
-        );
-        check(
-            [2, 2, 2, 3],
-            [3, 2, 5, 5],
-            [1, 1],
-            [(2, 2), (2, 2)],
-            [1, 1],
-            1,
-        );
-        // Padding wider than the kernel: whole output rows see only zeros.
-        check(
-            [1, 2, 3, 3],
-            [2, 2, 3, 3],
-            [1, 1],
-            [(4, 4), (4, 4)],
-            [1, 1],
-            1,
-        );
+    fn kernels_match_the_direct_loops() {
+        for (what, case) in CASES {
+            println!("{what}");
+            check(*case);
+        }
     }
 
     #[test]
     fn blocks_of_output_rows() {
         // K·OW large enough that one column block holds a few rows only.
-        let g = ConvGeometry::new(
-            [1, 128, 40, 1100],
-            [2, 128, 3, 3],
-            [1, 1],
-            [(1, 1), (1, 1)],
-            [1, 1],
-            1,
-        )
-        .unwrap();
+        let case = ([1, 128, 11, 1100], [2, 128, 3, 3], [1, 1], P1, [1, 1], 1);
+        let g = ConvGeometry::new(case.0, case.1, case.2, case.3, case.4, case.5).unwrap();
         assert!(g.rows_per_block() < g.output[0]);
-        check(
-            [1, 128, 11, 1100],
-            [2, 128, 3, 3],
-            [1, 1],
-            [(1, 1), (1, 1)],
-            [1, 1],
-            1,
-        );
+        check(case);
     }
 
     #[test]

@@ -8,7 +8,8 @@
 //! own; burn's generic fallback for it runs at about a third of PyTorch's
 //! speed on a CPU, posekit's kernels at PyTorch's (`docs/performance.md`).
 //! On every other backend, dtype or autodiff checkpointing strategy it is
-//! burn's `conv2d`, unchanged.
+//! burn's `conv2d`, unchanged; [`set_conv_kernels`] (or `POSEKIT_CONV=burn`
+//! in the environment) makes it burn's everywhere.
 //!
 //! The flex path goes through burn 0.22's backend-extension API
 //! (`Tensor::try_into_primitive` / `from_primitive`) and registers its own
@@ -17,6 +18,8 @@
 //! does everything built from that module.
 
 pub mod conv_kernels;
+
+use std::sync::atomic::{AtomicU8, Ordering};
 
 use burn::backend::DispatchDevice;
 use burn::backend::autodiff::Autodiff;
@@ -34,6 +37,9 @@ use conv_kernels::ConvGeometry;
 /// burn's autodiff backend over flex, with the default (no) checkpointing:
 /// what `Device::flex().autodiff()` creates.
 type FlexAd = Autodiff<Flex, NoCheckpointing>;
+
+/// A float tensor primitive of [`FlexAd`]: flex data with its autodiff node.
+type AdTensor = burn::backend::tensor::FloatTensor<FlexAd>;
 
 /// Two-dimensional convolution; see the [module docs](self) for when
 /// posekit's kernels run instead of burn's.
@@ -72,8 +78,52 @@ pub fn conv2d_burn(
     burn::tensor::module::conv2d(x, weight, bias, options)
 }
 
+/// Which convolution [`conv2d`] runs where posekit's kernels apply.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConvKernels {
+    /// posekit's kernels on flex (the default).
+    Posekit,
+    /// burn's convolution everywhere: for comparisons ("before" figures)
+    /// and for ruling the kernels out when chasing a numerical problem.
+    Burn,
+}
+
+/// 0: not read yet, 1: posekit, 2: burn.
+static CONV_KERNELS: AtomicU8 = AtomicU8::new(0);
+
+/// Chooses the convolution for the whole process. The default is
+/// [`ConvKernels::Posekit`], or [`ConvKernels::Burn`] when the environment
+/// variable `POSEKIT_CONV` is `burn` at the first convolution.
+pub fn set_conv_kernels(kernels: ConvKernels) {
+    let code = match kernels {
+        ConvKernels::Posekit => 1,
+        ConvKernels::Burn => 2,
+    };
+    CONV_KERNELS.store(code, Ordering::Relaxed);
+}
+
+/// The convolution chosen by [`set_conv_kernels`] or `POSEKIT_CONV`.
+pub fn current_conv_kernels() -> ConvKernels {
+    let code = match CONV_KERNELS.load(Ordering::Relaxed) {
+        0 => {
+            let burn = std::env::var("POSEKIT_CONV").is_ok_and(|v| v.eq_ignore_ascii_case("burn"));
+            let code = if burn { 2 } else { 1 };
+            // A concurrent `set_conv_kernels` wins over the environment.
+            let _ = CONV_KERNELS.compare_exchange(0, code, Ordering::Relaxed, Ordering::Relaxed);
+            CONV_KERNELS.load(Ordering::Relaxed)
+        }
+        code => code,
+    };
+    if code == 2 {
+        ConvKernels::Burn
+    } else {
+        ConvKernels::Posekit
+    }
+}
+
 /// Whether [`conv2d`] runs posekit's kernels for tensors on `device` (flex,
-/// with or without autodiff, and no gradient checkpointing).
+/// with or without autodiff, and no gradient checkpointing), given the
+/// process-wide [`current_conv_kernels`] choice.
 pub fn uses_posekit_kernels(device: &burn::tensor::Device) -> bool {
     device_route(device).is_some()
 }
@@ -85,6 +135,9 @@ enum Route {
 }
 
 fn device_route(device: &burn::tensor::Device) -> Option<Route> {
+    if current_conv_kernels() == ConvKernels::Burn {
+        return None;
+    }
     let autodiff = device.is_autodiff();
     if autodiff
         && device.gradient_checkpointing_strategy()
@@ -272,6 +325,35 @@ impl Backward<Flex, 2> for ConvNoBias {
     }
 }
 
+/// Runs the forward kernel and, when a parent needs a gradient, records the
+/// backward step with checkpoints of the input and weight.
+fn record<BO, const N: usize>(
+    kind: OpsKind<BO, Flex, ConvState, NoCheckpointing, N>,
+    x: &AdTensor,
+    weight: &AdTensor,
+    bias: Option<&FlexTensor>,
+    g: &ConvGeometry,
+) -> AdTensor
+where
+    BO: Backward<Flex, N, State = ConvState>,
+{
+    match kind {
+        OpsKind::Tracked(mut prep) => {
+            let state = (prep.checkpoint(x), prep.checkpoint(weight), *g);
+            prep.finish(
+                state,
+                forward_primitive(g, x.primitive(), weight.primitive(), bias),
+            )
+        }
+        OpsKind::UnTracked(prep) => prep.finish(forward_primitive(
+            g,
+            x.primitive(),
+            weight.primitive(),
+            bias,
+        )),
+    }
+}
+
 fn flex_autodiff_forward(
     x: Tensor<4>,
     weight: Tensor<4>,
@@ -288,39 +370,19 @@ fn flex_autodiff_forward(
             let Ok(bp) = b.clone().try_into_primitive::<FlexAd>() else {
                 return conv2d_burn(x, weight, bias, options);
             };
-            match ConvWithBias
+            let kind = ConvWithBias
                 .prepare::<NoCheckpointing>([xp.node(), wp.node(), bp.node()])
                 .compute_bound()
-                .stateful()
-            {
-                OpsKind::Tracked(mut prep) => {
-                    let state = (prep.checkpoint(&xp), prep.checkpoint(&wp), g);
-                    let out =
-                        forward_primitive(&g, xp.primitive(), wp.primitive(), Some(bp.primitive()));
-                    prep.finish(state, out)
-                }
-                OpsKind::UnTracked(prep) => prep.finish(forward_primitive(
-                    &g,
-                    xp.primitive(),
-                    wp.primitive(),
-                    Some(bp.primitive()),
-                )),
-            }
+                .stateful();
+            record(kind, &xp, &wp, Some(bp.primitive()), &g)
         }
-        None => match ConvNoBias
-            .prepare::<NoCheckpointing>([xp.node(), wp.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(mut prep) => {
-                let state = (prep.checkpoint(&xp), prep.checkpoint(&wp), g);
-                let out = forward_primitive(&g, xp.primitive(), wp.primitive(), None);
-                prep.finish(state, out)
-            }
-            OpsKind::UnTracked(prep) => {
-                prep.finish(forward_primitive(&g, xp.primitive(), wp.primitive(), None))
-            }
-        },
+        None => {
+            let kind = ConvNoBias
+                .prepare::<NoCheckpointing>([xp.node(), wp.node()])
+                .compute_bound()
+                .stateful();
+            record(kind, &xp, &wp, None, &g)
+        }
     };
     Tensor::from_primitive::<FlexAd>(out)
 }
