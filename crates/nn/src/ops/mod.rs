@@ -5,8 +5,9 @@
 //! gradients run posekit's own kernels ([`conv_kernels`]: im2col + gemm,
 //! the input gradient as a flipped-kernel convolution, a direct stencil
 //! for depthwise convolutions). flex has no convolution backward of its
-//! own; burn's generic fallback for it runs at about a third of PyTorch's
-//! speed on a CPU, posekit's kernels at PyTorch's (`docs/performance.md`).
+//! own; with burn's generic fallback a conv layer trains at 0.2–0.9× of
+//! PyTorch's speed on a CPU, with posekit's kernels at 0.7–2× of it,
+//! depending on the layer (`docs/performance.md`).
 //! On every other backend, dtype or autodiff checkpointing strategy it is
 //! burn's `conv2d`, unchanged; [`set_conv_kernels`] (or `POSEKIT_CONV=burn`
 //! in the environment) makes it burn's everywhere.
