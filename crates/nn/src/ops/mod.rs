@@ -22,7 +22,6 @@ pub mod conv_kernels;
 
 use std::sync::atomic::{AtomicU8, Ordering};
 
-use burn::backend::DispatchDevice;
 use burn::backend::autodiff::Autodiff;
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
@@ -30,6 +29,8 @@ use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::{Flex, FlexTensor, Layout};
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Backend, DispatchDevice, DispatchKindConversion, DispatchTensor};
 use burn::tensor::ops::ConvOptions;
 use burn::tensor::{Bytes, DType, Shape, Tensor};
 
@@ -40,7 +41,7 @@ use conv_kernels::ConvGeometry;
 type FlexAd = Autodiff<Flex, NoCheckpointing>;
 
 /// A float tensor primitive of [`FlexAd`]: flex data with its autodiff node.
-type AdTensor = burn::backend::tensor::FloatTensor<FlexAd>;
+type AdTensor = FloatTensor<FlexAd>;
 
 /// Two-dimensional convolution; see the [module docs](self) for when
 /// posekit's kernels run instead of burn's.
@@ -185,18 +186,14 @@ impl Route {
     }
 }
 
-/// The `f32` elements of a flex tensor in row-major order (copied only when
-/// the tensor is a strided view).
-fn contiguous(t: &FlexTensor) -> FlexTensor {
-    t.to_contiguous()
-}
-
+/// The `f32` elements of a contiguous flex tensor (callers make it so with
+/// `to_contiguous`, which copies only strided views).
 fn slice(t: &FlexTensor) -> &[f32] {
     t.as_slice::<f32>()
         .expect("posekit conv2d: a contiguous f32 flex tensor")
 }
 
-fn flex_tensor(data: Vec<f32>, shape: [usize; 4]) -> FlexTensor {
+fn flex_tensor<const D: usize>(data: Vec<f32>, shape: [usize; D]) -> FlexTensor {
     FlexTensor::new(
         Bytes::from_elems(data),
         Layout::contiguous(Shape::new(shape)),
@@ -204,13 +201,27 @@ fn flex_tensor(data: Vec<f32>, shape: [usize; 4]) -> FlexTensor {
     )
 }
 
-fn flex_vector(data: Vec<f32>) -> FlexTensor {
-    let n = data.len();
-    FlexTensor::new(
-        Bytes::from_elems(data),
-        Layout::contiguous(Shape::new([n])),
-        DType::F32,
-    )
+/// Input, weight and bias primitives of one backend.
+type ConvPrimitives<B> = (FloatTensor<B>, FloatTensor<B>, Option<FloatTensor<B>>);
+
+/// The primitives of the convolution's tensors on backend `B`, or `None`
+/// when one of them lives elsewhere (then burn's convolution runs).
+fn primitives<B>(
+    x: &Tensor<4>,
+    weight: &Tensor<4>,
+    bias: Option<&Tensor<1>>,
+) -> Option<ConvPrimitives<B>>
+where
+    B: Backend,
+    DispatchTensor: DispatchKindConversion<B>,
+{
+    let x = x.clone().try_into_primitive::<B>().ok()?;
+    let weight = weight.clone().try_into_primitive::<B>().ok()?;
+    let bias = match bias {
+        Some(b) => Some(b.clone().try_into_primitive::<B>().ok()?),
+        None => None,
+    };
+    Some((x, weight, bias))
 }
 
 fn output_shape(g: &ConvGeometry) -> [usize; 4] {
@@ -224,8 +235,8 @@ fn forward_primitive(
     weight: &FlexTensor,
     bias: Option<&FlexTensor>,
 ) -> FlexTensor {
-    let (x, weight) = (contiguous(x), contiguous(weight));
-    let bias = bias.map(contiguous);
+    let (x, weight) = (x.to_contiguous(), weight.to_contiguous());
+    let bias = bias.map(FlexTensor::to_contiguous);
     let out = conv_kernels::conv2d_forward(g, slice(&x), slice(&weight), bias.as_ref().map(slice));
     flex_tensor(out, output_shape(g))
 }
@@ -237,16 +248,8 @@ fn flex_forward(
     options: ConvOptions<2>,
     g: ConvGeometry,
 ) -> Tensor<4> {
-    let prim = |t: Tensor<4>| t.try_into_primitive::<Flex>();
-    let (Ok(xp), Ok(wp)) = (prim(x.clone()), prim(weight.clone())) else {
+    let Some((xp, wp, bp)) = primitives::<Flex>(&x, &weight, bias.as_ref()) else {
         return conv2d_burn(x, weight, bias, options);
-    };
-    let bp = match &bias {
-        Some(b) => match b.clone().try_into_primitive::<Flex>() {
-            Ok(b) => Some(b),
-            Err(_) => return conv2d_burn(x, weight, bias, options),
-        },
-        None => None,
     };
     Tensor::from_primitive::<Flex>(forward_primitive(&g, &xp, &wp, bp.as_ref()))
 }
@@ -269,10 +272,14 @@ fn backward_step<const N: usize>(
     grads: &mut Gradients,
     checkpointer: &mut Checkpointer,
 ) {
-    let dy = contiguous(&grads.consume::<Flex>(&ops.node));
+    let dy = grads.consume::<Flex>(&ops.node).to_contiguous();
     let (x_id, w_id, g) = ops.state;
-    let x = contiguous(&checkpointer.retrieve_node_output::<FlexTensor>(x_id));
-    let weight = contiguous(&checkpointer.retrieve_node_output::<FlexTensor>(w_id));
+    let x = checkpointer
+        .retrieve_node_output::<FlexTensor>(x_id)
+        .to_contiguous();
+    let weight = checkpointer
+        .retrieve_node_output::<FlexTensor>(w_id)
+        .to_contiguous();
     let mut parents = ops.parents.into_iter();
     let (node_x, node_w, node_b) = (
         parents.next().flatten(),
@@ -295,7 +302,7 @@ fn backward_step<const N: usize>(
             );
         }
         if let Some(node) = node_b {
-            grads.register::<Flex>(node.id, flex_vector(db));
+            grads.register::<Flex>(node.id, flex_tensor(db, [g.c_out]));
         }
     }
 }
@@ -362,15 +369,11 @@ fn flex_autodiff_forward(
     options: ConvOptions<2>,
     g: ConvGeometry,
 ) -> Tensor<4> {
-    let prim = |t: Tensor<4>| t.try_into_primitive::<FlexAd>();
-    let (Ok(xp), Ok(wp)) = (prim(x.clone()), prim(weight.clone())) else {
+    let Some((xp, wp, bp)) = primitives::<FlexAd>(&x, &weight, bias.as_ref()) else {
         return conv2d_burn(x, weight, bias, options);
     };
-    let out = match &bias {
-        Some(b) => {
-            let Ok(bp) = b.clone().try_into_primitive::<FlexAd>() else {
-                return conv2d_burn(x, weight, bias, options);
-            };
+    let out = match bp {
+        Some(bp) => {
             let kind = ConvWithBias
                 .prepare::<NoCheckpointing>([xp.node(), wp.node(), bp.node()])
                 .compute_bound()
