@@ -18,8 +18,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Matrix3, Vector3};
-use posekit_geometry::{DepthScale, Intrinsics, LengthUnit, Pose};
+use nalgebra::{Matrix3, Point3, Unit, Vector3};
+use posekit_geometry::symmetry::ContinuousSymmetry as GeometrySymmetry;
+use posekit_geometry::{DepthScale, Intrinsics, LengthUnit, Pose, Symmetries};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{DatasetError, Result, read_bytes, read_text, write_atomic};
@@ -99,6 +100,28 @@ impl ModelInfo {
                 .map_err(|e| format!("symmetries_discrete[{i}]: {e}"))
             })
             .collect()
+    }
+
+    /// Every symmetry in metres, for [`Symmetries::canonical_pose`].
+    pub fn symmetries(&self) -> std::result::Result<Symmetries, String> {
+        let continuous = self
+            .symmetries_continuous
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let axis = Vector3::from(c.axis);
+                let axis = Unit::try_new(axis, 1e-9)
+                    .ok_or_else(|| format!("symmetries_continuous[{i}] has a zero axis"))?;
+                Ok(GeometrySymmetry {
+                    axis,
+                    offset: Point3::from(Vector3::from(c.offset) * 1e-3),
+                })
+            })
+            .collect::<std::result::Result<_, String>>()?;
+        Ok(Symmetries {
+            discrete: self.discrete_symmetries()?,
+            continuous,
+        })
     }
 
     fn validate(&self, obj_id: u32) -> std::result::Result<(), String> {

@@ -58,12 +58,14 @@ pub mod points;
 pub mod pose;
 pub mod rotation;
 pub mod rotation_voting;
+pub mod symmetry;
 pub mod units;
 pub mod voting;
 
 pub use camera::{DepthCloud, DepthScale, Intrinsics, depth_to_cloud};
 pub use error::GeometryError;
 pub use pose::Pose;
+pub use symmetry::{ContinuousSymmetry, Symmetries};
 pub use units::LengthUnit;
 
 pub use nalgebra;

@@ -205,12 +205,14 @@ impl PoseEvaluator {
         };
         let add_s = col(|e| e.add_s_m);
         let add_or = col(|e| e.add_or_add_s_m);
+        let add = col(|e| e.add_m);
         Ok(PoseRow {
             name: name.to_string(),
             object_id,
             instances: n,
             auc_add_s: 100.0 * ycb_auc(&add_s, c.auc_max_threshold_m)?,
             auc_add_or_add_s: 100.0 * ycb_auc(&add_or, c.auc_max_threshold_m)?,
+            auc_add: 100.0 * ycb_auc(&add, c.auc_max_threshold_m)?,
             add_s_below_threshold: 100.0 * accuracy_below(&add_s, c.add_s_threshold_m),
             add_or_add_s_below_diameter_fraction: 100.0
                 * share(&|(e, d)| e.add_or_add_s_m < c.add_diameter_fraction * d),

@@ -26,6 +26,11 @@ pub struct PoseRow {
     /// AUC of ADD(-S), %.
     #[serde(with = "json_float")]
     pub auc_add_or_add_s: f64,
+    /// AUC of ADD for every object, symmetric or not (the multi-task VGG16
+    /// paper's Table I, and PoseCNN's ADD tables), %. Reports written
+    /// before this field read back as NaN.
+    #[serde(with = "json_float", default = "nan")]
+    pub auc_add: f64,
     /// ADD-S below the absolute threshold (2 cm), %.
     #[serde(with = "json_float")]
     pub add_s_below_threshold: f64,
@@ -70,6 +75,7 @@ impl PoseRow {
             instances: rows.iter().map(|r| r.instances).sum(),
             auc_add_s: avg(|r| r.auc_add_s),
             auc_add_or_add_s: avg(|r| r.auc_add_or_add_s),
+            auc_add: avg(|r| r.auc_add),
             add_s_below_threshold: avg(|r| r.add_s_below_threshold),
             add_or_add_s_below_diameter_fraction: avg(|r| r.add_or_add_s_below_diameter_fraction),
             add_below_diameter_fraction: avg(|r| r.add_below_diameter_fraction),
@@ -80,6 +86,10 @@ impl PoseRow {
             median_translation_m: avg(|r| r.median_translation_m),
         }
     }
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 /// Every pose metric per object, the mean over objects and all instances
@@ -103,7 +113,7 @@ impl PoseReport {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "| object | n | AUC ADD-S | AUC ADD(-S) | ADD-S < {:.0} cm | ADD(-S) < {:.0}% d | ADD < {:.0}% d | 2D < {} px | {}°{}cm | median ADD-S (mm) | median rot (°) | median trans (mm) |",
+            "| object | n | AUC ADD-S | AUC ADD(-S) | AUC ADD | ADD-S < {:.0} cm | ADD(-S) < {:.0}% d | ADD < {:.0}% d | 2D < {} px | {}°{}cm | median ADD-S (mm) | median rot (°) | median trans (mm) |",
             c.add_s_threshold_m * 100.0,
             c.add_diameter_fraction * 100.0,
             c.add_diameter_fraction * 100.0,
@@ -111,15 +121,16 @@ impl PoseReport {
             c.max_rotation_deg,
             c.max_translation_cm
         );
-        s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+        s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
         for r in self.objects.iter().chain([&self.mean, &self.all]) {
             let _ = writeln!(
                 s,
-                "| {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
+                "| {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
                 r.name,
                 r.instances,
                 r.auc_add_s,
                 r.auc_add_or_add_s,
+                r.auc_add,
                 r.add_s_below_threshold,
                 r.add_or_add_s_below_diameter_fraction,
                 r.add_below_diameter_fraction,

@@ -285,3 +285,20 @@ fn non_finite_errors_round_trip_through_json() {
     let back: InstanceErrors = serde_json::from_str(&json).unwrap();
     assert_eq!(back, InstanceErrors::MISSED);
 }
+
+#[test]
+fn auc_of_add_scores_add_for_every_object() {
+    // ADD twice ADD-S: d = [.02, .06], acc = [.5, 1];
+    // area = .02·.5 + .04·1 + .04·1 = .09 → 90%, while ADD-S gives 95%.
+    let mut ev = two_object_evaluator();
+    for d in [0.01, 0.03] {
+        let mut e = errors_with_add_s(d);
+        e.add_m = 2.0 * d;
+        ev.update_errors(1, e).unwrap();
+    }
+    let r = ev.compute().unwrap();
+    assert!((r.objects[0].auc_add - 90.0).abs() < 1e-9, "{}", r.objects[0].auc_add);
+    assert!((r.objects[0].auc_add_s - 95.0).abs() < 1e-9);
+    assert!((r.mean.auc_add - 90.0).abs() < 1e-9);
+    assert!(r.to_markdown().contains("| 95.00 | 95.00 | 90.00 |"), "{}", r.to_markdown());
+}

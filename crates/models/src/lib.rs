@@ -13,15 +13,22 @@
 //! - [`ssd`]: the UAV system's detector, SSD300 on VGG16 as torchvision's
 //!   `ssd300_vgg16`, with its default boxes, box coder, matcher and
 //!   post-processing (seed 000, §3.1).
+//! - [`multitask_vgg`]: the multi-task VGG16 pose network, direct
+//!   translation and quaternion regression from an image and a mask with an
+//!   auxiliary mask decoder (seed 002).
 #![warn(missing_docs)]
 
 pub mod densefusion;
+pub mod multitask_vgg;
 pub mod rgbd_classifier;
 pub mod ssd;
 
 pub use densefusion::{
     ColorStream, ColorStreamConfig, ColorStreamVariant, DenseFusion, DenseFusionPoseNet,
     DenseFusionPoseNetConfig, PoseNetOutput, PoseRefineNet, PoseRefineNetConfig, PoseRefineOutput,
+};
+pub use multitask_vgg::{
+    FeaturePool, HeadLayout, MaskInput, MultiTaskVgg, MultiTaskVggConfig, MultiTaskVggOutput,
 };
 pub use rgbd_classifier::{RgbdClassifier, RgbdClassifierConfig, RgbdClassifierOutput};
 pub use ssd::{Ssd300, Ssd300Config, SsdError, SsdOutput};

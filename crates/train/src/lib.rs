@@ -31,4 +31,4 @@ pub use error::{Result, TrainError};
 pub use history::{EpochRecord, StepRecord, TrainState};
 pub use progress::Output;
 pub use run_dir::{RunDir, Slot};
-pub use trainer::{LrSchedule, Outcome, Stage, TrainConfig, TrainTask, Trainer};
+pub use trainer::{LrSchedule, OptimizerChoice, Outcome, Stage, TrainConfig, TrainTask, Trainer};

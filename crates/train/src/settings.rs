@@ -30,8 +30,19 @@ pub fn from_partial<T: Default + Serialize + DeserializeOwned>(partial: Value) -
     })
 }
 
+/// The tag of an internally tagged setting (`{"kind": "sgd", …}`).
+const TAG: &str = "kind";
+
 fn merge(base: &mut Value, over: Value, path: &str) -> Result<()> {
     match (base, over) {
+        // Another variant of a tagged setting replaces the default's
+        // fields rather than merging into them.
+        (slot @ Value::Object(_), Value::Object(o))
+            if o.get(TAG).is_some_and(|k| slot.get(TAG) != Some(k)) =>
+        {
+            *slot = Value::Object(o);
+            Ok(())
+        }
         (Value::Object(b), Value::Object(o)) => {
             for (key, value) in o {
                 let here = if path.is_empty() {

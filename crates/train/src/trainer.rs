@@ -19,7 +19,10 @@ use std::time::Instant;
 use burn::grad_clipping::GradientClippingConfig;
 use burn::module::Module;
 use burn::optim::decay::WeightDecayConfig;
-use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
+use burn::optim::momentum::MomentumConfig;
+use burn::optim::{
+    AdamConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer, RmsPropConfig, SgdConfig,
+};
 use burn::tensor::{Device, Tensor};
 use rand::{SeedableRng, rngs::StdRng, seq::SliceRandom};
 use serde::{Deserialize, Serialize};
@@ -51,6 +54,115 @@ pub enum LrSchedule {
     },
 }
 
+/// The optimiser of a run. Weight decay and gradient clipping
+/// ([`TrainConfig::weight_decay`], [`TrainConfig::grad_clip_norm`]) apply to
+/// each.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
+pub enum OptimizerChoice {
+    /// Adam with burn's defaults (β₁ 0.9, β₂ 0.999, ε 1e-5).
+    #[default]
+    Adam,
+    /// RMSprop: `a ← ρ·a + (1 − ρ)·g²` (from `a = 0`), then
+    /// `v ← μ·v + g / (√a + ε)` and `θ ← θ − lr·v`. Keras' RMSprop is
+    /// `rho` 0.9, `epsilon` 1e-7, `momentum` 0 ([`OptimizerChoice::keras_rmsprop`]);
+    /// burn's and PyTorch's defaults differ.
+    RmsProp {
+        /// Smoothing constant ρ of the squared-gradient average.
+        rho: f64,
+        /// ε, added to the root of the average.
+        epsilon: f64,
+        /// Momentum μ (0 = none).
+        momentum: f64,
+    },
+    /// SGD, with momentum `μ` when it is positive (`v ← μ·v + g`, no
+    /// dampening, no Nesterov: PyTorch's and burn's form).
+    Sgd {
+        /// Momentum μ (0 = plain SGD).
+        momentum: f64,
+    },
+}
+
+impl OptimizerChoice {
+    /// Keras' `RMSprop()` (`rho` 0.9, `epsilon` 1e-7, no momentum), with ε
+    /// outside the square root as Keras has it.
+    pub fn keras_rmsprop() -> Self {
+        OptimizerChoice::RmsProp {
+            rho: 0.9,
+            epsilon: 1e-7,
+            momentum: 0.0,
+        }
+    }
+
+    /// Checks the constants.
+    fn validate(&self) -> Result<()> {
+        let bad = |reason: String| {
+            Err(TrainError::Config {
+                field: "optimizer".into(),
+                reason,
+            })
+        };
+        match *self {
+            OptimizerChoice::Adam => Ok(()),
+            OptimizerChoice::RmsProp {
+                rho,
+                epsilon,
+                momentum,
+            } => {
+                if !(0.0..1.0).contains(&rho) {
+                    return bad(format!("RMSprop rho {rho} must lie in [0, 1)"));
+                }
+                if !(epsilon.is_finite() && epsilon > 0.0) {
+                    return bad(format!("RMSprop epsilon {epsilon} must be positive"));
+                }
+                if !(0.0..1.0).contains(&momentum) {
+                    return bad(format!("RMSprop momentum {momentum} must lie in [0, 1)"));
+                }
+                Ok(())
+            }
+            OptimizerChoice::Sgd { momentum } => {
+                if !(0.0..1.0).contains(&momentum) {
+                    return bad(format!("SGD momentum {momentum} must lie in [0, 1)"));
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// The optimiser with `weight_decay` (0 = off) and gradient clipping.
+    pub fn init(&self, weight_decay: f64, grad_clip_norm: Option<f64>) -> ModuleOptimizer {
+        let decay = (weight_decay > 0.0).then(|| WeightDecayConfig::new(weight_decay as f32));
+        let clip = grad_clip_norm.map(|c| GradientClippingConfig::Norm(c as f32));
+        match *self {
+            OptimizerChoice::Adam => AdamConfig::new()
+                .with_weight_decay(decay)
+                .with_grad_clipping(clip)
+                .init(),
+            OptimizerChoice::RmsProp {
+                rho,
+                epsilon,
+                momentum,
+            } => RmsPropConfig::new()
+                .with_alpha(rho as f32)
+                .with_epsilon(epsilon as f32)
+                .with_momentum(momentum as f32)
+                .with_weight_decay(decay)
+                .with_grad_clipping(clip)
+                .init(),
+            OptimizerChoice::Sgd { momentum } => SgdConfig::new()
+                .with_momentum((momentum > 0.0).then(|| {
+                    MomentumConfig::new()
+                        .with_momentum(momentum)
+                        .with_dampening(0.0)
+                        .with_nesterov(false)
+                }))
+                .with_weight_decay(decay)
+                .with_gradient_clipping(clip)
+                .init(),
+        }
+    }
+}
+
 /// Settings of a training run shared by every network. Every field can be
 /// set from a JSON or TOML file (`posekit train --config`); unknown fields
 /// are an error.
@@ -61,7 +173,9 @@ pub struct TrainConfig {
     pub epochs: usize,
     /// Samples per step.
     pub batch_size: usize,
-    /// Peak learning rate (Adam).
+    /// The optimiser.
+    pub optimizer: OptimizerChoice,
+    /// Peak learning rate.
     pub learning_rate: f64,
     /// Schedule of the learning rate.
     pub lr_schedule: LrSchedule,
@@ -94,6 +208,7 @@ impl Default for TrainConfig {
         Self {
             epochs: 10,
             batch_size: 32,
+            optimizer: OptimizerChoice::Adam,
             learning_rate: 1e-3,
             lr_schedule: LrSchedule::Cosine,
             min_lr_factor: 0.05,
@@ -146,6 +261,7 @@ impl TrainConfig {
                 format!("step every {every_epochs} epochs by {gamma}: need ≥ 1 epoch and γ > 0"),
             );
         }
+        self.optimizer.validate()?;
         if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
             return bad("weight_decay", format!("{} must be ≥ 0", self.weight_decay));
         }
@@ -400,15 +516,7 @@ impl Trainer {
         let effective = serde_json::json!({ "train": cfg, "task": task_config });
         self.write_or_check_config(&effective, resume)?;
 
-        let mut optim: ModuleOptimizer = AdamConfig::new()
-            .with_weight_decay(
-                (cfg.weight_decay > 0.0).then(|| WeightDecayConfig::new(cfg.weight_decay as f32)),
-            )
-            .with_grad_clipping(
-                cfg.grad_clip_norm
-                    .map(|c| GradientClippingConfig::Norm(c as f32)),
-            )
-            .init();
+        let mut optim: ModuleOptimizer = cfg.optimizer.init(cfg.weight_decay, cfg.grad_clip_norm);
 
         let mut state = TrainState::default();
         let mut model = model;
@@ -635,6 +743,13 @@ impl Trainer {
                     path: path.clone(),
                     reason: format!("corrupt run config: {e}"),
                 })?;
+            // Settings added since the run started take their defaults.
+            if let Some(train) = saved.get_mut("train")
+                && let Ok(parsed) = serde_json::from_value::<TrainConfig>(train.clone())
+                && let Ok(normalised) = serde_json::to_value(parsed)
+            {
+                *train = normalised;
+            }
             let mut now = effective.clone();
             for v in [&mut saved, &mut now] {
                 if let Some(train) = v.get_mut("train").and_then(|t| t.as_object_mut()) {

@@ -56,13 +56,18 @@ fn conv3x3(cin: usize, cout: usize, dilation: usize, device: &Device) -> Conv2d 
         .init(device)
 }
 
-fn build_features(depth: VggDepth, in_channels: usize, device: &Device) -> Vec<Conv2d> {
+fn build_features(
+    depth: VggDepth,
+    in_channels: usize,
+    divisor: usize,
+    device: &Device,
+) -> Vec<Conv2d> {
     let mut convs = Vec::new();
     let mut c = in_channels;
     for (n, w) in depth.blocks().into_iter().zip(WIDTHS) {
         for _ in 0..n {
-            convs.push(conv3x3(c, w, 1, device));
-            c = w;
+            convs.push(conv3x3(c, w / divisor, 1, device));
+            c = w / divisor;
         }
     }
     convs
@@ -73,17 +78,28 @@ fn pool2(x: Tensor<4>, ceil: bool) -> Tensor<4> {
 }
 
 /// Runs the five blocks, returning each block's last activation (before its
-/// pool) and the output after the fifth block's activation.
-fn run_blocks(convs: &[Conv2d], depth: VggDepth, x: Tensor<4>, ceil_pool3: bool) -> [Tensor<4>; 5] {
+/// pool). `norms` is empty or holds one batch norm per convolution.
+fn run_blocks(
+    convs: &[Conv2d],
+    norms: &[BatchNorm],
+    depth: VggDepth,
+    x: Tensor<4>,
+    ceil_pool3: bool,
+) -> [Tensor<4>; 5] {
     let mut outs = Vec::with_capacity(5);
-    let mut it = convs.iter();
+    let mut i = 0;
     let mut h = x;
     for (b, n) in depth.blocks().into_iter().enumerate() {
         if b > 0 {
             h = pool2(h, ceil_pool3 && b == 3);
         }
         for _ in 0..n {
-            h = relu(it.next().expect("one convolution per layer").forward(h));
+            h = convs[i].forward(h);
+            if let Some(norm) = norms.get(i) {
+                h = norm.forward(h);
+            }
+            h = relu(h);
+            i += 1;
         }
         outs.push(h.clone());
     }
@@ -105,6 +121,17 @@ pub struct VggConfig {
     /// Classifier dropout. \[EXT\] torchvision 0.5.
     #[config(default = 0.5)]
     pub dropout: f64,
+    /// Every convolution width (64 … 512) is divided by this. 1 is the
+    /// published network (and loads torchvision's weights); 4 or 8 give the
+    /// reduced-width trunks of CPU-budget configs. The classifier keeps its
+    /// 4096 units.
+    #[config(default = 1)]
+    pub width_divisor: usize,
+    /// Batch norm after every convolution, before its ReLU (torchvision's
+    /// `vgg16_bn` layout, without its key numbering). Off in VGG; on helps
+    /// training from scratch.
+    #[config(default = false)]
+    pub batch_norm: bool,
 }
 
 impl VggConfig {
@@ -116,21 +143,41 @@ impl VggConfig {
             self.num_classes != Some(0),
             "Vgg: num_classes must be positive"
         );
+        assert!(
+            (1..=64).contains(&self.width_divisor),
+            "Vgg: width_divisor must be in 1..=64"
+        );
+    }
+
+    /// Channels of the last block (512 over the divisor).
+    pub fn out_channels(&self) -> usize {
+        WIDTHS[4] / self.width_divisor
     }
 
     /// Builds the network.
     pub fn init(&self, device: &Device) -> Vgg {
         self.assertions();
+        let c5 = self.out_channels();
         let classifier = match self.num_classes {
             Some(n) => vec![
-                LinearConfig::new(512 * 7 * 7, 4096).init(device),
+                LinearConfig::new(c5 * 7 * 7, 4096).init(device),
                 LinearConfig::new(4096, 4096).init(device),
                 LinearConfig::new(4096, n).init(device),
             ],
             None => Vec::new(),
         };
+        let features = build_features(self.depth, self.in_channels, self.width_divisor, device);
+        let norms = if self.batch_norm {
+            features
+                .iter()
+                .map(|c| BatchNormConfig::new(c.weight.dims()[0]).init(device))
+                .collect()
+        } else {
+            Vec::new()
+        };
         Vgg {
-            features: build_features(self.depth, self.in_channels, device),
+            features,
+            norms,
             classifier,
             dropout: DropoutConfig::new(self.dropout).init(),
             depth: self.depth,
@@ -158,6 +205,8 @@ pub struct VggFeatures {
 pub struct Vgg {
     /// The convolutions, in order.
     pub features: Vec<Conv2d>,
+    /// With batch norm, one per convolution; empty without.
+    pub norms: Vec<BatchNorm>,
     /// `fc6`, `fc7`, `fc8` (empty when headless).
     pub classifier: Vec<Linear>,
     /// Dropout after `fc6` and `fc7`.
@@ -172,7 +221,8 @@ impl Vgg {
     /// - input `[B, C_in, H, W]`
     /// - output: [`VggFeatures`] (floor pooling, as torchvision)
     pub fn forward(&self, x: Tensor<4>) -> VggFeatures {
-        let [conv1, conv2, conv3, conv4, conv5] = run_blocks(&self.features, self.depth, x, false);
+        let [conv1, conv2, conv3, conv4, conv5] =
+            run_blocks(&self.features, &self.norms, self.depth, x, false);
         VggFeatures {
             conv1,
             conv2,
@@ -192,8 +242,8 @@ impl Vgg {
             return None;
         };
         let h = pool2(self.forward(x).conv5, false);
-        let b = h.dims()[0];
-        let h = adaptive_avg_pool2d(h, [7, 7]).reshape([b, 512 * 7 * 7]);
+        let [b, c, _, _] = h.dims();
+        let h = adaptive_avg_pool2d(h, [7, 7]).reshape([b, c * 7 * 7]);
         let h = self.dropout.forward(relu(fc6.forward(h)));
         let h = self.dropout.forward(relu(fc7.forward(h)));
         Some(fc8.forward(h))

@@ -1,0 +1,360 @@
+use super::*;
+use posekit_data::synth::{SynthConfig, SyntheticGenerator};
+
+fn mask_of(rows: &[&str]) -> Mask {
+    let h = rows.len();
+    let w = rows[0].len();
+    Mask {
+        width: w,
+        height: h,
+        data: rows.iter().flat_map(|r| r.chars().map(|c| c == '#')).collect(),
+    }
+}
+
+fn rows_of(m: &Mask) -> Vec<String> {
+    m.data
+        .chunks(m.width)
+        .map(|r| r.iter().map(|&v| if v { '#' } else { '.' }).collect())
+        .collect()
+}
+
+#[test]
+fn box_dilation_and_erosion_by_hand() {
+    let m = mask_of(&[
+        "......", //
+        ".###..", //
+        ".###..", //
+        ".###..", //
+        "......", //
+    ]);
+    assert_eq!(rows_of(&morph_box(&m, 3, false)), ["#####."; 5]);
+    assert_eq!(
+        rows_of(&morph_box(&m, 3, true)),
+        ["......", "......", "..#...", "......", "......"]
+    );
+    // Erosion treats outside the image as background: a full mask loses
+    // its border ring.
+    let full = mask_of(&["####", "####", "####"]);
+    assert_eq!(rows_of(&morph_box(&full, 3, true)), ["....", ".##.", "...."]);
+    // Kernel 1 changes nothing.
+    assert_eq!(morph_box(&m, 1, true), m);
+}
+
+#[test]
+fn perturbation_scales_its_kernel_and_never_empties_the_mask() {
+    let m = mask_of(&[".....", ".....", "..#..", ".....", "....."]);
+    let p = MaskPerturbation {
+        probability: 1.0,
+        erode_probability: 0.0,
+        min_kernel_px: 12,
+        max_kernel_px: 12,
+    };
+    // 12 frame pixels at scale 0.25 → 3 input pixels.
+    let mut rng = StdRng::seed_from_u64(1);
+    let d = perturb_mask(&m, &p, 0.25, &mut rng);
+    assert_eq!(rows_of(&d), [".....", ".###.", ".###.", ".###.", "....."]);
+    // An erosion that would leave nothing keeps the mask.
+    let e = MaskPerturbation {
+        erode_probability: 1.0,
+        ..p
+    };
+    assert_eq!(perturb_mask(&m, &e, 0.25, &mut rng), m);
+    // Probability 0: unchanged.
+    let off = MaskPerturbation {
+        probability: 0.0,
+        ..p
+    };
+    assert_eq!(perturb_mask(&m, &off, 0.25, &mut rng), m);
+}
+
+#[test]
+fn label_weights_by_hand() {
+    // Mean |t| = (0.1, 0.2, 0.8); ω = (10, 5, 1.25), Σ = 16.25.
+    let labels = [
+        [0.1, -0.2, 0.6, 1.0, 0.0, 0.0, 0.5],
+        [-0.1, 0.2, 1.0, 0.5, 0.5, 0.5, 0.5],
+    ];
+    let w = LabelWeights::from_labels(&labels, false).unwrap();
+    let expect = [10.0 / 16.25, 5.0 / 16.25, 1.25 / 16.25];
+    for (a, b) in w.translation.iter().zip(expect) {
+        assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+    }
+    // q: mean |q| = (0.75, 0.25, 0.25, 0.5); ω = (4/3, 4, 4, 2), Σ = 34/3.
+    let expect = [4.0 / 34.0, 12.0 / 34.0, 12.0 / 34.0, 6.0 / 34.0];
+    for (a, b) in w.rotation.iter().zip(expect) {
+        assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+    }
+    let joint = LabelWeights::from_labels(&labels, true).unwrap();
+    assert_eq!(joint.translation.len(), 7);
+    assert!(joint.rotation.is_empty());
+    assert!((joint.translation.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    // A component that is zero in every label has no finite weight.
+    let zero = [[0.0, 0.1, 0.5, 1.0, 0.0, 0.1, 0.1]; 2];
+    let e = LabelWeights::from_labels(&zero, false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("loss.weighting") && e.contains("component 0"), "{e}");
+}
+
+#[test]
+fn pose_from_output_normalises_and_rejects_degenerate_quaternions() {
+    let p = pose_from_output(&[0.1, 0.0, 0.5], &[2.0, 0.0, 0.0, 0.0]).unwrap();
+    assert!(p.rotation.angle() < 1e-12);
+    assert_eq!(p.translation, Vector3::new(0.1f32 as f64, 0.0, 0.5));
+    assert_eq!(
+        pose_from_output(&[0.0, 0.0, 0.5], &[0.0; 4]),
+        Err(NoPose::DegenerateOutput)
+    );
+    assert_eq!(
+        pose_from_output(&[f32::NAN, 0.0, 0.5], &[1.0, 0.0, 0.0, 0.0]),
+        Err(NoPose::DegenerateOutput)
+    );
+}
+
+fn write_dataset(dir: &Path) {
+    SyntheticGenerator::new(SynthConfig {
+        scenes: 1,
+        frames_per_scene: 3,
+        seed: 11,
+        ..SynthConfig::default()
+    })
+    .unwrap()
+    .write_bop(dir, "train")
+    .unwrap();
+}
+
+fn tiny_input() -> FrameInputConfig {
+    FrameInputConfig {
+        width: 64,
+        height: 48,
+        ..FrameInputConfig::default()
+    }
+}
+
+#[test]
+fn samples_carry_canonical_labels_and_object_free_pixels() {
+    let dir = tempfile::tempdir().unwrap();
+    write_dataset(dir.path());
+    let ids = [1, 2, 3, 4, 5, 6, 7];
+    let data = MultiTaskDataset::from_bop(dir.path(), "train", &ids, &tiny_input()).unwrap();
+    assert!(data.samples.len() >= 4, "{}", data.samples.len());
+    let ds = BopDataset::open(dir.path()).unwrap();
+    let mut symmetric_seen = false;
+    for s in &data.samples {
+        let frame = &data.frames[s.frame];
+        assert_eq!((frame.rgb.width(), frame.rgb.height()), (64, 48));
+        assert!((frame.scale - 0.1).abs() < 1e-12);
+        // The mask's pixels are not object-free.
+        for (k, &inside) in s.mask.data.iter().enumerate() {
+            assert!(!(inside && frame.object_free[k]));
+        }
+        let label_pose = Pose::from_quat_translation(
+            [s.label[3], s.label[4], s.label[5], s.label[6]],
+            Vector3::new(s.label[0], s.label[1], s.label[2]),
+        )
+        .unwrap();
+        assert!(s.label[3] >= 0.0);
+        let sym = ds.models_info()[&ids[s.class]].symmetries().unwrap();
+        if sym.is_empty() {
+            assert!(label_pose.rotation_error_deg(&s.pose) < 1e-6);
+        } else {
+            symmetric_seen = true;
+            // The label is an equivalent pose: same ADD-S, and it is its
+            // own canonical form.
+            let model = &data.objects[s.class];
+            let d = add_distance(&label_pose, &sym.canonical_pose(&s.pose), &model.points);
+            assert!(d < 1e-6, "{d}");
+            let again = sym.canonical_pose(&label_pose);
+            assert!(again.rotation_error_deg(&label_pose) < 1e-4);
+        }
+    }
+    assert!(symmetric_seen, "the scenes should hold a symmetric object");
+}
+
+#[test]
+fn a_batch_replaces_only_object_free_pixels() {
+    let dir = tempfile::tempdir().unwrap();
+    write_dataset(dir.path());
+    let data =
+        MultiTaskDataset::from_bop(dir.path(), "train", &[1, 2, 3, 4, 5, 6, 7], &tiny_input())
+            .unwrap();
+    let device = Device::flex();
+    let white = vec![RgbImage::from_pixel(64, 48, image::Rgb([255, 255, 255]))];
+    let settings = MultiTaskAugment {
+        mask: None,
+        background_probability: 1.0,
+        color: None,
+    };
+    let aug = BatchAugment {
+        settings: &settings,
+        backgrounds: &white,
+    };
+    let mut rng = StdRng::seed_from_u64(0);
+    let batch = make_batch(&data, &[0, 1], Some(aug), &mut rng, &device);
+    assert_eq!(batch.rgb.dims(), [2, 3, 48, 64]);
+    assert_eq!(batch.mask.dims(), [2, 1, 48, 64]);
+    let rgb: Vec<f32> = batch.rgb.into_data().try_into_vec().unwrap();
+    let white_r = (1.0 - IMAGENET_MEAN[0]) / IMAGENET_STD[0];
+    let s = &data.samples[0];
+    let frame = &data.frames[s.frame];
+    for k in 0..64 * 48 {
+        let v = rgb[k];
+        if frame.object_free[k] {
+            assert!((v - white_r).abs() < 1e-5);
+        } else {
+            let orig = (frame.rgb.as_raw()[k * 3] as f32 / 255.0 - IMAGENET_MEAN[0])
+                / IMAGENET_STD[0];
+            assert!((v - orig).abs() < 1e-5);
+        }
+    }
+    let t: Vec<f32> = batch.translation.into_data().try_into_vec().unwrap();
+    assert!((f64::from(t[2]) - s.label[2]).abs() < 1e-6);
+}
+
+fn tiny_run() -> MultiTaskVggRun {
+    MultiTaskVggRun {
+        model: MultiTaskVggConfig::new()
+            .with_vgg_width_divisor(32)
+            .with_vgg_batch_norm(true)
+            .with_batch_norm(true)
+            .with_mask_widths([4, 4, 8])
+            .with_fusion_widths(vec![8])
+            .with_pool_grid([1, 2])
+            .with_fc_width(16)
+            .with_decoder_widths([8, 4, 4, 4, 4]),
+        input: tiny_input(),
+        backgrounds: BackgroundSource::Synthetic { count: 2, seed: 5 },
+        train: TrainConfig {
+            epochs: 2,
+            batch_size: 4,
+            log_every: 1000,
+            ..MultiTaskVggRun::default().train
+        },
+        valid_split: "train".into(),
+        ..MultiTaskVggRun::default()
+    }
+}
+
+#[test]
+fn a_tiny_run_trains_saves_and_predicts() {
+    let dir = tempfile::tempdir().unwrap();
+    write_dataset(dir.path());
+    let run = dir.path().join("run");
+    let r = tiny_run();
+    let result = r
+        .train(dir.path(), &run, false, crate::Output::Quiet)
+        .unwrap();
+    assert_eq!(result.state.epochs_done, 2);
+    assert!(result.state.epochs[1].train_loss.unwrap().is_finite());
+    let auc = result.state.epochs[1].valid[AUC_METRIC];
+    assert!((0.0..=100.0).contains(&auc), "{auc}");
+    // The paper's optimiser is the default.
+    assert_eq!(r.train.optimizer, OptimizerChoice::keras_rmsprop());
+    let device = Device::flex();
+    let trained = TrainedMultiTaskVgg::load(&run, &device).unwrap();
+    assert_eq!(trained.weights, result.weights);
+    let rows = trained.predict_split(dir.path(), "train", &device).unwrap();
+    assert_eq!(rows.len(), result.train_samples);
+    assert!(rows.iter().all(|r| r.pose.is_finite() && r.obj_id >= 1));
+    // One frame and mask through the public entry point, at frame size.
+    let ds = BopDataset::open(dir.path()).unwrap();
+    let frame = ds.scene("train", 0).unwrap().load_frame(0).unwrap();
+    let mask = frame.instances[0].mask_visib.clone().unwrap();
+    let pose = trained.estimate(&frame.rgb, &mask, &device).unwrap();
+    assert!(pose.unwrap().is_finite());
+    let empty = Mask::new(frame.rgb.width() as usize, frame.rgb.height() as usize);
+    assert_eq!(
+        trained.estimate(&frame.rgb, &empty, &device).unwrap(),
+        Err(NoPose::EmptyMask)
+    );
+    let wrong = Mask::new(10, 10);
+    let e = trained
+        .estimate(&frame.rgb, &wrong, &device)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("10×10"), "{e}");
+}
+
+#[test]
+fn the_loss_falls_on_a_fixed_batch() {
+    // A few RMSprop steps on one batch: the pose loss drops.
+    use burn::optim::GradientsParams;
+    let dir = tempfile::tempdir().unwrap();
+    write_dataset(dir.path());
+    let r = tiny_run();
+    let data = MultiTaskDataset::from_bop(dir.path(), "train", &[1, 2, 3, 4, 5, 6, 7], &r.input)
+        .unwrap();
+    let labels: Vec<[f64; 7]> = data.samples.iter().map(|s| s.label).collect();
+    let weights = LabelWeights::from_labels(&labels, false).unwrap();
+    let device = Device::flex().autodiff();
+    device.seed(3);
+    let mut model = r.model.init(&device);
+    let mut optim = r.train.optimizer.init(0.0, None);
+    let mut rng = StdRng::seed_from_u64(0);
+    let batch = make_batch(&data, &[0, 1, 2, 3], None, &mut rng, &device);
+    // The total is the pose loss plus λ_M times the dice of the decoder.
+    let pose_only = MultiTaskLoss {
+        lambda_mask: 0.0,
+        ..r.loss.clone()
+    };
+    let total = multitask_loss(&model, batch.clone(), &r.loss, &weights).into_scalar::<f32>();
+    let pose = multitask_loss(&model, batch.clone(), &pose_only, &weights).into_scalar::<f32>();
+    let out = model.forward(batch.rgb.clone(), batch.mask.clone());
+    let dice = soft_dice_loss(
+        sigmoid(out.mask_logits.unwrap()),
+        batch.target_mask.clone(),
+        1.0,
+    )
+    .unwrap()
+    .into_scalar::<f32>();
+    assert!((total - pose - dice).abs() < 1e-5, "{total} {pose} {dice}");
+    assert!(dice > 0.5 && pose > 0.0);
+    let mut losses = Vec::new();
+    for _ in 0..10 {
+        let loss = multitask_loss(&model, batch.clone(), &pose_only, &weights);
+        losses.push(loss.clone().into_scalar::<f32>());
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        model = optim.step(1e-3, model, grads);
+    }
+    assert!(losses.iter().all(|l| l.is_finite()));
+    assert!(losses[9] < 0.5 * losses[0], "{losses:?}");
+}
+
+#[test]
+fn a_run_config_file_sets_only_what_it_names() {
+    let r: MultiTaskVggRun = crate::settings::from_partial(serde_json::json!({
+        "model": {"vgg_width_divisor": 8, "head_layout": "SharedTrunk"},
+        "loss": {"weighting": "plain"},
+        "backgrounds": {"kind": "directory", "path": "/data/VOC2007/JPEGImages", "max_images": 500}
+    }))
+    .unwrap();
+    assert_eq!(r.model.vgg_width_divisor, 8);
+    assert_eq!(r.model.fc_width, 2048);
+    assert_eq!(r.loss.weighting, AxisWeighting::Plain);
+    assert_eq!(r.train.batch_size, 32);
+    assert!(matches!(r.backgrounds, BackgroundSource::Directory { max_images: 500, .. }));
+    // So does another optimiser.
+    let r: MultiTaskVggRun = crate::settings::from_partial(serde_json::json!({
+        "train": {"optimizer": {"kind": "sgd", "momentum": 0.9}}
+    }))
+    .unwrap();
+    assert_eq!(r.train.optimizer, OptimizerChoice::Sgd { momentum: 0.9 });
+    let e = crate::settings::from_partial::<MultiTaskVggRun>(
+        serde_json::json!({"loss": {"lamda_mask": 2.0}}),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("loss.lamda_mask"), "{e}");
+    // A missing background folder is an error naming it.
+    let e = load_backgrounds(
+        &BackgroundSource::Directory {
+            path: "/nonexistent/voc".into(),
+            max_images: 10,
+        },
+        32,
+        32,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("/nonexistent/voc"), "{e}");
+}
