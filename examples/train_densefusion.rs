@@ -28,10 +28,9 @@ use posekit_train::Output;
 use posekit_train::evaluate::evaluate_results;
 use posekit_train::tasks::densefusion::{DenseFusionRun, TrainedDenseFusion};
 
-/// mimalloc keeps freed activation buffers for reuse; glibc unmaps every
-/// block above 32 MiB, so each step would page-fault them in again.
+/// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
-static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static ALLOC: posekit_nn::alloc::Allocator = posekit_nn::alloc::Allocator;
 
 /// The example's data: scenes and seed per split, 10 frames per scene.
 const SPLITS: [SplitSpec<'static>; 3] = [
@@ -53,6 +52,7 @@ const SPLITS: [SplitSpec<'static>; 3] = [
 ];
 
 fn main() {
+    posekit_nn::alloc::keep_freed_memory();
     if let Err(e) = run() {
         eprintln!("error: {e}");
         std::process::exit(1);

@@ -39,10 +39,9 @@ use posekit_train::Output;
 use posekit_train::tasks::ssd::tiling::{TiledCheck, TilingConfig, check_tiled};
 use posekit_train::tasks::ssd::{SsdRun, TrainedSsd};
 
-/// mimalloc keeps freed activation buffers for reuse; glibc unmaps every
-/// block above 32 MiB, so each step would page-fault them in again.
+/// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
-static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static ALLOC: posekit_nn::alloc::Allocator = posekit_nn::alloc::Allocator;
 
 const TRAIN: [SplitSpec<'static>; 1] = [SplitSpec {
     name: "train",
@@ -63,6 +62,7 @@ const HELD_OUT: [SplitSpec<'static>; 2] = [
 ];
 
 fn main() {
+    posekit_nn::alloc::keep_freed_memory();
     if let Err(e) = run() {
         eprintln!("error: {e}");
         std::process::exit(1);

@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use posekit_data::synth::meshes::BuiltinObject;
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 use posekit_train::tasks::densefusion::{DenseFusionRun, TrainedDenseFusion};
+use posekit_train::tasks::multitask_vgg::{MultiTaskVggRun, TrainedMultiTaskVgg};
 use posekit_train::tasks::rgbd_classifier::{
     ClassifierDataset, RgbdClassifierRun, TrainedClassifier, class_names, write_predictions_csv,
 };
@@ -18,10 +19,9 @@ use posekit_train::tasks::ssd::tiling::TilingConfig;
 use posekit_train::tasks::ssd::{SsdRun, TrainedSsd, write_detections_json};
 use posekit_train::{DeviceChoice, TrainConfig};
 
-/// mimalloc keeps freed activation buffers for reuse; glibc unmaps every
-/// block above 32 MiB, so each step would page-fault them in again.
+/// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
-static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static ALLOC: posekit_nn::alloc::Allocator = posekit_nn::alloc::Allocator;
 
 #[derive(Parser)]
 #[command(
@@ -130,6 +130,9 @@ enum Command {
     /// densefusion: BOP results (scene_id,im_id,obj_id,score,R,t,time), one
     /// row per annotated instance with enough visible depth, from its
     /// visible mask.
+    /// multitask-vgg: BOP results, one row per annotated instance with a
+    /// visible pixel, from its visible mask (standing in for the paper's
+    /// Mask R-CNN).
     /// ssd300: a JSON array of COCO-style detections (scene_id, image_id,
     /// category_id, category, bbox as [x, y, w, h], score); frames larger
     /// than 300×300 are detected tile by tile.
@@ -222,6 +225,9 @@ enum Model {
     Densefusion,
     /// The UAV system's detector: SSD300 on VGG16 (seed 000 §3.1).
     Ssd300,
+    /// The multi-task VGG16 pose network: translation and quaternion
+    /// regressed from the image and the object's mask (seed 002).
+    MultitaskVgg,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -283,6 +289,7 @@ fn classifier_on_split(
 }
 
 fn main() -> ExitCode {
+    posekit_nn::alloc::keep_freed_memory();
     let cli = Cli::parse();
     match run(cli.command) {
         Ok(code) => code,
@@ -526,6 +533,45 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             );
             Ok(ExitCode::SUCCESS)
         }
+        Command::Train {
+            model: Model::MultitaskVgg,
+            data,
+            config,
+            device,
+            out,
+            resume,
+            plain,
+            epochs,
+            seed,
+        } => {
+            let mut c: MultiTaskVggRun = settings_or_default(config.as_deref())?;
+            override_training(&mut c.train, device.as_deref(), epochs, seed)?;
+            let result = c.train(&data, &out, resume, output_of(plain))?;
+            println!(
+                "trained multitask-vgg on {} samples ({} validation) into {}; {}",
+                result.train_samples,
+                result.valid_samples,
+                out.display(),
+                run_summary(&result.state, "ADD AUC", |v| format!("{v:.1}"))
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Predict {
+            model: Model::MultitaskVgg,
+            run,
+            data,
+            split,
+            out,
+            device,
+            stage: _,
+        } => {
+            let device = parse_device(&device)?;
+            let trained = TrainedMultiTaskVgg::load(&run, &device)?;
+            let rows = trained.predict_split(&data, &split, &device)?;
+            posekit_data::bop::write_results_csv(&rows, &out)?;
+            println!("{} pose estimates written to {}", rows.len(), out.display());
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Predict {
             model: Model::Ssd300,
             run,
@@ -656,6 +702,18 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             }
             let net = c.model.init(classes, &burn::tensor::Device::flex());
             print_summary(&net, "densefusion");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Info {
+            model: Model::MultitaskVgg,
+            config,
+            classes: _,
+        } => {
+            // One network for every object: no per-class outputs.
+            let c: MultiTaskVggRun = settings_or_default(config.as_deref())?;
+            c.model.check().map_err(Message)?;
+            let net = c.model.init(&burn::tensor::Device::flex());
+            print_summary(&net, "multitask-vgg");
             Ok(ExitCode::SUCCESS)
         }
         Command::Info {

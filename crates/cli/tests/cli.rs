@@ -302,6 +302,98 @@ learning_rate = 1e-3
 }
 
 #[test]
+fn multitask_vgg_trains_predicts_bop_results_and_reports_its_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    for (split, scenes, seed) in [("train", "1", "1"), ("val", "1", "2")] {
+        synth(&data, split, scenes, "2", seed, &[]);
+    }
+    // A very small network on 64×48 frames, one epoch of the paper's
+    // RMSprop; everything else defaults.
+    let cfg = dir.path().join("mt.toml");
+    std::fs::write(
+        &cfg,
+        r#"
+[model]
+vgg_width_divisor = 32
+vgg_batch_norm = true
+batch_norm = true
+mask_widths = [4, 4, 8]
+fusion_widths = [8]
+fc_width = 16
+decoder_widths = [8, 4, 4, 4, 4]
+[input]
+width = 64
+height = 48
+[backgrounds]
+kind = "synthetic"
+count = 2
+seed = 3
+[train]
+epochs = 1
+batch_size = 4
+"#,
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let out = ok(&[
+        "train",
+        "multitask-vgg",
+        "--data",
+        s(&data),
+        "--out",
+        s(&run),
+        "--config",
+        s(&cfg),
+        "--plain",
+    ]);
+    assert!(out.contains("trained multitask-vgg on"), "{out}");
+    assert!(out.contains("best validation ADD AUC"), "{out}");
+    // The label weights are saved with the run.
+    let saved = std::fs::read_to_string(run.join("config.json")).unwrap();
+    assert!(
+        saved.contains("\"weights\"") && saved.contains("rms_prop"),
+        "{saved}"
+    );
+    let results = dir.path().join("results.csv");
+    let out = ok(&[
+        "predict",
+        "multitask-vgg",
+        "--run",
+        s(&run),
+        "--data",
+        s(&data),
+        "--split",
+        "val",
+        "--out",
+        s(&results),
+    ]);
+    assert!(out.contains("pose estimates written"), "{out}");
+    let text = std::fs::read_to_string(&results).unwrap();
+    assert!(text.lines().count() > 2, "{text}");
+    let report = ok(&[
+        "eval",
+        "--data",
+        s(&data),
+        "--split",
+        "val",
+        "--results",
+        s(&results),
+    ]);
+    assert!(report.contains("AUC ADD |"), "{report}");
+    // The paper's full-width network.
+    let info = ok(&["info", "multitask-vgg"]);
+    assert!(
+        info.contains("multitask-vgg:") && info.contains("q_out.weight"),
+        "{info}"
+    );
+    fails_with(
+        &["train", "multitask-vgg", "--data", s(&data.join("missing"))],
+        "missing",
+    );
+}
+
+#[test]
 fn ssd300_trains_predicts_coco_json_and_reports_torchvision_size() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");

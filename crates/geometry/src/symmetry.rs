@@ -136,7 +136,8 @@ mod tests {
     fn discrete_canonical_pose_picks_the_closest_flip() {
         // A box with 180° flips about x, y and z: a pose rotated 170° about
         // z has the z-flip as its canonical form, 10° from the identity.
-        let flip = |axis: Unit<Vector3<f64>>| Pose::new(rotation_about(&axis, PI), Vector3::zeros());
+        let flip =
+            |axis: Unit<Vector3<f64>>| Pose::new(rotation_about(&axis, PI), Vector3::zeros());
         let sym = Symmetries {
             discrete: vec![
                 flip(Vector3::x_axis()),

@@ -297,8 +297,16 @@ fn auc_of_add_scores_add_for_every_object() {
         ev.update_errors(1, e).unwrap();
     }
     let r = ev.compute().unwrap();
-    assert!((r.objects[0].auc_add - 90.0).abs() < 1e-9, "{}", r.objects[0].auc_add);
+    assert!(
+        (r.objects[0].auc_add - 90.0).abs() < 1e-9,
+        "{}",
+        r.objects[0].auc_add
+    );
     assert!((r.objects[0].auc_add_s - 95.0).abs() < 1e-9);
     assert!((r.mean.auc_add - 90.0).abs() < 1e-9);
-    assert!(r.to_markdown().contains("| 95.00 | 95.00 | 90.00 |"), "{}", r.to_markdown());
+    assert!(
+        r.to_markdown().contains("| 95.00 | 95.00 | 90.00 |"),
+        "{}",
+        r.to_markdown()
+    );
 }

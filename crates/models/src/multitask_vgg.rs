@@ -206,16 +206,19 @@ impl MultiTaskVggConfig {
             }
             MaskInput::MaskedImage => Vec::new(),
         };
-        let mut c = self.concat_channels();
-        let fusion = self
-            .fusion_widths
-            .iter()
-            .map(|&w| {
-                let conv = cna(c, w, 3, 1);
-                c = w;
-                conv
-            })
-            .collect();
+        // 3×3 stride-1 convolutions of `widths` in a row from `c_in`.
+        let chain = |c_in: usize, widths: &[usize]| -> Vec<ConvNormAct> {
+            let mut c = c_in;
+            widths
+                .iter()
+                .map(|&w| {
+                    let conv = cna(c, w, 3, 1);
+                    c = w;
+                    conv
+                })
+                .collect()
+        };
+        let fusion = chain(self.concat_channels(), &self.fusion_widths);
         let fused = self.fused_channels();
         let flat = fused * self.pool_grid[0] * self.pool_grid[1];
         let lin = |i: usize, o: usize| LinearConfig::new(i, o).init(device);
@@ -244,20 +247,10 @@ impl MultiTaskVggConfig {
             ),
         };
         let (decoder, mask_out) = if self.decoder {
-            let mut c = fused;
-            let stages = self
-                .decoder_widths
-                .iter()
-                .map(|&w| {
-                    let conv = cna(c, w, 3, 1);
-                    c = w;
-                    conv
-                })
-                .collect();
             (
-                stages,
+                chain(fused, &self.decoder_widths),
                 Some(
-                    ConvNormActConfig::new(c, 1)
+                    ConvNormActConfig::new(self.decoder_widths[4], 1)
                         .with_kernel_size(1)
                         .with_norm(false)
                         .with_activation(posekit_nn::blocks::Activation::Identity)

@@ -21,10 +21,9 @@ use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
 use posekit_nn::backbones::{ResNetConfig, ResNetDepth};
 
-/// mimalloc keeps freed activation buffers for reuse; glibc unmaps every
-/// block above 32 MiB, so each step would page-fault them in again.
+/// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
-static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static ALLOC: posekit_nn::alloc::Allocator = posekit_nn::alloc::Allocator;
 
 fn resnet18(c: &mut Criterion) {
     let mut group = c.benchmark_group("resnet18_8x3x128x128_flex");
@@ -53,5 +52,12 @@ fn resnet18(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, resnet18);
+criterion_group! {
+    name = benches;
+    config = {
+        posekit_nn::alloc::keep_freed_memory();
+        Criterion::default()
+    };
+    targets = resnet18
+}
 criterion_main!(benches);

@@ -25,6 +25,7 @@
 //! messages), a `# Shapes` section, and tests with hand-computed values.
 #![warn(missing_docs)]
 
+pub mod alloc;
 pub mod backbones;
 pub mod blocks;
 pub mod conv;

@@ -31,10 +31,9 @@ use posekit_models::densefusion::{PoseBatch, best_hypotheses, object_indices};
 use posekit_train::Stage;
 use posekit_train::tasks::densefusion::{DenseFusionBatch, DenseFusionRun, densefusion_loss};
 
-/// mimalloc keeps freed activation buffers for reuse; glibc unmaps every
-/// block above 32 MiB, so each step would page-fault them in again.
+/// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
-static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static ALLOC: posekit_nn::alloc::Allocator = posekit_nn::alloc::Allocator;
 
 const BATCH: usize = 8;
 const OBJECTS: usize = 7;
@@ -131,5 +130,12 @@ fn densefusion(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, densefusion);
+criterion_group! {
+    name = benches;
+    config = {
+        posekit_nn::alloc::keep_freed_memory();
+        Criterion::default()
+    };
+    targets = densefusion
+}
 criterion_main!(benches);

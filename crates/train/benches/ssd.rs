@@ -22,10 +22,9 @@ use posekit_nn::losses::MultiboxLossConfig;
 use posekit_train::tasks::ssd::tiling::{TilingConfig, detect_tiled};
 use posekit_train::tasks::ssd::{DetectionClasses, DetectionDataConfig, SsdArch, TrainedSsd};
 
-/// mimalloc keeps freed activation buffers for reuse; glibc unmaps every
-/// block above 32 MiB, so each step would page-fault them in again.
+/// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
-static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static ALLOC: posekit_nn::alloc::Allocator = posekit_nn::alloc::Allocator;
 
 const CLASSES: usize = 6;
 
@@ -119,5 +118,12 @@ fn ssd(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, ssd);
+criterion_group! {
+    name = benches;
+    config = {
+        posekit_nn::alloc::keep_freed_memory();
+        Criterion::default()
+    };
+    targets = ssd
+}
 criterion_main!(benches);

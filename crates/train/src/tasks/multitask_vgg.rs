@@ -45,6 +45,7 @@ use posekit_geometry::{DepthScale, Intrinsics, Pose, Symmetries};
 use posekit_metrics::auc::ycb_auc;
 use posekit_models::{MultiTaskVgg, MultiTaskVggConfig};
 use posekit_nn::losses::{AxisWeights, soft_dice_loss, weighted_mse_loss};
+use posekit_nn::weights::{LoadOptions, LoadReport, TorchWeights};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
@@ -527,9 +528,9 @@ pub fn load_backgrounds(
             let mut files: Vec<PathBuf> = entries
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|p| {
-                    p.extension()
-                        .and_then(|e| e.to_str())
-                        .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "jpg" | "jpeg" | "png"))
+                    p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                        matches!(e.to_ascii_lowercase().as_str(), "jpg" | "jpeg" | "png")
+                    })
                 })
                 .collect();
             files.sort();
@@ -634,7 +635,8 @@ pub fn make_batch(
         translation.extend(s.label[..3].iter().map(|&v| v as f32));
         quaternion.extend(s.label[3..].iter().map(|&v| v as f32));
     }
-    let t4 = |v: Vec<f32>, c: usize| Tensor::<4>::from_data(TensorData::new(v, [b, c, h, w]), device);
+    let t4 =
+        |v: Vec<f32>, c: usize| Tensor::<4>::from_data(TensorData::new(v, [b, c, h, w]), device);
     MultiTaskBatch {
         rgb: t4(rgb, 3),
         mask: t4(mask, 1),
@@ -707,7 +709,9 @@ impl std::fmt::Display for NoPose {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
             NoPose::EmptyMask => "the mask is empty",
-            NoPose::DegenerateOutput => "the network's output is degenerate (zero quaternion or non-finite)",
+            NoPose::DegenerateOutput => {
+                "the network's output is degenerate (zero quaternion or non-finite)"
+            }
         })
     }
 }
@@ -742,14 +746,25 @@ pub fn add_distance(pred: &Pose, gt: &Pose, points: &[[f32; 3]]) -> f64 {
 /// Samples per validation / inference batch.
 const EVAL_BATCH: usize = 16;
 
+/// What [`predict_samples`] returns, one entry per sample.
+#[derive(Debug, Clone)]
+pub struct Predictions {
+    /// The pose, or why there is none.
+    pub poses: Vec<std::result::Result<Pose, NoPose>>,
+    /// ADD against the ground truth, metres (infinite for no pose).
+    pub add_m: Vec<f64>,
+    /// Mean IoU of the decoder's mask (logit > 0) with the ground-truth
+    /// visible mask; NaN without the decoder.
+    pub mask_iou: f64,
+}
+
 /// Predictions of every sample of `data` (unperturbed masks, no
-/// augmentation), with the ADD of each (infinite for no pose) and the mean
-/// IoU of the decoder's mask with the ground truth (NaN without decoder).
+/// augmentation).
 pub fn predict_samples(
     model: &MultiTaskVgg,
     data: &MultiTaskDataset,
     device: &Device,
-) -> Result<(Vec<std::result::Result<Pose, NoPose>>, Vec<f64>, f64)> {
+) -> Result<Predictions> {
     let mut poses = Vec::with_capacity(data.samples.len());
     let mut add = Vec::with_capacity(data.samples.len());
     let (mut iou_sum, mut iou_n) = (0.0, 0usize);
@@ -794,17 +809,23 @@ pub fn predict_samples(
             poses.push(pose);
         }
     }
-    let iou = if iou_n == 0 {
-        f64::NAN
-    } else {
-        iou_sum / iou_n as f64
-    };
-    Ok((poses, add, iou))
+    Ok(Predictions {
+        poses,
+        add_m: add,
+        mask_iou: if iou_n == 0 {
+            f64::NAN
+        } else {
+            iou_sum / iou_n as f64
+        },
+    })
 }
 
 /// ADD AUC (0–10 cm, %) per class of `add` (one per sample), the mean over
 /// classes with samples, and all samples pooled.
-pub fn auc_of_add(data: &MultiTaskDataset, add: &[f64]) -> Result<(BTreeMap<usize, f64>, f64, f64)> {
+pub fn auc_of_add(
+    data: &MultiTaskDataset,
+    add: &[f64],
+) -> Result<(BTreeMap<usize, f64>, f64, f64)> {
     let mut per: BTreeMap<usize, Vec<f64>> = BTreeMap::new();
     for (s, &d) in data.samples.iter().zip(add) {
         per.entry(s.class).or_default().push(d);
@@ -881,8 +902,12 @@ impl TrainTask for MultiTaskVggTask {
         if self.valid.samples.is_empty() {
             return Ok(BTreeMap::new());
         }
-        let (poses, add, iou) = predict_samples(model, &self.valid, device)?;
-        let (_, mean, all) = auc_of_add(&self.valid, &add)?;
+        let Predictions {
+            poses,
+            add_m,
+            mask_iou,
+        } = predict_samples(model, &self.valid, device)?;
+        let (_, mean, all) = auc_of_add(&self.valid, &add_m)?;
         let mut t_err: Vec<f64> = Vec::new();
         let mut r_err: Vec<f64> = Vec::new();
         for (p, s) in poses.iter().zip(&self.valid.samples) {
@@ -903,8 +928,8 @@ impl TrainTask for MultiTaskVggTask {
         out.insert("auc_add_all".to_string(), all);
         out.insert("median_translation_cm".to_string(), median(t_err));
         out.insert("median_rotation_deg".to_string(), median(r_err));
-        if iou.is_finite() {
-            out.insert("mask_iou".to_string(), iou);
+        if mask_iou.is_finite() {
+            out.insert("mask_iou".to_string(), mask_iou);
         }
         Ok(out)
     }
@@ -939,6 +964,13 @@ pub struct MultiTaskVggRun {
     pub valid_split: String,
     /// Object ids to train on (`[]` = every object of the dataset).
     pub objects: Vec<u32>,
+    /// A torchvision `vgg16` ImageNet checkpoint (`.pth` or
+    /// `.safetensors`, a local file: nothing downloads) loaded into the
+    /// trunk's 13 convolutions before training (its classifier is reported
+    /// unused). \[PAPER\]: the trunk starts from ImageNet VGG16; it needs
+    /// `model.vgg_width_divisor` 1 and no trunk batch norm. `null` (the
+    /// default) trains from scratch.
+    pub pretrained_vgg: Option<PathBuf>,
 }
 
 impl Default for MultiTaskVggRun {
@@ -963,40 +995,76 @@ impl Default for MultiTaskVggRun {
             train_split: "train".into(),
             valid_split: "val".into(),
             objects: Vec::new(),
+            pretrained_vgg: None,
         }
     }
 }
 
 impl MultiTaskVggRun {
-    /// The CPU configuration of `cargo run --example train_multitask_vgg`:
-    /// the whole frame at 160×120, the VGG16 trunk at a quarter of its
-    /// widths with batch norm (trained from scratch: no ImageNet weights
-    /// are downloaded), the mask branch, fusion and decoder at an eighth,
-    /// FC layers of 512, and a 3×4 pooling grid. The paper's optimiser,
-    /// learning rate and batch. \[EXT\]
+    /// The CPU configuration of `cargo run --example train_multitask_vgg`
+    /// (\[EXT\], sized for 20 minutes on 2 cores): the whole frame at
+    /// 160×120, the VGG16 trunk at an eighth of its widths with batch norm
+    /// (trained from scratch: no ImageNet weights are downloaded), the mask
+    /// branch, fusion and decoder as narrow, FC layers of 256, a 3×4
+    /// pooling grid, 8 epochs. λ_T = λ_R = 100: with the normalised axis
+    /// weights (they sum to 1 and enter squared) the pose terms start near
+    /// 0.004 (translation) and 0.06 (rotation) against a dice near 1, and
+    /// the trunk would learn the mask alone. The paper's optimiser,
+    /// learning rate and batch.
     pub fn cpu_tiny() -> Self {
         Self {
             model: MultiTaskVggConfig::new()
-                .with_vgg_width_divisor(4)
+                .with_vgg_width_divisor(8)
                 .with_vgg_batch_norm(true)
                 .with_batch_norm(true)
-                .with_mask_widths([16, 32, 64])
-                .with_fusion_widths(vec![128])
+                .with_mask_widths([8, 16, 32])
+                .with_fusion_widths(vec![64])
                 .with_pool_grid([3, 4])
-                .with_fc_width(512)
-                .with_decoder_widths([64, 32, 16, 16, 8]),
+                .with_fc_width(256)
+                .with_decoder_widths([32, 16, 8, 8, 8]),
+            loss: MultiTaskLoss {
+                lambda_translation: 100.0,
+                lambda_rotation: 100.0,
+                ..MultiTaskLoss::default()
+            },
             input: FrameInputConfig {
                 width: 160,
                 height: 120,
                 ..FrameInputConfig::default()
             },
             train: TrainConfig {
-                epochs: 12,
+                epochs: 8,
                 ..Self::default().train
             },
             ..Self::default()
         }
     }
+}
+
+/// Loads a torchvision `vgg16` checkpoint into `model`'s trunk; every
+/// convolution must receive its tensor.
+pub fn load_pretrained_vgg(
+    model: &mut MultiTaskVgg,
+    config: &MultiTaskVggConfig,
+    path: &Path,
+) -> Result<LoadReport> {
+    if config.vgg_width_divisor != 1 || config.vgg_batch_norm {
+        return Err(TrainError::Config {
+            field: "pretrained_vgg".into(),
+            reason: format!(
+                "{}: ImageNet VGG16 weights need model.vgg_width_divisor 1 (not {}) and model.vgg_batch_norm false",
+                path.display(),
+                config.vgg_width_divisor
+            ),
+        });
+    }
+    model
+        .vgg
+        .load_torch(path, &LoadOptions::default())
+        .map_err(|e| TrainError::Checkpoint {
+            path: path.to_path_buf(),
+            reason: format!("the VGG16 weights do not load: {e}"),
+        })
 }
 
 fn check_model(model: &MultiTaskVggConfig) -> Result<()> {
@@ -1093,7 +1161,13 @@ impl MultiTaskVggRun {
         };
         let trainer = crate::Trainer::new(self.train.clone(), run)?.output(output);
         let device = trainer.init_device()?;
-        let model = self.model.init(&device);
+        let mut model = self.model.init(&device);
+        if let Some(path) = &self.pretrained_vgg {
+            let report = load_pretrained_vgg(&mut model, &self.model, path)?;
+            if output != crate::progress::Output::Quiet {
+                eprintln!("{}: {report}", path.display());
+            }
+        }
         let task_json = serde_json::to_value(&saved).map_err(|e| TrainError::Config {
             field: "task".into(),
             reason: e.to_string(),
@@ -1138,9 +1212,16 @@ impl TrainedMultiTaskVgg {
         })
     }
 
-    /// The samples of a BOP split as this run makes them.
+    /// Every instance of a BOP split with at least one visible pixel (the
+    /// training filters on visibility are not applied: a segmenter hands
+    /// over whatever it finds).
     pub fn samples(&self, data: &Path, split: &str) -> Result<MultiTaskDataset> {
-        MultiTaskDataset::from_bop(data, split, &self.class_ids, &self.input)
+        let input = FrameInputConfig {
+            min_visib_fract: 0.0,
+            min_visible_pixels: 1,
+            ..self.input.clone()
+        };
+        MultiTaskDataset::from_bop(data, split, &self.class_ids, &input)
     }
 
     /// The pose of the object under `mask` in a whole colour frame (any
@@ -1180,12 +1261,12 @@ impl TrainedMultiTaskVgg {
                 field: "depth_scale".into(),
                 reason: e.to_string(),
             })?,
-            intrinsics: Intrinsics::new(1.0, 1.0, w as f64 / 2.0, h as f64 / 2.0).map_err(
-                |e| TrainError::Config {
+            intrinsics: Intrinsics::new(1.0, 1.0, w as f64 / 2.0, h as f64 / 2.0).map_err(|e| {
+                TrainError::Config {
                     field: "intrinsics".into(),
                     reason: e.to_string(),
-                },
-            )?,
+                }
+            })?,
             instances: vec![Instance {
                 obj_id: 0,
                 pose: Pose::identity(),
@@ -1218,14 +1299,20 @@ impl TrainedMultiTaskVgg {
         Ok(pose_from_output(&t, &q))
     }
 
-    /// BOP result rows for every usable instance of split `split`, with the
-    /// split's visible masks as the network's mask input (the paper's
-    /// Mask R-CNN stage is not part of this network). Instances with no
-    /// pose get no row (the evaluation counts them as missed); the score is
-    /// 1 (the network has no confidence output).
-    pub fn predict_split(&self, data: &Path, split: &str, device: &Device) -> Result<Vec<BopResult>> {
+    /// BOP result rows for every instance of split `split` with a visible
+    /// pixel ([`Self::samples`]), with the split's visible masks as the
+    /// network's mask input (the paper's Mask R-CNN stage is not part of
+    /// this network). Instances with no pose get no row (the evaluation
+    /// counts them, and the fully hidden ones, as missed); the score is 1
+    /// (the network has no confidence output).
+    pub fn predict_split(
+        &self,
+        data: &Path,
+        split: &str,
+        device: &Device,
+    ) -> Result<Vec<BopResult>> {
         let samples = self.samples(data, split)?;
-        let (poses, _, _) = predict_samples(&self.model, &samples, device)?;
+        let poses = predict_samples(&self.model, &samples, device)?.poses;
         Ok(samples
             .samples
             .iter()

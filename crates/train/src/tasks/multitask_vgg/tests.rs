@@ -7,7 +7,10 @@ fn mask_of(rows: &[&str]) -> Mask {
     Mask {
         width: w,
         height: h,
-        data: rows.iter().flat_map(|r| r.chars().map(|c| c == '#')).collect(),
+        data: rows
+            .iter()
+            .flat_map(|r| r.chars().map(|c| c == '#'))
+            .collect(),
     }
 }
 
@@ -35,7 +38,10 @@ fn box_dilation_and_erosion_by_hand() {
     // Erosion treats outside the image as background: a full mask loses
     // its border ring.
     let full = mask_of(&["####", "####", "####"]);
-    assert_eq!(rows_of(&morph_box(&full, 3, true)), ["....", ".##.", "...."]);
+    assert_eq!(
+        rows_of(&morph_box(&full, 3, true)),
+        ["....", ".##.", "...."]
+    );
     // Kernel 1 changes nothing.
     assert_eq!(morph_box(&m, 1, true), m);
 }
@@ -93,7 +99,10 @@ fn label_weights_by_hand() {
     let e = LabelWeights::from_labels(&zero, false)
         .unwrap_err()
         .to_string();
-    assert!(e.contains("loss.weighting") && e.contains("component 0"), "{e}");
+    assert!(
+        e.contains("loss.weighting") && e.contains("component 0"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -197,13 +206,12 @@ fn a_batch_replaces_only_object_free_pixels() {
     let white_r = (1.0 - IMAGENET_MEAN[0]) / IMAGENET_STD[0];
     let s = &data.samples[0];
     let frame = &data.frames[s.frame];
-    for k in 0..64 * 48 {
-        let v = rgb[k];
+    for (k, &v) in rgb.iter().take(64 * 48).enumerate() {
         if frame.object_free[k] {
             assert!((v - white_r).abs() < 1e-5);
         } else {
-            let orig = (frame.rgb.as_raw()[k * 3] as f32 / 255.0 - IMAGENET_MEAN[0])
-                / IMAGENET_STD[0];
+            let orig =
+                (frame.rgb.as_raw()[k * 3] as f32 / 255.0 - IMAGENET_MEAN[0]) / IMAGENET_STD[0];
             assert!((v - orig).abs() < 1e-5);
         }
     }
@@ -254,7 +262,11 @@ fn a_tiny_run_trains_saves_and_predicts() {
     let trained = TrainedMultiTaskVgg::load(&run, &device).unwrap();
     assert_eq!(trained.weights, result.weights);
     let rows = trained.predict_split(dir.path(), "train", &device).unwrap();
-    assert_eq!(rows.len(), result.train_samples);
+    // Every instance with a visible pixel gets a row, also those the
+    // training filters leave out.
+    let all = trained.samples(dir.path(), "train").unwrap();
+    assert_eq!(rows.len(), all.samples.len());
+    assert!(all.samples.len() >= result.train_samples);
     assert!(rows.iter().all(|r| r.pose.is_finite() && r.obj_id >= 1));
     // One frame and mask through the public entry point, at frame size.
     let ds = BopDataset::open(dir.path()).unwrap();
@@ -282,8 +294,8 @@ fn the_loss_falls_on_a_fixed_batch() {
     let dir = tempfile::tempdir().unwrap();
     write_dataset(dir.path());
     let r = tiny_run();
-    let data = MultiTaskDataset::from_bop(dir.path(), "train", &[1, 2, 3, 4, 5, 6, 7], &r.input)
-        .unwrap();
+    let data =
+        MultiTaskDataset::from_bop(dir.path(), "train", &[1, 2, 3, 4, 5, 6, 7], &r.input).unwrap();
     let labels: Vec<[f64; 7]> = data.samples.iter().map(|s| s.label).collect();
     let weights = LabelWeights::from_labels(&labels, false).unwrap();
     let device = Device::flex().autodiff();
@@ -332,7 +344,13 @@ fn a_run_config_file_sets_only_what_it_names() {
     assert_eq!(r.model.fc_width, 2048);
     assert_eq!(r.loss.weighting, AxisWeighting::Plain);
     assert_eq!(r.train.batch_size, 32);
-    assert!(matches!(r.backgrounds, BackgroundSource::Directory { max_images: 500, .. }));
+    assert!(matches!(
+        r.backgrounds,
+        BackgroundSource::Directory {
+            max_images: 500,
+            ..
+        }
+    ));
     // So does another optimiser.
     let r: MultiTaskVggRun = crate::settings::from_partial(serde_json::json!({
         "train": {"optimizer": {"kind": "sgd", "momentum": 0.9}}
@@ -345,6 +363,23 @@ fn a_run_config_file_sets_only_what_it_names() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("loss.lamda_mask"), "{e}");
+    // ImageNet weights need the full-width trunk, and a file that is there.
+    let d = Device::flex();
+    let tiny = tiny_run().model;
+    let mut net = tiny.init(&d);
+    let e = load_pretrained_vgg(&mut net, &tiny, Path::new("/models/vgg16.pth"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("pretrained_vgg") && e.contains("divisor 1"),
+        "{e}"
+    );
+    let full = MultiTaskVggConfig::new().with_decoder(false);
+    let mut net = full.init(&d);
+    let e = load_pretrained_vgg(&mut net, &full, Path::new("/nonexistent/vgg16.pth"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("/nonexistent/vgg16.pth"), "{e}");
     // A missing background folder is an error naming it.
     let e = load_backgrounds(
         &BackgroundSource::Directory {

@@ -1,0 +1,168 @@
+//! Trains the multi-task VGG16 pose network (seed 002: direct translation
+//! and quaternion regression from the image and the object's mask, with a
+//! mask decoder and the per-axis weighted loss) from nothing on the
+//! built-in synthetic data and evaluates it on held-out scenes.
+//!
+//! ```text
+//! cargo run --release --example train_multitask_vgg [-- --ablation]
+//! ```
+//!
+//! It writes a BOP dataset with three splits rendered from different seeds
+//! (`train`, `val` for the best epoch, `test` held out), trains the CPU
+//! configuration (`MultiTaskVggRun::cpu_tiny`) on flex with the paper's
+//! RMSprop, predicts every test instance from its visible mask (standing
+//! in for the paper's Mask R-CNN), and evaluates with the paper's metric,
+//! the AUC of ADD over 0–10 cm per object and their mean, as `posekit eval`
+//! does. `--ablation` also trains, on the same data and budget, the plain
+//! MSE loss instead of the per-axis weights, and the network without its
+//! mask branch and decoder (the image outside the mask blanked instead),
+//! and reports the three side by side. Everything goes under
+//! `target/posekit-examples/multitask-vgg/`, with a Markdown report
+//! (`report.md`).
+
+use std::path::Path;
+use std::time::Instant;
+
+use posekit_data::bop::write_results_csv;
+use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
+use posekit_metrics::pose_eval::PoseMetricsConfig;
+use posekit_metrics::report::PoseReport;
+use posekit_models::MaskInput;
+use posekit_train::Output;
+use posekit_train::evaluate::evaluate_results;
+use posekit_train::tasks::multitask_vgg::{AxisWeighting, MultiTaskVggRun, TrainedMultiTaskVgg};
+
+/// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
+#[global_allocator]
+static ALLOC: posekit_nn::alloc::Allocator = posekit_nn::alloc::Allocator;
+
+/// The example's data: scenes and seed per split, 10 frames per scene.
+const SPLITS: [SplitSpec<'static>; 3] = [
+    SplitSpec {
+        name: "train",
+        scenes: 100,
+        seed: 21,
+    },
+    SplitSpec {
+        name: "val",
+        scenes: 4,
+        seed: 22,
+    },
+    SplitSpec {
+        name: "test",
+        scenes: 10,
+        seed: 23,
+    },
+];
+
+fn main() {
+    posekit_nn::alloc::keep_freed_memory();
+    if let Err(e) = run() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+/// The runs to train: the paper's network, then with `--ablation` its two
+/// ablations.
+fn runs() -> Result<Vec<(&'static str, MultiTaskVggRun)>, String> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let ablation = match args.as_slice() {
+        [] => false,
+        [flag] if flag == "--ablation" => true,
+        _ => return Err("usage: train_multitask_vgg [--ablation]".into()),
+    };
+    let full = MultiTaskVggRun::cpu_tiny();
+    let mut runs = vec![("weighted + mask branch + decoder", full.clone())];
+    if ablation {
+        let mut plain = full.clone();
+        plain.loss.weighting = AxisWeighting::Plain;
+        runs.push(("plain MSE + mask branch + decoder", plain));
+        let mut bare = full;
+        bare.model.mask_input = MaskInput::MaskedImage;
+        bare.model.decoder = false;
+        runs.push(("weighted, no mask branch, no decoder", bare));
+    }
+    Ok(runs)
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
+    let runs = runs()?;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/posekit-examples/multitask-vgg");
+    let data = root.join("data");
+    let t0 = Instant::now();
+    let base = SynthConfig {
+        frames_per_scene: 10,
+        ..SynthConfig::default()
+    };
+    for (split, w) in SPLITS.iter().zip(write_splits(&data, &base, &SPLITS)?) {
+        eprintln!(
+            "{}: {} frames, {} instances",
+            split.name, w.frames, w.instances
+        );
+    }
+    let data_s = t0.elapsed().as_secs_f64();
+    let device = burn::tensor::Device::flex();
+    let mut summary = vec![
+        "| run | instances | ADD AUC (mean of objects) | ADD AUC (all) | ADD(-S) AUC (all) | median rotation (°) | median translation (cm) | training (s) |".to_string(),
+        "|---|---:|---:|---:|---:|---:|---:|---:|".to_string(),
+    ];
+    let mut details = String::new();
+    for (k, (name, config)) in runs.iter().enumerate() {
+        let run_dir = root.join(format!("run-{k}"));
+        if run_dir.exists() {
+            std::fs::remove_dir_all(&run_dir)?;
+        }
+        let t1 = Instant::now();
+        let result = config.train(&data, &run_dir, false, Output::Auto)?;
+        let train_s = t1.elapsed().as_secs_f64();
+        let trained = TrainedMultiTaskVgg::load(&run_dir, &device)?;
+        let results = trained.predict_split(&data, "test", &device)?;
+        let csv = run_dir.join("test.csv");
+        write_results_csv(&results, &csv)?;
+        let eval = evaluate_results(&data, "test", &csv, PoseMetricsConfig::default())?;
+        eval.plot(&run_dir.join("accuracy.png"))?;
+        let r: &PoseReport = &eval.report;
+        summary.push(format!(
+            "| {name} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {train_s:.0} |",
+            r.all.instances,
+            r.mean.auc_add,
+            r.all.auc_add,
+            r.all.auc_add_or_add_s,
+            r.all.median_rotation_deg,
+            r.all.median_translation_m * 100.0
+        ));
+        details.push_str(&format!(
+            "\n## {name}\n\n{} training and {} validation samples, {} epochs in {train_s:.0} s; \
+             label weights ω̃: translation {:?}, rotation {:?}; run directory `run-{k}`.\n\n{}",
+            result.train_samples,
+            result.valid_samples,
+            result.state.epochs_done,
+            result.weights.translation,
+            result.weights.rotation,
+            r.to_markdown()
+        ));
+        eprintln!(
+            "{name}: {} epochs in {train_s:.0}s, test ADD AUC {:.1} (mean of objects), {:.1} (all)",
+            result.state.epochs_done, r.mean.auc_add, r.all.auc_add
+        );
+    }
+    let total_s = t0.elapsed().as_secs_f64();
+    let report = format!(
+        "# Multi-task VGG16 pose network on held-out synthetic scenes\n\n\
+         `cargo run --release --example train_multitask_vgg{}`: {} test frames of the built-in \
+         generator's seven objects; every visible instance is estimated from its visible mask \
+         (instances hidden completely count as missed). ADD AUC is the paper's Table I metric \
+         (0–10 cm, ADD for every object). Data {data_s:.0} s, total {total_s:.0} s.\n\n{}\n{details}",
+        if runs.len() > 1 { " -- --ablation" } else { "" },
+        SPLITS[2].scenes * 10,
+        summary.join("\n")
+    );
+    std::fs::write(root.join("report.md"), &report)?;
+    println!("\n{}", summary.join("\n"));
+    println!(
+        "\ntotal {total_s:.0}s; report: {}",
+        root.join("report.md").display()
+    );
+    Ok(())
+}
