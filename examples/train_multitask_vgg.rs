@@ -15,8 +15,8 @@
 //! the AUC of ADD over 0–10 cm per object and their mean, as `posekit eval`
 //! does. `--ablation` also trains, on the same data and budget, the plain
 //! MSE loss instead of the per-axis weights, and the network without its
-//! mask branch and decoder (the image outside the mask blanked instead),
-//! and reports the three side by side. Everything goes under
+//! mask branch and decoder (the image outside the mask set to the mean
+//! colour instead), and reports the three side by side. Everything goes under
 //! `target/posekit-examples/multitask-vgg/`, with a Markdown report
 //! (`report.md`).
 

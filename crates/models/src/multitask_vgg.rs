@@ -32,9 +32,10 @@ use posekit_nn::blocks::{ConvNormAct, ConvNormActConfig, ResizeMode, resize};
 pub enum FeaturePool {
     /// Adaptive average pooling to a `rows × cols` grid, flattened.
     Average,
-    /// Adaptive max pooling to the grid (exact when the map's sides are
-    /// multiples of the grid's; otherwise each cell takes the max over the
-    /// floor-sized windows of an average-pool layout).
+    /// Max pooling over windows of `⌊H/rows⌋ × ⌊W/cols⌋`, then adaptive
+    /// average pooling of that onto the grid: a true max per cell when the
+    /// map's sides are multiples of the grid's (`[1, 1]` is global max
+    /// pooling), a blend otherwise.
     Max,
 }
 
@@ -56,9 +57,10 @@ pub enum MaskInput {
     /// The paper's mask branch (11×11, 7×7, 3×3 convolutions to 1/32),
     /// concatenated with the image features.
     Branch,
-    /// No mask branch: the image outside the mask is zeroed before the VGG
-    /// trunk (the ablation "without the mask branch"; the object still has
-    /// to be singled out in a frame with several).
+    /// No mask branch: the normalised image is multiplied by the mask
+    /// before the VGG trunk, so outside the mask it is 0 (the ImageNet mean
+    /// colour). The ablation "without the mask branch": the object still
+    /// has to be singled out in a frame with several.
     MaskedImage,
 }
 
@@ -517,8 +519,8 @@ mod tests {
 
     #[test]
     fn the_masked_image_variant_sees_only_the_mask() {
-        // With the mask zero everywhere the trunk sees a black image, so the
-        // output does not depend on the colours.
+        // With the mask zero everywhere the trunk sees zeros, so the output
+        // does not depend on the colours.
         let d = test_device();
         let net = tiny()
             .with_mask_input(MaskInput::MaskedImage)

@@ -185,7 +185,8 @@ impl VggConfig {
     }
 }
 
-/// Named feature maps of a VGG: each block's last ReLU output.
+/// Named feature maps of a VGG: each block's last ReLU output (channel
+/// counts at `width_divisor` 1).
 #[derive(Debug, Clone)]
 pub struct VggFeatures {
     /// `conv1_x`, 64 channels, stride 1.
