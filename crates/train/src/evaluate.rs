@@ -31,6 +31,34 @@ pub struct Evaluation {
     pub unmatched_estimates: usize,
 }
 
+/// The evaluation model of object `obj_id` of a BOP dataset: its mesh
+/// vertices (mm → m) and its `models_info` symmetry, named `obj_NNNNNN`.
+/// Errors: an object missing from `models_info.json`, an unreadable or
+/// degenerate model file (named).
+pub fn load_object_model(ds: &BopDataset, obj_id: u32) -> Result<ObjectModel> {
+    let info = ds
+        .models_info()
+        .get(&obj_id)
+        .ok_or_else(|| TrainError::Config {
+            field: "objects".into(),
+            reason: format!(
+                "object {obj_id} is not in {}",
+                ds.root().join("models/models_info.json").display()
+            ),
+        })?;
+    let mesh = ds.load_model(obj_id)?;
+    Ok(ObjectModel::new(
+        format!("obj_{obj_id:06}"),
+        &mesh.positions,
+        LengthUnit::Millimetre,
+        info.is_symmetric(),
+    )
+    .map_err(|e| posekit_data::DatasetError::Format {
+        path: ds.model_path(obj_id),
+        reason: e.to_string(),
+    })?)
+}
+
 /// Evaluates the results CSV at `results` against split `split` of the BOP
 /// dataset at `data`.
 pub fn evaluate_results(
@@ -83,19 +111,7 @@ pub fn evaluate_results(
             }
             for (obj_id, gts) in by_obj {
                 if evaluator.model(obj_id).is_none() {
-                    let info = &ds.models_info()[&obj_id];
-                    let mesh = ds.load_model(obj_id)?;
-                    let model = ObjectModel::new(
-                        format!("obj_{obj_id:06}"),
-                        &mesh.positions,
-                        LengthUnit::Millimetre,
-                        info.is_symmetric(),
-                    )
-                    .map_err(|e| posekit_data::DatasetError::Format {
-                        path: ds.model_path(obj_id),
-                        reason: e.to_string(),
-                    })?;
-                    evaluator.add_object(obj_id, model);
+                    evaluator.add_object(obj_id, load_object_model(&ds, obj_id)?);
                 }
                 let model = evaluator.model(obj_id).expect("registered above");
                 let mut cands: Vec<&BopResult> = by_key

@@ -43,14 +43,17 @@ use posekit_data::targets::crop_frame;
 use posekit_geometry::rotation::{normalize_quat, quat_to_matrix};
 use posekit_geometry::{DepthScale, Intrinsics, Pose, Symmetries};
 use posekit_metrics::auc::ycb_auc;
+use posekit_metrics::model::ObjectModel;
+use posekit_metrics::pose_errors::add_m;
 use posekit_models::{MultiTaskVgg, MultiTaskVggConfig};
 use posekit_nn::losses::{AxisWeights, soft_dice_loss, weighted_mse_loss};
 use posekit_nn::weights::{LoadOptions, LoadReport, TorchWeights};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
-use super::densefusion::{IMAGENET_MEAN, IMAGENET_STD, ObjectModel};
+use super::densefusion::{IMAGENET_MEAN, IMAGENET_STD};
 use crate::error::{Result, TrainError, io_err};
+use crate::evaluate::load_object_model;
 use crate::trainer::{LrSchedule, OptimizerChoice, Stage, TrainConfig, TrainTask, host_values};
 
 /// The validation metric that selects the best checkpoint: the mean over
@@ -297,13 +300,13 @@ pub struct MultiTaskSample {
 }
 
 /// The samples of one split.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Default)]
 pub struct MultiTaskDataset {
     /// Frames.
     pub frames: Vec<InputFrame>,
     /// Instances.
     pub samples: Vec<MultiTaskSample>,
-    /// Model of each class (ADD).
+    /// Evaluation model of each class (ADD), as `posekit eval` builds it.
     pub objects: Vec<ObjectModel>,
 }
 
@@ -347,7 +350,7 @@ impl MultiTaskDataset {
         let ds = BopDataset::open(root)?;
         let objects = class_ids
             .iter()
-            .map(|&id| ObjectModel::load(&ds, id))
+            .map(|&id| load_object_model(&ds, id))
             .collect::<Result<Vec<_>>>()?;
         let symmetries = class_ids
             .iter()
@@ -728,21 +731,6 @@ pub fn pose_from_output(t: &[f32], q: &[f32]) -> std::result::Result<Pose, NoPos
     Ok(Pose::new(r, t))
 }
 
-/// ADD of `pred` against `gt` on `points` (object frame), metres.
-pub fn add_distance(pred: &Pose, gt: &Pose, points: &[[f32; 3]]) -> f64 {
-    if points.is_empty() {
-        return f64::INFINITY;
-    }
-    let sum: f64 = points
-        .iter()
-        .map(|p| {
-            let p = nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            (pred.transform_point(&p) - gt.transform_point(&p)).norm()
-        })
-        .sum();
-    sum / points.len() as f64
-}
-
 /// Samples per validation / inference batch.
 const EVAL_BATCH: usize = 16;
 
@@ -803,7 +791,7 @@ pub fn predict_samples(
                 Err(NoPose::EmptyMask)
             };
             add.push(match &pose {
-                Ok(p) => add_distance(p, &s.pose, &data.objects[s.class].points),
+                Ok(p) => add_m(p, &s.pose, &data.objects[s.class]),
                 Err(_) => f64::INFINITY,
             });
             poses.push(pose);
@@ -851,7 +839,7 @@ pub fn auc_of_add(
 }
 
 /// The multi-task network's [`TrainTask`].
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct MultiTaskVggTask {
     /// Training samples.
     pub train: MultiTaskDataset,

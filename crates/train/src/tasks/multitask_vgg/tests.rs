@@ -171,7 +171,11 @@ fn samples_carry_canonical_labels_and_object_free_pixels() {
             // The label is an equivalent pose: same ADD-S, and it is its
             // own canonical form.
             let model = &data.objects[s.class];
-            let d = add_distance(&label_pose, &sym.canonical_pose(&s.pose), &model.points);
+            let d = posekit_metrics::pose_errors::add_m(
+                &label_pose,
+                &sym.canonical_pose(&s.pose),
+                model,
+            );
             assert!(d < 1e-6, "{d}");
             let again = sym.canonical_pose(&label_pose);
             assert!(again.rotation_error_deg(&label_pose) < 1e-4);
