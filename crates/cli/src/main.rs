@@ -15,6 +15,7 @@ use posekit_train::tasks::multitask_vgg::{MultiTaskVggRun, TrainedMultiTaskVgg};
 use posekit_train::tasks::rgbd_classifier::{
     ClassifierDataset, RgbdClassifierRun, TrainedClassifier, class_names, write_predictions_csv,
 };
+use posekit_train::tasks::rgbd_unet::{RgbdUnetRun, TrainedRgbdUnet};
 use posekit_train::tasks::ssd::tiling::TilingConfig;
 use posekit_train::tasks::ssd::{SsdRun, TrainedSsd, write_detections_json};
 use posekit_train::{DeviceChoice, TrainConfig};
@@ -136,6 +137,9 @@ enum Command {
     /// ssd300: a JSON array of COCO-style detections (scene_id, image_id,
     /// category_id, category, bbox as [x, y, w, h], score); frames larger
     /// than 300×300 are detected tile by tile.
+    /// rgbd-unet: a folder of 8-bit label PNGs, OUT/SCENE/IMAGE.png
+    /// (six-digit ids), pixel = object id (0 = background), at the frame's
+    /// size; prints mIoU and mPA against the split's visible masks.
     Predict {
         /// The network.
         model: Model,
@@ -148,7 +152,7 @@ enum Command {
         /// Split.
         #[arg(long, default_value = "test")]
         split: String,
-        /// Output CSV.
+        /// Output file (CSV, or JSON for ssd300), or folder (rgbd-unet).
         #[arg(long)]
         out: PathBuf,
         /// Device.
@@ -228,6 +232,9 @@ enum Model {
     /// The multi-task VGG16 pose network: translation and quaternion
     /// regressed from the image and the object's mask (seed 002).
     MultitaskVgg,
+    /// The UAV system's two-branch RGB-D segmentation U-Net with PPM and
+    /// RRBs (seed 000 §3.3).
+    RgbdUnet,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -556,6 +563,46 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             );
             Ok(ExitCode::SUCCESS)
         }
+        Command::Train {
+            model: Model::RgbdUnet,
+            data,
+            config,
+            device,
+            out,
+            resume,
+            plain,
+            epochs,
+            seed,
+        } => {
+            let mut c: RgbdUnetRun = settings_or_default(config.as_deref())?;
+            override_training(&mut c.train, device.as_deref(), epochs, seed)?;
+            let result = c.train(&data, &out, resume, output_of(plain))?;
+            println!(
+                "trained rgbd-unet ({} objects + background) on {} frames ({} validation) into {}; {}",
+                result.class_ids.len(),
+                result.train_samples,
+                result.valid_samples,
+                out.display(),
+                run_summary(&result.state, "mIoU", |v| format!("{:.1}%", v * 100.0))
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Predict {
+            model: Model::RgbdUnet,
+            run,
+            data,
+            split,
+            out,
+            device,
+            stage: _,
+        } => {
+            let device = parse_device(&device)?;
+            let trained = TrainedRgbdUnet::load(&run, &device)?;
+            let (files, report) = trained.predict_split(&data, &split, &out, &device)?;
+            print!("{}", report.to_markdown());
+            println!("{} label images written to {}", files.len(), out.display());
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Predict {
             model: Model::MultitaskVgg,
             run,
@@ -714,6 +761,20 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             c.model.check().map_err(Message)?;
             let net = c.model.init(&burn::tensor::Device::flex());
             print_summary(&net, "multitask-vgg");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Info {
+            model: Model::RgbdUnet,
+            config,
+            classes,
+        } => {
+            let c: RgbdUnetRun = settings_or_default(config.as_deref())?;
+            if classes == 0 {
+                return fail("--classes: must be at least 1");
+            }
+            // --classes counts objects; the network adds the background.
+            let net = c.model_config(classes)?.init(&burn::tensor::Device::flex());
+            print_summary(&net, "rgbd-unet");
             Ok(ExitCode::SUCCESS)
         }
         Command::Info {

@@ -394,6 +394,77 @@ batch_size = 4
 }
 
 #[test]
+fn rgbd_unet_trains_writes_label_images_and_reports_its_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    for (split, seed) in [("train", "1"), ("val", "2")] {
+        synth(&data, split, "1", "2", seed, &[]);
+    }
+    let cfg = dir.path().join("unet.toml");
+    std::fs::write(
+        &cfg,
+        r#"
+class_weighting = "median_frequency"
+[model]
+widths = [4, 8]
+bottleneck_width = 8
+[input]
+width = 64
+height = 48
+[train]
+epochs = 1
+batch_size = 2
+"#,
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let out = ok(&[
+        "train",
+        "rgbd-unet",
+        "--data",
+        s(&data),
+        "--out",
+        s(&run),
+        "--config",
+        s(&cfg),
+        "--plain",
+    ]);
+    assert!(
+        out.contains("trained rgbd-unet (7 objects + background) on 2 frames (2 validation)"),
+        "{out}"
+    );
+    assert!(out.contains("best validation mIoU"), "{out}");
+    let labels = dir.path().join("labels");
+    let out = ok(&[
+        "predict",
+        "rgbd-unet",
+        "--run",
+        s(&run),
+        "--data",
+        s(&data),
+        "--split",
+        "val",
+        "--out",
+        s(&labels),
+    ]);
+    assert!(out.contains("2 label images written"), "{out}");
+    assert!(out.contains("| background |"), "{out}");
+    let (w, h, ids) =
+        posekit_data::image_io::read_labels(&labels.join("000000/000001.png")).unwrap();
+    assert_eq!((w, h), (640, 480));
+    assert!(ids.iter().all(|&v| v <= 7));
+    let info = ok(&["info", "rgbd-unet", "--classes", "10"]);
+    assert!(
+        info.contains("rgbd-unet:") && info.contains("depth.0.convs.0.conv.weight"),
+        "{info}"
+    );
+    fails_with(
+        &["train", "rgbd-unet", "--data", s(&data.join("missing"))],
+        "missing",
+    );
+}
+
+#[test]
 fn ssd300_trains_predicts_coco_json_and_reports_torchvision_size() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");

@@ -193,6 +193,16 @@ pub fn write_depth(depth: &DepthImage, path: &Path) -> Result<()> {
     encode_png(&buf, path)
 }
 
+/// Writes a label map (`width × height` values, row-major) as an 8-bit
+/// single-channel PNG, the inverse of [`read_labels`].
+pub fn write_labels(width: usize, height: usize, labels: &[u8], path: &Path) -> Result<()> {
+    let buf: ImageBuffer<Luma<u8>, Vec<u8>> =
+        ImageBuffer::from_raw(width as u32, height as u32, labels.to_vec()).ok_or_else(|| {
+            DatasetError::format(path, "label buffer size does not match width × height")
+        })?;
+    encode_png(&buf, path)
+}
+
 /// Writes a mask as an 8-bit PNG (255 = set), BOP's convention.
 pub fn write_mask(mask: &Mask, path: &Path) -> Result<()> {
     let buf: ImageBuffer<Luma<u8>, Vec<u8>> = ImageBuffer::from_raw(

@@ -16,11 +16,15 @@
 //! - [`multitask_vgg`]: the multi-task VGG16 pose network, direct
 //!   translation and quaternion regression from an image and a mask with an
 //!   auxiliary mask decoder (seed 002).
+//! - [`rgbd_unet`]: the UAV system's two-branch RGB-D segmentation U-Net
+//!   with a pyramid pooling module and refinement residual blocks (seed 000,
+//!   §3.3).
 #![warn(missing_docs)]
 
 pub mod densefusion;
 pub mod multitask_vgg;
 pub mod rgbd_classifier;
+pub mod rgbd_unet;
 pub mod ssd;
 
 pub use densefusion::{
@@ -31,4 +35,5 @@ pub use multitask_vgg::{
     FeaturePool, HeadLayout, MaskInput, MultiTaskVgg, MultiTaskVggConfig, MultiTaskVggOutput,
 };
 pub use rgbd_classifier::{RgbdClassifier, RgbdClassifierConfig, RgbdClassifierOutput};
+pub use rgbd_unet::{BranchFusion, RgbdUnet, RgbdUnetConfig};
 pub use ssd::{Ssd300, Ssd300Config, SsdError, SsdOutput};

@@ -11,6 +11,8 @@
 //! - [`DeviceChoice`] picks `flex`, `ndarray`, `wgpu` or `cuda` at run time.
 //! - [`tasks`] holds each network's batching, loss and validation metrics.
 //! - [`plot`] draws line plots (loss curves, accuracy-vs-threshold curves).
+//! - [`pipeline`] holds the UAV vision system's stage switching (detect,
+//!   track or segment, chosen by the measured distance with hysteresis).
 #![warn(missing_docs)]
 
 #[cfg(feature = "dashboard")]
@@ -19,6 +21,7 @@ pub mod device;
 pub mod error;
 pub mod evaluate;
 pub mod history;
+pub mod pipeline;
 pub mod plot;
 pub mod progress;
 pub mod run_dir;

@@ -6,7 +6,9 @@
 //! | SSD300 detector ([`ssd`]) | [`crate::Trainer`] | one supervised loss per batch (multibox with hard negatives) |
 //! | DenseFusion pose network ([`densefusion`]) | [`crate::Trainer`] with a [`crate::Stage`] | the learning-rate decay and the refiner phase start when the validation distance crosses DenseFusion's margins |
 //! | multi-task VGG16 pose network ([`multitask_vgg`]) | [`crate::Trainer`] | one supervised loss per batch (weighted MSE + dice) |
+//! | RGB-D segmentation U-Net ([`rgbd_unet`]) | [`crate::Trainer`] | one supervised loss per batch (pixel cross-entropy) |
 pub mod densefusion;
 pub mod multitask_vgg;
 pub mod rgbd_classifier;
+pub mod rgbd_unet;
 pub mod ssd;

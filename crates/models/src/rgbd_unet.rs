@@ -1,0 +1,425 @@
+//! The two-branch RGB-D segmentation U-Net of the UAV vision system
+//! (shared/specs/seed-000-spec.md §3.3), with a pyramid pooling module at the
+//! bottleneck and refinement residual blocks on the skips.
+//!
+//! \[PAPER\]: a U-Net-style encoder–decoder; two encoder branches, one for
+//! colour and one for geometry (depth), whose max-pooling stages are
+//! concatenated "at each downsampling stage"; a PPM (PSPNet) for context; RRBs
+//! (DFN) "to refine the feature map" of each stage; a decoder of convolutions
+//! and upsampling with skip fusion; per-pixel class logits trained with
+//! cross-entropy.
+//!
+//! The paper has no layer table (its Figure 4 is missing). This is the spec's
+//! suggested instantiation, every value a config field:
+//!
+//! ```text
+//! colour [B,3,H,W] ─ enc₀ ─ f₀ᶜ ─ pool ─ enc₁ ─ f₁ᶜ ─ pool ─ … ─ f₃ᶜ ─ pool ─┐
+//! depth  [B,1,H,W] ─ enc₀ ─ f₀ᵈ ─ pool ─ enc₁ ─ f₁ᵈ ─ pool ─ … ─ f₃ᵈ ─ pool ─┤ concat
+//!                          skip₀ = RRB(f₀ᶜ ‖ f₀ᵈ) … skip₃ = RRB(f₃ᶜ ‖ f₃ᵈ)   │
+//!                                                 bottleneck (2 convs) → PPM
+//! decoder: ×2 bilinear, ‖ skip₃, 2 convs → … → ‖ skip₀, 2 convs → 1×1 → C logits
+//! ```
+//!
+//! - `encᵢ`: two 3×3 Conv-BN-ReLU (U-Net's double convolution) of width
+//!   `widths[i]`; `pool`: 2×2 max-pooling (ceil mode, so odd sizes keep their
+//!   last row and column).
+//! - The concatenated features of a stage are the features the pooling layer
+//!   reads (U-Net's skip taps, at full resolution of the stage), fused colour
+//!   ‖ depth. Each branch keeps its own stream ([`BranchFusion::SkipOnly`]),
+//!   or both branches read the fused pool output ([`BranchFusion::Shared`]).
+//! - Without the depth branch (`depth_branch = false`, the ablation) the
+//!   skips and the bottleneck see the colour features alone.
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::tensor::module::max_pool2d;
+use burn::tensor::ops::MaxPoolOptions;
+use burn::tensor::{Device, Tensor};
+use posekit_nn::blocks::{
+    ConvNormAct, ConvNormActConfig, DecoderStage, DecoderStageConfig, Ppm, PpmConfig, ResizeMode,
+    Rrb, RrbConfig, Upsampling,
+};
+use posekit_nn::conv::{Conv2d, Conv2dConfig};
+
+/// Where the fused colour ‖ depth features of a stage go.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum BranchFusion {
+    /// Only into the skip connection; each branch's next stage reads its own
+    /// pooled features. The spec's suggested reading.
+    SkipOnly,
+    /// Also into the next stage of both branches (each reads the pooled
+    /// colour ‖ depth features): "to reinforce the expressiveness of the
+    /// features" read as a shared stream.
+    Shared,
+}
+
+/// Configuration of [`RgbdUnet`].
+#[derive(Config, Debug)]
+pub struct RgbdUnetConfig {
+    /// Classes `C`, background included (class 0). \[VAGUE\]: the paper's
+    /// SIAT set presumably has 10 objects + background.
+    pub num_classes: usize,
+    /// Widths of the encoder stages (each one max-pooling). \[VAGUE\]; spec:
+    /// U-Net's 64/128/256/512, four stages. The decoder mirrors them.
+    #[config(default = "vec![64, 128, 256, 512]")]
+    pub widths: Vec<usize>,
+    /// Width of the bottleneck convolutions and of the PPM output.
+    /// \[VAGUE\]; U-Net's 1024 \[EXT\].
+    #[config(default = 1024)]
+    pub bottleneck_width: usize,
+    /// Input channels of the colour branch.
+    #[config(default = 3)]
+    pub color_channels: usize,
+    /// Input channels of the geometry branch. \[VAGUE\]: the paper's depth
+    /// encoding is not given; posekit feeds one normalised depth channel.
+    #[config(default = 1)]
+    pub depth_channels: usize,
+    /// Use the geometry branch; `false` is the colour-only ablation.
+    #[config(default = true)]
+    pub depth_branch: bool,
+    /// Where the fused features go. \[VAGUE\]; spec: [`BranchFusion::SkipOnly`].
+    #[config(default = "BranchFusion::SkipOnly")]
+    pub fusion: BranchFusion,
+    /// PPM bins at the bottleneck (empty: no PPM). \[BACKGROUND\] PSPNet: 1,
+    /// 2, 3, 6.
+    #[config(default = "vec![1, 2, 3, 6]")]
+    pub ppm_bins: Vec<usize>,
+    /// An RRB on every skip before the decoder's concatenation (`false`: the
+    /// fused features as they are). \[VAGUE\] placement; spec: on each skip.
+    #[config(default = true)]
+    pub rrb: bool,
+    /// Upsampling of the decoder. \[VAGUE\]; spec: bilinear ×2.
+    #[config(default = "Upsampling::Interpolate { mode: ResizeMode::Bilinear }")]
+    pub upsampling: Upsampling,
+    /// Batch norm after every convolution. \[VAGUE\]; \[EXT\] on.
+    #[config(default = true)]
+    pub batch_norm: bool,
+}
+
+impl RgbdUnetConfig {
+    /// Checks the configuration: the error names the field.
+    pub fn check(&self) -> Result<(), String> {
+        if self.num_classes < 2 {
+            return Err(format!(
+                "RgbdUnet: num_classes {} must be at least 2 (background + one class)",
+                self.num_classes
+            ));
+        }
+        if self.widths.is_empty() || self.widths.len() > 8 {
+            return Err(format!(
+                "RgbdUnet: widths needs 1 to 8 stages, got {}",
+                self.widths.len()
+            ));
+        }
+        if !(self.widths.iter().all(|&w| w > 0) && self.bottleneck_width > 0) {
+            return Err("RgbdUnet: widths and bottleneck_width must be positive".into());
+        }
+        if self.color_channels == 0 || (self.depth_branch && self.depth_channels == 0) {
+            return Err("RgbdUnet: input channels must be positive".into());
+        }
+        if self.ppm_bins.contains(&0) {
+            return Err("RgbdUnet: ppm_bins must be positive".into());
+        }
+        if !self.ppm_bins.is_empty() && self.bottleneck_width < self.ppm_bins.len() {
+            return Err(format!(
+                "RgbdUnet: bottleneck_width {} must be at least the number of PPM bins ({})",
+                self.bottleneck_width,
+                self.ppm_bins.len()
+            ));
+        }
+        if let Upsampling::Transposed { kernel } = self.upsampling
+            && kernel != 2
+            && kernel != 4
+        {
+            return Err(format!(
+                "RgbdUnet: transposed kernel must be 2 or 4, got {kernel}"
+            ));
+        }
+        Ok(())
+    }
+
+    /// # Panics
+    /// When [`Self::check`] fails.
+    pub fn assertions(&self) {
+        if let Err(e) = self.check() {
+            panic!("{e}");
+        }
+    }
+
+    /// Channels of the fused features of stage `i` (colour ‖ depth).
+    fn fused_channels(&self, i: usize) -> usize {
+        self.widths[i] * if self.depth_branch { 2 } else { 1 }
+    }
+
+    fn double_conv(&self, cin: usize, cout: usize, device: &Device) -> Vec<ConvNormAct> {
+        vec![
+            ConvNormActConfig::new(cin, cout)
+                .with_norm(self.batch_norm)
+                .init(device),
+            ConvNormActConfig::new(cout, cout)
+                .with_norm(self.batch_norm)
+                .init(device),
+        ]
+    }
+
+    fn branch(&self, in_channels: usize, device: &Device) -> Vec<EncoderStage> {
+        let mut cin = in_channels;
+        (0..self.widths.len())
+            .map(|i| {
+                let stage = EncoderStage {
+                    convs: self.double_conv(cin, self.widths[i], device),
+                };
+                cin = match self.fusion {
+                    BranchFusion::SkipOnly => self.widths[i],
+                    BranchFusion::Shared => self.fused_channels(i),
+                };
+                stage
+            })
+            .collect()
+    }
+
+    /// Builds the network.
+    ///
+    /// # Panics
+    /// When [`Self::check`] fails.
+    pub fn init(&self, device: &Device) -> RgbdUnet {
+        self.assertions();
+        let n = self.widths.len();
+        let last = self.fused_channels(n - 1);
+        let bottleneck = self.double_conv(last, self.bottleneck_width, device);
+        let ppm = (!self.ppm_bins.is_empty()).then(|| {
+            PpmConfig::new(self.bottleneck_width, self.bottleneck_width)
+                .with_bins(self.ppm_bins.clone())
+                .init(device)
+        });
+        let rrbs = if self.rrb {
+            (0..n)
+                .map(|i| RrbConfig::new(self.fused_channels(i), self.widths[i]).init(device))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let skip_channels = |i: usize| {
+            if self.rrb {
+                self.widths[i]
+            } else {
+                self.fused_channels(i)
+            }
+        };
+        let mut cin = self.bottleneck_width;
+        // Deepest stage first.
+        let decoder = (0..n)
+            .rev()
+            .map(|i| {
+                let stage = DecoderStageConfig::new(cin, skip_channels(i), self.widths[i])
+                    .with_upsampling(self.upsampling)
+                    .init(device);
+                cin = self.widths[i];
+                stage
+            })
+            .collect();
+        let head = Conv2dConfig::new([self.widths[0], self.num_classes], [1, 1]).init(device);
+        RgbdUnet {
+            color: self.branch(self.color_channels, device),
+            depth: self
+                .depth_branch
+                .then(|| self.branch(self.depth_channels, device)),
+            bottleneck,
+            ppm,
+            rrbs,
+            decoder,
+            head,
+            fusion: self.fusion,
+        }
+    }
+}
+
+/// One encoder stage: U-Net's double convolution.
+#[derive(Module, Debug)]
+pub struct EncoderStage {
+    /// Two 3×3 Conv-BN-ReLU.
+    pub convs: Vec<ConvNormAct>,
+}
+
+impl EncoderStage {
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        self.convs.iter().fold(x, |x, c| c.forward(x))
+    }
+}
+
+/// 2×2 max-pooling, stride 2, ceil mode.
+fn pool(x: Tensor<4>) -> Tensor<4> {
+    max_pool2d(x, MaxPoolOptions::new([2, 2]).with_ceil_mode(true))
+}
+
+/// The two-branch RGB-D segmentation U-Net. Built by
+/// [`RgbdUnetConfig::init`].
+///
+/// # Shapes
+/// - colour `[B, color_channels, H, W]`, depth `[B, depth_channels, H, W]`
+///   (ignored without the depth branch), any `H, W ≥ 1`
+/// - logits `[B, C, H, W]`
+#[derive(Module, Debug)]
+pub struct RgbdUnet {
+    /// Colour encoder stages.
+    pub color: Vec<EncoderStage>,
+    /// Depth encoder stages (`None`: the colour-only ablation).
+    pub depth: Option<Vec<EncoderStage>>,
+    /// Bottleneck double convolution on the fused, pooled last stage.
+    pub bottleneck: Vec<ConvNormAct>,
+    /// Pyramid pooling after the bottleneck.
+    pub ppm: Option<Ppm>,
+    /// One RRB per skip, shallowest first (empty: no RRBs).
+    pub rrbs: Vec<Rrb>,
+    /// Decoder stages, deepest first.
+    pub decoder: Vec<DecoderStage>,
+    /// The 1×1 classifier.
+    pub head: Conv2d,
+    /// Where the fused features go.
+    #[module(skip)]
+    pub fusion: BranchFusion,
+}
+
+impl RgbdUnet {
+    /// Per-pixel class logits.
+    ///
+    /// # Shapes
+    /// - colour `[B, C_rgb, H, W]`, depth `[B, C_d, H, W]`
+    /// - output `[B, num_classes, H, W]`
+    pub fn forward(&self, color: Tensor<4>, depth: Tensor<4>) -> Tensor<4> {
+        let mut skips = Vec::with_capacity(self.color.len());
+        let mut c = color;
+        let mut d = self.depth.as_ref().map(|_| depth);
+        let mut fused_pool = None;
+        for (i, stage) in self.color.iter().enumerate() {
+            let fc = stage.forward(c);
+            let fd = match (&self.depth, d) {
+                (Some(stages), Some(x)) => Some(stages[i].forward(x)),
+                _ => None,
+            };
+            let fused = match &fd {
+                Some(fd) => Tensor::cat(vec![fc.clone(), fd.clone()], 1),
+                None => fc.clone(),
+            };
+            let pooled = pool(fused.clone());
+            skips.push(fused);
+            (c, d) = match self.fusion {
+                BranchFusion::SkipOnly => (pool(fc), fd.map(pool)),
+                BranchFusion::Shared => (pooled.clone(), fd.map(|_| pooled.clone())),
+            };
+            fused_pool = Some(pooled);
+        }
+        let bottom = fused_pool.expect("RgbdUnetConfig::check requires at least one stage");
+        let mut x = self
+            .bottleneck
+            .iter()
+            .fold(bottom, |x, conv| conv.forward(x));
+        if let Some(ppm) = &self.ppm {
+            x = ppm.forward(x);
+        }
+        for (stage, i) in self.decoder.iter().zip((0..skips.len()).rev()) {
+            let skip = skips[i].clone();
+            let skip = match self.rrbs.get(i) {
+                Some(rrb) => rrb.forward(skip),
+                None => skip,
+            };
+            x = stage.forward(x, Some(skip));
+        }
+        self.head.forward(x)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use posekit_nn::testing::test_device;
+
+    fn tiny() -> RgbdUnetConfig {
+        RgbdUnetConfig::new(3)
+            .with_widths(vec![4, 8])
+            .with_bottleneck_width(8)
+    }
+
+    #[test]
+    fn logits_have_the_input_size_even_for_odd_sizes() {
+        let d = test_device();
+        for config in [
+            tiny(),
+            tiny().with_fusion(BranchFusion::Shared),
+            tiny().with_depth_branch(false),
+            tiny().with_rrb(false).with_ppm_bins(vec![]),
+            tiny().with_upsampling(Upsampling::Transposed { kernel: 2 }),
+        ] {
+            let net = config.init(&d);
+            for (h, w) in [(16, 24), (15, 21), (3, 5)] {
+                let y = net.forward(
+                    Tensor::zeros([2, 3, h, w], &d),
+                    Tensor::zeros([2, 1, h, w], &d),
+                );
+                assert_eq!(y.dims(), [2, 3, h, w], "{config:?} at {h}×{w}");
+            }
+        }
+    }
+
+    #[test]
+    fn parameter_count_of_the_default_layout() {
+        // widths [4, 8], bottleneck 8, 3 classes, batch norm (convs without
+        // bias, BN γ/β = 2 per channel):
+        // colour enc₀ 3·4·9 + 4·4·9 = 252, BN 16; enc₁ 4·8·9 + 8·8·9 = 864,
+        //   BN 32                                                  → 1164
+        // depth  enc₀ 1·4·9 + 4·4·9 = 180, BN 16; enc₁ 864, BN 32 → 1092
+        // bottleneck 16·8·9 + 8·8·9 = 1728, BN 32                  → 1760
+        // PPM: 4 bins × (8·2 conv + 2·2 BN) = 80; fusion (8 + 4·2)·8·9
+        //   = 1152, BN 16                                          → 1248
+        // RRB₀ (8 → 4): 1×1 8·4 + 4 = 36, 3×3 4·4·9 + BN 8 = 152,
+        //   3×3 4·4·9 + 4 = 148                                    →  336
+        // RRB₁ (16 → 8): 16·8 + 8 = 136, 8·8·9 + 16 = 592,
+        //   8·8·9 + 8 = 584                                        → 1312
+        // decoder at 1/2: (8 + 8)·8·9 + 8·8·9 = 1728, BN 32        → 1760
+        // decoder at 1/1: (8 + 4)·4·9 + 4·4·9 = 576, BN 16         →  592
+        // head 4·3 + 3                                             →   15
+        let net = tiny().init(&test_device());
+        assert_eq!(
+            posekit_nn::weights::parameter_count(&net),
+            1164 + 1092 + 1760 + 1248 + 336 + 1312 + 1760 + 592 + 15
+        );
+        // The ablation drops the depth branch and halves the fused widths.
+        let rgb_only = tiny().with_depth_branch(false).init(&test_device());
+        assert!(rgb_only.depth.is_none());
+        assert_eq!(rgb_only.rrbs[0].conv1x1.weight.dims(), [4, 4, 1, 1]);
+        assert_eq!(rgb_only.bottleneck[0].conv.weight.dims(), [8, 8, 3, 3]);
+    }
+
+    #[test]
+    fn the_depth_branch_changes_the_logits_only_when_present() {
+        let d = test_device();
+        let color = Tensor::<4>::random(
+            [1, 3, 12, 12],
+            burn::tensor::Distribution::Uniform(-1.0, 1.0),
+            &d,
+        );
+        let near = Tensor::<4>::zeros([1, 1, 12, 12], &d);
+        let far = Tensor::<4>::ones([1, 1, 12, 12], &d);
+        let delta = |net: &RgbdUnet| {
+            let a = net.forward(color.clone(), near.clone());
+            let b = net.forward(color.clone(), far.clone());
+            (a - b).abs().max().into_scalar::<f32>()
+        };
+        let with = tiny().init(&d);
+        let without = tiny().with_depth_branch(false).init(&d);
+        assert!(delta(&with) > 1e-4, "depth must reach the logits");
+        assert_eq!(delta(&without), 0.0);
+    }
+
+    #[test]
+    fn bad_configs_are_errors_naming_the_field() {
+        let e = |c: RgbdUnetConfig| c.check().unwrap_err();
+        assert!(e(RgbdUnetConfig::new(1)).contains("num_classes"));
+        assert!(e(tiny().with_widths(vec![])).contains("widths"));
+        assert!(e(tiny().with_widths(vec![4, 0])).contains("widths"));
+        assert!(e(tiny().with_ppm_bins(vec![1, 0])).contains("ppm_bins"));
+        assert!(e(tiny().with_bottleneck_width(2)).contains("PPM bins"));
+        assert!(e(tiny().with_upsampling(Upsampling::Transposed { kernel: 3 })).contains("kernel"));
+        assert!(tiny().check().is_ok());
+    }
+}

@@ -1,0 +1,102 @@
+//! The two-branch RGB-D segmentation U-Net on `flex`: one training step
+//! (forward, the median-frequency-weighted pixel cross-entropy, backward,
+//! Adam) and inference on one frame, for the CPU configuration
+//! (`RgbdUnetRun::cpu_tiny`: widths 8/16/32/64, 160×120, batch 8) and the
+//! spec's full configuration (widths 64/128/256/512, bottleneck 1024,
+//! 320×240, batch 8; `POSEKIT_BENCH_FULL=1`). Eight classes (seven objects
+//! and the background). `scripts/bench_torch_rgbd_unet.py` times the same
+//! network in PyTorch.
+//!
+//! Figures in `docs/performance.md`. Run:
+//! `cargo bench -p posekit-train --bench rgbd_unet`.
+
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
+use criterion::{Criterion, criterion_group, criterion_main};
+use posekit_models::RgbdUnetConfig;
+use posekit_train::tasks::rgbd_unet::{RgbdUnetRun, SegBatch, segmentation_loss};
+
+/// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
+#[global_allocator]
+static ALLOC: posekit_nn::alloc::Allocator = posekit_nn::alloc::Allocator;
+
+const CLASSES: usize = 8;
+const BATCH: usize = 8;
+
+fn batch(h: usize, w: usize, device: &Device) -> SegBatch {
+    // A square of each object class on a background, per sample.
+    let labels: Vec<i64> = (0..BATCH * h * w)
+        .map(|i| {
+            let (y, x) = ((i / w) % h, i % w);
+            if (h / 4..h / 2).contains(&y) {
+                ((x * CLASSES / w) % CLASSES) as i64
+            } else {
+                0
+            }
+        })
+        .collect();
+    SegBatch {
+        rgb: Tensor::random([BATCH, 3, h, w], Distribution::Normal(0.0, 1.0), device),
+        depth: Tensor::random([BATCH, 1, h, w], Distribution::Normal(0.0, 1.0), device),
+        labels: Tensor::<3, Int>::from_data(TensorData::new(labels, [BATCH, h, w]), device),
+    }
+}
+
+fn bench_config(c: &mut Criterion, name: &str, config: &RgbdUnetConfig, [h, w]: [usize; 2]) {
+    let device = Device::flex();
+    let mut g = c.benchmark_group(format!("rgbd_unet_{name}"));
+    g.sample_size(10);
+    let net = config.init(&device);
+    let one = batch(h, w, &device);
+    let rgb = one.rgb.clone().narrow(0, 0, 1);
+    let depth = one.depth.clone().narrow(0, 0, 1);
+    g.bench_function(format!("inference_1x{w}x{h}"), |b| {
+        b.iter(|| {
+            net.forward(rgb.clone(), depth.clone())
+                .argmax(1)
+                .into_data()
+        })
+    });
+    let ad = device.autodiff();
+    let mut model = config.init(&ad);
+    let mut optim = AdamConfig::new().init();
+    let data = batch(h, w, &ad);
+    // Median-frequency-like weights: background light, objects heavy.
+    let weights: Vec<f32> = (0..CLASSES)
+        .map(|k| if k == 0 { 0.05 } else { 1.0 })
+        .collect();
+    g.bench_function(format!("train_step_{BATCH}x{w}x{h}"), |b| {
+        b.iter(|| {
+            let loss = segmentation_loss(&model, data.clone(), &weights, 0.0);
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            model = optim.step(1e-3, model.clone(), grads);
+        })
+    });
+    g.finish();
+}
+
+fn rgbd_unet(c: &mut Criterion) {
+    let tiny = RgbdUnetRun::cpu_tiny();
+    let config = tiny.model_config(CLASSES - 1).unwrap();
+    bench_config(
+        c,
+        "cpu_tiny",
+        &config,
+        [tiny.input.height, tiny.input.width],
+    );
+    if std::env::var_os("POSEKIT_BENCH_FULL").is_some() {
+        let full = RgbdUnetRun::default();
+        let config = full.model_config(CLASSES - 1).unwrap();
+        bench_config(c, "full", &config, [full.input.height, full.input.width]);
+    }
+}
+
+criterion_group! {
+    name = benches;
+    config = {
+        posekit_nn::alloc::keep_freed_memory();
+        Criterion::default()
+    };
+    targets = rgbd_unet
+}
+criterion_main!(benches);

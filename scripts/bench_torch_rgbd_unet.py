@@ -1,0 +1,136 @@
+#!/usr/bin/env python3
+"""PyTorch reference for `cargo bench -p posekit-train --bench rgbd_unet`.
+
+Requirements: Python 3.10+, torch 2.x.
+posekit's two-branch RGB-D segmentation U-Net (posekit_models::RgbdUnet)
+written again in PyTorch, layer for layer: per branch, stages of two 3x3
+Conv-BN-ReLU and a 2x2 ceil-mode max-pool; skips = colour || depth
+features of each stage through a refinement residual block; bottleneck
+double convolution on the fused pooled features, pyramid pooling (bins 1,
+2, 3, 6); decoder stages of bilinear upsampling to the skip's size,
+concatenation and two 3x3 Conv-BN-ReLU; a 1x1 head to 8 classes.
+
+Timed on the CPU with PyTorch's default threads, median of 10 runs after
+2 warm-ups (the timing helper of scripts/benchutil.py):
+- inference on one frame (eval mode, no_grad, arg-max over classes);
+- one training step at batch 8: forward, weighted cross-entropy
+  (background 0.05, objects 1), backward, Adam.
+
+Configurations: cpu_tiny (widths 8/16/32/64, bottleneck 64, 160x120) and,
+with --full, the spec's (64/128/256/512, 1024, 320x240).
+
+Usage: python3 scripts/bench_torch_rgbd_unet.py [--full]
+"""
+import sys
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from benchutil import measure
+
+CLASSES = 8
+BATCH = 8
+
+
+def cbr(cin, cout, k=3):
+    return nn.Sequential(nn.Conv2d(cin, cout, k, padding=k // 2, bias=False),
+                         nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
+
+
+def double(cin, cout):
+    return nn.Sequential(cbr(cin, cout), cbr(cout, cout))
+
+
+class Rrb(nn.Module):
+    def __init__(self, cin, cout):
+        super().__init__()
+        self.conv1x1 = nn.Conv2d(cin, cout, 1)
+        self.conv_bn_relu = cbr(cout, cout)
+        self.conv3x3 = nn.Conv2d(cout, cout, 3, padding=1)
+
+    def forward(self, x):
+        x = self.conv1x1(x)
+        return F.relu(x + self.conv3x3(self.conv_bn_relu(x)))
+
+
+class Ppm(nn.Module):
+    def __init__(self, cin, cout, bins=(1, 2, 3, 6)):
+        super().__init__()
+        c = cin // len(bins)
+        self.bins = bins
+        self.stages = nn.ModuleList([cbr(cin, c, 1) for _ in bins])
+        self.bottleneck = cbr(cin + c * len(bins), cout)
+
+    def forward(self, x):
+        h, w = x.shape[2:]
+        maps = [x]
+        for stage, b in zip(self.stages, self.bins):
+            p = stage(F.adaptive_avg_pool2d(x, b))
+            maps.append(F.interpolate(p, size=(h, w), mode="bilinear", align_corners=True))
+        return self.bottleneck(torch.cat(maps, 1))
+
+
+class RgbdUnet(nn.Module):
+    def __init__(self, widths, bottleneck):
+        super().__init__()
+        self.color, self.depth = nn.ModuleList(), nn.ModuleList()
+        cc, cd = 3, 1
+        for w in widths:
+            self.color.append(double(cc, w))
+            self.depth.append(double(cd, w))
+            cc = cd = w
+        self.bottleneck = double(2 * widths[-1], bottleneck)
+        self.ppm = Ppm(bottleneck, bottleneck)
+        self.rrbs = nn.ModuleList([Rrb(2 * w, w) for w in widths])
+        self.decoder = nn.ModuleList()
+        cin = bottleneck
+        for w in reversed(widths):
+            self.decoder.append(double(cin + w, w))
+            cin = w
+        self.head = nn.Conv2d(widths[0], CLASSES, 1)
+
+    def forward(self, c, d):
+        skips = []
+        for sc, sd in zip(self.color, self.depth):
+            c, d = sc(c), sd(d)
+            skips.append(torch.cat([c, d], 1))
+            c = F.max_pool2d(c, 2, ceil_mode=True)
+            d = F.max_pool2d(d, 2, ceil_mode=True)
+        x = self.ppm(self.bottleneck(torch.cat([c, d], 1)))
+        for stage, i in zip(self.decoder, reversed(range(len(skips)))):
+            s = self.rrbs[i](skips[i])
+            x = F.interpolate(x, size=s.shape[2:], mode="bilinear", align_corners=False)
+            x = stage(torch.cat([x, s], 1))
+        return self.head(x)
+
+
+def bench(name, widths, bottleneck, h, w):
+    net = RgbdUnet(widths, bottleneck)
+    rgb, depth = torch.randn(BATCH, 3, h, w), torch.randn(BATCH, 1, h, w)
+    labels = torch.zeros(BATCH, h, w, dtype=torch.long)
+    xs = torch.arange(w) * CLASSES // w
+    labels[:, h // 4:h // 2, :] = xs
+    weight = torch.tensor([0.05] + [1.0] * (CLASSES - 1))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        loss = F.cross_entropy(net(rgb, depth), labels, weight=weight)
+        loss.backward()
+        opt.step()
+
+    net.eval()
+    with torch.no_grad():
+        inf = measure(lambda: net(rgb[:1], depth[:1]).argmax(1), runs=10, warmup=2)
+    net.train()
+    train = measure(step, runs=10, warmup=2)
+    print(f"rgbd_unet_{name}: inference 1x{w}x{h} {inf[0] * 1e3:.1f} ms, "
+          f"train step {BATCH}x{w}x{h} {train[0] * 1e3:.1f} ms "
+          f"(min {train[1] * 1e3:.1f}, max {train[2] * 1e3:.1f}); threads {torch.get_num_threads()}")
+
+
+if __name__ == "__main__":
+    bench("cpu_tiny", [8, 16, 32, 64], 64, 120, 160)
+    if "--full" in sys.argv[1:]:
+        bench("full", [64, 128, 256, 512], 1024, 240, 320)
