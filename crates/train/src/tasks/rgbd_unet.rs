@@ -199,12 +199,19 @@ pub struct SegDataset {
 }
 
 impl SegDataset {
-    /// An empty set over the objects `class_ids`.
-    pub fn new(class_ids: Vec<u32>) -> Self {
-        Self {
+    /// An empty set over the objects `class_ids` (1 to 254: the classes
+    /// with the background are stored as bytes).
+    pub fn new(class_ids: Vec<u32>) -> Result<Self> {
+        if class_ids.is_empty() || class_ids.len() > 254 {
+            return Err(TrainError::Config {
+                field: "objects".into(),
+                reason: format!("{} objects; 1 to 254 are needed", class_ids.len()),
+            });
+        }
+        Ok(Self {
             frames: Vec::new(),
             class_ids,
-        }
+        })
     }
 
     /// Classes, background included.
@@ -278,14 +285,8 @@ impl SegDataset {
         keep_full: bool,
     ) -> Result<Self> {
         input.validate()?;
-        if class_ids.is_empty() || class_ids.len() > 254 {
-            return Err(TrainError::Config {
-                field: "objects".into(),
-                reason: format!("{} objects; 1 to 254 are needed", class_ids.len()),
-            });
-        }
+        let mut out = Self::new(class_ids.to_vec())?;
         let ds = BopDataset::open(root)?;
-        let mut out = Self::new(class_ids.to_vec());
         for scene_id in ds.scene_ids(split)? {
             let scene = ds.scene(split, scene_id)?;
             for im in scene.image_ids() {
@@ -431,6 +432,15 @@ pub fn predict_frames(
         let batch = make_batch(data, chunk, None, &mut rng, device);
         let logits = model.forward(batch.rgb, batch.depth);
         let [_, c, h, w] = logits.dims();
+        if c != data.num_classes() {
+            return Err(TrainError::Config {
+                field: "model.num_classes".into(),
+                reason: format!(
+                    "the network has {c} classes, the frames {} (objects + background)",
+                    data.num_classes()
+                ),
+            });
+        }
         for (k, &i) in chunk.iter().enumerate() {
             let [fw, fh] = data.frames[i].full_size;
             let one = logits.clone().slice([k..k + 1, 0..c, 0..h, 0..w]);
@@ -726,7 +736,7 @@ impl RgbdUnetRun {
         let valid = if has_valid {
             SegDataset::from_bop(data, &self.valid_split, &class_ids, &self.input, true)?
         } else {
-            SegDataset::new(class_ids.clone())
+            SegDataset::new(class_ids.clone())?
         };
         let maps: Vec<&[u8]> = train.frames.iter().map(|f| f.labels.as_slice()).collect();
         let weights = class_weights(self.class_weighting, &maps, train.num_classes());
@@ -810,7 +820,7 @@ impl TrainedRgbdUnet {
     /// The class map of one frame at its own size (0 = background, `k` =
     /// object `class_ids[k − 1]`).
     pub fn segment(&self, frame: &Frame, device: &Device) -> Result<Vec<u8>> {
-        let mut one = SegDataset::new(self.class_ids.clone());
+        let mut one = SegDataset::new(self.class_ids.clone())?;
         one.push_frame(frame, &self.input, false)?;
         Ok(predict_frames(&self.model, &one, &[0], device)?
             .pop()

@@ -197,6 +197,16 @@ fn a_tiny_run_trains_saves_and_writes_label_images() {
         )
         .unwrap();
     assert_eq!(again.mean_iou, report.mean_iou);
+    // A network with another class count is an error, not wrapped labels.
+    let wrong = RgbdUnetConfig::new(3)
+        .with_widths(vec![4])
+        .with_bottleneck_width(4)
+        .init(&device);
+    let frames = trained.frames(dir.path(), "train").unwrap();
+    let e = predict_frames(&wrong, &frames, &[0], &device)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("model.num_classes"), "{e}");
 }
 
 #[test]
@@ -261,6 +271,8 @@ fn run_settings_are_checked_and_partial_files_merge() {
     };
     let e = wrong.model_config(7).unwrap_err().to_string();
     assert!(e.contains("model.num_classes"), "{e}");
+    assert!(SegDataset::new(vec![]).is_err());
+    assert!(SegDataset::new((1..=255).collect()).is_err());
     let e = SegDataset::from_bop(
         Path::new("/nonexistent/bop"),
         "train",
