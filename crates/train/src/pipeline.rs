@@ -9,7 +9,8 @@
 //! hand over. posekit's rules, each threshold a field of [`StageRules`]:
 //!
 //! - **Detect → Track** when a detection of the target is closer than
-//!   `track_within_m`: that detection starts the track.
+//!   `track_within_m` (the detection that triggers it is the one to start
+//!   the track from).
 //! - **Track → Segment** when the tracked box is closer than
 //!   `segment_within_m`.
 //! - **Back outwards** only once the distance exceeds the threshold by
