@@ -11,7 +11,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use posekit_data::bop::{BopDataset, BopResult, read_results_csv};
+use posekit_data::bop::{BopDataset, BopResult, ModelInfo, read_results_csv};
 use posekit_geometry::LengthUnit;
 use posekit_metrics::model::ObjectModel;
 use posekit_metrics::pose_eval::{InstanceErrors, PoseEvaluator, PoseMetricsConfig};
@@ -31,13 +31,10 @@ pub struct Evaluation {
     pub unmatched_estimates: usize,
 }
 
-/// The evaluation model of object `obj_id` of a BOP dataset: its mesh
-/// vertices (mm → m) and its `models_info` symmetry, named `obj_NNNNNN`.
-/// Errors: an object missing from `models_info.json`, an unreadable or
-/// degenerate model file (named).
-pub fn load_object_model(ds: &BopDataset, obj_id: u32) -> Result<ObjectModel> {
-    let info = ds
-        .models_info()
+/// The `models_info.json` entry of object `obj_id`; an object missing from
+/// it is an error naming the file.
+pub fn model_info(ds: &BopDataset, obj_id: u32) -> Result<&ModelInfo> {
+    ds.models_info()
         .get(&obj_id)
         .ok_or_else(|| TrainError::Config {
             field: "objects".into(),
@@ -45,7 +42,15 @@ pub fn load_object_model(ds: &BopDataset, obj_id: u32) -> Result<ObjectModel> {
                 "object {obj_id} is not in {}",
                 ds.root().join("models/models_info.json").display()
             ),
-        })?;
+        })
+}
+
+/// The evaluation model of object `obj_id` of a BOP dataset: its mesh
+/// vertices (mm → m) and its `models_info` symmetry, named `obj_NNNNNN`.
+/// Errors: an object missing from `models_info.json`, an unreadable or
+/// degenerate model file (named).
+pub fn load_object_model(ds: &BopDataset, obj_id: u32) -> Result<ObjectModel> {
+    let info = model_info(ds, obj_id)?;
     let mesh = ds.load_model(obj_id)?;
     Ok(ObjectModel::new(
         format!("obj_{obj_id:06}"),

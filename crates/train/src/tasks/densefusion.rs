@@ -327,16 +327,7 @@ pub struct PoseDataset {
 impl ObjectModel {
     /// Loads object `obj_id` of a BOP dataset (mm → m).
     pub fn load(ds: &BopDataset, obj_id: u32) -> Result<Self> {
-        let info = ds
-            .models_info()
-            .get(&obj_id)
-            .ok_or_else(|| TrainError::Config {
-                field: "objects".into(),
-                reason: format!(
-                    "object {obj_id} is not in {}",
-                    ds.root().join("models/models_info.json").display()
-                ),
-            })?;
+        let info = crate::evaluate::model_info(ds, obj_id)?;
         let mut mesh = ds.load_model(obj_id)?;
         mesh.positions.iter_mut().for_each(|p| *p *= 1e-3);
         // Seeded: the same samples on every run.

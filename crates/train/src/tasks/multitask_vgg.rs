@@ -53,7 +53,7 @@ use serde::{Deserialize, Serialize};
 
 use super::densefusion::{IMAGENET_MEAN, IMAGENET_STD};
 use crate::error::{Result, TrainError, io_err};
-use crate::evaluate::load_object_model;
+use crate::evaluate::{load_object_model, model_info};
 use crate::trainer::{LrSchedule, OptimizerChoice, Stage, TrainConfig, TrainTask, host_values};
 
 /// The validation metric that selects the best checkpoint: the mean over
@@ -354,15 +354,16 @@ impl MultiTaskDataset {
             .collect::<Result<Vec<_>>>()?;
         let symmetries = class_ids
             .iter()
-            .map(|id| {
-                let info = &ds.models_info()[id];
-                info.symmetries().map_err(|reason| TrainError::Config {
-                    field: "objects".into(),
-                    reason: format!(
-                        "{}: object {id}: {reason}",
-                        ds.root().join("models/models_info.json").display()
-                    ),
-                })
+            .map(|&id| {
+                model_info(&ds, id)?
+                    .symmetries()
+                    .map_err(|reason| TrainError::Config {
+                        field: "objects".into(),
+                        reason: format!(
+                            "{}: object {id}: {reason}",
+                            ds.root().join("models/models_info.json").display()
+                        ),
+                    })
             })
             .collect::<Result<Vec<Symmetries>>>()?;
         let class_of: BTreeMap<u32, usize> =
