@@ -27,7 +27,7 @@ use posekit_data::bop::BopDataset;
 use posekit_data::image_io::read_labels;
 use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
 use posekit_train::Output;
-use posekit_train::tasks::rgbd_unet::{RgbdUnetRun, TrainedRgbdUnet};
+use posekit_train::tasks::rgbd_unet::{RgbdUnetRun, SegDataset, TrainedRgbdUnet};
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
@@ -150,18 +150,16 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             trained.predict_split(&data, "test", &run_dir.join("labels"), &device)?;
         let per_frame_ms = 1e3 * t2.elapsed().as_secs_f64() / files.len().max(1) as f64;
         let scene = ds.scene("test", 0)?;
+        // Object ids → the run's classes, for the palette.
+        let classes = SegDataset::new(trained.class_ids.clone())?;
         for (im, file) in scene.image_ids().into_iter().zip(&files).take(PICTURES) {
             let frame = scene.load_frame(im)?;
             let (_, _, pred_ids) = read_labels(file)?;
-            let class_of = |id: u32| {
-                trained
-                    .class_ids
-                    .iter()
-                    .position(|&o| o == id)
-                    .map_or(0, |c| c as u8 + 1)
-            };
-            let pred: Vec<u8> = pred_ids.iter().map(|&id| class_of(u32::from(id))).collect();
-            let gt = posekit_data::targets::label_map(&frame, class_of);
+            let pred: Vec<u8> = pred_ids
+                .iter()
+                .map(|&id| classes.class_of(u32::from(id)))
+                .collect();
+            let gt = posekit_data::targets::label_map(&frame, |id| classes.class_of(id));
             picture(&frame.rgb, &gt, &pred).save(run_dir.join(format!("frame-{im}.png")))?;
         }
         let pct = |v: Option<f64>| v.map_or("—".into(), |x| format!("{:.1}", 100.0 * x));

@@ -719,20 +719,15 @@ impl RgbdUnetRun {
         output: crate::progress::Output,
     ) -> Result<RgbdUnetRunResult> {
         self.input.validate()?;
+        let ds = BopDataset::open(data)?;
         let class_ids: Vec<u32> = if self.objects.is_empty() {
-            BopDataset::open(data)?
-                .models_info()
-                .keys()
-                .copied()
-                .collect()
+            ds.models_info().keys().copied().collect()
         } else {
             self.objects.clone()
         };
         let model = self.model_config(class_ids.len())?;
         let train = SegDataset::from_bop(data, &self.train_split, &class_ids, &self.input, false)?;
-        let has_valid = BopDataset::open(data)?
-            .scene_ids(&self.valid_split)
-            .is_ok_and(|s| !s.is_empty());
+        let has_valid = ds.scene_ids(&self.valid_split).is_ok_and(|s| !s.is_empty());
         let valid = if has_valid {
             SegDataset::from_bop(data, &self.valid_split, &class_ids, &self.input, true)?
         } else {
