@@ -223,3 +223,48 @@ fn depth_noise_and_holes_are_applied_as_configured() {
     let info = noisy.instances[0].info.as_ref().unwrap();
     assert!(info.px_count_valid < info.px_count_all);
 }
+
+#[test]
+fn frames_before_a_backdrop_share_it_and_keep_object_depths() {
+    use nalgebra::{Rotation3, Vector3};
+    use posekit_geometry::Pose;
+    let generator = SyntheticGenerator::new(SynthConfig {
+        width: 64,
+        height: 48,
+        intrinsics: posekit_geometry::Intrinsics::new(57.0, 57.0, 32.0, 24.0).unwrap(),
+        depth_scale_mm: 1.0,
+        ..small_config(5)
+    })
+    .unwrap();
+    let k = generator.config().intrinsics;
+    let at = |z: f64| Pose::new(Rotation3::identity(), Vector3::new(0.0, 0.0, z));
+    let render = |frame, z: f64| {
+        generator
+            .render_placed_before(3, frame, &[(0, at(z))], z + 0.3)
+            .unwrap()
+    };
+    let (near, far) = (render(0, 1.0), render(1, 4.0));
+    let centre = (k.cy.round() as usize) * 64 + k.cx.round() as usize;
+    // The box (10 × 7 × 5 cm) faces the camera 2.5 cm before its centre.
+    for (f, z) in [(&near, 1.0), (&far, 4.0)] {
+        let d = f.depth.data[centre] as f64 * 1e-3;
+        assert!((d - (z - 0.025)).abs() < 2e-3, "{d} m at {z} m");
+        // The backdrop lies 0.6–1.1 m behind the object (0.3 + 0.3–0.8).
+        let corner = f.depth.data[0] as f64 * 1e-3;
+        assert!(corner > z + 0.5 && corner < z + 1.3, "{corner} m");
+    }
+    // One scene, one backdrop: a corner pixel has the same colour at both
+    // distances up to the plane's pattern; another scene's differs.
+    let other = generator
+        .render_placed_before(4, 0, &[(0, at(1.0))], 1.3)
+        .unwrap();
+    let corner = |f: &posekit_data::bop::Frame| f.rgb.get_pixel(0, 0).0;
+    let (a, b) = (render(2, 1.0), render(3, 1.0));
+    assert_eq!(corner(&a), corner(&b));
+    assert_ne!(corner(&a), corner(&other));
+    assert!(
+        generator
+            .render_placed_before(0, 0, &[(0, at(1.0))], f64::NAN)
+            .is_err()
+    );
+}

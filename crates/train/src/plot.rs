@@ -13,7 +13,7 @@ use crate::error::{Result, TrainError};
 static FONT: Once = Once::new();
 const FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
-fn register_font() {
+pub(crate) fn register_font() {
     FONT.call_once(|| {
         // The bundled font is a valid TrueType file: registration cannot fail.
         let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT_BYTES);

@@ -358,24 +358,68 @@ impl SyntheticGenerator {
     /// light and noise come from the seed as in [`Self::render_frame`], the
     /// objects do not. For scenes with set poses (tests, demonstrations).
     pub fn render_placed(&self, scene: u32, frame: u32, placed: &[(usize, Pose)]) -> Result<Frame> {
-        if let Some((index, _)) = placed.iter().find(|(i, _)| *i >= self.objects.len()) {
+        self.check_placed(placed)?;
+        let c = &self.config;
+        let mut rng = StdRng::seed_from_u64(mix(mix(mix(c.seed) ^ scene as u64) ^ frame as u64));
+        let mut buffers = RenderBuffers::new(c.width, c.height);
+        background(&mut buffers, &c.intrinsics, c.distance_m.1, &mut rng);
+        self.render_over(scene, frame, buffers, placed, &mut rng)
+    }
+
+    /// [`Self::render_placed`] in front of a backdrop plane `backdrop_m`
+    /// metres (plus 0.3–0.8 m) along the optical axis, whose tilt and
+    /// pattern come from the seed and `scene` alone: the frames of a scene
+    /// share their backdrop, as a camera flying towards a wall sees it.
+    /// Depth noise and holes still differ per frame. Backdrop pixels too far
+    /// for the depth unit read as missing (0).
+    pub fn render_placed_before(
+        &self,
+        scene: u32,
+        frame: u32,
+        placed: &[(usize, Pose)],
+        backdrop_m: f64,
+    ) -> Result<Frame> {
+        self.check_placed(placed)?;
+        if !(backdrop_m.is_finite() && backdrop_m >= raster::NEAR_PLANE_M * 4.0) {
             return Err(DatasetError::Config {
+                field: "backdrop_m",
+                reason: format!("{backdrop_m} must be finite and at least 0.2 m"),
+            });
+        }
+        let c = &self.config;
+        let mut buffers = RenderBuffers::new(c.width, c.height);
+        let mut scene_rng = StdRng::seed_from_u64(mix(mix(c.seed) ^ scene as u64));
+        background(&mut buffers, &c.intrinsics, backdrop_m, &mut scene_rng);
+        let mut rng = StdRng::seed_from_u64(mix(mix(mix(c.seed) ^ scene as u64) ^ frame as u64));
+        self.render_over(scene, frame, buffers, placed, &mut rng)
+    }
+
+    fn check_placed(&self, placed: &[(usize, Pose)]) -> Result<()> {
+        match placed.iter().find(|(i, _)| *i >= self.objects.len()) {
+            Some((index, _)) => Err(DatasetError::Config {
                 field: "placed",
                 reason: format!(
                     "object index {index} is out of range: {} objects",
                     self.objects.len()
                 ),
-            });
+            }),
+            None => Ok(()),
         }
-        let c = &self.config;
-        let mut rng = StdRng::seed_from_u64(mix(mix(mix(c.seed) ^ scene as u64) ^ frame as u64));
-        let mut buffers = RenderBuffers::new(c.width, c.height);
-        background(&mut buffers, &c.intrinsics, c.distance_m.1, &mut rng);
+    }
+
+    fn render_over(
+        &self,
+        scene: u32,
+        frame: u32,
+        buffers: RenderBuffers,
+        placed: &[(usize, Pose)],
+        rng: &mut StdRng,
+    ) -> Result<Frame> {
         let light = Light {
             direction: Vector3::new(0.3, -0.3, -1.0).normalize(),
             ambient: 0.35,
         };
-        Ok(self.draw_frame(scene, frame, buffers, &light, placed, &mut rng))
+        Ok(self.draw_frame(scene, frame, buffers, &light, placed, rng))
     }
 
     fn draw_frame(

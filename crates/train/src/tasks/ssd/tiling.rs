@@ -378,7 +378,7 @@ impl CropTracker {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// Detects the known objects of a frame: each object's box clipped to
@@ -391,7 +391,7 @@ mod tests {
 
     /// A frame whose pixel (x, y) stores x and y, so a crop knows where it
     /// came from.
-    fn coded_frame(w: u32, h: u32) -> RgbImage {
+    pub(crate) fn coded_frame(w: u32, h: u32) -> RgbImage {
         RgbImage::from_fn(w, h, |x, y| {
             image::Rgb([
                 (x % 256) as u8,
@@ -401,7 +401,7 @@ mod tests {
         })
     }
 
-    fn origin(im: &RgbImage) -> (f64, f64) {
+    pub(crate) fn origin(im: &RgbImage) -> (f64, f64) {
         let p = im.get_pixel(0, 0).0;
         let x = (p[2] / 16) as u32 * 256 + p[0] as u32;
         let y = (p[2] % 16) as u32 * 256 + p[1] as u32;
