@@ -5,7 +5,7 @@
 //! scenes.
 //!
 //! ```text
-//! cargo run --release --example train_rgbd_unet [-- --ablation]
+//! cargo run --release --example train_rgbd_unet [-- --ablation] [--merge-look-alikes]
 //! ```
 //!
 //! It writes a BOP dataset with three splits rendered from different seeds
@@ -14,7 +14,9 @@
 //! frame and reports the paper's metrics, mIoU and mPA over the seven
 //! objects and the background, at the frames' own 640×480 resolution.
 //! `--ablation` also trains the same network without its depth branch on
-//! the same data and budget, and reports both. Everything goes under
+//! the same data and budget, and reports both. `--merge-look-alikes`
+//! segments the mug and the cup (same texture, one has a handle) as one
+//! class, which the UAV pipeline's classifier splits. Everything goes under
 //! `target/posekit-examples/rgbd-unet/`: a Markdown report (`report.md`),
 //! each run's label PNGs (`run-K/labels/`) and a few side-by-side pictures
 //! (`run-K/frame-*.png`: colour, ground truth, prediction).
@@ -67,22 +69,34 @@ fn main() {
 }
 
 /// The runs to train: the two-branch network, then with `--ablation` the
-/// colour-only one.
-fn runs() -> Result<Vec<(&'static str, RgbdUnetRun)>, String> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let ablation = match args.as_slice() {
-        [] => false,
-        [flag] if flag == "--ablation" => true,
-        _ => return Err("usage: train_rgbd_unet [--ablation]".into()),
-    };
-    let full = RgbdUnetRun::cpu_tiny();
+/// colour-only one; `--merge-look-alikes` segments the mug and the cup as
+/// one class in both.
+/// The named runs and the command-line flags that chose them.
+type Runs = (Vec<(&'static str, RgbdUnetRun)>, String);
+
+fn runs() -> Result<Runs, String> {
+    let (mut ablation, mut merge) = (false, false);
+    for arg in std::env::args().skip(1) {
+        match arg.as_str() {
+            "--ablation" => ablation = true,
+            "--merge-look-alikes" => merge = true,
+            _ => return Err("usage: train_rgbd_unet [--ablation] [--merge-look-alikes]".into()),
+        }
+    }
+    let flags = [(ablation, " --ablation"), (merge, " --merge-look-alikes")]
+        .iter()
+        .filter(|f| f.0)
+        .map(|f| f.1)
+        .collect::<String>();
+    let mut full = RgbdUnetRun::cpu_tiny();
+    full.merge_look_alikes = merge;
     let mut runs = vec![("colour + depth (two branches)", full.clone())];
     if ablation {
         let mut rgb = full;
         rgb.model.depth_branch = false;
         runs.push(("colour only (depth branch removed)", rgb));
     }
-    Ok(runs)
+    Ok((runs, flags))
 }
 
 /// A distinct colour per class (0, the background, is black).
@@ -114,7 +128,7 @@ fn picture(rgb: &RgbImage, gt: &[u8], pred: &[u8]) -> RgbImage {
 }
 
 fn run() -> Result<(), Box<dyn std::error::Error>> {
-    let runs = runs()?;
+    let (runs, flags) = runs()?;
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/posekit-examples/rgbd-unet");
     let data = root.join("data");
     let t0 = Instant::now();
@@ -151,7 +165,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         let per_frame_ms = 1e3 * t2.elapsed().as_secs_f64() / files.len().max(1) as f64;
         let scene = ds.scene("test", 0)?;
         // Object ids → the run's classes, for the palette.
-        let classes = SegDataset::new(trained.class_ids.clone())?;
+        let classes =
+            SegDataset::new(trained.class_ids.clone())?.with_aliases(trained.aliases.clone())?;
         for (im, file) in scene.image_ids().into_iter().zip(&files).take(PICTURES) {
             let frame = scene.load_frame(im)?;
             let (_, _, pred_ids) = read_labels(file)?;
@@ -196,10 +211,19 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let report = format!(
         "# Two-branch RGB-D segmentation U-Net on held-out synthetic scenes\n\n\
          `cargo run --release --example train_rgbd_unet{}`: {} test frames of the built-in \
-         generator's seven objects; mIoU and mPA over the objects and the background (the \
-         paper's metrics), at 640×480. Data {data_s:.0} s, total {total_s:.0} s.\n\n{}\n{details}",
-        if runs.len() > 1 { " -- --ablation" } else { "" },
+         generator's seven objects; mIoU and mPA over the classes ({}) and the background \
+         (the paper's metrics), at 640×480. Data {data_s:.0} s, total {total_s:.0} s.\n\n{}\n{details}",
+        if flags.is_empty() {
+            String::new()
+        } else {
+            format!(" --{flags}")
+        },
         SPLITS[2].scenes * FRAMES_PER_SCENE,
+        if runs[0].1.merge_look_alikes {
+            "the mug and the cup one class"
+        } else {
+            "one per object"
+        },
         summary.join("\n")
     );
     std::fs::write(root.join("report.md"), &report)?;

@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use posekit_data::synth::meshes::BuiltinObject;
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 use posekit_train::tasks::densefusion::{DenseFusionRun, TrainedDenseFusion};
+use posekit_train::tasks::keypoint_voting::{KeypointVotingRun, TrainedKeypointVoting};
 use posekit_train::tasks::multitask_vgg::{MultiTaskVggRun, TrainedMultiTaskVgg};
 use posekit_train::tasks::rgbd_classifier::{
     ClassifierDataset, RgbdClassifierRun, TrainedClassifier, class_names, write_predictions_csv,
@@ -235,6 +236,10 @@ enum Model {
     /// The UAV system's two-branch RGB-D segmentation U-Net with PPM and
     /// RRBs (seed 000 §3.3).
     RgbdUnet,
+    /// The keypoint-voting network: per-pixel classes and keypoint
+    /// directions from a ResNet-50 v2 pyramid, RANSAC voting and EPnP
+    /// (seed 003).
+    KeypointVoting,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -578,13 +583,61 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             override_training(&mut c.train, device.as_deref(), epochs, seed)?;
             let result = c.train(&data, &out, resume, output_of(plain))?;
             println!(
-                "trained rgbd-unet ({} objects + background) on {} frames ({} validation) into {}; {}",
+                "trained rgbd-unet ({} classes + background{}) on {} frames ({} validation) into {}; {}",
                 result.class_ids.len(),
+                if result.aliases.is_empty() {
+                    String::new()
+                } else {
+                    format!("; merged objects {:?}", result.aliases)
+                },
                 result.train_samples,
                 result.valid_samples,
                 out.display(),
                 run_summary(&result.state, "mIoU", |v| format!("{:.1}%", v * 100.0))
             );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Train {
+            model: Model::KeypointVoting,
+            data,
+            config,
+            device,
+            out,
+            resume,
+            plain,
+            epochs,
+            seed,
+        } => {
+            let mut c: KeypointVotingRun = settings_or_default(config.as_deref())?;
+            override_training(&mut c.train, device.as_deref(), epochs, seed)?;
+            let result = c.train(&data, &out, resume, output_of(plain))?;
+            println!(
+                "trained keypoint-voting ({} objects) on {} frames ({} validation) into {}; {}",
+                result.class_ids.len(),
+                result.train_samples,
+                result.valid_samples,
+                out.display(),
+                run_summary(&result.state, "ADD(-S) < 10% d", |v| format!(
+                    "{:.1}%",
+                    v * 100.0
+                ))
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Predict {
+            model: Model::KeypointVoting,
+            run,
+            data,
+            split,
+            out,
+            device,
+            stage: _,
+        } => {
+            let device = parse_device(&device)?;
+            let trained = TrainedKeypointVoting::load(&run, &device)?;
+            let rows = trained.predict_split(&data, &split, &device)?;
+            posekit_data::bop::write_results_csv(&rows, &out)?;
+            println!("{} pose estimates written to {}", rows.len(), out.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::Predict {
@@ -761,6 +814,22 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             c.model.check().map_err(Message)?;
             let net = c.model.init(&burn::tensor::Device::flex());
             print_summary(&net, "multitask-vgg");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Info {
+            model: Model::KeypointVoting,
+            config,
+            classes,
+        } => {
+            let c: KeypointVotingRun = settings_or_default(config.as_deref())?;
+            if classes == 0 {
+                return fail("--classes: must be at least 1");
+            }
+            let mut m = c.model.clone();
+            m.num_objects = classes;
+            m.num_keypoints = c.keypoints.num_keypoints;
+            m.check().map_err(Message)?;
+            print_summary(&m.init(&burn::tensor::Device::flex()), "keypoint-voting");
             Ok(ExitCode::SUCCESS)
         }
         Command::Info {

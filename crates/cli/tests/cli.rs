@@ -430,7 +430,7 @@ batch_size = 2
         "--plain",
     ]);
     assert!(
-        out.contains("trained rgbd-unet (7 objects + background) on 2 frames (2 validation)"),
+        out.contains("trained rgbd-unet (7 classes + background) on 2 frames (2 validation)"),
         "{out}"
     );
     assert!(out.contains("best validation mIoU"), "{out}");
@@ -462,6 +462,70 @@ batch_size = 2
         &["train", "rgbd-unet", "--data", s(&data.join("missing"))],
         "missing",
     );
+}
+
+#[test]
+fn keypoint_voting_trains_predicts_bop_results_and_reports_its_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    for (split, seed) in [("train", "1"), ("val", "2")] {
+        synth(&data, split, "1", "2", seed, &[]);
+    }
+    let cfg = dir.path().join("kpv.toml");
+    std::fs::write(
+        &cfg,
+        r#"
+[model]
+backbone = "PvnetResNet18"
+pvnet_widths = [8, 8, 8, 8, 8]
+[input]
+width = 64
+height = 64
+[train]
+epochs = 1
+batch_size = 2
+"#,
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let out = ok(&[
+        "train",
+        "keypoint-voting",
+        "--data",
+        s(&data),
+        "--out",
+        s(&run),
+        "--config",
+        s(&cfg),
+        "--plain",
+    ]);
+    assert!(
+        out.contains("trained keypoint-voting (7 objects) on 2 frames (2 validation)"),
+        "{out}"
+    );
+    let csv = dir.path().join("results.csv");
+    let out = ok(&[
+        "predict",
+        "keypoint-voting",
+        "--run",
+        s(&run),
+        "--data",
+        s(&data),
+        "--split",
+        "val",
+        "--out",
+        s(&csv),
+    ]);
+    assert!(out.contains("pose estimates written"), "{out}");
+    // Every row parses back as a BOP result of the run's objects.
+    let rows = posekit_data::bop::read_results_csv(&csv).unwrap();
+    assert!(rows.iter().all(|r| (1..=7).contains(&r.obj_id)));
+    let info = ok(&["info", "keypoint-voting", "--classes", "13"]);
+    assert!(
+        info.contains("keypoint-voting:") && info.contains("vec_head.weight"),
+        "{info}"
+    );
+    fails_with(&["info", "keypoint-voting", "--classes", "0"], "--classes");
 }
 
 #[test]

@@ -19,9 +19,13 @@
 //! - [`rgbd_unet`]: the UAV system's two-branch RGB-D segmentation U-Net
 //!   with a pyramid pooling module and refinement residual blocks (seed 000,
 //!   §3.3).
+//! - [`keypoint_voting`]: the keypoint-voting network, per-pixel classes
+//!   and keypoint direction fields from a ResNet-50 v2 feature pyramid, or
+//!   PVNet's ResNet-18 design (seed 003).
 #![warn(missing_docs)]
 
 pub mod densefusion;
+pub mod keypoint_voting;
 pub mod multitask_vgg;
 pub mod rgbd_classifier;
 pub mod rgbd_unet;
@@ -30,6 +34,9 @@ pub mod ssd;
 pub use densefusion::{
     ColorStream, ColorStreamConfig, ColorStreamVariant, DenseFusion, DenseFusionPoseNet,
     DenseFusionPoseNetConfig, PoseNetOutput, PoseRefineNet, PoseRefineNetConfig, PoseRefineOutput,
+};
+pub use keypoint_voting::{
+    KeypointBackbone, KeypointVoting, KeypointVotingConfig, KeypointVotingOutput, PyramidSource,
 };
 pub use multitask_vgg::{
     FeaturePool, HeadLayout, MaskInput, MultiTaskVgg, MultiTaskVggConfig, MultiTaskVggOutput,

@@ -11,8 +11,9 @@
 //! - [`DeviceChoice`] picks `flex`, `ndarray`, `wgpu` or `cuda` at run time.
 //! - [`tasks`] holds each network's batching, loss and validation metrics.
 //! - [`plot`] draws line plots (loss curves, accuracy-vs-threshold curves).
-//! - [`pipeline`] holds the UAV vision system's stage switching (detect,
-//!   track or segment, chosen by the measured distance with hysteresis).
+//! - [`pipeline`] runs the UAV vision system on a stream of RGB-D frames:
+//!   detect, track, or segment, classify and estimate the pose, chosen by
+//!   the measured distance with hysteresis.
 #![warn(missing_docs)]
 
 #[cfg(feature = "dashboard")]

@@ -324,6 +324,11 @@ pub struct Stage {
     pub decays: usize,
     /// Factor on the scheduled learning rate.
     pub lr_factor: f64,
+    /// Epochs completed before the current one. The trainer sets it (a
+    /// task's [`TrainTask::stage`] need not): per-epoch loss schedules
+    /// read it (the keypoint-voting net's λ₂).
+    #[serde(default)]
+    pub epochs_done: usize,
 }
 
 impl Default for Stage {
@@ -332,7 +337,15 @@ impl Default for Stage {
             phase: 0,
             decays: 0,
             lr_factor: 1.0,
+            epochs_done: 0,
         }
+    }
+}
+
+impl Stage {
+    /// The same schedule position, ignoring the epoch count.
+    fn same_schedule(&self, other: &Stage) -> bool {
+        (self.phase, self.decays, self.lr_factor) == (other.phase, other.decays, other.lr_factor)
     }
 }
 
@@ -572,8 +585,11 @@ impl Trainer {
             let mut stage = task.stage(&state.epochs);
             for epoch in first_epoch..=last_epoch {
                 let t0 = Instant::now();
-                let next = task.stage(&state.epochs);
-                if next != stage {
+                let next = Stage {
+                    epochs_done: state.epochs.len(),
+                    ..task.stage(&state.epochs)
+                };
+                if !next.same_schedule(&stage) {
                     progress.line(&format!(
                         "epoch {epoch}: stage {} (decays {}, learning rate ×{})",
                         next.phase, next.decays, next.lr_factor

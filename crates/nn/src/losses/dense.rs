@@ -108,7 +108,7 @@ pub fn voting_loss(
     beta: f64,
 ) -> Result<Tensor<1>, LossError> {
     check_dense("voting_loss", &pred, &mask)?;
-    let [b, c, h, w] = pred.dims();
+    let [b, c, _, _] = pred.dims();
     let k = c / 2;
     if c % 2 != 0 || keypoints.dims() != [b, k, 2] {
         return Err(shape_err(
@@ -120,6 +120,24 @@ pub fn voting_loss(
             ),
         ));
     }
+    let kx = keypoints.clone().narrow(2, 0, 1).reshape([b, k, 1, 1]);
+    let ky = keypoints.narrow(2, 1, 1).reshape([b, k, 1, 1]);
+    Ok(line_distance_loss(pred, kx, ky, mask, eps, beta))
+}
+
+/// The shared core of the voting losses: `pred` `[B, 2K, H, W]`, the
+/// keypoints' `x` and `y` as `[B, K, 1, 1]` (one per sample) or
+/// `[B, K, H, W]` (one per pixel), `mask` `[B, 1, H, W]`.
+fn line_distance_loss(
+    pred: Tensor<4>,
+    kx: Tensor<4>,
+    ky: Tensor<4>,
+    mask: Tensor<4>,
+    eps: f64,
+    beta: f64,
+) -> Tensor<1> {
+    let [b, c, h, w] = pred.dims();
+    let k = c / 2;
     let device = pred.device();
     let v = pred.reshape([b, k, 2, h, w]);
     let vx = v.clone().narrow(2, 0, 1).reshape([b, k, h, w]);
@@ -130,15 +148,44 @@ pub fn voting_loss(
     let ys = Tensor::<1, Int>::arange(0..h as i64, &device)
         .float()
         .reshape([1, 1, h, 1]);
-    let kx = keypoints.clone().narrow(2, 0, 1).reshape([b, k, 1, 1]);
-    let ky = keypoints.narrow(2, 1, 1).reshape([b, k, 1, 1]);
-    let dx = kx - xs; // [B, K, 1, W]
-    let dy = ky - ys; // [B, K, H, 1]
-    let cross = vx.clone() * dy - vy.clone() * dx;
+    let cross = vx.clone() * (ky - ys) - vy.clone() * (kx - xs);
     let norm = (vx.square() + vy.square()).add_scalar(eps).sqrt();
     let dist = cross / norm * mask.clone();
     let count = mask.sum().clamp_min(1.0);
-    Ok(smooth_l1(dist, beta).sum() / count.mul_scalar(k as f64))
+    smooth_l1(dist, beta).sum() / count.mul_scalar(k as f64)
+}
+
+/// [`voting_loss`] with a keypoint per pixel: `keypoints` holds, at every
+/// pixel, the coordinates of the keypoints of the object instance the pixel
+/// belongs to (channels `2k, 2k+1` = `x, y` of keypoint `k`), so several
+/// instances (or objects) of one image each vote for their own keypoints.
+///
+/// # Shapes
+/// - `pred`, `keypoints` `[B, 2K, H, W]`, `mask` `[B, 1, H, W]`, output `[1]`
+pub fn voting_loss_dense(
+    pred: Tensor<4>,
+    keypoints: Tensor<4>,
+    mask: Tensor<4>,
+    eps: f64,
+    beta: f64,
+) -> Result<Tensor<1>, LossError> {
+    check_dense("voting_loss_dense", &pred, &mask)?;
+    let [b, c, h, w] = pred.dims();
+    if c % 2 != 0 || keypoints.dims() != pred.dims() {
+        return Err(shape_err(
+            "voting_loss_dense",
+            format!(
+                "keypoints {:?} must equal prediction {:?}, [B, 2K, H, W]",
+                keypoints.dims(),
+                pred.dims()
+            ),
+        ));
+    }
+    let k = c / 2;
+    let keypoints = keypoints.reshape([b, k, 2, h, w]);
+    let kx = keypoints.clone().narrow(2, 0, 1).reshape([b, k, h, w]);
+    let ky = keypoints.narrow(2, 1, 1).reshape([b, k, h, w]);
+    Ok(line_distance_loss(pred, kx, ky, mask, eps, beta))
 }
 
 /// Soft dice loss per sample, averaged: `1 − (2 Σ p g + s) / (Σ p + Σ g + s)`.

@@ -10,7 +10,7 @@
 //! | PoseCNN / EfficientPose shape-match PLoss / SLoss (+ translation) | [`shape_match_loss`] |
 //! | QLoss `log(ε + 1 − |q̂·q|)` | [`q_loss`] |
 //! | masked smooth-L1 vector field (PVNet) | [`vector_field_loss`] |
-//! | distance-regularised voting loss | [`voting_loss`] |
+//! | distance-regularised voting loss | [`voting_loss`], [`voting_loss_dense`] (a keypoint per pixel) |
 //! | soft dice | [`soft_dice_loss`] |
 //! | per-axis weighted MSE (seed 002) | [`AxisWeights`], [`weighted_mse_loss`] |
 //! | per-pixel cross-entropy | [`cross_entropy_2d`] |
@@ -24,7 +24,7 @@ mod weighted_mse;
 
 pub use dense::{
     CrossEntropy2dConfig, VectorFieldNorm, cross_entropy_2d, smooth_l1, soft_dice_loss,
-    vector_field_loss, voting_loss,
+    vector_field_loss, voting_loss, voting_loss_dense,
 };
 pub use geometry::{
     inverse_transform_points, nearest_distance, quaternion_to_rotation, transform_points,

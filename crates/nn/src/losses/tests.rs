@@ -430,6 +430,74 @@ fn voting_loss_is_the_point_to_line_distance_and_scale_invariant() {
 }
 
 #[test]
+fn dense_voting_loss_equals_the_broadcast_one_and_keeps_instances_apart() {
+    // A 3×4 image, two keypoints: the same keypoints at every pixel give
+    // voting_loss's value.
+    let d = test_device();
+    let pred = Tensor::<4>::from_data(
+        TensorData::new(
+            (0..48)
+                .map(|i| ((i as f32) * 0.7).sin())
+                .collect::<Vec<_>>(),
+            [1, 4, 3, 4],
+        ),
+        &d,
+    );
+    let mask = Tensor::<4>::from_data(
+        TensorData::new(
+            (0..12)
+                .map(|i| if i % 3 == 0 { 0.0f32 } else { 1.0 })
+                .collect::<Vec<_>>(),
+            [1, 1, 3, 4],
+        ),
+        &d,
+    );
+    let kp = [1.3f32, 0.4, 2.6, 2.9];
+    let broadcast = Tensor::<3>::from_data(TensorData::new(kp.to_vec(), [1, 2, 2]), &d);
+    let map: Vec<f32> = kp.iter().flat_map(|&v| [v; 12]).collect();
+    let map = Tensor::<4>::from_data(TensorData::new(map, [1, 4, 3, 4]), &d);
+    let a = scalar(voting_loss(pred.clone(), broadcast, mask.clone(), 1e-6, 1.0).unwrap());
+    let b = scalar(voting_loss_dense(pred, map, mask, 1e-6, 1.0).unwrap());
+    assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+    // Two pixels of a 1×2 image, each pointing at its own instance's
+    // keypoint: (0, 0) → (0, 5) along y, (1, 0) → (1, −5) along −y: zero;
+    // swapping the keypoints makes both 1 px off their lines (smooth-L1
+    // 0.5), and the broadcast loss cannot express either.
+    let pred = Tensor::<4>::from_data(
+        TensorData::new(vec![0.0f32, 0.0, 1.0, -1.0], [1, 2, 1, 2]),
+        &d,
+    );
+    let mask = Tensor::<4>::ones([1, 1, 1, 2], &d);
+    let kps = |x0: f32, x1: f32, y0: f32, y1: f32| {
+        Tensor::<4>::from_data(TensorData::new(vec![x0, x1, y0, y1], [1, 2, 1, 2]), &d)
+    };
+    let own = scalar(
+        voting_loss_dense(
+            pred.clone(),
+            kps(0.0, 1.0, 5.0, -5.0),
+            mask.clone(),
+            1e-12,
+            1.0,
+        )
+        .unwrap(),
+    );
+    assert!(own < 1e-6, "{own}");
+    let swapped = scalar(
+        voting_loss_dense(
+            pred.clone(),
+            kps(1.0, 0.0, -5.0, 5.0),
+            mask.clone(),
+            1e-12,
+            1.0,
+        )
+        .unwrap(),
+    );
+    assert!((swapped - 0.5).abs() < 1e-5, "{swapped}");
+    let wrong = Tensor::<4>::zeros([1, 4, 1, 2], &d);
+    assert!(voting_loss_dense(pred, wrong, mask, 1e-6, 1.0).is_err());
+}
+
+#[test]
 fn vector_field_loss_normalises_by_mask_and_channels() {
     // Mask of 2 pixels, 2 channels; differences 0.5 (→ 0.125) and 2 (→ 1.5)
     // at the masked pixels, and a large one outside the mask (ignored):

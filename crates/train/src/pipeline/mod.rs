@@ -3,7 +3,7 @@
 //! RGB-D frame.
 //!
 //! - **Detect** (beyond `track_within_m`, \[PAPER\] 3 m): the detector over
-//!   the whole frame, tile by tile ([`detect_tiled`](crate::tasks::ssd::tiling::detect_tiled)).
+//!   the whole frame, tile by tile ([`detect_tiled`]).
 //! - **Track** (from 3 m to 1 m): the detector in a window twice the last
 //!   box ([`CropTracker`]).
 //! - **Segment** (within `segment_within_m`, \[PAPER\] 1 m): the RGB-D
@@ -84,6 +84,12 @@ pub trait Segmenter {
     /// The object id of every pixel of `view` (0 = background), row-major
     /// at the view's size.
     fn segment(&self, view: &RgbdView<'_>, device: &Device) -> Result<Vec<u32>>;
+
+    /// Objects it labels as another (merged look-alikes): object → the id
+    /// it writes for it. None by default.
+    fn aliases(&self) -> BTreeMap<u32, u32> {
+        BTreeMap::new()
+    }
 }
 
 /// The classifier that tells look-alike objects apart.
@@ -150,6 +156,10 @@ impl Segmenter for TrainedRgbdUnet {
                 k => self.class_ids.get(k - 1).copied().unwrap_or(0),
             })
             .collect())
+    }
+
+    fn aliases(&self) -> BTreeMap<u32, u32> {
+        self.aliases.clone()
     }
 }
 
@@ -291,6 +301,12 @@ impl PipelineConfig {
         if self.min_region_pixels == 0 {
             return bad("min_region_pixels", "must be at least 1".into());
         }
+        if !(self.tracker.expand.is_finite() && self.tracker.expand >= 1.0) {
+            return bad(
+                "tracker.expand",
+                format!("{} must be at least 1", self.tracker.expand),
+            );
+        }
         Ok(())
     }
 }
@@ -425,16 +441,31 @@ impl Pipeline {
     /// A pipeline in the Detect stage.
     ///
     /// # Errors
-    /// Invalid settings; a target the detector does not detect.
+    /// Invalid settings; a target the detector does not detect, or one the
+    /// segmentation labels as another object with no classifier (or
+    /// `look_alikes` entry) to tell it apart.
     pub fn new(models: PipelineModels, config: PipelineConfig, device: &Device) -> Result<Self> {
         config.validate()?;
-        if let Some(t) = config.target
-            && models.detector.class_of_object(t).is_none()
-        {
-            return Err(TrainError::Config {
-                field: "pipeline.target".into(),
-                reason: format!("the detector does not detect object {t}"),
-            });
+        if let Some(t) = config.target {
+            let bad = |reason: String| {
+                Err(TrainError::Config {
+                    field: "pipeline.target".into(),
+                    reason,
+                })
+            };
+            if models.detector.class_of_object(t).is_none() {
+                return bad(format!("the detector does not detect object {t}"));
+            }
+            if let Some(shown) = models.segmenter.aliases().get(&t)
+                && (models.classifier.is_none()
+                    || !config.look_alikes.contains(&t)
+                    || !config.look_alikes.contains(shown))
+            {
+                return bad(format!(
+                    "the segmentation labels object {t} as object {shown}: \
+                     only the classifier, with both in look_alikes, can find it"
+                ));
+            }
         }
         Ok(Self {
             machine: StageMachine::new(config.stages)?,
@@ -488,6 +519,13 @@ impl Pipeline {
             field: "intrinsics".into(),
             reason: e.to_string(),
         })?;
+        let scale = view.depth_scale.metres_per_unit;
+        if !(scale.is_finite() && scale > 0.0) {
+            return Err(TrainError::Config {
+                field: "depth_scale".into(),
+                reason: format!("{scale} metres per depth unit must be finite and positive"),
+            });
+        }
         let stage = self.machine.stage();
         let mut out = FrameResult {
             index: self.frames,

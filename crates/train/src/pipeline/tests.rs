@@ -331,12 +331,18 @@ fn without_a_target_the_most_confident_detection_is_followed() {
     let r = run(&mut p, &world);
     assert_eq!(r.stage, PipelineStage::Track);
     assert_eq!(r.detections[0].class_id, 1);
-    // Detections below the score threshold are no target.
+    // Detections below the score threshold are neither the target nor
+    // reported.
     let mut p = Pipeline::new(models(&world), config(None), &device()).unwrap();
-    world.set(vec![thing(BOX, BOX, 2.0, (150.0, 300.0), 0.3)]);
+    world.set(vec![
+        thing(BOX, BOX, 2.0, (150.0, 300.0), 0.3),
+        thing(MUG, MUG, 4.0, (400.0, 200.0), 0.6),
+    ]);
     let r = run(&mut p, &world);
-    assert_eq!((r.target_box, r.switch), (None, None));
+    assert_eq!(r.switch, None);
     assert_eq!(r.detections.len(), 1);
+    assert_eq!(r.detections[0].class_id, 6);
+    assert!((r.distance_m.unwrap() - 4.0).abs() < 1e-3);
 }
 
 #[test]
@@ -395,6 +401,46 @@ fn bad_input_and_settings_are_typed_errors() {
     };
     let e = Pipeline::new(models(&world), bad, &device()).unwrap_err();
     assert!(e.to_string().contains("pipeline.range_quantile"), "{e}");
+    let bad = PipelineConfig {
+        tracker: TrackerConfig {
+            expand: 0.5,
+            ..TrackerConfig::default()
+        },
+        ..config(None)
+    };
+    let e = Pipeline::new(models(&world), bad, &device()).unwrap_err();
+    assert!(e.to_string().contains("pipeline.tracker.expand"), "{e}");
+
+    // A segmenter that labels the mug as the cup needs the classifier.
+    struct Merged(World);
+    impl Segmenter for Merged {
+        fn segment(&self, view: &RgbdView<'_>, device: &Device) -> Result<Vec<u32>> {
+            self.0.segment(view, device)
+        }
+        fn aliases(&self) -> BTreeMap<u32, u32> {
+            BTreeMap::from([(MUG, CUP)])
+        }
+    }
+    let merged = || PipelineModels {
+        segmenter: Box::new(Merged(world.clone())),
+        ..models(&world)
+    };
+    assert!(Pipeline::new(merged(), config(Some(MUG)), &device()).is_ok());
+    let no_classifier = PipelineModels {
+        classifier: None,
+        ..merged()
+    };
+    let e = Pipeline::new(no_classifier, config(Some(MUG)), &device()).unwrap_err();
+    assert!(e.to_string().contains("labels object 6 as object 7"), "{e}");
+    let e = Pipeline::new(
+        merged(),
+        PipelineConfig {
+            look_alikes: vec![],
+            ..config(Some(MUG))
+        },
+        &device(),
+    );
+    assert!(e.is_err());
 
     let mut p = Pipeline::new(models(&world), config(None), &device()).unwrap();
     let (rgb, _) = frame(&world);
@@ -413,6 +459,16 @@ fn bad_input_and_settings_are_typed_errors() {
     };
     let e = p.process(&view).unwrap_err().to_string();
     assert!(e.contains("depth") && e.contains("320×240"), "{e}");
+    let (_, depth) = frame(&world);
+    let view = RgbdView {
+        depth: &depth,
+        depth_scale: DepthScale {
+            metres_per_unit: f64::NAN,
+        },
+        ..view
+    };
+    let e = p.process(&view).unwrap_err().to_string();
+    assert!(e.contains("depth_scale"), "{e}");
 }
 
 #[test]

@@ -270,6 +270,7 @@ impl DenseFusionSchedule {
             phase: if refine { REFINER_PHASE } else { 0 },
             decays,
             lr_factor: self.lr_rate.powi(decays as i32),
+            ..Stage::default()
         }
     }
 

@@ -8,6 +8,7 @@
 //! | multi-task VGG16 pose network ([`multitask_vgg`]) | [`crate::Trainer`] | one supervised loss per batch (weighted MSE + dice) |
 //! | RGB-D segmentation U-Net ([`rgbd_unet`]) | [`crate::Trainer`] | one supervised loss per batch (pixel cross-entropy) |
 pub mod densefusion;
+pub mod keypoint_voting;
 pub mod multitask_vgg;
 pub mod rgbd_classifier;
 pub mod rgbd_unet;

@@ -196,6 +196,9 @@ pub struct SegDataset {
     pub frames: Vec<SegFrame>,
     /// Object id of class `k` at `class_ids[k − 1]` (class 0: background).
     pub class_ids: Vec<u32>,
+    /// Objects that share another object's class: object → the object of
+    /// `class_ids` whose class it takes (merged look-alikes).
+    pub aliases: BTreeMap<u32, u32>,
 }
 
 impl SegDataset {
@@ -211,7 +214,30 @@ impl SegDataset {
         Ok(Self {
             frames: Vec::new(),
             class_ids,
+            aliases: BTreeMap::new(),
         })
+    }
+
+    /// The set with `aliases` (object → the object whose class it shares).
+    ///
+    /// # Errors
+    /// An alias onto an object that is not one of the set's classes, or of
+    /// an object that has a class of its own.
+    pub fn with_aliases(mut self, aliases: BTreeMap<u32, u32>) -> Result<Self> {
+        if let Some((o, t)) = aliases
+            .iter()
+            .find(|(o, t)| !self.class_ids.contains(t) || self.class_ids.contains(o))
+        {
+            return Err(TrainError::Config {
+                field: "objects".into(),
+                reason: format!(
+                    "object {o} cannot share the class of object {t}: classes are {:?}",
+                    self.class_ids
+                ),
+            });
+        }
+        self.aliases = aliases;
+        Ok(self)
     }
 
     /// Classes, background included.
@@ -221,6 +247,7 @@ impl SegDataset {
 
     /// The class of object `obj_id` (0 when it is not one of the set's).
     pub fn class_of(&self, obj_id: u32) -> u8 {
+        let obj_id = self.aliases.get(&obj_id).copied().unwrap_or(obj_id);
         self.class_ids
             .iter()
             .position(|&o| o == obj_id)
@@ -284,8 +311,21 @@ impl SegDataset {
         input: &SegInputConfig,
         keep_full: bool,
     ) -> Result<Self> {
+        Self::from_bop_merged(root, split, class_ids, &BTreeMap::new(), input, keep_full)
+    }
+
+    /// [`Self::from_bop`] with objects that share a class
+    /// ([`Self::with_aliases`]).
+    pub fn from_bop_merged(
+        root: &Path,
+        split: &str,
+        class_ids: &[u32],
+        aliases: &BTreeMap<u32, u32>,
+        input: &SegInputConfig,
+        keep_full: bool,
+    ) -> Result<Self> {
         input.validate()?;
-        let mut out = Self::new(class_ids.to_vec())?;
+        let mut out = Self::new(class_ids.to_vec())?.with_aliases(aliases.clone())?;
         let ds = BopDataset::open(root)?;
         for scene_id in ds.scene_ids(split)? {
             let scene = ds.scene(split, scene_id)?;
@@ -503,10 +543,39 @@ pub fn evaluate(
 }
 
 /// Report row names: `background`, then the objects' names.
-fn report_names(data: &Path, class_ids: &[u32]) -> Result<Vec<String>> {
+/// Row names of a report: the background, then each class's object, with
+/// the objects merged into it (`mug/cup`).
+fn report_names(
+    data: &Path,
+    class_ids: &[u32],
+    aliases: &BTreeMap<u32, u32>,
+) -> Result<Vec<String>> {
     let mut names = vec!["background".to_string()];
-    names.extend(class_names(data, class_ids)?);
+    for (&id, name) in class_ids.iter().zip(class_names(data, class_ids)?) {
+        let merged: Vec<u32> = aliases
+            .iter()
+            .filter(|(_, t)| **t == id)
+            .map(|(o, _)| *o)
+            .collect();
+        let mut name = name;
+        for other in class_names(data, &merged)? {
+            name = format!("{name}/{other}");
+        }
+        names.push(name);
+    }
     Ok(names)
+}
+
+/// The look-alike pairs of a dataset's catalogue among `class_ids`, as
+/// aliases: the object with the part → its twin without it.
+pub fn look_alike_aliases(ds: &BopDataset, class_ids: &[u32]) -> Result<BTreeMap<u32, u32>> {
+    let catalog = ds.catalog()?.unwrap_or_default();
+    Ok(catalog
+        .look_alikes
+        .iter()
+        .filter(|l| class_ids.contains(&l.object) && class_ids.contains(&l.twin))
+        .map(|l| (l.object, l.twin))
+        .collect())
 }
 
 /// The training task of [`RgbdUnet`].
@@ -604,6 +673,13 @@ pub struct RgbdUnetRun {
     pub valid_split: String,
     /// Object ids to segment (empty = every object of `models_info.json`).
     pub objects: Vec<u32>,
+    /// Segment look-alikes (the dataset catalogue's pairs of objects with
+    /// the same texture and different geometry, such as the mug and the
+    /// cup) as one class, named after both; the RGB-D classifier tells
+    /// them apart ([`crate::pipeline`]). \[PAPER\] the system corrects
+    /// the class of such objects with the classifier; whether the
+    /// segmentation kept them apart is \[VAGUE\]; default off.
+    pub merge_look_alikes: bool,
 }
 
 impl Default for RgbdUnetRun {
@@ -624,6 +700,7 @@ impl Default for RgbdUnetRun {
             train_split: "train".into(),
             valid_split: "val".into(),
             objects: Vec::new(),
+            merge_look_alikes: false,
         }
     }
 }
@@ -691,6 +768,9 @@ struct SavedTask {
     train_split: String,
     valid_split: String,
     class_ids: Vec<u32>,
+    /// Objects that share another's class (absent in runs before it).
+    #[serde(default)]
+    aliases: BTreeMap<u32, u32>,
     class_weights: Vec<f32>,
 }
 
@@ -699,6 +779,8 @@ struct SavedTask {
 pub struct RgbdUnetRunResult {
     /// Object id of each class `k ≥ 1` (at `k − 1`).
     pub class_ids: Vec<u32>,
+    /// Objects that share another's class.
+    pub aliases: BTreeMap<u32, u32>,
     /// History and best metric.
     pub state: crate::history::TrainState,
     /// Training frames.
@@ -720,18 +802,30 @@ impl RgbdUnetRun {
     ) -> Result<RgbdUnetRunResult> {
         self.input.validate()?;
         let ds = BopDataset::open(data)?;
-        let class_ids: Vec<u32> = if self.objects.is_empty() {
+        let objects: Vec<u32> = if self.objects.is_empty() {
             ds.models_info().keys().copied().collect()
         } else {
             self.objects.clone()
         };
+        let aliases = if self.merge_look_alikes {
+            look_alike_aliases(&ds, &objects)?
+        } else {
+            BTreeMap::new()
+        };
+        let class_ids: Vec<u32> = objects
+            .into_iter()
+            .filter(|o| !aliases.contains_key(o))
+            .collect();
         let model = self.model_config(class_ids.len())?;
-        let train = SegDataset::from_bop(data, &self.train_split, &class_ids, &self.input, false)?;
+        let load = |split: &str, keep_full| {
+            SegDataset::from_bop_merged(data, split, &class_ids, &aliases, &self.input, keep_full)
+        };
+        let train = load(&self.train_split, false)?;
         let has_valid = ds.scene_ids(&self.valid_split).is_ok_and(|s| !s.is_empty());
         let valid = if has_valid {
-            SegDataset::from_bop(data, &self.valid_split, &class_ids, &self.input, true)?
+            load(&self.valid_split, true)?
         } else {
-            SegDataset::new(class_ids.clone())?
+            SegDataset::new(class_ids.clone())?.with_aliases(aliases.clone())?
         };
         let maps: Vec<&[u8]> = train.frames.iter().map(|f| f.labels.as_slice()).collect();
         let weights = class_weights(self.class_weighting, &maps, train.num_classes());
@@ -744,6 +838,7 @@ impl RgbdUnetRun {
             train_split: self.train_split.clone(),
             valid_split: self.valid_split.clone(),
             class_ids: class_ids.clone(),
+            aliases: aliases.clone(),
             class_weights: weights.clone(),
         };
         let task = RgbdUnetTask {
@@ -763,6 +858,7 @@ impl RgbdUnetRun {
         let outcome = trainer.fit(&task, net, task_json, resume)?;
         Ok(RgbdUnetRunResult {
             class_ids,
+            aliases,
             state: outcome.state,
             train_samples: task.train.frames.len(),
             valid_samples: task.valid.frames.len(),
@@ -778,6 +874,9 @@ pub struct TrainedRgbdUnet {
     pub model: RgbdUnet,
     /// Object id of each class `k ≥ 1` (at `k − 1`).
     pub class_ids: Vec<u32>,
+    /// Objects that share another's class (merged look-alikes): they are
+    /// segmented, and written, as that object.
+    pub aliases: BTreeMap<u32, u32>,
     /// Input settings of the run.
     pub input: SegInputConfig,
 }
@@ -803,19 +902,28 @@ impl TrainedRgbdUnet {
         Ok(Self {
             model: dir.load_best_model(model)?,
             class_ids: task.class_ids,
+            aliases: task.aliases,
             input: task.input,
         })
     }
 
     /// Every frame of BOP split `split`, with full-size labels.
     pub fn frames(&self, data: &Path, split: &str) -> Result<SegDataset> {
-        SegDataset::from_bop(data, split, &self.class_ids, &self.input, true)
+        SegDataset::from_bop_merged(
+            data,
+            split,
+            &self.class_ids,
+            &self.aliases,
+            &self.input,
+            true,
+        )
     }
 
     /// The class map of one frame at its own size (0 = background, `k` =
     /// object `class_ids[k − 1]`).
     pub fn segment(&self, frame: &Frame, device: &Device) -> Result<Vec<u8>> {
-        let mut one = SegDataset::new(self.class_ids.clone())?;
+        let mut one =
+            SegDataset::new(self.class_ids.clone())?.with_aliases(self.aliases.clone())?;
         one.push_frame(frame, &self.input, false)?;
         Ok(predict_frames(&self.model, &one, &[0], device)?
             .pop()
@@ -833,7 +941,7 @@ impl TrainedRgbdUnet {
         evaluate(
             &self.model,
             data,
-            &report_names(root, &self.class_ids)?,
+            &report_names(root, &self.class_ids, &self.aliases)?,
             device,
         )
     }
@@ -863,7 +971,7 @@ impl TrainedRgbdUnet {
                 ),
             })?;
         let data = self.frames(root, split)?;
-        let names = report_names(root, &self.class_ids)?;
+        let names = report_names(root, &self.class_ids, &self.aliases)?;
         let mut files = Vec::with_capacity(data.frames.len());
         let cm = confusion_over(&self.model, &data, device, |f, pred| {
             let labels: Vec<u8> = pred

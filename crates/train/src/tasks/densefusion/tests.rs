@@ -33,7 +33,8 @@ fn the_stage_follows_densefusions_margins() {
             Stage {
                 phase: 0,
                 decays: 1,
-                lr_factor: 0.3
+                lr_factor: 0.3,
+                ..Stage::default()
             }
         );
     }
@@ -199,6 +200,7 @@ fn the_refiner_phase_trains_only_the_refiner() {
         phase: REFINER_PHASE,
         decays: 1,
         lr_factor: 0.3,
+        ..Stage::default()
     };
     let loss = densefusion_loss(&model, batch(), &schedule, &refine);
     let value: f32 = loss.clone().into_scalar();

@@ -57,6 +57,50 @@ fn tiny_input() -> SegInputConfig {
 }
 
 #[test]
+fn merged_look_alikes_share_one_class_named_after_both() {
+    let dir = tempfile::tempdir().unwrap();
+    write_dataset(dir.path());
+    let ds = BopDataset::open(dir.path()).unwrap();
+    let all: Vec<u32> = (1..=7).collect();
+    // The generator's catalogue pairs the mug (6) with the cup (7).
+    let aliases = look_alike_aliases(&ds, &all).unwrap();
+    assert_eq!(aliases, BTreeMap::from([(6, 7)]));
+    assert!(look_alike_aliases(&ds, &[1, 6]).unwrap().is_empty());
+    let classes = [1, 2, 3, 4, 5, 7];
+    let data =
+        SegDataset::from_bop_merged(dir.path(), "train", &classes, &aliases, &tiny_input(), true)
+            .unwrap();
+    assert_eq!(data.num_classes(), 7);
+    assert_eq!((data.class_of(6), data.class_of(7)), (6, 6));
+    let frame = ds.scene("train", 0).unwrap().load_frame(0).unwrap();
+    let full = data.frames[0].full_labels.as_ref().unwrap();
+    for inst in &frame.instances {
+        // The mug takes the cup's class; every other object its own.
+        let shown = if inst.obj_id == 6 { 7 } else { inst.obj_id };
+        let want = classes.iter().position(|&c| c == shown).unwrap() as u8 + 1;
+        for (k, &m) in inst.mask_visib.as_ref().unwrap().data.iter().enumerate() {
+            if m {
+                assert_eq!(full[k], want, "object {} pixel {k}", inst.obj_id);
+            }
+        }
+    }
+    let names = report_names(dir.path(), &classes, &aliases).unwrap();
+    assert_eq!(names[6], "cup/mug");
+    // An alias onto no class, or of an object with a class of its own.
+    let e = SegDataset::new(vec![1, 7])
+        .unwrap()
+        .with_aliases(BTreeMap::from([(6, 5)]))
+        .unwrap_err();
+    assert!(e.to_string().contains("object 6"), "{e}");
+    assert!(
+        SegDataset::new(vec![1, 7])
+            .unwrap()
+            .with_aliases(BTreeMap::from([(1, 7)]))
+            .is_err()
+    );
+}
+
+#[test]
 fn frames_carry_class_maps_at_both_sizes() {
     let dir = tempfile::tempdir().unwrap();
     write_dataset(dir.path());

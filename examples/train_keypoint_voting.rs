@@ -1,0 +1,139 @@
+//! Trains the keypoint-voting network (seed 003: a ResNet-50 v2 feature
+//! pyramid predicting per-pixel classes and keypoint directions, trained
+//! with the distance-regularised voting loss; RANSAC voting and EPnP give
+//! the pose) from nothing on the built-in synthetic data, RGB only, and
+//! evaluates it on held-out scenes.
+//!
+//! ```text
+//! cargo run --release --example train_keypoint_voting [-- --ablation]
+//! ```
+//!
+//! It writes a BOP dataset with three splits rendered from different seeds
+//! (`train`, `val` for the best epoch, `test` held out), trains
+//! `KeypointVotingRun::cpu_tiny` on flex, estimates the test split's poses
+//! and reports the paper's metrics: ADD(-S) below 10 % of the diameter and
+//! the 2D projection error below 5 px (at 640×480). `--ablation` also
+//! trains, on the same data and budget, the same network without the voting
+//! loss and PVNet's ResNet-18 design. Everything goes under
+//! `target/posekit-examples/keypoint-voting/` (`report.md`, each run's BOP
+//! results `run-K/test.csv`).
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Instant;
+
+use posekit_data::bop::write_results_csv;
+use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
+use posekit_models::KeypointBackbone;
+use posekit_train::Output;
+use posekit_train::tasks::keypoint_voting::{KeypointVotingRun, TrainedKeypointVoting};
+
+/// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
+#[global_allocator]
+static ALLOC: posekit_nn::alloc::Allocator = posekit_nn::alloc::Allocator;
+
+/// The example's data: scenes and seed per split, 10 frames per scene.
+const SPLITS: [SplitSpec<'static>; 3] = [
+    SplitSpec {
+        name: "train",
+        scenes: 60,
+        seed: 41,
+    },
+    SplitSpec {
+        name: "val",
+        scenes: 2,
+        seed: 42,
+    },
+    SplitSpec {
+        name: "test",
+        scenes: 6,
+        seed: 43,
+    },
+];
+
+fn main() {
+    posekit_nn::alloc::keep_freed_memory();
+    if let Err(e) = run() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn runs() -> Result<Vec<(&'static str, KeypointVotingRun)>, String> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let ablation = match args.as_slice() {
+        [] => false,
+        [flag] if flag == "--ablation" => true,
+        _ => return Err("usage: train_keypoint_voting [--ablation]".into()),
+    };
+    let base = KeypointVotingRun::cpu_tiny();
+    let mut runs = vec![("ResNet-50 v2 pyramid, voting loss", base.clone())];
+    if ablation {
+        let mut plain = base.clone();
+        plain.loss.voting_loss = false;
+        runs.push(("ResNet-50 v2 pyramid, no voting loss", plain));
+        let mut pvnet = base;
+        pvnet.model.backbone = KeypointBackbone::PvnetResNet18;
+        runs.push(("PVNet ResNet-18, voting loss", pvnet));
+    }
+    Ok(runs)
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
+    let runs = runs()?;
+    let root =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("target/posekit-examples/keypoint-voting");
+    let data = root.join("data");
+    let t0 = Instant::now();
+    let base = SynthConfig {
+        frames_per_scene: 10,
+        ..SynthConfig::default()
+    };
+    for (split, w) in SPLITS.iter().zip(write_splits(&data, &base, &SPLITS)?) {
+        eprintln!(
+            "{}: {} frames, {} instances",
+            split.name, w.frames, w.instances
+        );
+    }
+    let data_s = t0.elapsed().as_secs_f64();
+    let device = burn::tensor::Device::flex();
+    let mut md = String::new();
+    writeln!(
+        md,
+        "# Keypoint-voting network on held-out synthetic scenes\n\n`cargo run --release --example train_keypoint_voting{}`: the built-in generator's seven objects, RGB only; one pose per object and test frame (its first instance). Data {data_s:.0} s.\n\n| run | test instances | ADD(-S) < 10 % d | 2D proj. < 5 px | not found | epochs | training (s) |\n|---|---:|---:|---:|---:|---:|---:|",
+        if runs.len() > 1 { " -- --ablation" } else { "" }
+    )?;
+    for (k, (name, config)) in runs.iter().enumerate() {
+        let run_dir = root.join(format!("run-{k}"));
+        if run_dir.exists() {
+            std::fs::remove_dir_all(&run_dir)?;
+        }
+        let t1 = Instant::now();
+        let result = config.train(&data, &run_dir, false, Output::Auto)?;
+        let train_s = t1.elapsed().as_secs_f64();
+        let trained = TrainedKeypointVoting::load(&run_dir, &device)?;
+        let report = trained.evaluate_split(&data, "test", &device)?;
+        write_results_csv(
+            &trained.predict_split(&data, "test", &device)?,
+            &run_dir.join("test.csv"),
+        )?;
+        writeln!(
+            md,
+            "| {name} | {} | {:.1} % | {:.1} % | {} | {} | {train_s:.0} |",
+            report.instances,
+            100.0 * report.add_10,
+            100.0 * report.proj_5px,
+            report.not_found,
+            result.state.epochs_done,
+        )?;
+        eprintln!(
+            "{name}: ADD(-S) {:.1} %, 2D projection {:.1} %, {train_s:.0} s",
+            100.0 * report.add_10,
+            100.0 * report.proj_5px
+        );
+    }
+    writeln!(md, "\nTotal {:.0} s.", t0.elapsed().as_secs_f64())?;
+    std::fs::write(root.join("report.md"), &md)?;
+    println!("{md}");
+    Ok(())
+}
