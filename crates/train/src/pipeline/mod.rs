@@ -12,9 +12,11 @@
 //!   geometry) corrects their class; the pose network estimates and refines
 //!   the pose of every region it knows.
 //!
-//! [`stages`] holds the switching rules (hysteresis, lost target) and the
-//! hand-offs between them: which detection becomes the track, where the
-//! track restarts when segmentation loses the target.
+//! [`stages`] holds the switching rules (hysteresis, lost target).
+//! [`Pipeline`] does the hand-offs: the detection that triggers the switch
+//! starts the track, whose `max_misses` follows `stages.lost_after`; when
+//! segmentation loses the target, the track restarts from the box of the
+//! target's last region.
 //!
 //! Each stage is a trait ([`FrameDetector`], [`Segmenter`],
 //! [`LookAlikeClassifier`], [`PoseEstimator`]) that posekit's trained
