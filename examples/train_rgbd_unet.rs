@@ -5,7 +5,7 @@
 //! scenes.
 //!
 //! ```text
-//! cargo run --release --example train_rgbd_unet [-- --ablation] [--merge-look-alikes]
+//! cargo run --release --example train_rgbd_unet [-- [--ablation] [--merge-look-alikes]]
 //! ```
 //!
 //! It writes a BOP dataset with three splits rendered from different seeds
