@@ -602,14 +602,7 @@ impl Pipeline {
     }
 
     fn box_range(&self, view: &RgbdView<'_>, b: &BBox) -> Option<f64> {
-        let (w, h) = (view.depth.width, view.depth.height);
-        let c = b.clip(w as f64, h as f64);
-        let (x0, x1) = (c.x1.floor() as usize, (c.x2.ceil() as usize).min(w));
-        let (y0, y1) = (c.y1.floor() as usize, (c.y2.ceil() as usize).min(h));
-        self.range(
-            view,
-            (y0..y1).flat_map(move |y| (x0..x1).map(move |x| y * w + x)),
-        )
+        self.range(view, box_pixels(b, view.depth.width, view.depth.height))
     }
 
     fn target_class(&self) -> Option<usize> {
@@ -758,25 +751,20 @@ impl Pipeline {
     }
 }
 
+/// Row-major indices of the pixels of a `width × height` image that `b`
+/// touches, clipped to the image.
+fn box_pixels(b: &BBox, width: usize, height: usize) -> impl Iterator<Item = usize> {
+    let c = b.clip(width as f64, height as f64);
+    let (x0, x1) = (c.x1.floor() as usize, (c.x2.ceil() as usize).min(width));
+    let (y0, y1) = (c.y1.floor() as usize, (c.y2.ceil() as usize).min(height));
+    (y0..y1).flat_map(move |y| (x0..x1).map(move |x| y * width + x))
+}
+
 /// Pixels of `mask` inside `b`.
 fn pixels_in(mask: &Mask, b: &BBox) -> usize {
-    let c = b.clip(mask.width as f64, mask.height as f64);
-    let (x0, x1) = (
-        c.x1.max(0.0) as usize,
-        (c.x2.ceil() as usize).min(mask.width),
-    );
-    let (y0, y1) = (
-        c.y1.max(0.0) as usize,
-        (c.y2.ceil() as usize).min(mask.height),
-    );
-    (y0..y1)
-        .map(|y| {
-            mask.data[y * mask.width + x0..y * mask.width + x1.max(x0)]
-                .iter()
-                .filter(|&&v| v)
-                .count()
-        })
-        .sum()
+    box_pixels(b, mask.width, mask.height)
+        .filter(|&i| mask.data[i])
+        .count()
 }
 
 /// The connected regions (4-neighbours) of each object id of `labels`

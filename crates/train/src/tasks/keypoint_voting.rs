@@ -44,6 +44,7 @@ use imageproc::geometric_transformations::{Border, Interpolation, Projection, wa
 use nalgebra::{Matrix2, Point2, Point3};
 use posekit_data::augment::{PhotometricConfig, photometric};
 use posekit_data::bop::{BopDataset, BopResult, Frame};
+use posekit_data::targets::crop_frame;
 use posekit_geometry::pnp::{LmConfig, epnp, refine_pose};
 use posekit_geometry::points::{FpsStart, farthest_point_sampling};
 use posekit_geometry::voting::{DirectionField, VotingConfig, vote_point};
@@ -195,6 +196,9 @@ pub struct KeypointDataset {
     pub class_ids: Vec<u32>,
     /// Keypoints of each class's object (object frame, metres).
     pub keypoints: Vec<Vec<Point3<f64>>>,
+    /// Evaluation model of each class's object (empty for a set made
+    /// without a dataset).
+    pub models: Vec<ObjectModel>,
 }
 
 /// Instances smaller than this many visible pixels at the input scale are
@@ -220,14 +224,19 @@ impl KeypointDataset {
             });
         }
         let ds = BopDataset::open(root)?;
-        let keypoints = class_ids
+        let models = class_ids
             .iter()
-            .map(|&id| settings.keypoints(load_object_model(&ds, id)?.points_m()))
+            .map(|&id| load_object_model(&ds, id))
+            .collect::<Result<Vec<_>>>()?;
+        let keypoints = models
+            .iter()
+            .map(|m| settings.keypoints(m.points_m()))
             .collect::<Result<Vec<_>>>()?;
         let mut out = Self {
             samples: Vec::new(),
             class_ids: class_ids.to_vec(),
             keypoints,
+            models,
         };
         for scene_id in ds.scene_ids(split)? {
             let scene = ds.scene(split, scene_id)?;
@@ -246,80 +255,68 @@ impl KeypointDataset {
 
     /// Resamples `frame` to the input size and adds it.
     pub fn push_frame(&mut self, frame: &Frame, input: &KeypointInputConfig) -> Result<()> {
-        let (fw, fh) = (frame.width(), frame.height());
         let (w, h) = (input.width, input.height);
-        let (sx, sy) = (w as f64 / fw as f64, h as f64 / fh as f64);
-        let rgb = image::imageops::resize(
-            &frame.rgb,
-            w as u32,
-            h as u32,
-            image::imageops::FilterType::Triangle,
-        );
-        let k = frame.intrinsics;
-        let intrinsics = Intrinsics {
-            fx: k.fx * sx,
-            fy: k.fy * sy,
-            cx: (k.cx + 0.5) * sx - 0.5,
-            cy: (k.cy + 0.5) * sy - 0.5,
-            skew: k.skew * sx,
-        };
+        let crop = crop_frame(
+            frame,
+            [0.0, 0.0, frame.width() as f64, frame.height() as f64],
+            w,
+            h,
+        )?;
         let mut instance_map = vec![0u8; w * h];
         let mut instances = Vec::new();
-        for inst in &frame.instances {
+        for (inst, mask) in frame.instances.iter().zip(&crop.masks) {
             let Some(class) = self.class_ids.iter().position(|&o| o == inst.obj_id) else {
                 continue;
             };
-            let Some(mask) = inst.mask_visib.as_ref() else {
+            if inst.mask_visib.is_none() || mask.count() < MIN_INSTANCE_PIXELS {
                 continue;
-            };
+            }
             if instances.len() == 254 {
                 break;
-            }
-            // Nearest resample: output pixel (x, y) reads the source pixel
-            // under its centre.
-            let slot = instances.len() as u8 + 1;
-            let mut count = 0;
-            for y in 0..h {
-                let src_y = (((y as f64 + 0.5) / sy) as usize).min(fh - 1);
-                for x in 0..w {
-                    let src_x = (((x as f64 + 0.5) / sx) as usize).min(fw - 1);
-                    if mask.data[src_y * fw + src_x] {
-                        instance_map[y * w + x] = slot;
-                        count += 1;
-                    }
-                }
-            }
-            if count < MIN_INSTANCE_PIXELS {
-                instance_map
-                    .iter_mut()
-                    .filter(|v| **v == slot)
-                    .for_each(|v| *v = 0);
-                continue;
             }
             let cam = inst.pose.transform_points(&self.keypoints[class]);
             if cam.iter().any(|p| p.z <= 0.0) {
                 continue;
             }
-            let keypoints = cam
-                .iter()
-                .map(|p| intrinsics.project_unchecked(p))
-                .collect();
+            let slot = instances.len() as u8 + 1;
+            for (v, _) in instance_map.iter_mut().zip(&mask.data).filter(|p| *p.1) {
+                *v = slot;
+            }
             instances.push(SampleInstance {
                 class: class as u8 + 1,
                 obj_id: inst.obj_id,
-                keypoints,
+                keypoints: cam
+                    .iter()
+                    .map(|p| crop.intrinsics.project_unchecked(p))
+                    .collect(),
                 pose: inst.pose,
             });
         }
         self.samples.push(KeypointSample {
-            rgb,
+            rgb: crop.rgb,
             instance_map,
             instances,
-            intrinsics,
-            scale: sx,
+            intrinsics: crop.intrinsics,
+            scale: w as f64 / frame.width() as f64,
             source: (frame.scene_id, frame.im_id),
         });
         Ok(())
+    }
+
+    /// The class of every pixel of every sample, for the class weights.
+    pub fn label_maps(&self) -> Vec<Vec<u8>> {
+        self.samples
+            .iter()
+            .map(|s| {
+                s.instance_map
+                    .iter()
+                    .map(|&v| match usize::from(v) {
+                        0 => 0,
+                        t => s.instances[t - 1].class,
+                    })
+                    .collect()
+            })
+            .collect()
     }
 
     /// Classes with the background.
@@ -810,42 +807,63 @@ pub struct KeypointReport {
     pub not_found: usize,
 }
 
-/// Estimates every sample of `data` and scores the instances (one per
-/// object and frame: the first of each; PVNet's single-instance setting).
+/// Runs `model` over every sample of `data` (batches of 4) and hands each
+/// sample, its pose per class (from the object keypoints `keypoints`) and
+/// its share of the batch's wall time to `each`.
+pub fn estimate_split(
+    model: &KeypointVoting,
+    data: &KeypointDataset,
+    keypoints: &[Vec<Point3<f64>>],
+    config: &KeypointInference,
+    device: &Device,
+    mut each: impl FnMut(&KeypointSample, Vec<std::result::Result<KeypointPose, NotFound>>, f64),
+) -> Result<()> {
+    let mut rng = StdRng::seed_from_u64(7);
+    let all: Vec<usize> = (0..data.samples.len()).collect();
+    for chunk in all.chunks(4) {
+        let t = std::time::Instant::now();
+        let outs = host_outputs(model, data, chunk, device)?;
+        for (out, &i) in outs.iter().zip(chunk) {
+            let s = &data.samples[i];
+            let poses = estimate_poses(out, keypoints, &s.intrinsics, config, &mut rng);
+            each(s, poses, t.elapsed().as_secs_f64() / chunk.len() as f64);
+        }
+    }
+    Ok(())
+}
+
+/// Estimates every sample of `data` with the object keypoints `keypoints`
+/// and scores the instances against `data`'s models (one per object and
+/// frame: the first of each; PVNet's single-instance setting).
 pub fn evaluate(
     model: &KeypointVoting,
     data: &KeypointDataset,
-    models: &BTreeMap<u32, ObjectModel>,
+    keypoints: &[Vec<Point3<f64>>],
     config: &KeypointInference,
     device: &Device,
 ) -> Result<KeypointReport> {
-    let mut rng = StdRng::seed_from_u64(7);
     let (mut n, mut add_ok, mut proj_ok, mut missed) = (0usize, 0usize, 0usize, 0usize);
-    let all: Vec<usize> = (0..data.samples.len()).collect();
-    for chunk in all.chunks(4) {
-        for (out, &i) in host_outputs(model, data, chunk, device)?.iter().zip(chunk) {
-            let s = &data.samples[i];
-            let poses = estimate_poses(out, &data.keypoints, &s.intrinsics, config, &mut rng);
-            let mut seen = std::collections::BTreeSet::new();
-            for inst in s.instances.iter().filter(|t| seen.insert(t.class)) {
-                let Some(model_m) = models.get(&inst.obj_id) else {
-                    continue;
-                };
-                n += 1;
-                match &poses[usize::from(inst.class) - 1] {
-                    Ok(est) => {
-                        let d = add_or_add_s_m(&est.pose, &inst.pose, model_m);
-                        add_ok += usize::from(d < 0.1 * model_m.diameter_m());
-                        let px = proj_2d_px(&est.pose, &inst.pose, model_m, &s.intrinsics)
-                            .unwrap_or(f64::INFINITY);
-                        // Pixels of the input; the frame's are 1/scale.
-                        proj_ok += usize::from(px / s.scale < 5.0);
-                    }
-                    Err(_) => missed += 1,
+    estimate_split(model, data, keypoints, config, device, |s, poses, _| {
+        let mut seen = std::collections::BTreeSet::new();
+        for inst in s.instances.iter().filter(|t| seen.insert(t.class)) {
+            let class = usize::from(inst.class) - 1;
+            let Some(model_m) = data.models.get(class) else {
+                continue;
+            };
+            n += 1;
+            match &poses[class] {
+                Ok(est) => {
+                    let d = add_or_add_s_m(&est.pose, &inst.pose, model_m);
+                    add_ok += usize::from(d < 0.1 * model_m.diameter_m());
+                    let px = proj_2d_px(&est.pose, &inst.pose, model_m, &s.intrinsics)
+                        .unwrap_or(f64::INFINITY);
+                    // Pixels of the input; the frame's are 1/scale.
+                    proj_ok += usize::from(px / s.scale < 5.0);
                 }
+                Err(_) => missed += 1,
             }
         }
-    }
+    })?;
     let frac = |k: usize| if n == 0 { 0.0 } else { k as f64 / n as f64 };
     Ok(KeypointReport {
         instances: n,
@@ -874,8 +892,6 @@ pub struct KeypointVotingTask {
     pub train: KeypointDataset,
     /// Validation frames.
     pub valid: KeypointDataset,
-    /// Evaluation models of the objects.
-    pub models: BTreeMap<u32, ObjectModel>,
     /// Augmentation (`None`: off).
     pub augment: Option<KeypointAugment>,
     /// Loss weights.
@@ -884,24 +900,6 @@ pub struct KeypointVotingTask {
     pub inference: KeypointInference,
     /// Cross-entropy weight of each class (background first).
     pub class_weights: Vec<f32>,
-}
-
-impl KeypointDataset {
-    /// The class of every pixel of every sample, for the class weights.
-    pub fn label_maps(&self) -> Vec<Vec<u8>> {
-        self.samples
-            .iter()
-            .map(|s| {
-                s.instance_map
-                    .iter()
-                    .map(|&v| match usize::from(v) {
-                        0 => 0,
-                        t => s.instances[t - 1].class,
-                    })
-                    .collect()
-            })
-            .collect()
-    }
 }
 
 impl TrainTask for KeypointVotingTask {
@@ -948,7 +946,13 @@ impl TrainTask for KeypointVotingTask {
         if self.valid.samples.is_empty() {
             return Ok(BTreeMap::new());
         }
-        let r = evaluate(model, &self.valid, &self.models, &self.inference, device)?;
+        let r = evaluate(
+            model,
+            &self.valid,
+            &self.valid.keypoints,
+            &self.inference,
+            device,
+        )?;
         Ok(BTreeMap::from([
             (ADD_METRIC.to_string(), r.add_10),
             ("proj_5px".to_string(), r.proj_5px),
@@ -1100,6 +1104,7 @@ impl KeypointVotingRun {
                 samples: Vec::new(),
                 class_ids: class_ids.clone(),
                 keypoints: train.keypoints.clone(),
+                models: Vec::new(),
             }
         };
         let model = model_config(&self.model, &train);
@@ -1107,10 +1112,6 @@ impl KeypointVotingRun {
             field: "model".into(),
             reason,
         })?;
-        let models = class_ids
-            .iter()
-            .map(|&id| Ok((id, load_object_model(&ds, id)?)))
-            .collect::<Result<BTreeMap<_, _>>>()?;
         let saved = SavedTask {
             model: model.clone(),
             keypoints: self.keypoints,
@@ -1129,7 +1130,6 @@ impl KeypointVotingRun {
         let task = KeypointVotingTask {
             train,
             valid,
-            models,
             augment: self.augment.clone(),
             loss: self.loss,
             inference: self.inference,
@@ -1218,23 +1218,18 @@ impl TrainedKeypointVoting {
         KeypointDataset::from_bop(data, split, &self.class_ids, &self.settings, &self.input)
     }
 
-    /// ADD(-S) and 2D-projection accuracy on a BOP split.
+    /// ADD(-S) and 2D-projection accuracy on a BOP split (poses from the
+    /// run's keypoints).
     pub fn evaluate_split(
         &self,
         data: &Path,
         split: &str,
         device: &Device,
     ) -> Result<KeypointReport> {
-        let ds = BopDataset::open(data)?;
-        let models = self
-            .class_ids
-            .iter()
-            .map(|&id| Ok((id, load_object_model(&ds, id)?)))
-            .collect::<Result<BTreeMap<_, _>>>()?;
         evaluate(
             &self.model,
             &self.samples(data, split)?,
-            &models,
+            &self.keypoints,
             &self.inference,
             device,
         )
@@ -1248,22 +1243,14 @@ impl TrainedKeypointVoting {
         device: &Device,
     ) -> Result<Vec<BopResult>> {
         let samples = self.samples(data, split)?;
-        let mut rng = StdRng::seed_from_u64(7);
         let mut rows = Vec::new();
-        let all: Vec<usize> = (0..samples.samples.len()).collect();
-        for chunk in all.chunks(4) {
-            let t = std::time::Instant::now();
-            let outs = host_outputs(&self.model, &samples, chunk, device)?;
-            for (out, &i) in outs.iter().zip(chunk) {
-                let s = &samples.samples[i];
-                let poses = estimate_poses(
-                    out,
-                    &self.keypoints,
-                    &s.intrinsics,
-                    &self.inference,
-                    &mut rng,
-                );
-                let time_s = t.elapsed().as_secs_f64() / chunk.len() as f64;
+        estimate_split(
+            &self.model,
+            &samples,
+            &self.keypoints,
+            &self.inference,
+            device,
+            |s, poses, time_s| {
                 for (c, p) in poses.into_iter().enumerate() {
                     if let Ok(p) = p {
                         rows.push(BopResult {
@@ -1276,8 +1263,8 @@ impl TrainedKeypointVoting {
                         });
                     }
                 }
-            }
-        }
+            },
+        )?;
         Ok(rows)
     }
 }
