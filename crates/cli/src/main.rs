@@ -10,6 +10,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 use posekit_data::synth::meshes::BuiltinObject;
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
+use posekit_train::tasks::center_voting::{CenterVotingRun, TrainedCenterVoting};
 use posekit_train::tasks::densefusion::{DenseFusionRun, TrainedDenseFusion};
 use posekit_train::tasks::keypoint_voting::{KeypointVotingRun, TrainedKeypointVoting};
 use posekit_train::tasks::multitask_vgg::{MultiTaskVggRun, TrainedMultiTaskVgg};
@@ -240,6 +241,10 @@ enum Model {
     /// directions from a ResNet-50 v2 pyramid, RANSAC voting and EPnP
     /// (seed 003).
     KeypointVoting,
+    /// The centre-voting network: EfficientDet with a BiFPN over P2–P7,
+    /// per-pixel classes, centre directions, depth and quaternions, one
+    /// RANSAC voting layer for centres, instances and rotation (seed 004).
+    CenterVoting,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -624,6 +629,49 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             );
             Ok(ExitCode::SUCCESS)
         }
+        Command::Train {
+            model: Model::CenterVoting,
+            data,
+            config,
+            device,
+            out,
+            resume,
+            plain,
+            epochs,
+            seed,
+        } => {
+            let mut c: CenterVotingRun = settings_or_default(config.as_deref())?;
+            override_training(&mut c.train, device.as_deref(), epochs, seed)?;
+            let result = c.train(&data, &out, resume, output_of(plain))?;
+            println!(
+                "trained center-voting ({} objects) on {} frames ({} validation) into {}; {}",
+                result.class_ids.len(),
+                result.train_samples,
+                result.valid_samples,
+                out.display(),
+                run_summary(&result.state, "ADD(-S) < 10% d", |v| format!(
+                    "{:.1}%",
+                    v * 100.0
+                ))
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Predict {
+            model: Model::CenterVoting,
+            run,
+            data,
+            split,
+            out,
+            device,
+            stage: _,
+        } => {
+            let device = parse_device(&device)?;
+            let trained = TrainedCenterVoting::load(&run, &device)?;
+            let rows = trained.predict_split(&data, &split, &device)?;
+            posekit_data::bop::write_results_csv(&rows, &out)?;
+            println!("{} pose estimates written to {}", rows.len(), out.display());
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Predict {
             model: Model::KeypointVoting,
             run,
@@ -830,6 +878,21 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             m.num_keypoints = c.keypoints.num_keypoints;
             m.check().map_err(Message)?;
             print_summary(&m.init(&burn::tensor::Device::flex()), "keypoint-voting");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Info {
+            model: Model::CenterVoting,
+            config,
+            classes,
+        } => {
+            let c: CenterVotingRun = settings_or_default(config.as_deref())?;
+            if classes == 0 {
+                return fail("--classes: must be at least 1");
+            }
+            let mut m = c.model.clone();
+            m.num_objects = classes;
+            m.check().map_err(Message)?;
+            print_summary(&m.init(&burn::tensor::Device::flex()), "center-voting");
             Ok(ExitCode::SUCCESS)
         }
         Command::Info {

@@ -529,6 +529,73 @@ batch_size = 2
 }
 
 #[test]
+fn center_voting_trains_predicts_bop_results_and_reports_its_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    for (split, seed) in [("train", "1"), ("val", "2")] {
+        synth(&data, split, "1", "2", seed, &[]);
+    }
+    let cfg = dir.path().join("cv.toml");
+    std::fs::write(
+        &cfg,
+        r#"
+loss_points = 20
+[model]
+variant = "B0"
+bifpn_width = 16
+bifpn_repeats = 1
+decoder_widths = [8, 8]
+pad_multiple = 32
+[input]
+width = 64
+height = 48
+[train]
+epochs = 1
+batch_size = 2
+"#,
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let out = ok(&[
+        "train",
+        "center-voting",
+        "--data",
+        s(&data),
+        "--out",
+        s(&run),
+        "--config",
+        s(&cfg),
+        "--plain",
+    ]);
+    assert!(
+        out.contains("trained center-voting (7 objects) on 2 frames (2 validation)"),
+        "{out}"
+    );
+    let csv = dir.path().join("results.csv");
+    let out = ok(&[
+        "predict",
+        "center-voting",
+        "--run",
+        s(&run),
+        "--data",
+        s(&data),
+        "--split",
+        "val",
+        "--out",
+        s(&csv),
+    ]);
+    assert!(out.contains("pose estimates written"), "{out}");
+    let rows = posekit_data::bop::read_results_csv(&csv).unwrap();
+    assert!(rows.iter().all(|r| (1..=7).contains(&r.obj_id)));
+    let info = ok(&["info", "center-voting", "--classes", "13"]);
+    assert!(
+        info.contains("center-voting:") && info.contains("pose_head.weight"),
+        "{info}"
+    );
+    fails_with(&["info", "center-voting", "--classes", "0"], "--classes");
+}
+
+#[test]
 fn ssd300_trains_predicts_coco_json_and_reports_torchvision_size() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");

@@ -19,11 +19,15 @@
 //! - [`rgbd_unet`]: the UAV system's two-branch RGB-D segmentation U-Net
 //!   with a pyramid pooling module and refinement residual blocks (seed 000,
 //!   §3.3).
+//! - [`center_voting`]: the centre-voting network, EfficientDet with a
+//!   BiFPN over P2–P7 decoded to full resolution: per-pixel classes, centre
+//!   directions, centre depth and quaternions (seed 004).
 //! - [`keypoint_voting`]: the keypoint-voting network, per-pixel classes
 //!   and keypoint direction fields from a ResNet-50 v2 feature pyramid, or
 //!   PVNet's ResNet-18 design (seed 003).
 #![warn(missing_docs)]
 
+pub mod center_voting;
 pub mod densefusion;
 pub mod keypoint_voting;
 pub mod multitask_vgg;
@@ -31,6 +35,7 @@ pub mod rgbd_classifier;
 pub mod rgbd_unet;
 pub mod ssd;
 
+pub use center_voting::{CenterHeadLayout, CenterVoting, CenterVotingConfig, CenterVotingOutput};
 pub use densefusion::{
     ColorStream, ColorStreamConfig, ColorStreamVariant, DenseFusion, DenseFusionPoseNet,
     DenseFusionPoseNetConfig, PoseNetOutput, PoseRefineNet, PoseRefineNetConfig, PoseRefineOutput,

@@ -518,6 +518,9 @@ pub struct KeypointLossConfig {
     pub vector_norm: VectorFieldNorm,
     /// Smooth-L1 β of both vector terms. \[EXT\] 1.
     pub beta: f64,
+    /// How the vector and voting terms are reduced. \[VAGUE\]; spec §2.3:
+    /// the paper's sums over keypoints, normalised by the mask pixels.
+    pub reduction: VectorLossReduction,
     /// Class weights of the cross-entropy, computed once from the training
     /// frames. \[PAPER\] none (`uniform`); `cpu_tiny`: median frequency, as
     /// the segmentation U-Net's (on these frames 96 % of the pixels are
@@ -536,7 +539,41 @@ impl Default for KeypointLossConfig {
             voting_loss: true,
             vector_norm: VectorFieldNorm::PerComponent,
             beta: 1.0,
+            reduction: VectorLossReduction::SumOverKeypoints,
             class_weighting: ClassWeighting::Uniform,
+        }
+    }
+}
+
+/// The reduction of the vector-field and voting terms over keypoints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VectorLossReduction {
+    /// Eqs. (3) and (5) as written: summed over the keypoints (and, per
+    /// component, over `x` and `y`), averaged over the mask pixels (spec
+    /// §2.3's recommendation).
+    SumOverKeypoints,
+    /// clean-pvnet's: also averaged over the keypoints (and components), so
+    /// the vector term is `2K` times smaller than
+    /// [`VectorLossReduction::SumOverKeypoints`] (`K` times for the voting
+    /// term and for [`VectorFieldNorm::L2`]).
+    MeanOverKeypoints,
+}
+
+impl VectorLossReduction {
+    /// The factors that turn the per-term means of
+    /// `posekit_nn::losses::vector_field_loss` and `voting_loss_dense` into
+    /// this reduction, for `k` keypoints: (vector term, voting term).
+    pub fn factors(self, k: usize, norm: VectorFieldNorm) -> (f64, f64) {
+        match self {
+            VectorLossReduction::MeanOverKeypoints => (1.0, 1.0),
+            VectorLossReduction::SumOverKeypoints => {
+                let terms = match norm {
+                    VectorFieldNorm::PerComponent => 2 * k,
+                    VectorFieldNorm::L2 => k,
+                };
+                (terms as f64, k as f64)
+            }
         }
     }
 }
@@ -556,9 +593,9 @@ pub struct KeypointLoss {
     pub total: Tensor<1>,
     /// Cross-entropy.
     pub seg: Tensor<1>,
-    /// Vector-field loss.
+    /// Vector-field loss (reduced as the config says).
     pub vector: Tensor<1>,
-    /// Voting loss (unweighted; zero when off).
+    /// Voting loss (reduced as the config says, before λ₂; zero when off).
     pub voting: Tensor<1>,
 }
 
@@ -577,6 +614,9 @@ pub fn keypoint_loss(
         .with_class_weights((!weights.is_empty()).then(|| weights.to_vec()));
     let seg = cross_entropy_2d(out.seg, batch.labels, &ce).expect(CONSISTENT);
     let pred = out.vectors.gather(1, batch.channels);
+    let (vector_factor, voting_factor) = config
+        .reduction
+        .factors(pred.dims()[1] / 2, config.vector_norm);
     let vector = vector_field_loss(
         pred.clone(),
         batch.directions,
@@ -584,9 +624,12 @@ pub fn keypoint_loss(
         config.vector_norm,
         config.beta,
     )
-    .expect(CONSISTENT);
+    .expect(CONSISTENT)
+    .mul_scalar(vector_factor);
     let voting = if config.voting_loss {
-        voting_loss_dense(pred, batch.keypoints, batch.mask, 1e-6, config.beta).expect(CONSISTENT)
+        voting_loss_dense(pred, batch.keypoints, batch.mask, 1e-6, config.beta)
+            .expect(CONSISTENT)
+            .mul_scalar(voting_factor)
     } else {
         vector.zeros_like()
     };
@@ -706,6 +749,13 @@ pub fn estimate_poses(
         hypotheses_per_round: config.hypotheses,
         inlier_cos_threshold: config.inlier_cos_threshold,
         max_rounds: config.max_rounds,
+        // The vote covariance weights only the refinement; scoring its 512
+        // hypotheses costs four times the RANSAC rounds.
+        covariance_hypotheses: if config.refine {
+            VotingConfig::default().covariance_hypotheses
+        } else {
+            0
+        },
         ..VotingConfig::default()
     };
     keypoints

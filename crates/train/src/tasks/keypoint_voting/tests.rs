@@ -338,6 +338,16 @@ fn the_loss_sums_its_weighted_terms_and_the_ablation_drops_voting() {
     };
     let l = keypoint_loss(&net, batch(), &off, 0.01, &[]);
     assert_eq!(v(l.voting), 0.0);
+    // The paper's sums over the 8 keypoints (the default) against
+    // clean-pvnet's means: 2·8 vector components, 8 voting terms.
+    let mean = KeypointLossConfig {
+        reduction: VectorLossReduction::MeanOverKeypoints,
+        ..cfg
+    };
+    let m = keypoint_loss(&net, batch(), &mean, 0.01, &[]);
+    assert!((16.0 * v(m.vector) - vec).abs() < 1e-5 * vec, "{vec}");
+    assert!((8.0 * v(m.voting) - vot).abs() < 1e-5 * vot, "{vot}");
+    assert!((v(m.seg) - seg).abs() < 1e-6 * seg);
     // Class weights change only the cross-entropy: uniform weights give the
     // same loss, heavier object classes a larger one.
     let ones = keypoint_loss(&net, batch(), &cfg, 0.01, &[1.0; 8]);

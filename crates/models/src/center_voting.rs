@@ -1,0 +1,501 @@
+//! The centre-voting network of seed 004 (shared/specs/seed-004-spec.md
+//! §2 and its decision table §11): EfficientDet with a BiFPN extended to
+//! P2–P7 and an upsampling decoder back to full resolution, whose one
+//! shared feature map gives, per pixel, the class, a unit direction to the
+//! object's 2D centre, the centre's depth and a unit quaternion. The voting
+//! that turns them into poses runs outside the network.
+//!
+//! ```text
+//! RGB [B,3,H,W] ─ zero-pad to a multiple of 128 (§2.7)
+//!   EfficientNet-Bφ ─ C2 (1/4), C3 (1/8), C4 (1/16), C5 (1/32)
+//!   P2…P5 = 1×1 conv + BN (C2…C5 → W); P6 = maxpool₃ₛ₂(1×1 conv + BN (C5));
+//!   P7 = maxpool₃ₛ₂(P6)
+//!   BiFPN × D over P2–P7 (fast normalised fusion)
+//!   every level → bilinear to P2 → concat (6·W)
+//!   2 × [ConvTranspose(4×4, s2) + BN + swish]            → full resolution
+//!   3 × [depthwise 3×3 → pointwise 1×1 → BN → swish]      → the shared map
+//!   seg: 1×1 → K + 1 logits        1×1 (linear): centre directions 2K,
+//!   depth K (metres), quaternions 4K (normalised, w x y z)
+//!   crop back to H×W
+//! ```
+//!
+//! BiFPN width and repeats follow EfficientDet's variant table (D0: 64 × 3
+//! … D4: 224 × 7) unless set; the paper's default is B4/D4 \[PAPER\], the
+//! CPU runs use B0/D0.
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::nn::conv::{ConvTranspose2d, ConvTranspose2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig};
+use burn::tensor::activation::silu;
+use burn::tensor::module::max_pool2d;
+use burn::tensor::ops::MaxPoolOptions;
+use burn::tensor::{Device, Tensor};
+use posekit_nn::backbones::{EfficientNet, EfficientNetConfig, EfficientNetVariant};
+use posekit_nn::blocks::{
+    Activation, BiFpnLayer, BiFpnLayerConfig, ConvNormAct, ConvNormActConfig, ResizeMode, resize,
+};
+use posekit_nn::conv::{Conv2d, Conv2dConfig};
+
+/// How the direction, depth and quaternion heads are shared among classes.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum CenterHeadLayout {
+    /// One block per class (`2K`, `K`, `4K` channels), read at each pixel's
+    /// class. \[GAP\]; spec §2.6's proposal (PoseCNN-style).
+    ClassSpecific,
+    /// One block for all classes (2, 1, 4 channels): enough when each
+    /// pixel has one label.
+    ClassAgnostic,
+}
+
+/// Configuration of [`CenterVoting`].
+#[derive(Config, Debug)]
+pub struct CenterVotingConfig {
+    /// Object classes `K` (background excluded).
+    pub num_objects: usize,
+    /// Backbone. \[PAPER\] B4; the CPU runs B0.
+    #[config(default = "EfficientNetVariant::B4")]
+    pub variant: EfficientNetVariant,
+    /// BiFPN channels; `None`: EfficientDet's for the variant (D0 64, D1
+    /// 88, D2 112, D3 160, D4 224). \[GAP\]; \[EXT\] EfficientDet.
+    #[config(default = "None")]
+    pub bifpn_width: Option<usize>,
+    /// BiFPN layers; `None`: EfficientDet's (D0 3 … D4 7). \[GAP\];
+    /// \[EXT\] EfficientDet.
+    #[config(default = "None")]
+    pub bifpn_repeats: Option<usize>,
+    /// Output channels of the two transposed convolutions. \[GAP\]; spec
+    /// §2.5 D3: 256, 128.
+    #[config(default = "[256, 128]")]
+    pub decoder_widths: [usize; 2],
+    /// Depthwise-separable blocks after the decoder. \[PAPER\] 3.
+    #[config(default = 3)]
+    pub tail_blocks: usize,
+    /// Head layout. \[GAP\]; default class-specific.
+    #[config(default = "CenterHeadLayout::ClassSpecific")]
+    pub head_layout: CenterHeadLayout,
+    /// Inputs are zero-padded to a multiple of this (P7's stride) and the
+    /// outputs cropped back. \[GAP\]; spec §2.7: 128.
+    #[config(default = 128)]
+    pub pad_multiple: usize,
+    /// Backbone stochastic depth. \[EXT\] 0.2.
+    #[config(default = 0.2)]
+    pub stochastic_depth: f64,
+}
+
+/// EfficientDet's BiFPN `(width, repeats)` for a backbone variant.
+pub fn efficientdet_bifpn(variant: EfficientNetVariant) -> (usize, usize) {
+    match variant {
+        EfficientNetVariant::B0 => (64, 3),
+        EfficientNetVariant::B1 => (88, 4),
+        EfficientNetVariant::B2 => (112, 5),
+        EfficientNetVariant::B3 => (160, 6),
+        EfficientNetVariant::B4 => (224, 7),
+    }
+}
+
+/// The network's outputs, cropped to the input size.
+#[derive(Debug, Clone)]
+pub struct CenterVotingOutput {
+    /// Class logits `[B, K + 1, H, W]` (0 = background).
+    pub seg: Tensor<4>,
+    /// Directions to the centre `[B, 2K, H, W]` (`[B, 2, H, W]`
+    /// class-agnostic), `[class][x, y]`, not normalised.
+    pub directions: Tensor<4>,
+    /// Centre depth `[B, K, H, W]` (`[B, 1, H, W]`), metres.
+    pub depth: Tensor<4>,
+    /// Unit quaternions `[B, 4K, H, W]` (`[B, 4, H, W]`), `[class][w, x, y, z]`.
+    pub quaternions: Tensor<4>,
+    /// The layout of the three blocks above.
+    pub layout: CenterHeadLayout,
+}
+
+impl CenterVotingOutput {
+    /// Channel block of class `class` (0-based object index) in a head
+    /// with `per_class` channels per class; the whole head when
+    /// class-agnostic.
+    fn block(&self, t: &Tensor<4>, class: usize, per_class: usize) -> Tensor<4> {
+        match self.layout {
+            CenterHeadLayout::ClassAgnostic => t.clone(),
+            CenterHeadLayout::ClassSpecific => t.clone().narrow(1, class * per_class, per_class),
+        }
+    }
+
+    /// Directions of object class `class` (0-based) `[B, 2, H, W]`.
+    pub fn directions_of(&self, class: usize) -> Tensor<4> {
+        self.block(&self.directions, class, 2)
+    }
+
+    /// Depth of object class `class` `[B, 1, H, W]`.
+    pub fn depth_of(&self, class: usize) -> Tensor<4> {
+        self.block(&self.depth, class, 1)
+    }
+
+    /// Quaternions of object class `class` `[B, 4, H, W]`.
+    pub fn quaternions_of(&self, class: usize) -> Tensor<4> {
+        self.block(&self.quaternions, class, 4)
+    }
+}
+
+/// A stride-2 transposed convolution (4×4, padding 1), BN and swish.
+#[derive(Module, Debug)]
+pub struct UpSwish {
+    /// The transposed convolution.
+    pub up: ConvTranspose2d,
+    /// Its batch norm.
+    pub bn: BatchNorm,
+}
+
+impl UpSwish {
+    fn new(cin: usize, cout: usize, device: &Device) -> Self {
+        Self {
+            up: ConvTranspose2dConfig::new([cin, cout], [4, 4])
+                .with_stride([2, 2])
+                .with_padding([1, 1])
+                .init(device),
+            bn: BatchNormConfig::new(cout).init(device),
+        }
+    }
+
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        silu(self.bn.forward(self.up.forward(x)))
+    }
+}
+
+/// Depthwise 3×3 → pointwise 1×1 → BN → swish.
+#[derive(Module, Debug)]
+pub struct SeparableSwish {
+    /// Depthwise 3×3 (no norm, no activation).
+    pub depthwise: ConvNormAct,
+    /// Pointwise 1×1 with BN and swish.
+    pub pointwise: ConvNormAct,
+}
+
+impl SeparableSwish {
+    fn new(c: usize, device: &Device) -> Self {
+        Self {
+            depthwise: ConvNormActConfig::new(c, c)
+                .with_groups(c)
+                .with_norm(false)
+                .with_activation(Activation::Identity)
+                .init(device),
+            pointwise: ConvNormActConfig::new(c, c)
+                .with_kernel_size(1)
+                .with_activation(Activation::Silu)
+                .init(device),
+        }
+    }
+
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        self.pointwise.forward(self.depthwise.forward(x))
+    }
+}
+
+/// The centre-voting network.
+#[derive(Module, Debug)]
+pub struct CenterVoting {
+    /// EfficientNet backbone (headless).
+    pub backbone: EfficientNet,
+    /// 1×1 conv + BN from C2, C3, C4, C5 and (for P6) C5 to the BiFPN width.
+    pub laterals: Vec<ConvNormAct>,
+    /// BiFPN layers over P2–P7.
+    pub bifpn: Vec<BiFpnLayer>,
+    /// The two transposed-convolution stages.
+    pub up: Vec<UpSwish>,
+    /// The depthwise-separable blocks.
+    pub tail: Vec<SeparableSwish>,
+    /// Class logits, 1×1.
+    pub seg_head: Conv2d,
+    /// Directions, depth and quaternions, 1×1, linear.
+    pub pose_head: Conv2d,
+    #[module(skip)]
+    layout: CenterHeadLayout,
+    #[module(skip)]
+    num_objects: usize,
+    #[module(skip)]
+    pad_multiple: usize,
+}
+
+impl CenterVotingConfig {
+    /// Checks the configuration; the message names the field.
+    pub fn check(&self) -> Result<(), String> {
+        if self.num_objects == 0 {
+            return Err("num_objects: must be at least 1".into());
+        }
+        if self.bifpn_width == Some(0) || self.decoder_widths.contains(&0) {
+            return Err("widths: must be positive".into());
+        }
+        if self.bifpn_repeats == Some(0) {
+            return Err("bifpn_repeats: at least one BiFPN layer is needed".into());
+        }
+        if self.pad_multiple == 0 || !self.pad_multiple.is_multiple_of(4) {
+            return Err(format!(
+                "pad_multiple: {} must be a positive multiple of 4 (P2's stride)",
+                self.pad_multiple
+            ));
+        }
+        if !(0.0..1.0).contains(&self.stochastic_depth) {
+            return Err(format!(
+                "stochastic_depth: {} must be in [0, 1)",
+                self.stochastic_depth
+            ));
+        }
+        Ok(())
+    }
+
+    /// BiFPN `(width, repeats)` after the variant defaults.
+    pub fn bifpn(&self) -> (usize, usize) {
+        let (w, d) = efficientdet_bifpn(self.variant);
+        (
+            self.bifpn_width.unwrap_or(w),
+            self.bifpn_repeats.unwrap_or(d),
+        )
+    }
+
+    /// Channels per class of the pose head: 2 directions, 1 depth, 4
+    /// quaternion.
+    pub const POSE_CHANNELS: usize = 7;
+
+    /// Output channels of the pose head (`7K`, or 7 class-agnostic).
+    pub fn pose_channels(&self) -> usize {
+        match self.head_layout {
+            CenterHeadLayout::ClassSpecific => Self::POSE_CHANNELS * self.num_objects,
+            CenterHeadLayout::ClassAgnostic => Self::POSE_CHANNELS,
+        }
+    }
+
+    /// Builds the network.
+    ///
+    /// # Panics
+    /// On a configuration [`Self::check`] rejects.
+    pub fn init(&self, device: &Device) -> CenterVoting {
+        if let Err(e) = self.check() {
+            panic!("CenterVotingConfig: {e}");
+        }
+        let backbone_cfg =
+            EfficientNetConfig::new(self.variant).with_stochastic_depth(self.stochastic_depth);
+        let [_, c2, c3, c4, c5] = backbone_cfg.feature_channels();
+        let (w, repeats) = self.bifpn();
+        let lateral = |cin: usize| {
+            ConvNormActConfig::new(cin, w)
+                .with_kernel_size(1)
+                .with_activation(Activation::Identity)
+                .init(device)
+        };
+        let [d1, d2] = self.decoder_widths;
+        CenterVoting {
+            backbone: backbone_cfg.init(device),
+            laterals: [c2, c3, c4, c5, c5].into_iter().map(lateral).collect(),
+            bifpn: (0..repeats)
+                .map(|_| BiFpnLayerConfig::new(w, 6).init(device))
+                .collect(),
+            up: vec![
+                UpSwish::new(6 * w, d1, device),
+                UpSwish::new(d1, d2, device),
+            ],
+            tail: (0..self.tail_blocks)
+                .map(|_| SeparableSwish::new(d2, device))
+                .collect(),
+            seg_head: Conv2dConfig::new([d2, self.num_objects + 1], [1, 1]).init(device),
+            pose_head: Conv2dConfig::new([d2, self.pose_channels()], [1, 1]).init(device),
+            layout: self.head_layout,
+            num_objects: self.num_objects,
+            pad_multiple: self.pad_multiple,
+        }
+    }
+}
+
+fn pool(x: Tensor<4>) -> Tensor<4> {
+    max_pool2d(
+        x,
+        MaxPoolOptions::new([3, 3])
+            .with_stride([2, 2])
+            .with_padding([1, 1]),
+    )
+}
+
+impl CenterVoting {
+    /// Object classes `K`.
+    pub fn num_objects(&self) -> usize {
+        self.num_objects
+    }
+
+    /// The head layout.
+    pub fn layout(&self) -> CenterHeadLayout {
+        self.layout
+    }
+
+    /// # Shapes
+    /// - input `[B, 3, H, W]` (ImageNet-normalised RGB, any size)
+    /// - output: [`CenterVotingOutput`] at `H×W`
+    pub fn forward(&self, x: Tensor<4>) -> CenterVotingOutput {
+        let [b, c, h, w] = x.dims();
+        let m = self.pad_multiple;
+        let (hp, wp) = (h.div_ceil(m) * m, w.div_ceil(m) * m);
+        let x = if (hp, wp) == (h, w) {
+            x
+        } else {
+            let device = x.device();
+            Tensor::zeros([b, c, hp, wp], &device).slice_assign([0..b, 0..c, 0..h, 0..w], x)
+        };
+        let f = self.backbone.forward(x);
+        let l = &self.laterals;
+        let p6 = pool(l[4].forward(f.c5.clone()));
+        let p7 = pool(p6.clone());
+        let levels = vec![
+            l[0].forward(f.c2),
+            l[1].forward(f.c3),
+            l[2].forward(f.c4),
+            l[3].forward(f.c5),
+            p6,
+            p7,
+        ];
+        let levels = self.bifpn.iter().fold(levels, |p, layer| layer.forward(p));
+        let [_, _, h2, w2] = levels[0].dims();
+        let fused: Vec<Tensor<4>> = levels
+            .into_iter()
+            .map(|p| resize(p, [h2, w2], ResizeMode::Bilinear))
+            .collect();
+        let feat = self
+            .up
+            .iter()
+            .fold(Tensor::cat(fused, 1), |t, up| up.forward(t));
+        let feat = self.tail.iter().fold(feat, |t, blk| blk.forward(t));
+        let crop = |t: Tensor<4>| {
+            let [bb, cc, _, _] = t.dims();
+            t.slice([0..bb, 0..cc, 0..h, 0..w])
+        };
+        let seg = crop(self.seg_head.forward(feat.clone()));
+        let pose = crop(self.pose_head.forward(feat));
+        let k = match self.layout {
+            CenterHeadLayout::ClassSpecific => self.num_objects,
+            CenterHeadLayout::ClassAgnostic => 1,
+        };
+        let directions = pose.clone().narrow(1, 0, 2 * k);
+        let depth = pose.clone().narrow(1, 2 * k, k);
+        let raw = pose.narrow(1, 3 * k, 4 * k).reshape([b, k, 4, h, w]);
+        let norm = raw.clone().square().sum_dim(2).add_scalar(1e-12).sqrt();
+        let quaternions = (raw / norm).reshape([b, 4 * k, h, w]);
+        CenterVotingOutput {
+            seg,
+            directions,
+            depth,
+            quaternions,
+            layout: self.layout,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use posekit_nn::testing::test_device;
+
+    fn tiny(k: usize) -> CenterVotingConfig {
+        CenterVotingConfig::new(k)
+            .with_variant(EfficientNetVariant::B0)
+            .with_bifpn_width(Some(16))
+            .with_bifpn_repeats(Some(1))
+            .with_decoder_widths([16, 8])
+    }
+
+    #[test]
+    fn outputs_are_cropped_to_the_input_and_quaternions_are_unit() {
+        let d = test_device();
+        let net = tiny(3).init(&d);
+        // 100×72 pads to 128×128: P2 32×32 … P7 1×1.
+        let x = Tensor::<4>::random([2, 3, 100, 72], burn::tensor::Distribution::Default, &d);
+        let out = net.forward(x);
+        assert_eq!(out.seg.dims(), [2, 4, 100, 72]);
+        assert_eq!(out.directions.dims(), [2, 6, 100, 72]);
+        assert_eq!(out.depth.dims(), [2, 3, 100, 72]);
+        assert_eq!(out.quaternions.dims(), [2, 12, 100, 72]);
+        assert_eq!(out.quaternions_of(2).dims(), [2, 4, 100, 72]);
+        let norms: Vec<f32> = out
+            .quaternions
+            .reshape([2, 3, 4, 100, 72])
+            .square()
+            .sum_dim(2)
+            .into_data()
+            .try_to_vec()
+            .unwrap();
+        assert!(
+            norms.iter().all(|n| (n - 1.0).abs() < 1e-4),
+            "{:?}",
+            &norms[..4]
+        );
+        let agnostic = tiny(3)
+            .with_head_layout(CenterHeadLayout::ClassAgnostic)
+            .init(&d);
+        let out = agnostic.forward(Tensor::zeros([1, 3, 64, 64], &d));
+        assert_eq!(out.directions_of(2).dims(), [1, 2, 64, 64]);
+        assert_eq!(out.depth.dims(), [1, 1, 64, 64]);
+        assert_eq!(out.quaternions.dims(), [1, 4, 64, 64]);
+    }
+
+    #[test]
+    fn class_blocks_are_the_head_channels_of_their_class() {
+        let d = test_device();
+        let net = tiny(2).init(&d);
+        let out = net.forward(Tensor::random(
+            [1, 3, 32, 32],
+            burn::tensor::Distribution::Default,
+            &d,
+        ));
+        let all: Vec<f32> = out.directions.clone().into_data().try_to_vec().unwrap();
+        let second: Vec<f32> = out.directions_of(1).into_data().try_to_vec().unwrap();
+        assert_eq!(&all[2 * 32 * 32..], &second[..]);
+        let q: Vec<f32> = out.quaternions.clone().into_data().try_to_vec().unwrap();
+        let q1: Vec<f32> = out.quaternions_of(1).into_data().try_to_vec().unwrap();
+        assert_eq!(&q[4 * 32 * 32..], &q1[..]);
+    }
+
+    #[test]
+    fn the_b4_configuration_counts_its_parameters_part_by_part() {
+        // Spec §2.8 asks for the count against the paper's "about 17 M"
+        // (docs/training.md reports it). Built at K = 13 (LINEMOD), never
+        // run: the backbone must be torchvision's EfficientNet-B4 feature
+        // extractor without its 1×1 head (16 742 216 parameters, counted
+        // with torchvision 0.30), and the decoder's first transposed
+        // convolution 6·224 → 256 at 4×4 the largest single layer.
+        use posekit_nn::weights::parameter_count as count;
+        let d = test_device();
+        let net = CenterVotingConfig::new(13).init(&d);
+        assert_eq!(count(&net.backbone), 16_742_216);
+        assert_eq!(count(&net.up[0].up), 1344 * 256 * 16 + 256);
+        let bifpn: usize = net.bifpn.iter().map(count).sum();
+        // Per layer: 10 separable convs (3×3 depthwise with bias, 1×1
+        // pointwise without, BN γ β) and 5·2 + 4·3 + 2 fusion weights.
+        let separable = 224 * 9 + 224 + 224 * 224 + 2 * 224;
+        assert_eq!(bifpn, 7 * (10 * separable + 24));
+        assert_eq!(count(&net.pose_head), 128 * 91 + 91);
+        assert_eq!(count(&net.seg_head), 128 * 14 + 14);
+    }
+
+    #[test]
+    fn variant_table_and_bad_configs() {
+        let b0 = CenterVotingConfig::new(1).with_variant(EfficientNetVariant::B0);
+        assert_eq!(b0.bifpn(), (64, 3));
+        assert_eq!(CenterVotingConfig::new(1).bifpn(), (224, 7));
+        assert_eq!(b0.clone().with_bifpn_width(Some(32)).bifpn(), (32, 3));
+        assert!(
+            CenterVotingConfig::new(0)
+                .check()
+                .unwrap_err()
+                .contains("num_objects")
+        );
+        assert!(
+            b0.clone()
+                .with_pad_multiple(6)
+                .check()
+                .unwrap_err()
+                .contains("pad_multiple")
+        );
+        assert!(
+            b0.with_bifpn_repeats(Some(0))
+                .check()
+                .unwrap_err()
+                .contains("bifpn_repeats")
+        );
+    }
+}

@@ -1,0 +1,131 @@
+//! The centre-voting network (seed 004) on `flex`: the forward pass at
+//! 480×640 (padded to 512×640 inside) for the CPU configuration (B0,
+//! BiFPN 64 × 3) and the paper's (B4, BiFPN 224 × 7), eight object
+//! classes; and the voting layer after the network for one 640×480 image
+//! with 8 objects (60×60 px each, 30 % random directions and
+//! quaternions): per class, centre RANSAC with sequential instance
+//! separation, the mean inlier depth, and weighted quaternion RANSAC. The
+//! figures are in docs/performance.md.
+//!
+//! Run: `cargo bench -p posekit-train --bench center_voting`
+//! (`--profile dev --workspace` reuses the test build's dependencies).
+
+use burn::tensor::{Device, Distribution, Tensor};
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::{Point2, Point3, Vector2, Vector3};
+use posekit_geometry::rotation::random_rotation;
+use posekit_geometry::{Intrinsics, Pose};
+use posekit_models::{CenterHeadLayout, CenterVotingConfig};
+use posekit_nn::backbones::EfficientNetVariant;
+use posekit_train::tasks::center_voting::{CenterHostOutput, CenterInference, estimate_instances};
+use rand::{RngExt, SeedableRng, rngs::StdRng};
+use std::hint::black_box;
+
+/// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
+#[global_allocator]
+static ALLOC: posekit_nn::alloc::Allocator = posekit_nn::alloc::Allocator;
+
+const OBJECTS: usize = 8;
+
+fn forward(c: &mut Criterion) {
+    let mut group = c.benchmark_group("center_voting_forward_480x640_flex");
+    group.sample_size(10);
+    let device = Device::flex();
+    let x = Tensor::<4>::random([1, 3, 480, 640], Distribution::Normal(0.0, 1.0), &device);
+    for (name, variant) in [
+        ("b0", EfficientNetVariant::B0),
+        ("b4", EfficientNetVariant::B4),
+    ] {
+        let model = CenterVotingConfig::new(OBJECTS)
+            .with_variant(variant)
+            .init(&device);
+        group.bench_function(name, |b| {
+            b.iter(|| model.forward(x.clone()).quaternions.into_data())
+        });
+    }
+    group.finish();
+}
+
+/// Eight objects of eight classes on a 4 × 2 grid of 60×60 squares.
+fn eight_objects(rng: &mut StdRng) -> (CenterHostOutput, Intrinsics) {
+    let (w, h) = (640usize, 480usize);
+    let plane = w * h;
+    let k = Intrinsics::new(572.4114, 573.57043, 325.2611, 242.04899).expect("valid intrinsics");
+    let mut seg = vec![0f32; (OBJECTS + 1) * plane];
+    seg[..plane].fill(5.0);
+    let mut directions = vec![0f32; 2 * OBJECTS * plane];
+    let mut depth = vec![0f32; OBJECTS * plane];
+    let mut quaternions = vec![0f32; 4 * OBJECTS * plane];
+    for c in 0..OBJECTS {
+        let (x0, y0) = (60 + 140 * (c % 4), 90 + 200 * (c / 4));
+        let (cx, cy) = (x0 as f64 + 30.0, y0 as f64 + 30.0);
+        let z = 0.7;
+        let t = k.back_project(&Point2::new(cx, cy), z).coords;
+        let quat = Pose::new(random_rotation(rng), t).quat();
+        let centre = k
+            .project(&Point3::from(Vector3::from(t)))
+            .expect("in front of the camera");
+        for y in y0..y0 + 60 {
+            for x in x0..x0 + 60 {
+                let q = y * w + x;
+                seg[q] = 0.0;
+                seg[(c + 1) * plane + q] = 5.0;
+                let outlier = rng.random::<f64>() < 0.3;
+                let d = if outlier {
+                    let a: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+                    Vector2::new(a.cos(), a.sin())
+                } else {
+                    (centre - Point2::new(x as f64, y as f64)).normalize()
+                };
+                directions[2 * c * plane + q] = d.x as f32;
+                directions[(2 * c + 1) * plane + q] = d.y as f32;
+                depth[c * plane + q] = z as f32;
+                let qq = if outlier {
+                    Pose::new(random_rotation(rng), Vector3::zeros()).quat()
+                } else {
+                    quat
+                };
+                for j in 0..4 {
+                    quaternions[(4 * c + j) * plane + q] = qq[j] as f32;
+                }
+            }
+        }
+    }
+    (
+        CenterHostOutput {
+            size: [w, h],
+            seg,
+            directions,
+            depth,
+            quaternions,
+            layout: CenterHeadLayout::ClassSpecific,
+        },
+        k,
+    )
+}
+
+fn voting(c: &mut Criterion) {
+    let mut rng = StdRng::seed_from_u64(1);
+    let (out, k) = eight_objects(&mut rng);
+    let config = CenterInference::default();
+    let mut group = c.benchmark_group("center_voting_layer");
+    group.bench_function("8_objects_640x480", |b| {
+        let mut r = StdRng::seed_from_u64(2);
+        b.iter(|| {
+            let found = estimate_instances(black_box(&out), &k, &config, &mut r);
+            assert_eq!(found.len(), OBJECTS, "every object is found once");
+            found
+        })
+    });
+    group.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = {
+        posekit_nn::alloc::keep_freed_memory();
+        Criterion::default()
+    };
+    targets = voting, forward
+}
+criterion_main!(benches);

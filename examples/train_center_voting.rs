@@ -1,0 +1,139 @@
+//! Trains the centre-voting network (seed 004: EfficientNet with a BiFPN
+//! over P2–P7 predicting per-pixel classes, centre directions, centre depth
+//! and quaternions; one RANSAC voting layer finds the centres, separates
+//! the instances and aggregates the rotations) from nothing on the built-in
+//! synthetic data, RGB only, and evaluates it on held-out scenes.
+//!
+//! ```text
+//! cargo run --release --example train_center_voting [-- --ablation]
+//! ```
+//!
+//! It writes a BOP dataset with three splits rendered from different seeds
+//! (`train`, `val` for the best epoch, `test` held out; two to four objects
+//! a frame, repeats allowed, so some frames hold two instances of one
+//! object), trains `CenterVotingRun::cpu_tiny` (B0) on flex, estimates
+//! every test instance and reports ADD(-S) below 10 % of the diameter and
+//! the share of same-object pairs whose two instances were each found.
+//! `--ablation` also trains, on the same data and budget, the shape-match
+//! loss without translation (the paper's Table 4) and QLoss. Everything
+//! goes under `target/posekit-examples/center-voting/` (`report.md`, each
+//! run's BOP results `run-K/test.csv`).
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Instant;
+
+use posekit_data::bop::write_results_csv;
+use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
+use posekit_train::Output;
+use posekit_train::tasks::center_voting::{CenterVotingRun, RotationLoss, TrainedCenterVoting};
+
+/// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
+#[global_allocator]
+static ALLOC: posekit_nn::alloc::Allocator = posekit_nn::alloc::Allocator;
+
+/// The example's data: scenes and seed per split, 10 frames per scene.
+const SPLITS: [SplitSpec<'static>; 3] = [
+    SplitSpec {
+        name: "train",
+        scenes: 60,
+        seed: 41,
+    },
+    SplitSpec {
+        name: "val",
+        scenes: 2,
+        seed: 42,
+    },
+    SplitSpec {
+        name: "test",
+        scenes: 6,
+        seed: 43,
+    },
+];
+
+fn main() {
+    posekit_nn::alloc::keep_freed_memory();
+    if let Err(e) = run() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn runs() -> Result<Vec<(&'static str, CenterVotingRun)>, String> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let ablation = match args.as_slice() {
+        [] => false,
+        [flag] if flag == "--ablation" => true,
+        _ => return Err("usage: train_center_voting [--ablation]".into()),
+    };
+    let base = CenterVotingRun::cpu_tiny();
+    let mut runs = vec![("shape-match loss with translation", base.clone())];
+    if ablation {
+        let mut without = base.clone();
+        without.loss.with_translation = false;
+        runs.push(("shape-match loss without translation", without));
+        let mut q = base;
+        q.loss.rotation = RotationLoss::QLoss;
+        runs.push(("QLoss", q));
+    }
+    Ok(runs)
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
+    let runs = runs()?;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/posekit-examples/center-voting");
+    let data = root.join("data");
+    let t0 = Instant::now();
+    let base = SynthConfig {
+        frames_per_scene: 10,
+        ..SynthConfig::default()
+    };
+    for (split, w) in SPLITS.iter().zip(write_splits(&data, &base, &SPLITS)?) {
+        eprintln!(
+            "{}: {} frames, {} instances",
+            split.name, w.frames, w.instances
+        );
+    }
+    let data_s = t0.elapsed().as_secs_f64();
+    let device = burn::tensor::Device::flex();
+    let mut md = String::new();
+    writeln!(
+        md,
+        "# Centre-voting network on held-out synthetic scenes\n\n`cargo run --release --example train_center_voting{}`: the built-in generator's seven objects, two to four a frame, RGB only; every visible test instance. Data {data_s:.0} s.\n\n| run | test instances | ADD(-S) < 10 % d | not found | same-object pairs | pairs separated | epochs | training (s) |\n|---|---:|---:|---:|---:|---:|---:|---:|",
+        if runs.len() > 1 { " -- --ablation" } else { "" }
+    )?;
+    for (k, (name, config)) in runs.iter().enumerate() {
+        let run_dir = root.join(format!("run-{k}"));
+        if run_dir.exists() {
+            std::fs::remove_dir_all(&run_dir)?;
+        }
+        let t1 = Instant::now();
+        let result = config.train(&data, &run_dir, false, Output::Auto)?;
+        let train_s = t1.elapsed().as_secs_f64();
+        let trained = TrainedCenterVoting::load(&run_dir, &device)?;
+        let report = trained.evaluate_split(&data, "test", &device)?;
+        write_results_csv(
+            &trained.predict_split(&data, "test", &device)?,
+            &run_dir.join("test.csv"),
+        )?;
+        writeln!(
+            md,
+            "| {name} | {} | {:.1} % | {} | {} | {:.1} % | {} | {train_s:.0} |",
+            report.instances,
+            100.0 * report.add_10,
+            report.not_found,
+            report.pairs,
+            100.0 * report.pairs_separated,
+            result.state.epochs_done,
+        )?;
+        eprintln!(
+            "{name}: ADD(-S) {:.1} %, pairs separated {:.1} %, {train_s:.0} s",
+            100.0 * report.add_10,
+            100.0 * report.pairs_separated
+        );
+    }
+    writeln!(md, "\nTotal {:.0} s.", t0.elapsed().as_secs_f64())?;
+    std::fs::write(root.join("report.md"), &md)?;
+    println!("{md}");
+    Ok(())
+}

@@ -1,0 +1,197 @@
+#!/usr/bin/env python3
+"""PyTorch reference for `cargo bench -p posekit-train --bench keypoint_voting`.
+
+Requirements: Python 3.10+, torch 2.x.
+posekit's keypoint-voting network (posekit_models::KeypointVoting) written
+again in PyTorch, layer for layer, in its two designs:
+- the paper's: a pre-activation ResNet-50 (v2, timm's layout: 7x7 stem,
+  max pool, bottlenecks with the norm before each convolution) tapped
+  after stage 1 (1/4), stride-2 3x3 Conv-BN-ReLU to 1/8, 1/16, 1/32, a 3x3
+  Conv-BN-ReLU per level, all resized to 1/4 (bilinear) and concatenated,
+  two 4x4 stride-2 transposed convolutions with BN and ReLU back to full
+  resolution, 1x1 heads to m + 1 classes and m*8*2 vectors;
+- PVNet's: torchvision's ResNet-18 at output stride 8 (stages 3 and 4
+  dilated), a 3x3 Conv-BN-ReLU to 256, and four stages that resize to the
+  skip's size (layer2, layer1, the stem, the image), concatenate it and
+  apply a 3x3 Conv-BN-LeakyReLU(0.1) (widths 128, 64, 32, 32).
+
+Timed on the CPU with PyTorch's default threads, median of 10 runs after
+2 warm-ups (scripts/benchutil.py):
+- forward at 480x640, batch 1, one object class, eval mode, no_grad, for
+  both designs (widths 256);
+- one training step of cpu_tiny (pyramid and decoder 64 wide, 160x128,
+  batch 8, seven classes): forward, cross-entropy + per-component
+  smooth-L1 on each pixel's class vectors summed over the keypoints and
+  averaged over the mask pixels + 1e-3 x the distance-regularised voting
+  loss, backward, Adam.
+
+Usage: python3 scripts/bench_torch_keypoint_voting.py
+"""
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from benchutil import measure
+
+K = 8
+
+
+def cbr(cin, cout, k=3, stride=1):
+    return nn.Sequential(nn.Conv2d(cin, cout, k, stride, k // 2, bias=False),
+                         nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
+
+
+class PreAct(nn.Module):
+    def __init__(self, cin, planes, stride):
+        super().__init__()
+        cout = 4 * planes
+        self.norm1 = nn.BatchNorm2d(cin)
+        self.down = nn.Conv2d(cin, cout, 1, stride, bias=False) if (cin != cout or stride != 1) else None
+        self.conv1 = nn.Conv2d(cin, planes, 1, bias=False)
+        self.norm2 = nn.BatchNorm2d(planes)
+        self.conv2 = nn.Conv2d(planes, planes, 3, stride, 1, bias=False)
+        self.norm3 = nn.BatchNorm2d(planes)
+        self.conv3 = nn.Conv2d(planes, cout, 1, bias=False)
+
+    def forward(self, x):
+        pre = F.relu(self.norm1(x))
+        short = self.down(pre) if self.down is not None else x
+        h = self.conv1(pre)
+        h = self.conv2(F.relu(self.norm2(h)))
+        h = self.conv3(F.relu(self.norm3(h)))
+        return h + short
+
+
+class Up(nn.Module):
+    def __init__(self, cin, cout):
+        super().__init__()
+        self.up = nn.ConvTranspose2d(cin, cout, 4, 2, 1)
+        self.bn = nn.BatchNorm2d(cout)
+
+    def forward(self, x):
+        return F.relu(self.bn(self.up(x)))
+
+
+class Pyramid(nn.Module):
+    def __init__(self, objects, width, decoder):
+        super().__init__()
+        self.stem = nn.Conv2d(3, 64, 7, 2, 3, bias=False)
+        self.stage1 = nn.Sequential(PreAct(64, 64, 1), PreAct(256, 64, 1), PreAct(256, 64, 1))
+        self.down = nn.ModuleList([cbr(256 if i == 0 else width, width, 3, 2) for i in range(3)])
+        self.levels = nn.ModuleList([cbr(c, width) for c in (256, width, width, width)])
+        self.up = nn.Sequential(Up(4 * width, decoder), Up(decoder, decoder))
+        self.seg = nn.Conv2d(decoder, objects + 1, 1)
+        self.vec = nn.Conv2d(decoder, objects * K * 2, 1)
+
+    def forward(self, x):
+        h = self.stage1(F.max_pool2d(self.stem(x), 3, 2, 1))
+        taps = [h]
+        for d in self.down:
+            h = d(h)
+            taps.append(h)
+        size = taps[0].shape[-2:]
+        fused = [F.interpolate(conv(t), size=size, mode="bilinear", align_corners=False)
+                 for t, conv in zip(taps, self.levels)]
+        f = self.up(torch.cat(fused, 1))
+        return self.seg(f), self.vec(f)
+
+
+class BasicBlock(nn.Module):
+    def __init__(self, cin, cout, stride, dilation):
+        super().__init__()
+        self.c1 = nn.Conv2d(cin, cout, 3, stride, dilation, dilation, bias=False)
+        self.b1 = nn.BatchNorm2d(cout)
+        self.c2 = nn.Conv2d(cout, cout, 3, 1, dilation, dilation, bias=False)
+        self.b2 = nn.BatchNorm2d(cout)
+        self.down = (nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
+                     if (cin != cout or stride != 1) else None)
+
+    def forward(self, x):
+        h = F.relu(self.b1(self.c1(x)))
+        h = self.b2(self.c2(h))
+        return F.relu(h + (self.down(x) if self.down is not None else x))
+
+
+class Pvnet(nn.Module):
+    def __init__(self, objects):
+        super().__init__()
+        self.stem = nn.Sequential(nn.Conv2d(3, 64, 7, 2, 3, bias=False), nn.BatchNorm2d(64), nn.ReLU())
+        self.layer1 = nn.Sequential(BasicBlock(64, 64, 1, 1), BasicBlock(64, 64, 1, 1))
+        self.layer2 = nn.Sequential(BasicBlock(64, 128, 2, 1), BasicBlock(128, 128, 1, 1))
+        # Stages 3 and 4 dilated (torchvision: the first block keeps the
+        # previous dilation, the rest take the new one).
+        self.layer3 = nn.Sequential(BasicBlock(128, 256, 1, 1), BasicBlock(256, 256, 1, 2))
+        self.layer4 = nn.Sequential(BasicBlock(256, 512, 1, 2), BasicBlock(512, 512, 1, 4))
+        self.fc = cbr(512, 256)
+
+        def stage(cin, skip, cout):
+            return nn.Sequential(nn.Conv2d(cin + skip, cout, 3, 1, 1, bias=False),
+                                 nn.BatchNorm2d(cout), nn.LeakyReLU(0.1))
+
+        self.stages = nn.ModuleList([stage(256, 128, 128), stage(128, 64, 64),
+                                     stage(64, 64, 32), stage(32, 3, 32)])
+        self.seg = nn.Conv2d(32, objects + 1, 1)
+        self.vec = nn.Conv2d(32, objects * K * 2, 1)
+
+    def forward(self, x):
+        c1 = self.stem(x)
+        c2 = self.layer1(F.max_pool2d(c1, 3, 2, 1))
+        c3 = self.layer2(c2)
+        h = self.fc(self.layer4(self.layer3(c3)))
+        for stage, skip in zip(self.stages, (c3, c2, c1, x)):
+            h = F.interpolate(h, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+            h = stage(torch.cat([h, skip], 1))
+        return self.seg(h), self.vec(h)
+
+
+def smooth_l1(x):
+    a = x.abs()
+    return torch.where(a < 1, 0.5 * x * x, a - 0.5)
+
+
+def train_step_fn(objects=7, batch=8, h=128, w=160):
+    torch.manual_seed(3)
+    net = Pyramid(objects, 64, 64).train()
+    opt = torch.optim.Adam(net.parameters(), 1e-3)
+    x = torch.randn(batch, 3, h, w)
+    labels = torch.where(torch.rand(batch, h, w) < 0.25,
+                         torch.randint(1, objects + 1, (batch, h, w)), torch.zeros(batch, h, w, dtype=torch.long))
+    mask = (labels > 0).float().unsqueeze(1)
+    base = ((labels - 1).clamp(min=0) * 2 * K).unsqueeze(1)
+    channels = base + torch.arange(2 * K).view(1, -1, 1, 1)
+    angle = torch.rand(batch, K, h, w) * 6.2832
+    dirs = torch.stack([angle.cos(), angle.sin()], 2).view(batch, 2 * K, h, w)
+    kps = torch.rand(batch, 2 * K, h, w) * w
+    ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
+
+    def step():
+        opt.zero_grad()
+        seg, vec = net(x)
+        pred = vec.gather(1, channels)
+        count = mask.sum().clamp(min=1)
+        ce = F.cross_entropy(seg, labels)
+        lvec = (smooth_l1((pred - dirs) * mask)).sum() / count
+        vx, vy = pred[:, 0::2], pred[:, 1::2]
+        dx, dy = kps[:, 0::2] - xs, kps[:, 1::2] - ys
+        dist = (vx * dy - vy * dx).abs() / (vx * vx + vy * vy + 1e-6).sqrt() * mask
+        lvot = smooth_l1(dist).sum() / count
+        (ce + lvec + 1e-3 * lvot).backward()
+        opt.step()
+
+    return step
+
+
+def main():
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    x = torch.randn(1, 3, 480, 640)
+    for name, net in (("resnet50v2_pyramid", Pyramid(1, 256, 256)), ("pvnet_resnet18", Pvnet(1))):
+        net.eval()
+        with torch.no_grad():
+            med, lo, hi = measure(lambda: net(x), runs=10, warmup=2)
+        print(f"forward 480x640 {name}: {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
+    med, lo, hi = measure(train_step_fn(), runs=10, warmup=2)
+    print(f"cpu_tiny train step b8 160x128: {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
+
+
+if __name__ == "__main__":
+    main()
