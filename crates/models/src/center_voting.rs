@@ -25,9 +25,6 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::conv::{ConvTranspose2d, ConvTranspose2dConfig};
-use burn::nn::{BatchNorm, BatchNormConfig};
-use burn::tensor::activation::silu;
 use burn::tensor::module::max_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
@@ -36,6 +33,8 @@ use posekit_nn::blocks::{
     Activation, BiFpnLayer, BiFpnLayerConfig, ConvNormAct, ConvNormActConfig, ResizeMode, resize,
 };
 use posekit_nn::conv::{Conv2d, Conv2dConfig};
+
+use crate::keypoint_voting::UpBlock;
 
 /// How the direction, depth and quaternion heads are shared among classes.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
@@ -137,31 +136,6 @@ impl CenterVotingOutput {
     }
 }
 
-/// A stride-2 transposed convolution (4×4, padding 1), BN and swish.
-#[derive(Module, Debug)]
-pub struct UpSwish {
-    /// The transposed convolution.
-    pub up: ConvTranspose2d,
-    /// Its batch norm.
-    pub bn: BatchNorm,
-}
-
-impl UpSwish {
-    fn new(cin: usize, cout: usize, device: &Device) -> Self {
-        Self {
-            up: ConvTranspose2dConfig::new([cin, cout], [4, 4])
-                .with_stride([2, 2])
-                .with_padding([1, 1])
-                .init(device),
-            bn: BatchNormConfig::new(cout).init(device),
-        }
-    }
-
-    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        silu(self.bn.forward(self.up.forward(x)))
-    }
-}
-
 /// Depthwise 3×3 → pointwise 1×1 → BN → swish.
 #[derive(Module, Debug)]
 pub struct SeparableSwish {
@@ -200,8 +174,8 @@ pub struct CenterVoting {
     pub laterals: Vec<ConvNormAct>,
     /// BiFPN layers over P2–P7.
     pub bifpn: Vec<BiFpnLayer>,
-    /// The two transposed-convolution stages.
-    pub up: Vec<UpSwish>,
+    /// The two transposed-convolution stages (BN, swish).
+    pub up: Vec<UpBlock>,
     /// The depthwise-separable blocks.
     pub tail: Vec<SeparableSwish>,
     /// Class logits, 1×1.
@@ -290,8 +264,8 @@ impl CenterVotingConfig {
                 .map(|_| BiFpnLayerConfig::new(w, 6).init(device))
                 .collect(),
             up: vec![
-                UpSwish::new(6 * w, d1, device),
-                UpSwish::new(d1, d2, device),
+                UpBlock::new(6 * w, d1, Activation::Silu, device),
+                UpBlock::new(d1, d2, Activation::Silu, device),
             ],
             tail: (0..self.tail_blocks)
                 .map(|_| SeparableSwish::new(d2, device))

@@ -138,28 +138,31 @@ fn head(cin: usize, cout: usize, device: &Device) -> Conv2d {
 }
 
 /// A stride-2 transposed convolution (4×4, padding 1: exactly ×2), batch
-/// norm and ReLU.
+/// norm and an activation (ReLU here, swish in the centre-voting decoder).
 #[derive(Module, Debug)]
 pub struct UpBlock {
     /// The transposed convolution.
     pub up: ConvTranspose2d,
     /// Its batch norm.
     pub bn: BatchNorm,
+    #[module(skip)]
+    activation: Activation,
 }
 
 impl UpBlock {
-    fn new(cin: usize, cout: usize, device: &Device) -> Self {
+    pub(crate) fn new(cin: usize, cout: usize, activation: Activation, device: &Device) -> Self {
         Self {
             up: ConvTranspose2dConfig::new([cin, cout], [4, 4])
                 .with_stride([2, 2])
                 .with_padding([1, 1])
                 .init(device),
             bn: BatchNormConfig::new(cout).init(device),
+            activation,
         }
     }
 
-    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        relu(self.bn.forward(self.up.forward(x)))
+    pub(crate) fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        self.activation.forward(self.bn.forward(self.up.forward(x)))
     }
 }
 
@@ -319,8 +322,13 @@ impl KeypointVotingConfig {
                     .map(|c| cbr(c, w, self.level_kernel, 1, device))
                     .collect();
                 let up = vec![
-                    UpBlock::new(4 * w, self.decoder_width, device),
-                    UpBlock::new(self.decoder_width, self.decoder_width, device),
+                    UpBlock::new(4 * w, self.decoder_width, Activation::Relu, device),
+                    UpBlock::new(
+                        self.decoder_width,
+                        self.decoder_width,
+                        Activation::Relu,
+                        device,
+                    ),
                 ];
                 let net = PyramidNet {
                     backbone,

@@ -34,7 +34,6 @@ use image::RgbImage;
 use nalgebra::{Point2, Point3, Vector2};
 use posekit_data::augment::{PhotometricConfig, photometric};
 use posekit_data::bop::{BopDataset, BopResult, Frame};
-use posekit_data::targets::crop_frame;
 use posekit_geometry::points::{FpsStart, farthest_point_sampling};
 use posekit_geometry::rotation_voting::{QuaternionRansacConfig, weighted_quaternion_ransac};
 use posekit_geometry::voting::{DirectionField, MultiInstanceConfig, VotingConfig, vote_instances};
@@ -689,47 +688,39 @@ impl CenterDataset {
 
     /// Resamples `frame` to the input size and adds it.
     pub fn push_frame(&mut self, frame: &Frame, input: &CenterInputConfig) -> crate::Result<()> {
-        let (w, h) = (input.width, input.height);
-        let crop = crop_frame(
+        let r = super::resample_frame(
             frame,
-            [0.0, 0.0, frame.width() as f64, frame.height() as f64],
-            w,
-            h,
+            &self.class_ids,
+            [input.width, input.height],
+            MIN_INSTANCE_PIXELS,
+            |_, inst, k| {
+                let t = inst.pose.translation;
+                (t.z > 0.0 && t.iter().all(|v| v.is_finite())).then(|| {
+                    (
+                        inst.obj_id,
+                        k.project_unchecked(&Point3::from(t)),
+                        inst.pose,
+                    )
+                })
+            },
         )?;
-        let mut instance_map = vec![0u8; w * h];
-        let mut instances = Vec::new();
-        for (inst, mask) in frame.instances.iter().zip(&crop.masks) {
-            let Some(class) = self.class_ids.iter().position(|&o| o == inst.obj_id) else {
-                continue;
-            };
-            let pixels = mask.count();
-            if inst.mask_visib.is_none() || pixels < MIN_INSTANCE_PIXELS {
-                continue;
-            }
-            if instances.len() == 254 {
-                break;
-            }
-            let t = inst.pose.translation;
-            if t.z <= 0.0 || !t.iter().all(|v| v.is_finite()) {
-                continue;
-            }
-            let slot = instances.len() as u8 + 1;
-            for (v, _) in instance_map.iter_mut().zip(&mask.data).filter(|p| *p.1) {
-                *v = slot;
-            }
-            instances.push(CenterSampleInstance {
-                class: class as u8 + 1,
-                obj_id: inst.obj_id,
-                centre: crop.intrinsics.project_unchecked(&Point3::from(t)),
-                pose: inst.pose,
-                pixels,
-            });
-        }
         self.samples.push(CenterSample {
-            rgb: crop.rgb,
-            instance_map,
-            instances,
-            intrinsics: crop.intrinsics,
+            instances: r
+                .kept
+                .into_iter()
+                .map(
+                    |(class, pixels, (obj_id, centre, pose))| CenterSampleInstance {
+                        class,
+                        obj_id,
+                        centre,
+                        pose,
+                        pixels,
+                    },
+                )
+                .collect(),
+            rgb: r.crop.rgb,
+            instance_map: r.instance_map,
+            intrinsics: r.crop.intrinsics,
             source: (frame.scene_id, frame.im_id),
         });
         Ok(())
@@ -740,13 +731,8 @@ impl CenterDataset {
         self.samples
             .iter()
             .map(|s| {
-                s.instance_map
-                    .iter()
-                    .map(|&v| match usize::from(v) {
-                        0 => 0,
-                        t => s.instances[t - 1].class,
-                    })
-                    .collect()
+                let classes: Vec<u8> = s.instances.iter().map(|t| t.class).collect();
+                super::instance_classes(&s.instance_map, &classes)
             })
             .collect()
     }
@@ -845,11 +831,10 @@ pub fn make_batch(
             }
             zch[at] = block as i64;
             depth[at] = inst.pose.translation.z as f32;
-            let quat = inst.pose.quat();
-            for c in 0..4 {
+            for (c, v) in inst.pose.quat().into_iter().enumerate() {
                 let k = (n * 4 + c) * plane + q;
                 qch[k] = (4 * block + c) as i64;
-                quats[k] = quat[c] as f32;
+                quats[k] = v as f32;
             }
         }
     }
@@ -1253,7 +1238,7 @@ impl CenterVotingRun {
             train,
             valid,
             layout: model.head_layout,
-            color: self.color.clone(),
+            color: self.color,
             loss: self.loss,
             inference: self.inference,
             match_radius_px: self.match_radius_px,

@@ -44,7 +44,6 @@ use imageproc::geometric_transformations::{Border, Interpolation, Projection, wa
 use nalgebra::{Matrix2, Point2, Point3};
 use posekit_data::augment::{PhotometricConfig, photometric};
 use posekit_data::bop::{BopDataset, BopResult, Frame};
-use posekit_data::targets::crop_frame;
 use posekit_geometry::pnp::{LmConfig, epnp, refine_pose};
 use posekit_geometry::points::{FpsStart, farthest_point_sampling};
 use posekit_geometry::voting::{DirectionField, VotingConfig, vote_point};
@@ -255,49 +254,36 @@ impl KeypointDataset {
 
     /// Resamples `frame` to the input size and adds it.
     pub fn push_frame(&mut self, frame: &Frame, input: &KeypointInputConfig) -> Result<()> {
-        let (w, h) = (input.width, input.height);
-        let crop = crop_frame(
+        let keypoints = &self.keypoints;
+        let r = super::resample_frame(
             frame,
-            [0.0, 0.0, frame.width() as f64, frame.height() as f64],
-            w,
-            h,
+            &self.class_ids,
+            [input.width, input.height],
+            MIN_INSTANCE_PIXELS,
+            |class, inst, k| {
+                let cam = inst.pose.transform_points(&keypoints[class]);
+                (cam.iter().all(|p| p.z > 0.0)).then(|| {
+                    let kps: Vec<Point2<f64>> =
+                        cam.iter().map(|p| k.project_unchecked(p)).collect();
+                    (inst.obj_id, kps, inst.pose)
+                })
+            },
         )?;
-        let mut instance_map = vec![0u8; w * h];
-        let mut instances = Vec::new();
-        for (inst, mask) in frame.instances.iter().zip(&crop.masks) {
-            let Some(class) = self.class_ids.iter().position(|&o| o == inst.obj_id) else {
-                continue;
-            };
-            if inst.mask_visib.is_none() || mask.count() < MIN_INSTANCE_PIXELS {
-                continue;
-            }
-            if instances.len() == 254 {
-                break;
-            }
-            let cam = inst.pose.transform_points(&self.keypoints[class]);
-            if cam.iter().any(|p| p.z <= 0.0) {
-                continue;
-            }
-            let slot = instances.len() as u8 + 1;
-            for (v, _) in instance_map.iter_mut().zip(&mask.data).filter(|p| *p.1) {
-                *v = slot;
-            }
-            instances.push(SampleInstance {
-                class: class as u8 + 1,
-                obj_id: inst.obj_id,
-                keypoints: cam
-                    .iter()
-                    .map(|p| crop.intrinsics.project_unchecked(p))
-                    .collect(),
-                pose: inst.pose,
-            });
-        }
         self.samples.push(KeypointSample {
-            rgb: crop.rgb,
-            instance_map,
-            instances,
-            intrinsics: crop.intrinsics,
-            scale: w as f64 / frame.width() as f64,
+            instances: r
+                .kept
+                .into_iter()
+                .map(|(class, _, (obj_id, keypoints, pose))| SampleInstance {
+                    class,
+                    obj_id,
+                    keypoints,
+                    pose,
+                })
+                .collect(),
+            rgb: r.crop.rgb,
+            instance_map: r.instance_map,
+            intrinsics: r.crop.intrinsics,
+            scale: input.width as f64 / frame.width() as f64,
             source: (frame.scene_id, frame.im_id),
         });
         Ok(())
@@ -308,13 +294,8 @@ impl KeypointDataset {
         self.samples
             .iter()
             .map(|s| {
-                s.instance_map
-                    .iter()
-                    .map(|&v| match usize::from(v) {
-                        0 => 0,
-                        t => s.instances[t - 1].class,
-                    })
-                    .collect()
+                let classes: Vec<u8> = s.instances.iter().map(|t| t.class).collect();
+                super::instance_classes(&s.instance_map, &classes)
             })
             .collect()
     }

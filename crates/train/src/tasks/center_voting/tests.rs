@@ -60,9 +60,7 @@ fn outputs(insts: &[Inst], outlier_share: f64, rng: &mut StdRng) -> CenterHostOu
     let mut directions = vec![0f32; 4 * plane];
     let mut depth = vec![0f32; 2 * plane];
     let mut quaternions = vec![0f32; 8 * plane];
-    for q in 0..plane {
-        seg[q] = 5.0;
-    }
+    seg[..plane].fill(5.0);
     for inst in insts {
         let c = inst.class - 1;
         let centre = k.project(&Point3::from(inst.pose.translation)).unwrap();
@@ -87,7 +85,7 @@ fn outputs(insts: &[Inst], outlier_share: f64, rng: &mut StdRng) -> CenterHostOu
                 } else {
                     quat
                 };
-                let s = if q % 2 == 0 { 1.0 } else { -1.0 };
+                let s = if q.is_multiple_of(2) { 1.0 } else { -1.0 };
                 for j in 0..4 {
                     quaternions[(4 * c + j) * plane + q] = (s * qq[j]) as f32;
                 }
