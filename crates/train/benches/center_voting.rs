@@ -112,7 +112,8 @@ fn voting(c: &mut Criterion) {
     group.bench_function("8_objects_640x480", |b| {
         let mut r = StdRng::seed_from_u64(2);
         b.iter(|| {
-            let found = estimate_instances(black_box(&out), &k, &config, &mut r);
+            let found = estimate_instances(black_box(&out), &k, &config, &mut r)
+                .expect("the outputs' planes fit");
             assert_eq!(found.len(), OBJECTS, "every object is found once");
             found
         })

@@ -122,6 +122,42 @@ pub struct CenterHostOutput {
 }
 
 impl CenterHostOutput {
+    /// Checks that the planes fit the size and one another: `K + 1 ≥ 2`
+    /// class planes, and `2`, `1`, `4` planes per class block (one block
+    /// class-agnostic).
+    pub fn validate(&self) -> crate::Result<()> {
+        let [w, h] = self.size;
+        let plane = w * h;
+        let bad = |reason: String| {
+            Err(TrainError::Config {
+                field: "centre-voting outputs".into(),
+                reason,
+            })
+        };
+        if plane == 0 || !self.seg.len().is_multiple_of(plane) || self.seg.len() < 2 * plane {
+            return bad(format!(
+                "{} class logits do not make two or more {w}×{h} planes",
+                self.seg.len()
+            ));
+        }
+        let blocks = match self.layout {
+            CenterHeadLayout::ClassSpecific => self.seg.len() / plane - 1,
+            CenterHeadLayout::ClassAgnostic => 1,
+        };
+        for (what, len, per) in [
+            ("directions", self.directions.len(), 2),
+            ("depth", self.depth.len(), 1),
+            ("quaternions", self.quaternions.len(), 4),
+        ] {
+            if len != per * blocks * plane {
+                return bad(format!(
+                    "{len} {what} values; {per} × {blocks} planes of {w}×{h} expected"
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// Splits a batch of outputs into one per image.
     pub fn from_batch(out: CenterVotingOutput) -> crate::Result<Vec<Self>> {
         let [b, c, h, w] = out.seg.dims();
@@ -169,19 +205,21 @@ pub struct CenterInstance {
 /// Every instance of every class in one image, most supported first within
 /// a class, through the one RANSAC voting layer. A class with too few
 /// pixels, or whose voting finds no consensus, contributes none; a
-/// geometric failure (a non-positive depth, degenerate quaternions) drops
-/// that instance, never the image.
+/// geometric failure (a non-positive or non-finite depth, degenerate or
+/// non-finite quaternions or class scores) drops that instance, never the
+/// image.
+///
+/// # Errors
+/// When the output's planes do not fit ([`CenterHostOutput::validate`]).
 pub fn estimate_instances(
     out: &CenterHostOutput,
     intrinsics: &Intrinsics,
     config: &CenterInference,
     rng: &mut StdRng,
-) -> Vec<CenterInstance> {
+) -> crate::Result<Vec<CenterInstance>> {
+    out.validate()?;
     let [w, h] = out.size;
     let plane = w * h;
-    if plane == 0 {
-        return Vec::new();
-    }
     let classes = out.seg.len() / plane;
     // Arg-max and the soft-max probability of the winning class.
     let mut arg = vec![0usize; plane];
@@ -285,7 +323,7 @@ pub fn estimate_instances(
             });
         }
     }
-    found
+    Ok(found)
 }
 
 /// Each pixel of `field` that votes for one or more of `instances`' centres
@@ -930,7 +968,7 @@ pub fn estimate_split(
         let outs = CenterHostOutput::from_batch(model.forward(batch.rgb))?;
         for (out, &i) in outs.iter().zip(chunk) {
             let s = &data.samples[i];
-            let found = estimate_instances(out, &s.intrinsics, config, &mut rng);
+            let found = estimate_instances(out, &s.intrinsics, config, &mut rng)?;
             each(s, found, t.elapsed().as_secs_f64() / chunk.len() as f64);
         }
     }

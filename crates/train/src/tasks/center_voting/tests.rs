@@ -107,7 +107,8 @@ fn one_voting_layer_finds_and_separates_every_instance_with_its_pose() {
     let mut rng = StdRng::seed_from_u64(1);
     let insts = scene(&mut rng);
     let out = outputs(&insts, 0.3, &mut rng);
-    let found = estimate_instances(&out, &intrinsics(), &CenterInference::default(), &mut rng);
+    let found =
+        estimate_instances(&out, &intrinsics(), &CenterInference::default(), &mut rng).unwrap();
     assert_eq!(found.len(), 3, "{found:?}");
     let k = intrinsics();
     for inst in &insts {
@@ -143,22 +144,36 @@ fn one_voting_layer_finds_and_separates_every_instance_with_its_pose() {
 }
 
 #[test]
-fn small_classes_and_broken_outputs_give_no_instance() {
+fn small_classes_and_broken_outputs_give_no_instance_or_an_error() {
     let mut rng = StdRng::seed_from_u64(2);
     let mut insts = scene(&mut rng);
     insts.truncate(1);
     insts[0].side = 5; // 25 pixels < 30
     let out = outputs(&insts, 0.0, &mut rng);
     let cfg = CenterInference::default();
-    assert!(estimate_instances(&out, &intrinsics(), &cfg, &mut rng).is_empty());
+    let none = |out: &CenterHostOutput, rng: &mut StdRng| {
+        estimate_instances(out, &intrinsics(), &cfg, rng)
+            .unwrap()
+            .is_empty()
+    };
+    assert!(none(&out, &mut rng));
     // NaN directions cannot vote; a negative depth is no pose.
     let insts = scene(&mut rng);
     let mut out = outputs(&insts, 0.0, &mut rng);
     out.directions.iter_mut().for_each(|v| *v = f32::NAN);
-    assert!(estimate_instances(&out, &intrinsics(), &cfg, &mut rng).is_empty());
+    assert!(none(&out, &mut rng));
     let mut out = outputs(&insts, 0.0, &mut rng);
     out.depth.iter_mut().for_each(|v| *v = -*v);
-    assert!(estimate_instances(&out, &intrinsics(), &cfg, &mut rng).is_empty());
+    assert!(none(&out, &mut rng));
+    // NaN class scores and quaternions drop the instances, not the image.
+    let mut out = outputs(&insts, 0.0, &mut rng);
+    out.quaternions.iter_mut().for_each(|v| *v = f32::NAN);
+    assert!(none(&out, &mut rng));
+    // Planes that do not fit are an error naming them.
+    let mut out = outputs(&insts, 0.0, &mut rng);
+    out.depth.pop();
+    let e = estimate_instances(&out, &intrinsics(), &cfg, &mut rng).unwrap_err();
+    assert!(e.to_string().contains("depth"), "{e}");
     let empty = CenterHostOutput {
         size: [0, 0],
         seg: vec![],
@@ -167,7 +182,7 @@ fn small_classes_and_broken_outputs_give_no_instance() {
         quaternions: vec![],
         layout: CenterHeadLayout::ClassSpecific,
     };
-    assert!(estimate_instances(&empty, &intrinsics(), &cfg, &mut rng).is_empty());
+    assert!(estimate_instances(&empty, &intrinsics(), &cfg, &mut rng).is_err());
 }
 
 /// The network output (`[1, …]` tensors) and targets of `insts`; the
