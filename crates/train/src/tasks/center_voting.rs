@@ -45,7 +45,7 @@ use posekit_nn::losses::{CrossEntropy2dConfig, cross_entropy_2d, shape_match_los
 use rand::{SeedableRng, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
-use super::densefusion::{IMAGENET_MEAN, IMAGENET_STD};
+use super::densefusion::extend_imagenet_planes;
 use super::rgbd_unet::{ClassWeighting, class_weights};
 use crate::error::TrainError;
 use crate::evaluate::load_object_model;
@@ -823,13 +823,7 @@ pub fn make_batch(
         if let Some(c) = color {
             photometric(&mut img, c, rng);
         }
-        let raw = img.as_raw();
-        for c in 0..3 {
-            rgb.extend(
-                (0..plane)
-                    .map(|q| (raw[q * 3 + c] as f32 / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c]),
-            );
-        }
+        extend_imagenet_planes(&mut rgb, &img);
         let first_instance = symmetric.len();
         for inst in &s.instances {
             let class = usize::from(inst.class) - 1;

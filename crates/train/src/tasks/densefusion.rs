@@ -63,6 +63,18 @@ pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 /// ImageNet standard deviations. \[DF\]
 pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
 
+/// Appends `image` to `out` as three ImageNet-normalised planes (R, G, B;
+/// `[3, H, W]` row-major), the colour input of every RGB network here.
+pub fn extend_imagenet_planes(out: &mut Vec<f32>, image: &image::RgbImage) {
+    for c in 0..3 {
+        out.extend(
+            image
+                .pixels()
+                .map(|p| (p.0[c] as f32 / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c]),
+        );
+    }
+}
+
 /// Spacing of the surface samples an object's model points are drawn
 /// from, metres.
 const MODEL_SAMPLE_SPACING_M: f64 = 0.002;
@@ -535,12 +547,7 @@ pub fn make_batch(
                 shift = Vector3::from_fn(|_, _| rng.random_range(-t..=t));
             }
         }
-        for c in 0..3 {
-            image.extend(
-                rgb.pixels()
-                    .map(|p| (p.0[c] as f32 / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c]),
-            );
-        }
+        extend_imagenet_planes(&mut image, &rgb);
         for k in choose_wrapped(sample.pixels.len(), n, rng) {
             let [x, y, z] = sample.cloud[k];
             points.extend([x + shift.x as f32, y + shift.y as f32, z + shift.z as f32]);

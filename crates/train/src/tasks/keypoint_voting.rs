@@ -57,7 +57,7 @@ use posekit_nn::losses::{
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
-use super::densefusion::{IMAGENET_MEAN, IMAGENET_STD};
+use super::densefusion::extend_imagenet_planes;
 use super::rgbd_unet::{ClassWeighting, class_weights};
 use crate::error::{Result, TrainError};
 use crate::evaluate::load_object_model;
@@ -436,13 +436,7 @@ pub fn make_batch(
                 }
             }
         }
-        let raw = img.as_raw();
-        for c in 0..3 {
-            rgb.extend(
-                (0..plane)
-                    .map(|q| (raw[q * 3 + c] as f32 / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c]),
-            );
-        }
+        extend_imagenet_planes(&mut rgb, &img);
         for q in 0..plane {
             let slot = usize::from(map[q]);
             let Some(inst) = slot.checked_sub(1).and_then(|t| s.instances.get(t)) else {

@@ -51,7 +51,7 @@ use posekit_nn::weights::{LoadOptions, LoadReport, TorchWeights};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
-use super::densefusion::{IMAGENET_MEAN, IMAGENET_STD};
+use super::densefusion::extend_imagenet_planes;
 use crate::error::{Result, TrainError, io_err};
 use crate::evaluate::{load_object_model, model_info};
 use crate::trainer::{LrSchedule, OptimizerChoice, Stage, TrainConfig, TrainTask, host_values};
@@ -627,12 +627,7 @@ pub fn make_batch(
                 input_mask = Some(perturb_mask(&s.mask, p, frame.scale, rng));
             }
         }
-        for c in 0..3 {
-            rgb.extend(
-                img.pixels()
-                    .map(|p| (p.0[c] as f32 / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c]),
-            );
-        }
+        extend_imagenet_planes(&mut rgb, &img);
         let m = input_mask.as_ref().unwrap_or(&s.mask);
         mask.extend(m.data.iter().map(|&v| f32::from(u8::from(v))));
         target_mask.extend(s.mask.data.iter().map(|&v| f32::from(u8::from(v))));

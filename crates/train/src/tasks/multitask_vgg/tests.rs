@@ -1,4 +1,5 @@
 use super::*;
+use crate::tasks::densefusion::{IMAGENET_MEAN, IMAGENET_STD};
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 
 fn mask_of(rows: &[&str]) -> Mask {
