@@ -12,6 +12,9 @@
 //!   projection < 5 px, 5°5cm) and AUCs;
 //! - segmentation and classification ([`ConfusionMatrix`]): per-class IoU,
 //!   mIoU, per-class pixel accuracy, mPA, accuracy;
+//! - the label-image similarity scores of the hybrid three-stream paper
+//!   (aHash, dHash, pHash distances, one- and three-channel histogram
+//!   similarity; [`mask_similarity`]);
 //! - detection AP at an IoU threshold, VOC all-point interpolation
 //!   ([`detection`]);
 //! - report types that print as Markdown tables and serialise to JSON
@@ -51,6 +54,7 @@ pub mod auc;
 pub mod confusion;
 pub mod detection;
 pub mod error;
+pub mod mask_similarity;
 pub mod model;
 pub mod pose_errors;
 pub mod pose_eval;
@@ -60,6 +64,7 @@ pub use auc::{accuracy_below, ycb_auc};
 pub use confusion::{ConfusionMatrix, SegmentationReport};
 pub use detection::{DetectionEvaluator, DetectionReport, GroundTruthBox};
 pub use error::MetricsError;
+pub use mask_similarity::{MaskSimilarity, MaskSimilarityMean, mask_similarity};
 pub use model::ObjectModel;
 pub use pose_errors::{
     add_m, add_or_add_s_m, add_s_m, proj_2d_px, rotation_error_deg, translation_error_m,

@@ -72,6 +72,11 @@ pub struct ColorStreamConfig {
     /// Backbone depth. \[PAPER\] ResNet-18.
     #[config(default = "ResNetDepth::R18")]
     pub depth: ResNetDepth,
+    /// Input channels: 3 for colour; 1 for the seed-001 pose network's
+    /// mask stream (\[PAPER\] "a similar PSPNet … the network input
+    /// consisted of a single channel").
+    #[config(default = 3)]
+    pub in_channels: usize,
     /// Dilation in place of the stride of `layer2`, `layer3`, `layer4`
     /// (torchvision's `replace_stride_with_dilation`). \[DF\]
     /// `[false, true, true]`: output stride 8, where `layer2`, `layer3` and
@@ -120,6 +125,7 @@ impl ColorStreamConfig {
     pub fn assertions(&self) {
         assert!(
             self.psp_channels > 0
+                && self.in_channels > 0
                 && self.rrb_channels > 0
                 && self.embedding_dim > 0
                 && self.decoder_widths.iter().all(|&w| w > 0),
@@ -134,8 +140,9 @@ impl ColorStreamConfig {
     /// Builds the stream (backbone with torchvision's initialisation).
     pub fn init(&self, device: &Device) -> ColorStream {
         self.assertions();
-        let backbone =
-            ResNetConfig::new(self.depth).with_replace_stride_with_dilation(self.dilation);
+        let backbone = ResNetConfig::new(self.depth)
+            .with_replace_stride_with_dilation(self.dilation)
+            .with_in_channels(self.in_channels);
         let [_, c3, c4, c5] = backbone.stage_channels();
         let rrbs = match self.variant {
             ColorStreamVariant::RrbFusion => [c3, c4, c5, self.psp_channels]
@@ -213,7 +220,8 @@ impl ColorStream {
     /// Per-pixel colour embeddings of a batch of crops.
     ///
     /// # Shapes
-    /// - input `[B, 3, H, W]` (ImageNet-normalised RGB), `H, W ≥ 8`
+    /// - input `[B, in_channels, H, W]` (ImageNet-normalised RGB, or a
+    ///   mask), `H, W ≥ 8`
     /// - output `[B, embedding_dim, H, W]`
     ///
     /// # Panics
@@ -426,11 +434,21 @@ impl DenseFusionPoseNet {
             "DenseFusionPoseNet: choose must be [B, N]"
         );
         check_objects("DenseFusionPoseNet", &obj, b);
-        let emb = self.cnn.forward(image); // [B, E, H, W]
-        let [_, e, h, w] = emb.dims();
-        let idx = choose.reshape([b, 1, n]).expand([b, e, n]);
-        let emb = emb.reshape([b, e, h * w]).gather(2, idx); // [B, E, N]
+        let emb = gather_pixels(self.cnn.forward(image), &choose); // [B, E, N]
         let x = self.feat.forward(points.swap_dims(1, 2), emb.clone()).fused; // [B, 1408, N]
+        self.heads(x, &obj, emb)
+    }
+
+    /// The quaternion, translation-offset and confidence heads on fused
+    /// per-point features `[B, F, N]`, class `obj[b]`'s slice of each;
+    /// `color_embedding` is passed through to the output.
+    pub fn heads(
+        &self,
+        x: Tensor<3>,
+        obj: &Tensor<1, Int>,
+        color_embedding: Tensor<3>,
+    ) -> PoseNetOutput {
+        let [b, _, n] = x.dims();
         let head = |l: [&Conv1d; 4]| {
             let y = relu(l[0].forward(x.clone()));
             let y = relu(l[1].forward(y));
@@ -446,12 +464,21 @@ impl DenseFusionPoseNet {
         ]));
         let [qr, qt, qc] = HEAD_OUTPUTS;
         PoseNetOutput {
-            rotation_quat: class_slice(r, &obj, qr).swap_dims(1, 2),
-            translation_offset: class_slice(t, &obj, qt).swap_dims(1, 2),
-            confidence: class_slice(c, &obj, qc).reshape([b, n]),
-            color_embedding: emb,
+            rotation_quat: class_slice(r, obj, qr).swap_dims(1, 2),
+            translation_offset: class_slice(t, obj, qt).swap_dims(1, 2),
+            confidence: class_slice(c, obj, qc).reshape([b, n]),
+            color_embedding,
         }
     }
+}
+
+/// The features of the chosen pixels: `[B, E, H, W]` and flat indices
+/// `[B, N]` (`y·W + x`) → `[B, E, N]`.
+pub fn gather_pixels(map: Tensor<4>, choose: &Tensor<2, Int>) -> Tensor<3> {
+    let [b, e, h, w] = map.dims();
+    let n = choose.dims()[1];
+    let idx = choose.clone().reshape([b, 1, n]).expand([b, e, n]);
+    map.reshape([b, e, h * w]).gather(2, idx)
 }
 
 /// The most confident hypothesis of each sample (DenseFusion's inference).
@@ -685,6 +712,71 @@ impl DenseFusion {
             "DenseFusion: the estimator and the refiner must have the same object count"
         );
         Self { estimator, refiner }
+    }
+}
+
+/// The inputs of a per-point pose estimator for one batch of crops.
+#[derive(Debug, Clone)]
+pub struct DensePoseInput {
+    /// ImageNet-normalised crops `[B, 3, H, W]`.
+    pub image: Tensor<4>,
+    /// The object's mask in each crop, 1 inside and 0 outside,
+    /// `[B, 1, H, W]`; only networks with [`DensePoseModel::uses_mask`]
+    /// read it.
+    pub mask: Option<Tensor<4>>,
+    /// Chosen points, camera frame, metres, `[B, N, 3]`.
+    pub points: Tensor<3>,
+    /// Their crop pixel indices `[B, N]`.
+    pub choose: Tensor<2, Int>,
+    /// Class index of each sample `[B]`.
+    pub obj: Tensor<1, Int>,
+}
+
+impl DensePoseInput {
+    /// The same batch as plain (non-recording) tensors.
+    pub fn inner(&self) -> Self {
+        Self {
+            image: self.image.clone().inner(),
+            mask: self.mask.clone().map(Tensor::inner),
+            points: self.points.clone().inner(),
+            choose: self.choose.clone().inner(),
+            obj: self.obj.clone().inner(),
+        }
+    }
+}
+
+/// A network that trains and runs on DenseFusion's schedule: a per-point
+/// estimator with DenseFusion's outputs (a quaternion, a translation
+/// offset and a confidence per point) and DenseFusion's refiner.
+/// Implemented by [`DenseFusion`] (seed 000) and the seed-001 CBAM pose
+/// network ([`crate::three_stream_pose::ThreeStreamPose`]).
+pub trait DensePoseModel: Module {
+    /// Whether the estimator reads [`DensePoseInput::mask`].
+    fn uses_mask(&self) -> bool;
+
+    /// Per-point hypotheses.
+    ///
+    /// # Panics
+    /// On inconsistent shapes, or a missing mask for a network that reads
+    /// it (a caller's bug: the data pipeline builds the batch).
+    fn hypotheses(&self, input: DensePoseInput) -> PoseNetOutput;
+
+    /// The iterative refiner.
+    fn refiner(&self) -> &PoseRefineNet;
+}
+
+impl DensePoseModel for DenseFusion {
+    fn uses_mask(&self) -> bool {
+        false
+    }
+
+    fn hypotheses(&self, input: DensePoseInput) -> PoseNetOutput {
+        self.estimator
+            .forward(input.image, input.points, input.choose, input.obj)
+    }
+
+    fn refiner(&self) -> &PoseRefineNet {
+        &self.refiner
     }
 }
 

@@ -25,6 +25,12 @@
 //! - [`keypoint_voting`]: the keypoint-voting network, per-pixel classes
 //!   and keypoint direction fields from a ResNet-50 v2 feature pyramid, or
 //!   PVNet's ResNet-18 design (seed 003).
+//! - [`three_stream_seg`]: the hybrid network's three-stream RGB-D
+//!   segmentation (RGB, depth and fused streams with cross-modal and
+//!   cross-layer modules, max-unpooling decoders; seed 001 §3.2).
+//! - [`three_stream_pose`]: the hybrid network's pose stage, RGB, mask and
+//!   point features recalibrated by CBAM, DenseFusion's heads and refiner
+//!   (seed 001 §3.3).
 #![warn(missing_docs)]
 
 pub mod center_voting;
@@ -34,11 +40,14 @@ pub mod multitask_vgg;
 pub mod rgbd_classifier;
 pub mod rgbd_unet;
 pub mod ssd;
+pub mod three_stream_pose;
+pub mod three_stream_seg;
 
 pub use center_voting::{CenterHeadLayout, CenterVoting, CenterVotingConfig, CenterVotingOutput};
 pub use densefusion::{
     ColorStream, ColorStreamConfig, ColorStreamVariant, DenseFusion, DenseFusionPoseNet,
-    DenseFusionPoseNetConfig, PoseNetOutput, PoseRefineNet, PoseRefineNetConfig, PoseRefineOutput,
+    DenseFusionPoseNetConfig, DensePoseInput, DensePoseModel, PoseNetOutput, PoseRefineNet,
+    PoseRefineNetConfig, PoseRefineOutput,
 };
 pub use keypoint_voting::{
     KeypointBackbone, KeypointVoting, KeypointVotingConfig, KeypointVotingOutput, PyramidSource,
@@ -49,3 +58,9 @@ pub use multitask_vgg::{
 pub use rgbd_classifier::{RgbdClassifier, RgbdClassifierConfig, RgbdClassifierOutput};
 pub use rgbd_unet::{BranchFusion, RgbdUnet, RgbdUnetConfig};
 pub use ssd::{Ssd300, Ssd300Config, SsdError, SsdOutput};
+pub use three_stream_pose::{
+    CbamPoseNet, CbamPoseNetConfig, PointAttentionAt, ThreeStreamPose, ThreeStreamPoseConfig,
+};
+pub use three_stream_seg::{
+    FusedStreamInput, InitialFusion, SkipMerge, ThreeStreamSeg, ThreeStreamSegConfig,
+};

@@ -56,6 +56,7 @@ fn batch(run: &DenseFusionRun, device: &Device) -> DenseFusionBatch {
         .collect();
     DenseFusionBatch {
         image,
+        mask: None,
         points: cube(n) + centre.clone(),
         choose: Tensor::<2, Int>::from_data(TensorData::new(choose, [BATCH, n]), device),
         obj: object_indices(&(0..BATCH).map(|i| i % OBJECTS).collect::<Vec<_>>(), device),

@@ -3,7 +3,7 @@
 //! al., CVPR 2018, <https://arxiv.org/abs/1709.01507>; torchvision
 //! `SqueezeExcitation` naming `fc1`, `fc2`).
 
-use crate::conv::{Conv2d, Conv2dConfig};
+use crate::conv::{Conv1d, Conv1dConfig, Conv2d, Conv2dConfig};
 use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::activation::{relu, sigmoid};
@@ -88,6 +88,84 @@ impl Cbam {
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let x = x.clone() * self.channel_attention(x);
         x.clone() * self.spatial_attention(x)
+    }
+}
+
+/// Configuration of [`PointCbam`].
+#[derive(Config, Debug)]
+pub struct PointCbamConfig {
+    /// Channels.
+    pub channels: usize,
+    /// Reduction of the shared MLP. \[CBAM\] 16.
+    #[config(default = 16)]
+    pub reduction: usize,
+}
+
+impl PointCbamConfig {
+    /// Hidden width of the shared MLP: `max(1, channels / reduction)`.
+    pub fn hidden(&self) -> usize {
+        (self.channels / self.reduction.max(1)).max(1)
+    }
+
+    /// # Panics
+    /// On zero channels or reduction.
+    pub fn assertions(&self) {
+        assert!(
+            self.channels > 0 && self.reduction > 0,
+            "PointCbam: channels and reduction must be positive"
+        );
+    }
+
+    /// Builds the block.
+    pub fn init(&self, device: &Device) -> PointCbam {
+        self.assertions();
+        let (c, h) = (self.channels, self.hidden());
+        PointCbam {
+            mlp1: Conv1dConfig::new(c, h, 1).init(device),
+            mlp2: Conv1dConfig::new(h, c, 1).init(device),
+            point: Conv1dConfig::new(2, 1, 1).init(device),
+        }
+    }
+}
+
+/// CBAM for unordered point features `[B, C, N]` (the spec's reading of
+/// seed 001 §3.3.1, \[SUGGEST\]): channel attention
+/// `σ(MLP(mean_N) + MLP(max_N))` as in CBAM, then a per-point attention
+/// `σ(conv_1([mean_C; max_C]))`. The points have no order, so CBAM's 7×7
+/// spatial convolution becomes a kernel-1 convolution: each point's weight
+/// depends on its own pooled channels only.
+#[derive(Module, Debug)]
+pub struct PointCbam {
+    /// Shared MLP, first layer.
+    pub mlp1: Conv1d,
+    /// Shared MLP, second layer.
+    pub mlp2: Conv1d,
+    /// Per-point attention over `[mean_C, max_C]`.
+    pub point: Conv1d,
+}
+
+impl PointCbam {
+    /// Channel weights `[B, C, 1]`.
+    pub fn channel_attention(&self, x: Tensor<3>) -> Tensor<3> {
+        let avg = x.clone().mean_dim(2);
+        let max = x.max_dim(2);
+        let mlp = |t| self.mlp2.forward(relu(self.mlp1.forward(t)));
+        sigmoid(mlp(avg) + mlp(max))
+    }
+
+    /// Point weights `[B, 1, N]`.
+    pub fn point_attention(&self, x: Tensor<3>) -> Tensor<3> {
+        let mean = x.clone().mean_dim(1);
+        let max = x.max_dim(1);
+        sigmoid(self.point.forward(Tensor::cat(vec![mean, max], 1)))
+    }
+
+    /// # Shapes
+    /// - input `[B, C, N]`
+    /// - output `[B, C, N]`
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let x = x.clone() * self.channel_attention(x);
+        x.clone() * self.point_attention(x)
     }
 }
 
@@ -207,6 +285,42 @@ mod tests {
             &TensorData::new(vec![0.9933071f32], [1, 1, 1, 1]),
             Tolerance::rel_abs(1e-6, 1e-6),
         );
+    }
+
+    #[test]
+    fn point_cbam_weights_channels_then_points() {
+        // One channel, two points [1, 3]. mlp1 = mlp2 = 1 (bias 0): channel
+        // weight σ(relu(2) + relu(3)) = σ(5) = 0.9933071, so x' = [a, 3a].
+        // Point conv: weights (1, 0) on [mean_C, max_C], bias 0: point
+        // weights σ(x'), and y = x' · σ(x').
+        let d = test_device();
+        let mut cbam = PointCbamConfig::new(1).with_reduction(1).init(&d);
+        let fill = |c: &mut Conv1d, w: Vec<f32>, shape: [usize; 3]| {
+            c.weight =
+                burn::module::Param::from_tensor(Tensor::from_data(TensorData::new(w, shape), &d));
+            c.bias = Some(burn::module::Param::from_tensor(Tensor::zeros(
+                [shape[0]],
+                &d,
+            )));
+        };
+        fill(&mut cbam.mlp1, vec![1.0], [1, 1, 1]);
+        fill(&mut cbam.mlp2, vec![1.0], [1, 1, 1]);
+        fill(&mut cbam.point, vec![1.0, 0.0], [1, 2, 1]);
+        let y = cbam.forward(Tensor::<1>::from_floats([1.0, 3.0], &d).reshape([1, 1, 2]));
+        let a = 0.993_307_1f32;
+        let s = |v: f32| 1.0 / (1.0 + (-v).exp());
+        y.into_data().assert_approx_eq::<f32>(
+            &TensorData::new(vec![a * s(a), 3.0 * a * s(3.0 * a)], [1, 1, 2]),
+            Tolerance::rel_abs(1e-5, 1e-6),
+        );
+        // The attention is invariant to the order of the points and to
+        // repeating every point (mean and max over N do not change).
+        let x = Tensor::<1>::from_floats([0.5, -1.0, 2.0], &d).reshape([1, 1, 3]);
+        let twice = Tensor::cat(vec![x.clone(), x.clone()], 2);
+        let y1 = cbam.forward(x);
+        let y2 = cbam.forward(twice).slice([0..1, 0..1, 0..3]);
+        y1.into_data()
+            .assert_approx_eq::<f32>(&y2.into_data(), Tolerance::rel_abs(1e-6, 1e-6));
     }
 
     #[test]

@@ -12,7 +12,9 @@ pub mod pool;
 pub mod psp;
 pub mod rrb;
 
-pub use attention::{Cbam, CbamConfig, SqueezeExcitation, SqueezeExcitationConfig};
+pub use attention::{
+    Cbam, CbamConfig, PointCbam, PointCbamConfig, SqueezeExcitation, SqueezeExcitationConfig,
+};
 pub use bifpn::{BiFpnLayer, BiFpnLayerConfig, SeparableConv};
 pub use conv_norm_act::{Activation, ConvNormAct, ConvNormActConfig};
 pub use cross_modal::{

@@ -14,6 +14,7 @@
 //! Field names follow the reference (`conv1`, `e_conv1`, …) so that its
 //! weights map one to one.
 
+use super::attention::PointCbam;
 use crate::conv::{Conv1d, Conv1dConfig};
 use burn::config::Config;
 use burn::module::Module;
@@ -151,6 +152,19 @@ impl DenseFusionFeat {
     /// - emb `[B, emb_channels, N]`
     /// - output `fused [B, out_channels, N]`, `global [B, global_width]`
     pub fn forward(&self, points: Tensor<3>, emb: Tensor<3>) -> DenseFusionFeatOutput {
+        self.forward_attended(points, emb, None)
+    }
+
+    /// [`Self::forward`] with `attention` applied to the first-depth
+    /// geometry features (`relu(conv1(points))`, `[B, width1, N]`): the
+    /// point-cloud features the seed-001 pose network recalibrates with
+    /// CBAM before they meet the colour features.
+    pub fn forward_attended(
+        &self,
+        points: Tensor<3>,
+        emb: Tensor<3>,
+        attention: Option<&PointCbam>,
+    ) -> DenseFusionFeatOutput {
         check_point_inputs("DenseFusionFeat", &points, &emb);
         let [b, _, n] = points.dims();
         let [pointfeat_1, pointfeat_2] = two_streams(
@@ -158,6 +172,7 @@ impl DenseFusionFeat {
             [&self.e_conv1, &self.e_conv2],
             points,
             emb,
+            attention,
         );
         let g = relu(
             self.conv6
@@ -181,8 +196,13 @@ fn two_streams(
     color: [&Conv1d; 2],
     points: Tensor<3>,
     emb: Tensor<3>,
+    attention: Option<&PointCbam>,
 ) -> [Tensor<3>; 2] {
     let x = relu(geometry[0].forward(points));
+    let x = match attention {
+        Some(a) => a.forward(x),
+        None => x,
+    };
     let e = relu(color[0].forward(emb));
     let pointfeat_1 = Tensor::cat(vec![x.clone(), e.clone()], 1);
     let x = relu(geometry[1].forward(x));
@@ -235,6 +255,7 @@ impl DenseFusionRefineFeat {
             [&self.e_conv1, &self.e_conv2],
             points,
             emb,
+            None,
         );
         let x = Tensor::cat(vec![pointfeat_1, pointfeat_2], 1); // [B, 2·w1 + 2·w2, N]
         let g = relu(self.conv6.forward(relu(self.conv5.forward(x))));

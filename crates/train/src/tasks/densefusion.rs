@@ -34,7 +34,6 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use burn::module::Module;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use nalgebra::{Point2, Point3, Vector3};
 use posekit_data::augment::{PhotometricConfig, photometric};
@@ -43,8 +42,8 @@ use posekit_data::image_io::{DepthImage, Mask, RgbImage};
 use posekit_data::targets::{choose_wrapped, crop_frame};
 use posekit_geometry::{DepthScale, Intrinsics, Pose};
 use posekit_models::densefusion::{
-    ColorStreamConfig, DenseFusion, DenseFusionPoseNetConfig, PoseBatch, PoseRefineNetConfig,
-    best_hypotheses,
+    ColorStreamConfig, DenseFusion, DenseFusionPoseNetConfig, DensePoseInput, DensePoseModel,
+    PoseBatch, PoseRefineNetConfig, best_hypotheses,
 };
 use posekit_nn::blocks::DenseFusionFeatConfig;
 use posekit_nn::losses::{
@@ -101,6 +100,59 @@ pub struct PoseCropConfig {
     /// Smallest visible fraction of a usable instance (BOP `visib_fract`).
     /// \[DF\] none (0).
     pub min_visib_fract: f64,
+    /// Points by box size, the seed-001 paper's rule (its Table 1); `null`
+    /// (the default, DenseFusion) draws `num_points` for every instance.
+    #[serde(default)]
+    pub adaptive_points: Option<AdaptivePoints>,
+}
+
+/// The seed-001 paper's adaptive point count (§4.2, Table 1): instances
+/// with a small box get more points, "to fully represent the spatial
+/// information of small-volume objects".
+///
+/// A box smaller than the threshold holds fewer mask pixels than the
+/// small-box count, so those points are mostly repetitions (DenseFusion's
+/// wrap padding); this is reproduced, not "fixed" (spec §1.3).
+///
+/// In a batch every sample has the batch's largest count: a sample's own
+/// draw is repeated cyclically up to it. With counts that divide each other
+/// (the paper's 1000 and 2000; checked) every point appears equally often,
+/// so the per-point hypotheses, the global mean feature, the attention
+/// pools and the loss's mean over the points are exactly those of the
+/// sample's own count.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptivePoints {
+    /// Area of the box (the visible mask's tight box in the frame, pixels)
+    /// from which the large-box count applies. \[PAPER\] 2000 (Table 1:
+    /// "≥ 2000"; the text says "greater than"; \[P?\] which box: the
+    /// tight one here).
+    pub area_threshold_px: usize,
+    /// Points for boxes of at least that area. \[PAPER\] 1000.
+    pub large_box_points: usize,
+    /// Points for smaller boxes. \[PAPER\] 2000.
+    pub small_box_points: usize,
+}
+
+impl Default for AdaptivePoints {
+    fn default() -> Self {
+        Self {
+            area_threshold_px: 2000,
+            large_box_points: 1000,
+            small_box_points: 2000,
+        }
+    }
+}
+
+impl AdaptivePoints {
+    /// The count for a box of `area_px` pixels.
+    pub fn points_for(&self, area_px: usize) -> usize {
+        if area_px >= self.area_threshold_px {
+            self.large_box_points
+        } else {
+            self.small_box_points
+        }
+    }
 }
 
 impl Default for PoseCropConfig {
@@ -113,6 +165,7 @@ impl Default for PoseCropConfig {
             refine_model_points: 2600,
             min_points: 50,
             min_visib_fract: 0.0,
+            adaptive_points: None,
         }
     }
 }
@@ -140,6 +193,22 @@ impl PoseCropConfig {
         ] {
             if v == 0 {
                 return bad(name, "must be at least 1".into());
+            }
+        }
+        if let Some(a) = &self.adaptive_points {
+            let (lo, hi) = (
+                a.large_box_points.min(a.small_box_points),
+                a.large_box_points.max(a.small_box_points),
+            );
+            if lo == 0 || !hi.is_multiple_of(lo) {
+                return bad(
+                    "adaptive_points",
+                    format!(
+                        "point counts {} and {} must be positive and one a multiple of the \
+                         other (so that batching repeats every point equally often)",
+                        a.large_box_points, a.small_box_points
+                    ),
+                );
             }
         }
         if !(0.0..=1.0).contains(&self.min_visib_fract) {
@@ -318,6 +387,11 @@ pub struct PoseSample {
     /// Visible pixels with depth in the frame itself (before resampling;
     /// what `min_points` counts, as DenseFusion does).
     pub frame_points: usize,
+    /// The object's mask in the crop (`S × S`, row-major): the seed-001
+    /// network's mask input.
+    pub mask: Vec<bool>,
+    /// Area of the visible mask's tight box in the frame, pixels.
+    pub box_area_px: usize,
     /// Class index.
     pub class: usize,
     /// Ground-truth pose, object → camera, metres.
@@ -431,6 +505,8 @@ pub fn crop_sample(
         pixels,
         cloud,
         frame_points,
+        mask: m.data.clone(),
+        box_area_px: usize::try_from(w * h).unwrap_or(0),
         class,
         pose: inst.pose,
         source: (frame.scene_id, frame.im_id, index),
@@ -490,6 +566,9 @@ impl PoseDataset {
 pub struct DenseFusionBatch {
     /// ImageNet-normalised crops, `[B, 3, S, S]`.
     pub image: Tensor<4>,
+    /// The objects' masks in the crops (1 inside), `[B, 1, S, S]`, for
+    /// networks that read them.
+    pub mask: Option<Tensor<4>>,
     /// Chosen points, camera frame, metres, `[B, N, 3]`.
     pub points: Tensor<3>,
     /// Their crop pixel indices, `[B, N]`.
@@ -504,11 +583,28 @@ pub struct DenseFusionBatch {
     pub symmetric: Vec<bool>,
 }
 
+impl DenseFusionBatch {
+    /// The estimator's inputs.
+    pub fn input(&self) -> DensePoseInput {
+        DensePoseInput {
+            image: self.image.clone(),
+            mask: self.mask.clone(),
+            points: self.points.clone(),
+            choose: self.choose.clone(),
+            obj: self.obj.clone(),
+        }
+    }
+}
+
 /// How a batch is drawn.
 #[derive(Debug, Clone, Copy)]
 pub struct BatchSpec<'a> {
-    /// Points per sample.
+    /// Points per sample (without `adaptive`).
     pub num_points: usize,
+    /// Points by box size (the seed-001 rule, [`AdaptivePoints`]).
+    pub adaptive: Option<AdaptivePoints>,
+    /// Build the mask tensor.
+    pub with_mask: bool,
     /// Model points per sample.
     pub num_model_points: usize,
     /// Augmentation (`None` in validation and inference).
@@ -526,7 +622,13 @@ pub fn make_batch(
     device: &Device,
 ) -> DenseFusionBatch {
     let s = data.crop_size;
-    let (b, n, m) = (indices.len(), spec.num_points, spec.num_model_points);
+    let points_of = |i: usize| match &spec.adaptive {
+        Some(a) => a.points_for(data.samples[i].box_area_px),
+        None => spec.num_points,
+    };
+    let n = indices.iter().map(|&i| points_of(i)).max().unwrap_or(0);
+    let (b, m) = (indices.len(), spec.num_model_points);
+    let mut mask = Vec::with_capacity(if spec.with_mask { b * s * s } else { 0 });
     let mut image = Vec::with_capacity(b * 3 * s * s);
     let mut points = Vec::with_capacity(b * n * 3);
     let mut choose = Vec::with_capacity(b * n);
@@ -548,7 +650,12 @@ pub fn make_batch(
             }
         }
         extend_imagenet_planes(&mut image, &rgb);
-        for k in choose_wrapped(sample.pixels.len(), n, rng) {
+        if spec.with_mask {
+            mask.extend(sample.mask.iter().map(|&v| f32::from(u8::from(v))));
+        }
+        // The sample's own draw, repeated cyclically to the batch's count.
+        let own = choose_wrapped(sample.pixels.len(), points_of(i), rng);
+        for k in (0..n).map(|j| own[j % own.len()]) {
             let [x, y, z] = sample.cloud[k];
             points.extend([x + shift.x as f32, y + shift.y as f32, z + shift.z as f32]);
             choose.push(i64::from(sample.pixels[k]));
@@ -572,6 +679,9 @@ pub fn make_batch(
     let t3 = |v: Vec<f32>, c: usize| Tensor::<3>::from_data(TensorData::new(v, [b, c, 3]), device);
     DenseFusionBatch {
         image: Tensor::from_data(TensorData::new(image, [b, 3, s, s]), device),
+        mask: spec
+            .with_mask
+            .then(|| Tensor::from_data(TensorData::new(mask, [b, 1, s, s]), device)),
         points: t3(points, n),
         choose: Tensor::from_data(TensorData::new(choose, [b, n]), device),
         obj: Tensor::from_data(TensorData::new(obj, [b]), device),
@@ -586,18 +696,15 @@ pub fn make_batch(
 ///
 /// # Panics
 /// On inconsistent batch shapes (a bug: [`make_batch`] builds them).
-pub fn densefusion_loss(
-    model: &DenseFusion,
+pub fn densefusion_loss<M: DensePoseModel>(
+    model: &M,
     batch: DenseFusionBatch,
     schedule: &DenseFusionSchedule,
     stage: &Stage,
 ) -> Tensor<1> {
     const SHAPES: &str = "DenseFusion batches are built consistent";
     if stage.phase < REFINER_PHASE {
-        let out =
-            model
-                .estimator
-                .forward(batch.image, batch.points.clone(), batch.choose, batch.obj);
+        let out = model.hypotheses(batch.input());
         let pred_t = batch.points + out.translation_offset;
         return DenseFusionLossConfig::new()
             .with_w(schedule.w_at(stage))
@@ -614,13 +721,7 @@ pub fn densefusion_loss(
             .loss;
     }
     // Refiner phase: the estimator runs frozen (evaluation mode, no graph).
-    let estimator = model.estimator.valid();
-    let out = estimator.forward(
-        batch.image.inner(),
-        batch.points.clone().inner(),
-        batch.choose.inner(),
-        batch.obj.clone().inner(),
-    );
+    let out = model.valid().hypotheses(batch.input().inner());
     let best = best_hypotheses(&out, batch.points.clone().inner());
     let embedding = Tensor::from_inner(out.color_embedding);
     let (r, t) = (
@@ -632,7 +733,7 @@ pub fn densefusion_loss(
     let mut total: Option<Tensor<1>> = None;
     for _ in 0..schedule.refine_iterations {
         let delta = model
-            .refiner
+            .refiner()
             .forward(points.clone(), embedding.clone(), batch.obj.clone());
         let step = refiner_loss(
             delta.rotation_quat,
@@ -692,8 +793,8 @@ fn host_poses(pose: PoseBatch) -> Result<Vec<Pose>> {
 /// Runs `model` over `data` (no augmentation, points drawn with a fixed
 /// seed) and scores every sample with ADD(-S) on its model points;
 /// `refine_iterations` of 0 skips the refiner.
-pub fn evaluate_poses(
-    model: &DenseFusion,
+pub fn evaluate_poses<M: DensePoseModel>(
+    model: &M,
     data: &PoseDataset,
     crop: &PoseCropConfig,
     refine_iterations: usize,
@@ -703,6 +804,8 @@ pub fn evaluate_poses(
     let all: Vec<usize> = (0..data.samples.len()).collect();
     let spec = BatchSpec {
         num_points: crop.num_points,
+        adaptive: crop.adaptive_points,
+        with_mask: model.uses_mask(),
         num_model_points: crop.num_model_points,
         augment: None,
     };
@@ -748,20 +851,19 @@ struct BatchRun {
     refined: Option<PoseBatch>,
 }
 
-fn run_batch(model: &DenseFusion, batch: &DenseFusionBatch, refine_iterations: usize) -> BatchRun {
-    let est = model.estimator.forward(
-        batch.image.clone(),
-        batch.points.clone(),
-        batch.choose.clone(),
-        batch.obj.clone(),
-    );
+fn run_batch<M: DensePoseModel>(
+    model: &M,
+    batch: &DenseFusionBatch,
+    refine_iterations: usize,
+) -> BatchRun {
+    let est = model.hypotheses(batch.input());
     let best = best_hypotheses(&est, batch.points.clone());
     let estimator = PoseBatch {
         rotation: best.rotation,
         translation: best.translation,
     };
     let refined = (refine_iterations > 0).then(|| {
-        model.refiner.refine(
+        model.refiner().refine(
             batch.points.clone(),
             est.color_embedding,
             batch.obj.clone(),
@@ -806,9 +908,10 @@ fn mean(v: &[f64]) -> f64 {
     }
 }
 
-/// DenseFusion's [`TrainTask`].
+/// The [`TrainTask`] of a network on DenseFusion's schedule: DenseFusion
+/// itself (seed 000) or the seed-001 CBAM pose network.
 #[derive(Debug, Clone)]
-pub struct DenseFusionTask {
+pub struct DensePoseTask<M> {
     /// Training samples.
     pub train: PoseDataset,
     /// Validation samples (may be empty: then the schedule runs on the
@@ -820,10 +923,17 @@ pub struct DenseFusionTask {
     pub augment: Option<PoseAugment>,
     /// The schedule.
     pub schedule: DenseFusionSchedule,
+    /// Whether the network reads the mask crops.
+    pub with_mask: bool,
+    /// The network type.
+    pub model: std::marker::PhantomData<fn() -> M>,
 }
 
-impl TrainTask for DenseFusionTask {
-    type Model = DenseFusion;
+/// DenseFusion's [`TrainTask`].
+pub type DenseFusionTask = DensePoseTask<DenseFusion>;
+
+impl<M: DensePoseModel> TrainTask for DensePoseTask<M> {
+    type Model = M;
     type Batch = DenseFusionBatch;
 
     fn train_len(&self) -> usize {
@@ -848,6 +958,8 @@ impl TrainTask for DenseFusionTask {
             indices,
             BatchSpec {
                 num_points: self.crop.num_points,
+                adaptive: self.crop.adaptive_points,
+                with_mask: self.with_mask,
                 num_model_points,
                 augment: self.augment.as_ref(),
             },
@@ -1088,46 +1200,94 @@ impl DenseFusionRun {
         resume: bool,
         output: crate::progress::Output,
     ) -> Result<DenseFusionRunResult> {
+        let fit = DensePoseFit {
+            crop: &self.crop,
+            augment: self.augment.as_ref(),
+            schedule: &self.schedule,
+            train: &self.train,
+            train_split: &self.train_split,
+            valid_split: &self.valid_split,
+            objects: &self.objects,
+        };
+        fit.run(
+            data,
+            run,
+            resume,
+            output,
+            |k, device| self.model.init(k, device),
+            |class_ids| SavedTask {
+                model: self.model.clone(),
+                crop: self.crop.clone(),
+                augment: self.augment.clone(),
+                schedule: self.schedule.clone(),
+                train_split: self.train_split.clone(),
+                valid_split: self.valid_split.clone(),
+                class_ids: class_ids.to_vec(),
+            },
+        )
+    }
+}
+
+/// What a run on DenseFusion's schedule trains with: DenseFusion's
+/// ([`DenseFusionRun`]) and the seed-001 pose network's share it.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct DensePoseFit<'a> {
+    pub crop: &'a PoseCropConfig,
+    pub augment: Option<&'a PoseAugment>,
+    pub schedule: &'a DenseFusionSchedule,
+    pub train: &'a TrainConfig,
+    pub train_split: &'a str,
+    pub valid_split: &'a str,
+    pub objects: &'a [u32],
+}
+
+impl DensePoseFit<'_> {
+    /// Loads the splits, builds the network with `init(objects, device)`
+    /// and trains it into `run`; `saved(class_ids)` is the task section of
+    /// `config.json`.
+    pub fn run<M: DensePoseModel, S: Serialize>(
+        &self,
+        data: &Path,
+        run: &Path,
+        resume: bool,
+        output: crate::progress::Output,
+        init: impl FnOnce(usize, &Device) -> M,
+        saved: impl FnOnce(&[u32]) -> S,
+    ) -> Result<DenseFusionRunResult> {
         self.crop.validate()?;
         self.schedule.validate()?;
-        let class_ids = if self.objects.is_empty() {
+        let class_ids: Vec<u32> = if self.objects.is_empty() {
             BopDataset::open(data)?
                 .models_info()
                 .keys()
                 .copied()
                 .collect()
         } else {
-            self.objects.clone()
+            self.objects.to_vec()
         };
-        let train = PoseDataset::from_bop(data, &self.train_split, &class_ids, &self.crop)?;
+        let train = PoseDataset::from_bop(data, self.train_split, &class_ids, self.crop)?;
         let valid = if self.valid_split.is_empty() {
             PoseDataset::default()
         } else {
-            PoseDataset::from_bop(data, &self.valid_split, &class_ids, &self.crop)?
-        };
-        let task = DenseFusionTask {
-            train,
-            valid,
-            crop: self.crop.clone(),
-            augment: self.augment.clone(),
-            schedule: self.schedule.clone(),
+            PoseDataset::from_bop(data, self.valid_split, &class_ids, self.crop)?
         };
         let trainer = crate::Trainer::new(self.train.clone(), run)?.output(output);
         let device = trainer.init_device()?;
-        let model = self.model.init(class_ids.len(), &device);
-        let saved = SavedTask {
-            model: self.model.clone(),
+        let model = init(class_ids.len(), &device);
+        let task = DensePoseTask::<M> {
+            train,
+            valid,
             crop: self.crop.clone(),
-            augment: self.augment.clone(),
+            augment: self.augment.cloned(),
             schedule: self.schedule.clone(),
-            train_split: self.train_split.clone(),
-            valid_split: self.valid_split.clone(),
-            class_ids: class_ids.clone(),
+            with_mask: model.uses_mask(),
+            model: std::marker::PhantomData,
         };
-        let task_json = serde_json::to_value(&saved).map_err(|e| TrainError::Config {
-            field: "task".into(),
-            reason: e.to_string(),
-        })?;
+        let task_json =
+            serde_json::to_value(saved(&class_ids)).map_err(|e| TrainError::Config {
+                field: "task".into(),
+                reason: e.to_string(),
+            })?;
         let outcome = trainer.fit(&task, model, task_json, resume)?;
         Ok(DenseFusionRunResult {
             class_ids,
@@ -1189,11 +1349,12 @@ impl std::fmt::Display for NoPose {
     }
 }
 
-/// A trained DenseFusion loaded from a run directory.
+/// A trained network on DenseFusion's schedule loaded from a run
+/// directory.
 #[derive(Debug)]
-pub struct TrainedDenseFusion {
+pub struct TrainedDensePose<M> {
     /// The network (best checkpoint, or the latest without validation).
-    pub model: DenseFusion,
+    pub model: M,
     /// Object id of each class.
     pub class_ids: Vec<u32>,
     /// Cropping and point counts of the run.
@@ -1201,6 +1362,9 @@ pub struct TrainedDenseFusion {
     /// The run's schedule (its refinement iterations).
     pub schedule: DenseFusionSchedule,
 }
+
+/// A trained DenseFusion.
+pub type TrainedDenseFusion = TrainedDensePose<DenseFusion>;
 
 impl TrainedDenseFusion {
     /// Loads the best checkpoint of `run` (falling back to the latest) onto
@@ -1216,7 +1380,9 @@ impl TrainedDenseFusion {
             schedule: task.schedule,
         })
     }
+}
 
+impl<M: DensePoseModel> TrainedDensePose<M> {
     /// The samples of a BOP split as this run makes them.
     pub fn samples(&self, data: &Path, split: &str) -> Result<PoseDataset> {
         PoseDataset::from_bop(data, split, &self.class_ids, &self.crop)
@@ -1334,6 +1500,8 @@ impl TrainedDenseFusion {
         }
         let spec = BatchSpec {
             num_points: self.crop.num_points,
+            adaptive: self.crop.adaptive_points,
+            with_mask: self.model.uses_mask(),
             num_model_points: 0,
             augment: None,
         };

@@ -9,6 +9,8 @@
 //! | RGB-D segmentation U-Net ([`rgbd_unet`]) | [`crate::Trainer`] | one supervised loss per batch (pixel cross-entropy) |
 //! | keypoint-voting network ([`keypoint_voting`]) | [`crate::Trainer`] reading [`crate::Stage::epochs_done`] | one supervised loss per batch whose voting weight λ₂ grows per epoch |
 //! | centre-voting network ([`center_voting`]) | [`crate::Trainer`] | one supervised loss per batch (the shape-match term on the batch's instances) |
+//! | three-stream segmentation ([`three_stream`], on [`rgbd_unet`]'s segmentation task) | [`crate::Trainer`] | one supervised loss per batch (pixel cross-entropy) |
+//! | three-stream CBAM pose network ([`three_stream`], on [`densefusion`]'s task) | [`crate::Trainer`] with a [`crate::Stage`] | DenseFusion's schedule: margin decay and refiner phase |
 pub mod center_voting;
 pub mod densefusion;
 pub mod keypoint_voting;
@@ -16,6 +18,7 @@ pub mod multitask_vgg;
 pub mod rgbd_classifier;
 pub mod rgbd_unet;
 pub mod ssd;
+pub mod three_stream;
 
 /// A whole frame resampled to the network's input size with its visible
 /// instances of the run's objects: the keypoint- and centre-voting tasks'

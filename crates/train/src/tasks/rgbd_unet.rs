@@ -24,6 +24,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use burn::module::Module;
 use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use posekit_data::augment::{PhotometricConfig, photometric};
@@ -31,7 +32,8 @@ use posekit_data::bop::{BopDataset, Frame};
 use posekit_data::image_io::{RgbImage, write_labels};
 use posekit_data::targets::{crop_frame, label_map};
 use posekit_metrics::confusion::{ConfusionMatrix, SegmentationReport};
-use posekit_models::{RgbdUnet, RgbdUnetConfig};
+use posekit_metrics::mask_similarity::{MaskSimilarity, MaskSimilarityMean, mask_similarity};
+use posekit_models::{RgbdUnet, RgbdUnetConfig, ThreeStreamSeg, ThreeStreamSegConfig};
 use posekit_nn::blocks::{ResizeMode, resize};
 use posekit_nn::losses::{CrossEntropy2dConfig, cross_entropy_2d, soft_dice_loss};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
@@ -44,6 +46,91 @@ use crate::trainer::{LrSchedule, Stage, TrainConfig, TrainTask, host_values};
 
 /// The validation metric that selects the best checkpoint: mIoU (fraction).
 pub const MIOU_METRIC: &str = "miou";
+
+/// A network that segments RGB-D frames: ImageNet-normalised colour and
+/// one depth channel in, per-pixel class logits out. Every function and
+/// type of this module works with any of them: the two-branch U-Net
+/// (seed 000) and the three-stream CM/CL network (seed 001).
+pub trait RgbdSegmenter: Module {
+    /// # Shapes
+    /// - rgb `[B, 3, H, W]`, depth `[B, 1, H, W]`
+    /// - output `[B, C, H, W]`
+    fn logits(&self, rgb: Tensor<4>, depth: Tensor<4>) -> Tensor<4>;
+}
+
+impl RgbdSegmenter for RgbdUnet {
+    fn logits(&self, rgb: Tensor<4>, depth: Tensor<4>) -> Tensor<4> {
+        self.forward(rgb, depth)
+    }
+}
+
+impl RgbdSegmenter for ThreeStreamSeg {
+    fn logits(&self, rgb: Tensor<4>, depth: Tensor<4>) -> Tensor<4> {
+        self.forward(rgb, depth)
+    }
+}
+
+/// The config of an [`RgbdSegmenter`] as a run stores it: its class count
+/// is set from the run's objects.
+pub trait SegmenterConfig:
+    Clone + std::fmt::Debug + Serialize + serde::de::DeserializeOwned + Send + Sync + 'static
+{
+    /// The network it builds.
+    type Model: RgbdSegmenter;
+    /// Classes, background included (0: not set yet).
+    fn num_classes(&self) -> usize;
+    /// The same config for `classes` classes.
+    fn with_classes(&self, classes: usize) -> Self;
+    /// The config's problems, as one message.
+    fn check(&self) -> std::result::Result<(), String>;
+    /// Builds the network.
+    fn build(&self, device: &Device) -> Self::Model;
+    /// The name runs of this network are stored under (`config.json`'s
+    /// task kind, in error messages).
+    fn kind() -> &'static str;
+}
+
+impl SegmenterConfig for RgbdUnetConfig {
+    type Model = RgbdUnet;
+    fn num_classes(&self) -> usize {
+        self.num_classes
+    }
+    fn with_classes(&self, classes: usize) -> Self {
+        let mut c = self.clone();
+        c.num_classes = classes;
+        c
+    }
+    fn check(&self) -> std::result::Result<(), String> {
+        RgbdUnetConfig::check(self)
+    }
+    fn build(&self, device: &Device) -> RgbdUnet {
+        self.init(device)
+    }
+    fn kind() -> &'static str {
+        "an rgbd-unet"
+    }
+}
+
+impl SegmenterConfig for ThreeStreamSegConfig {
+    type Model = ThreeStreamSeg;
+    fn num_classes(&self) -> usize {
+        self.num_classes
+    }
+    fn with_classes(&self, classes: usize) -> Self {
+        let mut c = self.clone();
+        c.num_classes = classes;
+        c
+    }
+    fn check(&self) -> std::result::Result<(), String> {
+        ThreeStreamSegConfig::check(self)
+    }
+    fn build(&self, device: &Device) -> ThreeStreamSeg {
+        self.init(device)
+    }
+    fn kind() -> &'static str {
+        "a three-stream-seg"
+    }
+}
 
 /// How frames become network inputs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -426,15 +513,15 @@ pub fn make_batch(
 /// plus `dice_weight` times the multi-class soft dice (the mean over
 /// samples and classes of `1 − (2 Σ p g + 1) / (Σ p + Σ g + 1)`, `p` the
 /// softmax, `g` the one-hot labels).
-pub fn segmentation_loss(
-    model: &RgbdUnet,
+pub fn segmentation_loss<M: RgbdSegmenter>(
+    model: &M,
     batch: SegBatch,
     weights: &[f32],
     dice_weight: f64,
 ) -> Tensor<1> {
     const CONSISTENT: &str =
         "segmentation batches and class weights are built consistent with the network";
-    let logits = model.forward(batch.rgb, batch.depth);
+    let logits = model.logits(batch.rgb, batch.depth);
     let config = CrossEntropy2dConfig::new().with_class_weights(Some(weights.to_vec()));
     let ce = cross_entropy_2d(logits.clone(), batch.labels.clone(), &config).expect(CONSISTENT);
     if dice_weight == 0.0 {
@@ -460,8 +547,8 @@ const EVAL_BATCH: usize = 4;
 
 /// Class maps of frames `indices` at their own size (logits resized
 /// bilinearly before the arg-max).
-pub fn predict_frames(
-    model: &RgbdUnet,
+pub fn predict_frames<M: RgbdSegmenter>(
+    model: &M,
     data: &SegDataset,
     indices: &[usize],
     device: &Device,
@@ -470,7 +557,7 @@ pub fn predict_frames(
     let mut rng = StdRng::seed_from_u64(0);
     for chunk in indices.chunks(EVAL_BATCH) {
         let batch = make_batch(data, chunk, None, &mut rng, device);
-        let logits = model.forward(batch.rgb, batch.depth);
+        let logits = model.logits(batch.rgb, batch.depth);
         let [_, c, h, w] = logits.dims();
         if c != data.num_classes() {
             return Err(TrainError::Config {
@@ -495,8 +582,8 @@ pub fn predict_frames(
 /// Runs `model` over every frame of `data` (which must keep its full-size
 /// labels), counts the confusion of each class map with the labels, and
 /// hands each frame and its class map to `each`.
-fn confusion_over(
-    model: &RgbdUnet,
+fn confusion_over<M: RgbdSegmenter>(
+    model: &M,
     data: &SegDataset,
     device: &Device,
     mut each: impl FnMut(&SegFrame, &[u8]) -> Result<()>,
@@ -533,13 +620,41 @@ fn confusion_over(
 
 /// mIoU / mPA of `model` on every frame of `data` (which must keep its
 /// full-size labels), with `names` for the report's rows.
-pub fn evaluate(
-    model: &RgbdUnet,
+pub fn evaluate<M: RgbdSegmenter>(
+    model: &M,
     data: &SegDataset,
     names: &[String],
     device: &Device,
 ) -> Result<SegmentationReport> {
-    Ok(confusion_over(model, data, device, |_, _| Ok(()))?.segmentation_report(names))
+    Ok(evaluate_with_similarity(model, data, names, device)?.0)
+}
+
+/// [`evaluate`] and the mean label-image similarity scores of the frames
+/// (the seed-001 paper's segmentation metrics, on the class maps at the
+/// frames' own size; `None` for an empty set).
+pub fn evaluate_with_similarity<M: RgbdSegmenter>(
+    model: &M,
+    data: &SegDataset,
+    names: &[String],
+    device: &Device,
+) -> Result<(SegmentationReport, Option<MaskSimilarity>)> {
+    let mut similarity = MaskSimilarityMean::default();
+    let cm = confusion_over(model, data, device, |f, pred| {
+        similarity.push(&frame_similarity(f, pred)?);
+        Ok(())
+    })?;
+    Ok((cm.segmentation_report(names), similarity.mean()))
+}
+
+/// The similarity scores of one predicted class map against the frame's
+/// full-size labels.
+fn frame_similarity(f: &SegFrame, pred: &[u8]) -> Result<MaskSimilarity> {
+    let [w, h] = f.full_size;
+    let truth = f.full_labels.as_deref().unwrap_or_default();
+    mask_similarity(pred, truth, w, h).map_err(|e| TrainError::Tensor {
+        what: "class maps",
+        reason: format!("scene {} image {}: {e}", f.source.0, f.source.1),
+    })
 }
 
 /// Report row names: `background`, then the objects' names.
@@ -578,9 +693,9 @@ pub fn look_alike_aliases(ds: &BopDataset, class_ids: &[u32]) -> Result<BTreeMap
         .collect())
 }
 
-/// The training task of [`RgbdUnet`].
+/// The training task of a segmentation network `M`.
 #[derive(Debug)]
-pub struct RgbdUnetTask {
+pub struct SegmentationTask<M> {
     /// Training frames.
     pub train: SegDataset,
     /// Validation frames (with full-size labels).
@@ -591,10 +706,15 @@ pub struct RgbdUnetTask {
     pub class_weights: Vec<f32>,
     /// Weight of the soft dice term (0: cross-entropy alone).
     pub dice_weight: f64,
+    /// The network type.
+    pub model: std::marker::PhantomData<fn() -> M>,
 }
 
-impl TrainTask for RgbdUnetTask {
-    type Model = RgbdUnet;
+/// The training task of [`RgbdUnet`].
+pub type RgbdUnetTask = SegmentationTask<RgbdUnet>;
+
+impl<M: RgbdSegmenter> TrainTask for SegmentationTask<M> {
+    type Model = M;
     type Batch = SegBatch;
 
     fn train_len(&self) -> usize {
@@ -630,7 +750,7 @@ impl TrainTask for RgbdUnetTask {
         if self.valid.frames.is_empty() {
             return Ok(BTreeMap::new());
         }
-        let report = evaluate(model, &self.valid, &[], device)?;
+        let (report, similarity) = evaluate_with_similarity(model, &self.valid, &[], device)?;
         let mut out = BTreeMap::new();
         let mut put = |k: &str, v: Option<f64>| {
             out.insert(k.to_string(), v.unwrap_or(f64::NAN));
@@ -638,6 +758,9 @@ impl TrainTask for RgbdUnetTask {
         put(MIOU_METRIC, report.mean_iou);
         put("mpa", report.mean_accuracy);
         put("pixel_accuracy", report.overall_accuracy);
+        put("a_hash", similarity.map(|s| s.a_hash));
+        put("p_hash", similarity.map(|s| s.p_hash));
+        put("hist_rgb_pct", similarity.map(|s| s.hist_rgb_pct));
         Ok(out)
     }
 
@@ -646,14 +769,19 @@ impl TrainTask for RgbdUnetTask {
     }
 }
 
-/// Everything `posekit train rgbd-unet` needs: network, inputs,
-/// augmentation, loss weighting and training settings (JSON/TOML).
+/// Everything `posekit train rgbd-unet` and `posekit train
+/// three-stream-seg` need: network `C`, inputs, augmentation, loss
+/// weighting and training settings (JSON/TOML).
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct RgbdUnetRun {
+#[serde(
+    default,
+    deny_unknown_fields,
+    bound(deserialize = "C: SegmenterConfig, SegmentationRun<C>: Default")
+)]
+pub struct SegmentationRun<C> {
     /// The network. `num_classes` 0 (the default) takes the objects + 1;
     /// any other value must equal it.
-    pub model: RgbdUnetConfig,
+    pub model: C,
     /// Input resampling and depth encoding.
     pub input: SegInputConfig,
     /// Augmentation (`null` = off).
@@ -681,6 +809,9 @@ pub struct RgbdUnetRun {
     /// segmentation kept them apart is \[VAGUE\]; default off.
     pub merge_look_alikes: bool,
 }
+
+/// The two-branch U-Net's run.
+pub type RgbdUnetRun = SegmentationRun<RgbdUnetConfig>;
 
 impl Default for RgbdUnetRun {
     fn default() -> Self {
@@ -730,27 +861,28 @@ impl RgbdUnetRun {
             ..Self::default()
         }
     }
+}
 
+impl<C: SegmenterConfig> SegmentationRun<C> {
     /// The network's config for `objects` objects.
-    pub fn model_config(&self, objects: usize) -> Result<RgbdUnetConfig> {
+    pub fn model_config(&self, objects: usize) -> Result<C> {
         let classes = objects + 1;
-        if self.model.num_classes != 0 && self.model.num_classes != classes {
+        let set = self.model.num_classes();
+        if set != 0 && set != classes {
             return Err(TrainError::Config {
                 field: "model.num_classes".into(),
                 reason: format!(
-                    "{} does not match the {objects} objects + background; leave it 0",
-                    self.model.num_classes
+                    "{set} does not match the {objects} objects + background; leave it 0"
                 ),
             });
         }
-        let mut config = self.model.clone();
-        config.num_classes = classes;
+        let config = self.model.with_classes(classes);
         check_model(&config)?;
         Ok(config)
     }
 }
 
-fn check_model(model: &RgbdUnetConfig) -> Result<()> {
+fn check_model<C: SegmenterConfig>(model: &C) -> Result<()> {
     model.check().map_err(|reason| TrainError::Config {
         field: "model".into(),
         reason,
@@ -759,8 +891,9 @@ fn check_model(model: &RgbdUnetConfig) -> Result<()> {
 
 /// What a run stores in `config.json` besides the training settings.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-struct SavedTask {
-    model: RgbdUnetConfig,
+#[serde(bound(deserialize = "C: SegmenterConfig"))]
+struct SavedTask<C> {
+    model: C,
     input: SegInputConfig,
     augment: Option<SegAugment>,
     class_weighting: ClassWeighting,
@@ -791,7 +924,7 @@ pub struct RgbdUnetRunResult {
     pub class_weights: Vec<f32>,
 }
 
-impl RgbdUnetRun {
+impl<C: SegmenterConfig> SegmentationRun<C> {
     /// Trains on BOP dataset `data` into run directory `run`.
     pub fn train(
         &self,
@@ -841,16 +974,17 @@ impl RgbdUnetRun {
             aliases: aliases.clone(),
             class_weights: weights.clone(),
         };
-        let task = RgbdUnetTask {
+        let task = SegmentationTask::<C::Model> {
             train,
             valid,
             augment: self.augment.clone(),
             class_weights: weights.clone(),
             dice_weight: self.dice_weight,
+            model: std::marker::PhantomData,
         };
         let trainer = crate::Trainer::new(self.train.clone(), run)?.output(output);
         let device = trainer.init_device()?;
-        let net = model.init(&device);
+        let net = model.build(&device);
         let task_json = serde_json::to_value(&saved).map_err(|e| TrainError::Config {
             field: "task".into(),
             reason: e.to_string(),
@@ -869,9 +1003,9 @@ impl RgbdUnetRun {
 
 /// A trained segmentation network with its run's settings.
 #[derive(Debug)]
-pub struct TrainedRgbdUnet {
+pub struct TrainedSegmenter<M> {
     /// The network (best checkpoint, or the latest without validation).
-    pub model: RgbdUnet,
+    pub model: M,
     /// Object id of each class `k ≥ 1` (at `k − 1`).
     pub class_ids: Vec<u32>,
     /// Objects that share another's class (merged look-alikes): they are
@@ -881,24 +1015,35 @@ pub struct TrainedRgbdUnet {
     pub input: SegInputConfig,
 }
 
+/// A trained two-branch U-Net.
+pub type TrainedRgbdUnet = TrainedSegmenter<RgbdUnet>;
+
 impl TrainedRgbdUnet {
-    /// Loads the best checkpoint of `run` (falling back to the latest) onto
-    /// `device`.
+    /// Loads the best checkpoint of an `rgbd-unet` run (falling back to the
+    /// latest) onto `device`.
     pub fn load(run: &Path, device: &Device) -> Result<Self> {
+        Self::load_as::<RgbdUnetConfig>(run, device)
+    }
+}
+
+impl<M: RgbdSegmenter> TrainedSegmenter<M> {
+    /// Loads the best checkpoint of `run` (falling back to the latest) onto
+    /// `device`; `C` is the network's config type (the run's kind).
+    pub fn load_as<C: SegmenterConfig<Model = M>>(run: &Path, device: &Device) -> Result<Self> {
         let dir = crate::RunDir::open(run)?;
-        let task: SavedTask = dir.read_task("an rgbd-unet")?;
+        let task: SavedTask<C> = dir.read_task(C::kind())?;
         check_model(&task.model)?;
-        if task.model.num_classes != task.class_ids.len() + 1 {
+        if task.model.num_classes() != task.class_ids.len() + 1 {
             return Err(TrainError::Checkpoint {
                 path: run.join("config.json"),
                 reason: format!(
                     "{} classes for {} objects + background",
-                    task.model.num_classes,
+                    task.model.num_classes(),
                     task.class_ids.len()
                 ),
             });
         }
-        let model = task.model.init(device);
+        let model = task.model.build(device);
         Ok(Self {
             model: dir.load_best_model(model)?,
             class_ids: task.class_ids,
@@ -931,14 +1076,14 @@ impl TrainedRgbdUnet {
     }
 
     /// mIoU / mPA on the frames of `data`, rows named after the objects of
-    /// dataset `root`.
+    /// dataset `root`, and the mean label-image similarity scores.
     pub fn evaluate(
         &self,
         root: &Path,
         data: &SegDataset,
         device: &Device,
-    ) -> Result<SegmentationReport> {
-        evaluate(
+    ) -> Result<(SegmentationReport, Option<MaskSimilarity>)> {
+        evaluate_with_similarity(
             &self.model,
             data,
             &report_names(root, &self.class_ids, &self.aliases)?,
@@ -949,15 +1094,15 @@ impl TrainedRgbdUnet {
     /// Segments every frame of split `split` and writes one 8-bit label PNG
     /// per frame, `out/SCENE/IMAGE.png` (six-digit ids, as BOP), whose
     /// pixels are object ids (0 = background), YCB-Video's label
-    /// convention. Returns the files written and the report against the
-    /// split's visible masks.
+    /// convention. Returns the files written, the report against the
+    /// split's visible masks and the mean label-image similarity scores.
     pub fn predict_split(
         &self,
         root: &Path,
         split: &str,
         out: &Path,
         device: &Device,
-    ) -> Result<(Vec<PathBuf>, SegmentationReport)> {
+    ) -> Result<SplitSegmentation> {
         let ids: Vec<u8> = self
             .class_ids
             .iter()
@@ -973,7 +1118,9 @@ impl TrainedRgbdUnet {
         let data = self.frames(root, split)?;
         let names = report_names(root, &self.class_ids, &self.aliases)?;
         let mut files = Vec::with_capacity(data.frames.len());
+        let mut similarity = MaskSimilarityMean::default();
         let cm = confusion_over(&self.model, &data, device, |f, pred| {
+            similarity.push(&frame_similarity(f, pred)?);
             let labels: Vec<u8> = pred
                 .iter()
                 .map(|&c| if c == 0 { 0 } else { ids[usize::from(c) - 1] })
@@ -986,8 +1133,23 @@ impl TrainedRgbdUnet {
             files.push(path);
             Ok(())
         })?;
-        Ok((files, cm.segmentation_report(&names)))
+        Ok(SplitSegmentation {
+            files,
+            report: cm.segmentation_report(&names),
+            similarity: similarity.mean(),
+        })
     }
+}
+
+/// What [`TrainedSegmenter::predict_split`] returns.
+#[derive(Debug, Clone)]
+pub struct SplitSegmentation {
+    /// The label PNGs written, one per frame.
+    pub files: Vec<PathBuf>,
+    /// Per-class IoU and pixel accuracy against the visible masks.
+    pub report: SegmentationReport,
+    /// Mean label-image similarity scores (`None` for an empty split).
+    pub similarity: Option<MaskSimilarity>,
 }
 
 #[cfg(test)]

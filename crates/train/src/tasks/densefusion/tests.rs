@@ -128,6 +128,8 @@ fn a_batch_shifts_cloud_and_target_by_one_translation() {
     let aug = PoseAugment::default();
     let spec = BatchSpec {
         num_points: 40,
+        adaptive: None,
+        with_mask: false,
         num_model_points: 30,
         augment: Some(&aug),
     };
@@ -182,6 +184,8 @@ fn the_refiner_phase_trains_only_the_refiner() {
     let schedule = DenseFusionSchedule::default();
     let spec = BatchSpec {
         num_points: 40,
+        adaptive: None,
+        with_mask: false,
         num_model_points: 30,
         augment: None,
     };

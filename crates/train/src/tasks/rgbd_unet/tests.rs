@@ -207,7 +207,11 @@ fn a_tiny_run_trains_saves_and_writes_label_images() {
     let device = Device::flex();
     let trained = TrainedRgbdUnet::load(&run, &device).unwrap();
     let out = dir.path().join("labels");
-    let (files, report) = trained
+    let SplitSegmentation {
+        files,
+        report,
+        similarity,
+    } = trained
         .predict_split(dir.path(), "train", &out, &device)
         .unwrap();
     assert_eq!(files.len(), 4);
@@ -240,7 +244,10 @@ fn a_tiny_run_trains_saves_and_writes_label_images() {
             &device,
         )
         .unwrap();
-    assert_eq!(again.mean_iou, report.mean_iou);
+    assert_eq!(again.0.mean_iou, report.mean_iou);
+    // And so are the label-image scores, averaged over the four frames.
+    assert_eq!(again.1, similarity);
+    assert!(similarity.is_some_and(|s| (0.0..=64.0).contains(&s.p_hash)));
     // A network with another class count is an error, not wrapped labels.
     let wrong = RgbdUnetConfig::new(3)
         .with_widths(vec![4])

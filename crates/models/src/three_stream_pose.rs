@@ -1,0 +1,418 @@
+//! The CBAM pose stage of the hybrid three-stream network (seed 001 §3.3;
+//! shared/specs/seed-001-spec.md §3): per object, the RGB crop goes through
+//! a PSPNet-ResNet-18 ([`ColorStream`]), the object's mask crop through a
+//! second, one-channel PSPNet, the point cloud through DenseFusion's
+//! PointNet; CBAM recalibrates the three feature sets, they are fused per
+//! point, and DenseFusion's heads regress a quaternion, a translation offset
+//! and a confidence per point. DenseFusion's refiner ([`PoseRefineNet`])
+//! corrects the chosen pose.
+//!
+//! ```text
+//! RGB crop  [B,3,S,S] ─ PSPNet ─ CBAM ─ gather(choose) ─ e [B,E,N] ─┐
+//! points    [B,N,3] ──────── conv1 ─ PointCBAM ──────────────────────┤ DenseFusionFeat → [B,1408,N]
+//! mask crop [B,1,S,S] ─ PSPNet₁ ─ CBAM ─ gather(choose) ─ m [B,E,N] ─┴ ‖ m → 1×1 conv → [B,1408,N]
+//!   → r, t, c heads (four 1×1 layers each) → class slice
+//! ```
+//!
+//! - \[PAPER\] the three feature extractors, CBAM "on these three sets of
+//!   features", concatenation and convolutions to fuse them, two heads of
+//!   four convolutions for translation and rotation, DenseFusion's refiner.
+//! - \[DF\]/\[MF\] the sizes: DenseFusion's stream, fusion and heads; the mask
+//!   features join the fused per-point features as in MaskedFusion,
+//!   `1408 + E → 1408` by a 1×1 convolution and a ReLU.
+//! - \[SUGGEST\] (spec §3.2) CBAM on the 2-D RGB and mask embeddings before
+//!   the pixels are gathered; on the points, CBAM's 1-D analogue
+//!   ([`PointCbam`]) on the first-depth geometry features
+//!   ([`PointAttentionAt::Geometry`]) or on the fused per-point features
+//!   ([`PointAttentionAt::Fused`]).
+//!
+//! **NOTE:** the paper never mentions a confidence head, but adopts
+//! DenseFusion's loss, which needs one, and picks the final pose "based on
+//! confidence levels": the head is there (spec §3.3). The refiner is
+//! DenseFusion's, unchanged, fed the (recalibrated) RGB embeddings.
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor};
+use posekit_nn::blocks::{Cbam, CbamConfig, DenseFusionFeatConfig, PointCbam, PointCbamConfig};
+use posekit_nn::conv::{Conv1d, Conv1dConfig};
+
+use crate::densefusion::{
+    ColorStream, ColorStreamConfig, ColorStreamVariant, DenseFusionPoseNet,
+    DenseFusionPoseNetConfig, DensePoseInput, DensePoseModel, PoseNetOutput, PoseRefineNet,
+    PoseRefineNetConfig, gather_pixels,
+};
+
+/// Where the point-feature CBAM acts.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum PointAttentionAt {
+    /// On the first-depth geometry features (`width1` channels), before
+    /// they meet the colour features: the point cloud's own feature set.
+    Geometry,
+    /// On the fused per-point features, after the mask features joined.
+    Fused,
+    /// Nowhere.
+    None,
+}
+
+/// Configuration of [`CbamPoseNet`].
+#[derive(Config, Debug)]
+pub struct CbamPoseNetConfig {
+    /// Object classes `K`. \[DF\] 21 on YCB-Video.
+    pub num_objects: usize,
+    /// The RGB stream. \[PAPER\] PSPNet on ResNet-18; \[DF\] DenseFusion's
+    /// form (the PPM alone feeds the decoder).
+    #[config(
+        default = "ColorStreamConfig::new().with_variant(ColorStreamVariant::PlainDenseFusion)"
+    )]
+    pub color: ColorStreamConfig,
+    /// The mask stream: the same form with one input channel (its
+    /// `in_channels` is set to 1 when built). \[PAPER\]
+    #[config(
+        default = "ColorStreamConfig::new().with_variant(ColorStreamVariant::PlainDenseFusion)"
+    )]
+    pub mask: ColorStreamConfig,
+    /// The per-point fusion. \[DF\] 1408 channels.
+    #[config(default = "DenseFusionFeatConfig::new()")]
+    pub fusion: DenseFusionFeatConfig,
+    /// Hidden widths of each head. \[DF\] 640, 256, 128.
+    #[config(default = "[640, 256, 128]")]
+    pub head_widths: [usize; 3],
+    /// CBAM on the three feature sets (`false`: the "without CBAM"
+    /// ablation). \[PAPER\]
+    #[config(default = true)]
+    pub cbam: bool,
+    /// CBAM's reduction ratio. \[CBAM\] 16 (at 32 channels, a hidden width
+    /// of 2; the spec notes 4 or 8 may suit better).
+    #[config(default = 16)]
+    pub cbam_reduction: usize,
+    /// CBAM's spatial kernel on the 2-D maps. \[CBAM\] 7.
+    #[config(default = 7)]
+    pub cbam_kernel: usize,
+    /// Where the point CBAM acts. \[SUGGEST\]
+    #[config(default = "PointAttentionAt::Geometry")]
+    pub point_attention: PointAttentionAt,
+}
+
+impl CbamPoseNetConfig {
+    /// # Panics
+    /// On the widths [`DenseFusionPoseNetConfig::assertions`] rejects, or
+    /// mask and RGB embeddings of different widths.
+    pub fn assertions(&self) {
+        assert_eq!(
+            self.mask.embedding_dim, self.color.embedding_dim,
+            "CbamPoseNet: mask.embedding_dim must equal color.embedding_dim"
+        );
+        assert!(
+            self.cbam_reduction > 0,
+            "CbamPoseNet: cbam_reduction must be positive"
+        );
+    }
+
+    /// Builds the network.
+    pub fn init(&self, device: &Device) -> CbamPoseNet {
+        self.assertions();
+        let base = DenseFusionPoseNetConfig::new(self.num_objects)
+            .with_color(self.color.clone())
+            .with_fusion(self.fusion.clone())
+            .with_head_widths(self.head_widths)
+            .init(device);
+        let e = self.color.embedding_dim;
+        let fused = self.fusion.out_channels();
+        let cbam2d = || {
+            self.cbam.then(|| {
+                CbamConfig::new(e)
+                    .with_reduction(self.cbam_reduction)
+                    .with_spatial_kernel(self.cbam_kernel)
+                    .init(device)
+            })
+        };
+        let point_channels = match self.point_attention {
+            PointAttentionAt::Geometry => Some(self.fusion.width1),
+            PointAttentionAt::Fused => Some(fused),
+            PointAttentionAt::None => None,
+        };
+        CbamPoseNet {
+            base,
+            mask_cnn: self.mask.clone().with_in_channels(1).init(device),
+            cbam_rgb: cbam2d(),
+            cbam_mask: cbam2d(),
+            cbam_points: point_channels.filter(|_| self.cbam).map(|c| {
+                PointCbamConfig::new(c)
+                    .with_reduction(self.cbam_reduction)
+                    .init(device)
+            }),
+            mask_fuse: Conv1dConfig::new(fused + e, fused, 1).init(device),
+            points_on_fused: self.point_attention == PointAttentionAt::Fused,
+        }
+    }
+}
+
+/// The seed-001 pose estimator. Built by [`CbamPoseNetConfig::init`].
+#[derive(Module, Debug)]
+pub struct CbamPoseNet {
+    /// RGB stream (`base.cnn`), per-point fusion (`base.feat`) and the heads:
+    /// DenseFusion's estimator, whose parts this network reuses.
+    pub base: DenseFusionPoseNet,
+    /// The one-channel mask stream.
+    pub mask_cnn: ColorStream,
+    /// CBAM on the RGB embedding map.
+    pub cbam_rgb: Option<Cbam>,
+    /// CBAM on the mask embedding map.
+    pub cbam_mask: Option<Cbam>,
+    /// CBAM on the point features.
+    pub cbam_points: Option<PointCbam>,
+    /// `1408 + E → 1408` fusion of the mask features.
+    pub mask_fuse: Conv1d,
+    /// The point CBAM acts on the fused features (else on the geometry).
+    #[module(skip)]
+    pub points_on_fused: bool,
+}
+
+impl CbamPoseNet {
+    /// Per-point pose hypotheses.
+    ///
+    /// # Shapes
+    /// - `image` `[B, 3, S, S]`, `mask` `[B, 1, S, S]`, `points` `[B, N, 3]`,
+    ///   `choose` `[B, N]`, `obj` `[B]`
+    /// - output: [`PoseNetOutput`] (`color_embedding` is the recalibrated RGB
+    ///   embedding of the chosen pixels, `[B, E, N]`)
+    ///
+    /// # Panics
+    /// On inconsistent shapes (a caller's bug: the data pipeline builds the
+    /// batch).
+    pub fn forward(&self, input: DensePoseInput) -> PoseNetOutput {
+        let DensePoseInput {
+            image,
+            mask,
+            points,
+            choose,
+            obj,
+        } = input;
+        let mask = mask.expect("CbamPoseNet: the batch needs the mask crops");
+        let [b, n, pc] = points.dims();
+        assert_eq!(pc, 3, "CbamPoseNet: points must be [B, N, 3]");
+        assert_eq!(choose.dims(), [b, n], "CbamPoseNet: choose must be [B, N]");
+        let [bm, cm, hm, wm] = mask.dims();
+        let [bi, _, hi, wi] = image.dims();
+        assert_eq!(
+            [bm, cm, hm, wm],
+            [bi, 1, hi, wi],
+            "CbamPoseNet: the mask must be [B, 1, H, W] like the image"
+        );
+        let attend = |cbam: &Option<Cbam>, x: Tensor<4>| match cbam {
+            Some(c) => c.forward(x),
+            None => x,
+        };
+        let emb = gather_pixels(
+            attend(&self.cbam_rgb, self.base.cnn.forward(image)),
+            &choose,
+        );
+        let mask_emb = gather_pixels(
+            attend(&self.cbam_mask, self.mask_cnn.forward(mask)),
+            &choose,
+        );
+        let geometry_attention = self.cbam_points.as_ref().filter(|_| !self.points_on_fused);
+        let x = self
+            .base
+            .feat
+            .forward_attended(points.swap_dims(1, 2), emb.clone(), geometry_attention)
+            .fused;
+        let x = relu(self.mask_fuse.forward(Tensor::cat(vec![x, mask_emb], 1)));
+        let x = match self.cbam_points.as_ref().filter(|_| self.points_on_fused) {
+            Some(c) => c.forward(x),
+            None => x,
+        };
+        self.base.heads(x, &obj, emb)
+    }
+}
+
+/// The estimator and DenseFusion's refiner as one module (one checkpoint).
+#[derive(Module, Debug)]
+pub struct ThreeStreamPose {
+    /// The CBAM pose estimator.
+    pub estimator: CbamPoseNet,
+    /// DenseFusion's iterative refiner.
+    pub refiner: PoseRefineNet,
+}
+
+/// Configuration of [`ThreeStreamPose`].
+#[derive(Config, Debug)]
+pub struct ThreeStreamPoseConfig {
+    /// The estimator.
+    pub estimator: CbamPoseNetConfig,
+    /// The refiner; its `feat.emb_channels` must equal the estimator's
+    /// embedding width. \[DF\]
+    pub refiner: PoseRefineNetConfig,
+}
+
+impl ThreeStreamPoseConfig {
+    /// Builds both.
+    ///
+    /// # Panics
+    /// When they differ in object count or embedding width.
+    pub fn init(&self, device: &Device) -> ThreeStreamPose {
+        assert_eq!(
+            self.estimator.num_objects, self.refiner.num_objects,
+            "ThreeStreamPose: the estimator and the refiner must have the same object count"
+        );
+        assert_eq!(
+            self.estimator.color.embedding_dim, self.refiner.feat.emb_channels,
+            "ThreeStreamPose: refiner.feat.emb_channels must equal the embedding width"
+        );
+        ThreeStreamPose {
+            estimator: self.estimator.init(device),
+            refiner: self.refiner.init(device),
+        }
+    }
+}
+
+impl DensePoseModel for ThreeStreamPose {
+    fn uses_mask(&self) -> bool {
+        true
+    }
+
+    fn hypotheses(&self, input: DensePoseInput) -> PoseNetOutput {
+        self.estimator.forward(input)
+    }
+
+    fn refiner(&self) -> &PoseRefineNet {
+        &self.refiner
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::{Int, TensorData};
+    use posekit_nn::testing::test_device;
+
+    fn tiny(num_objects: usize) -> CbamPoseNetConfig {
+        let stream = ColorStreamConfig::new()
+            .with_variant(ColorStreamVariant::PlainDenseFusion)
+            .with_psp_channels(32)
+            .with_decoder_widths([16, 8, 8])
+            .with_embedding_dim(8)
+            .with_dilation([false, false, true]);
+        CbamPoseNetConfig::new(num_objects)
+            .with_color(stream.clone())
+            .with_mask(stream)
+            .with_fusion(
+                DenseFusionFeatConfig::new()
+                    .with_emb_channels(8)
+                    .with_width1(8)
+                    .with_width2(16)
+                    .with_global_hidden(16)
+                    .with_global_width(32),
+            )
+            .with_head_widths([16, 8, 8])
+            .with_cbam_reduction(4)
+    }
+
+    fn input(b: usize, n: usize, d: &Device) -> DensePoseInput {
+        let s = 32;
+        let choose: Vec<i64> = (0..b * n).map(|k| ((k * 37) % (s * s)) as i64).collect();
+        DensePoseInput {
+            image: Tensor::random([b, 3, s, s], burn::tensor::Distribution::Default, d),
+            mask: Some(Tensor::ones([b, 1, s, s], d)),
+            points: Tensor::random([b, n, 3], burn::tensor::Distribution::Default, d),
+            choose: Tensor::<2, Int>::from_data(TensorData::new(choose, [b, n]), d),
+            obj: Tensor::<1, Int>::from_data(TensorData::new(vec![1i64; b], [b]), d),
+        }
+    }
+
+    #[test]
+    fn outputs_per_point_for_every_attention_placement() {
+        let d = test_device();
+        for at in [
+            PointAttentionAt::Geometry,
+            PointAttentionAt::Fused,
+            PointAttentionAt::None,
+        ] {
+            for cbam in [true, false] {
+                let net = tiny(3).with_point_attention(at).with_cbam(cbam).init(&d);
+                let out = net.forward(input(2, 11, &d));
+                assert_eq!(out.rotation_quat.dims(), [2, 11, 4]);
+                assert_eq!(out.translation_offset.dims(), [2, 11, 3]);
+                assert_eq!(out.confidence.dims(), [2, 11]);
+                assert_eq!(out.color_embedding.dims(), [2, 8, 11]);
+                let c = out.confidence.into_data().try_to_vec::<f32>().unwrap();
+                assert!(c.iter().all(|&v| v > 0.0 && v < 1.0));
+                assert_eq!(
+                    net.cbam_points.is_some(),
+                    cbam && at != PointAttentionAt::None
+                );
+                assert_eq!(net.cbam_rgb.is_some(), cbam);
+            }
+        }
+    }
+
+    #[test]
+    fn repeating_every_point_repeats_every_hypothesis() {
+        // The paper's small objects get twice the points by repetition; a
+        // sample whose N points are each repeated twice must give each
+        // hypothesis twice: the global mean, CBAM's mean and max over the
+        // points and the per-point heads see the same values.
+        let d = test_device();
+        let net = tiny(2).init(&d);
+        let net = burn::module::Module::valid(&net);
+        let one = input(1, 7, &d);
+        let twice = DensePoseInput {
+            points: Tensor::cat(vec![one.points.clone(), one.points.clone()], 1),
+            choose: Tensor::cat(vec![one.choose.clone(), one.choose.clone()], 1),
+            ..one.clone()
+        };
+        let a = net.forward(one);
+        let b = net.forward(twice);
+        let tol = burn::tensor::Tolerance::rel_abs(1e-5, 1e-6);
+        for half in [0..7, 7..14] {
+            b.rotation_quat
+                .clone()
+                .slice([0..1, half.clone(), 0..4])
+                .into_data()
+                .assert_approx_eq::<f32>(&a.rotation_quat.clone().into_data(), tol);
+            b.confidence
+                .clone()
+                .slice([0..1, half])
+                .into_data()
+                .assert_approx_eq::<f32>(&a.confidence.clone().into_data(), tol);
+        }
+    }
+
+    #[test]
+    fn the_mask_changes_the_hypotheses() {
+        let d = test_device();
+        let net = burn::module::Module::valid(&tiny(2).init(&d));
+        let full = input(1, 5, &d);
+        let empty = DensePoseInput {
+            mask: Some(Tensor::zeros([1, 1, 32, 32], &d)),
+            ..full.clone()
+        };
+        let a: Vec<f32> = net
+            .forward(full)
+            .rotation_quat
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let b: Vec<f32> = net
+            .forward(empty)
+            .rotation_quat
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let diff: f32 = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).sum();
+        assert!(diff > 1e-6, "the mask stream must reach the heads ({diff})");
+    }
+
+    #[test]
+    #[should_panic(expected = "CbamPoseNet: the batch needs the mask crops")]
+    fn a_batch_without_masks_panics() {
+        let d = test_device();
+        let net = tiny(2).init(&d);
+        net.forward(DensePoseInput {
+            mask: None,
+            ..input(1, 4, &d)
+        });
+    }
+}

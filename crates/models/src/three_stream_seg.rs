@@ -1,0 +1,571 @@
+//! The three-stream RGB-D segmentation network of the hybrid CNN (seed 001
+//! §3.2; shared/specs/seed-001-spec.md §2): RGB, depth and fused
+//! encoder–decoder streams whose encoders exchange information through
+//! cross-modal (CM) modules at every stage and are guided from low to high
+//! levels by cross-layer (CL) modules, decoded by max-unpooling with the
+//! encoders' pooling indices and additive skips, and merged by a final
+//! convolution (Eq. 8).
+//!
+//! The paper has no layer table and no channel counts (its figures are
+//! lost). This is the spec's reconstruction (§2.7), every guessed value a
+//! config field:
+//!
+//! ```text
+//! stage s of each stream: convs (3×3 Conv-BN-ReLU) ─ CL ─ CM ─ skipₛ ─ 2×2 max-pool (indices)
+//!   RGB    [B,3,H,W]  ─ enc₀ʳ ─┐            Rₛ ← CLʳₛ(Rₛ₋₁, Rₛ);  Dₛ ← CLᵈₛ(Dₛ₋₁, Dₛ)
+//!   depth  [B,1,H,W]  ─ enc₀ᵈ ─┤ CM₀        (Rₛ, Dₛ) ← CMₛ(Rₛ, Dₛ)
+//!   fused  F₀ = fuse(R₀, D₀) ──┘            Fₛ = CLᶠₛ(Fₛ₋₁, encₛᶠ(pool Fₛ₋₁)) + Rₛ + Dₛ
+//! decoder of each stream, deepest first: unpool(x, idxₛ) + skipₛ → convs → …
+//! head: conv(R_dec ‖ D_dec ‖ F_dec) → C logits
+//! ```
+//!
+//! - Encoder: DenseFusion's SegNet per stream (\[DF\] `vanilla_segmentation`
+//!   widths 64/128/256/512/512 with 2/2/3/3/3 convolutions); every
+//!   convolution 3×3, batch norm, ReLU; 2×2/2 max-pooling with indices.
+//! - The fused stream starts at the first stage ("at the initial layer of
+//!   the encoder, a fusion process", \[PAPER\]): `F₀` is a 1×1 Conv-BN-ReLU
+//!   of `R₀ ‖ D₀` ([`InitialFusion::Concat1x1`]) or their sum. From then on
+//!   it has its own stages, and by default also receives the guided RGB and
+//!   depth features of each stage ([`FusedStreamInput::AddGuided`]; spec
+//!   §2.7 option (b), \[GAP\]).
+//!
+//! **NOTE:** the paper's equations are garbled (spec §10, errata 1–4);
+//! implemented are the spec's recommended readings:
+//! - CM and CL (Eqs. 1–6) use a spatial gate (pooling along the channels);
+//!   see [`posekit_nn::blocks::cross_modal`].
+//! - Eq. (7) writes `⊕` (concatenation) and unpools the encoder map; the text
+//!   says the decoder map is brought to the encoder's size and the two are
+//!   added. Implemented: `unpool(F_DE, idx_EN) + F_EN`, then the stage's
+//!   convolutions (each Conv-BN-ReLU, so the ReLU of Eq. 7 is there);
+//!   [`SkipMerge::Concat`] is the concatenation reading.
+//! - Eq. (8) puts a ReLU on the class logits; it is off by default
+//!   ([`ThreeStreamSegConfig::output_relu`]) because a ReLU on logits stops
+//!   the gradient of every negative logit.
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Int, Tensor};
+use posekit_nn::blocks::conv_norm_act::conv_same;
+use posekit_nn::blocks::{
+    ConvNormAct, ConvNormActConfig, CrossLayer, CrossLayerConfig, CrossModal, CrossModalConfig,
+    SpatialGateConfig, max_pool2d_indexed, max_unpool2d,
+};
+use posekit_nn::conv::Conv2d;
+
+/// How the fused stream begins at the first stage.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum InitialFusion {
+    /// `relu(bn(conv_1×1(R₀ ‖ D₀)))`. \[SUGGEST\]
+    Concat1x1,
+    /// `R₀ + D₀`.
+    Sum,
+}
+
+/// What the fused stream's later stages receive from the other two.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum FusedStreamInput {
+    /// Nothing: after the first stage it runs on its own (spec §2.7 (a)).
+    Independent,
+    /// The CM-guided RGB and depth features of each stage are added to its
+    /// own (spec §2.7 (b)).
+    AddGuided,
+}
+
+/// How a decoder stage merges the unpooled map with the encoder's skip.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum SkipMerge {
+    /// Element-wise sum (\[PAPER\] text of Eq. 7).
+    Add,
+    /// Channel concatenation (\[PAPER\] the `⊕` of Eq. 7); the stage's first
+    /// convolution reads twice the width.
+    Concat,
+}
+
+/// Configuration of [`ThreeStreamSeg`].
+#[derive(Config, Debug)]
+pub struct ThreeStreamSegConfig {
+    /// Classes `C`, background included (class 0). \[DF\] 22 on YCB-Video.
+    pub num_classes: usize,
+    /// Width of each encoder stage (each ends in a 2×2 max-pooling).
+    /// \[DF\] SegNet 64/128/256/512/512; \[GAP\] in the paper.
+    #[config(default = "vec![64, 128, 256, 512, 512]")]
+    pub widths: Vec<usize>,
+    /// 3×3 convolutions per stage (the decoder mirrors them). \[DF\] SegNet
+    /// 2/2/3/3/3.
+    #[config(default = "vec![2, 2, 3, 3, 3]")]
+    pub convs: Vec<usize>,
+    /// Input channels of the RGB stream.
+    #[config(default = 3)]
+    pub color_channels: usize,
+    /// Input channels of the depth stream. \[GAP\]: one normalised depth
+    /// channel.
+    #[config(default = 1)]
+    pub depth_channels: usize,
+    /// CM modules at every stage (`false`: the "without CM" ablation).
+    /// \[PAPER\]
+    #[config(default = true)]
+    pub cross_modal: bool,
+    /// CL modules between consecutive stages (`false`: the "without CL"
+    /// ablation). \[PAPER\]
+    #[config(default = true)]
+    pub cross_layer: bool,
+    /// The spatial gate of every CM and CL module. \[SUGGEST\] CBAM's 7×7
+    /// spatial attention with a sigmoid.
+    #[config(default = "SpatialGateConfig::new()")]
+    pub gate: SpatialGateConfig,
+    /// The first-stage fusion. \[GAP\]; spec: a 1×1 convolution.
+    #[config(default = "InitialFusion::Concat1x1")]
+    pub initial_fusion: InitialFusion,
+    /// What the fused stream receives later. \[GAP\]; spec option (b).
+    #[config(default = "FusedStreamInput::AddGuided")]
+    pub fused_input: FusedStreamInput,
+    /// The decoder's skip merge. \[P?\] Eq. 7; spec: addition.
+    #[config(default = "SkipMerge::Add")]
+    pub skip: SkipMerge,
+    /// Kernel of the final convolution over the three decoders (Eq. 8).
+    /// \[GAP\]; SegNet's classifier is 3×3 \[DF\].
+    #[config(default = 3)]
+    pub head_kernel: usize,
+    /// The ReLU of Eq. 8 on the logits. \[PAPER\] on; posekit: off (see the
+    /// module's note).
+    #[config(default = false)]
+    pub output_relu: bool,
+}
+
+impl ThreeStreamSegConfig {
+    /// The configuration's problems, as one message (`Ok` when it builds).
+    pub fn check(&self) -> Result<(), String> {
+        if self.num_classes < 2 {
+            return Err(format!(
+                "num_classes {} (background + at least one object)",
+                self.num_classes
+            ));
+        }
+        if self.widths.is_empty() || self.widths.contains(&0) {
+            return Err(format!(
+                "widths {:?} must be non-empty and positive",
+                self.widths
+            ));
+        }
+        if self.convs.len() != self.widths.len() || self.convs.contains(&0) {
+            return Err(format!(
+                "convs {:?} needs one positive count per stage ({} stages)",
+                self.convs,
+                self.widths.len()
+            ));
+        }
+        if self.color_channels == 0 || self.depth_channels == 0 {
+            return Err("input channels must be positive".into());
+        }
+        if self.head_kernel.is_multiple_of(2) {
+            return Err(format!("head_kernel {} must be odd", self.head_kernel));
+        }
+        Ok(())
+    }
+
+    /// The input side the network needs to be divisible by so that every
+    /// pooling halves exactly: `2^stages`.
+    pub fn size_multiple(&self) -> usize {
+        1 << self.widths.len()
+    }
+
+    /// Builds the network.
+    ///
+    /// # Panics
+    /// When [`Self::check`] fails.
+    pub fn init(&self, device: &Device) -> ThreeStreamSeg {
+        if let Err(e) = self.check() {
+            panic!("ThreeStreamSeg: {e}");
+        }
+        let stages = self.widths.len();
+        let encoder = |input: usize, skip_first: bool| -> Vec<ConvBlock> {
+            (0..stages)
+                .filter(|&s| !(skip_first && s == 0))
+                .map(|s| {
+                    let inp = if s == 0 { input } else { self.widths[s - 1] };
+                    ConvBlock::new(inp, self.widths[s], self.widths[s], self.convs[s], device)
+                })
+                .collect()
+        };
+        let decoder = || -> Vec<ConvBlock> {
+            (0..stages)
+                .rev()
+                .map(|s| {
+                    let w = self.widths[s];
+                    let inp = match self.skip {
+                        SkipMerge::Add => w,
+                        SkipMerge::Concat => 2 * w,
+                    };
+                    let out = if s == 0 { w } else { self.widths[s - 1] };
+                    ConvBlock::new(inp, w, out, self.convs[s], device)
+                })
+                .collect()
+        };
+        let cl = || -> Vec<CrossLayer> {
+            if !self.cross_layer {
+                return Vec::new();
+            }
+            (1..stages)
+                .map(|_| {
+                    CrossLayerConfig::new()
+                        .with_ratio(2)
+                        .with_gate(self.gate.clone())
+                        .init(device)
+                })
+                .collect()
+        };
+        let w0 = self.widths[0];
+        ThreeStreamSeg {
+            rgb_encoder: encoder(self.color_channels, false),
+            depth_encoder: encoder(self.depth_channels, false),
+            fused_encoder: encoder(0, true),
+            fusion: (self.initial_fusion == InitialFusion::Concat1x1).then(|| {
+                ConvNormActConfig::new(2 * w0, w0)
+                    .with_kernel_size(1)
+                    .init(device)
+            }),
+            cross_modal: if self.cross_modal {
+                (0..stages)
+                    .map(|_| {
+                        CrossModalConfig::new()
+                            .with_gate(self.gate.clone())
+                            .init(device)
+                    })
+                    .collect()
+            } else {
+                Vec::new()
+            },
+            cross_layer_rgb: cl(),
+            cross_layer_depth: cl(),
+            cross_layer_fused: cl(),
+            rgb_decoder: decoder(),
+            depth_decoder: decoder(),
+            fused_decoder: decoder(),
+            head: conv_same(3 * w0, self.num_classes, self.head_kernel, device),
+            add_guided: self.fused_input == FusedStreamInput::AddGuided,
+            concat_skips: self.skip == SkipMerge::Concat,
+            output_relu: self.output_relu,
+        }
+    }
+}
+
+/// Consecutive 3×3 Conv-BN-ReLU layers: `in → mid → … → mid → out`.
+#[derive(Module, Debug)]
+pub struct ConvBlock {
+    /// The layers.
+    pub layers: Vec<ConvNormAct>,
+}
+
+impl ConvBlock {
+    fn new(input: usize, mid: usize, out: usize, count: usize, device: &Device) -> Self {
+        let layers = (0..count)
+            .map(|k| {
+                let i = if k == 0 { input } else { mid };
+                let o = if k + 1 == count { out } else { mid };
+                ConvNormActConfig::new(i, o).init(device)
+            })
+            .collect();
+        Self { layers }
+    }
+
+    /// # Shapes
+    /// - `[B, in, H, W]` → `[B, out, H, W]`
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        self.layers.iter().fold(x, |x, l| l.forward(x))
+    }
+}
+
+/// The three-stream CM/CL segmentation network. Built by
+/// [`ThreeStreamSegConfig::init`].
+#[derive(Module, Debug)]
+pub struct ThreeStreamSeg {
+    /// RGB encoder stages.
+    pub rgb_encoder: Vec<ConvBlock>,
+    /// Depth encoder stages.
+    pub depth_encoder: Vec<ConvBlock>,
+    /// Fused encoder stages `1..S` (stage 0 is the fusion).
+    pub fused_encoder: Vec<ConvBlock>,
+    /// The first-stage fusion convolution (`None`: a sum).
+    pub fusion: Option<ConvNormAct>,
+    /// CM module of each stage (empty: none).
+    pub cross_modal: Vec<CrossModal>,
+    /// CL modules of the RGB stream, stage `s ≥ 1` at `s − 1` (empty: none).
+    pub cross_layer_rgb: Vec<CrossLayer>,
+    /// CL modules of the depth stream.
+    pub cross_layer_depth: Vec<CrossLayer>,
+    /// CL modules of the fused stream.
+    pub cross_layer_fused: Vec<CrossLayer>,
+    /// RGB decoder stages, deepest first.
+    pub rgb_decoder: Vec<ConvBlock>,
+    /// Depth decoder stages, deepest first.
+    pub depth_decoder: Vec<ConvBlock>,
+    /// Fused decoder stages, deepest first.
+    pub fused_decoder: Vec<ConvBlock>,
+    /// The final convolution over the three decoders (Eq. 8).
+    pub head: Conv2d,
+    /// The fused stream adds the guided RGB and depth features.
+    #[module(skip)]
+    pub add_guided: bool,
+    /// The decoder concatenates its skips instead of adding them.
+    #[module(skip)]
+    pub concat_skips: bool,
+    /// ReLU on the logits.
+    #[module(skip)]
+    pub output_relu: bool,
+}
+
+/// A stream's pooled maps and what its decoder needs back.
+struct Pooled {
+    output: Tensor<4>,
+    indices: Tensor<4, Int>,
+    size: [usize; 2],
+}
+
+fn pool(x: Tensor<4>) -> Pooled {
+    let p = max_pool2d_indexed(x, 2, 2);
+    Pooled {
+        output: p.output,
+        indices: p.indices,
+        size: p.input_size,
+    }
+}
+
+impl ThreeStreamSeg {
+    /// Encoder stages.
+    pub fn stages(&self) -> usize {
+        self.rgb_encoder.len()
+    }
+
+    /// Per-pixel class logits.
+    ///
+    /// # Shapes
+    /// - rgb `[B, color_channels, H, W]`, depth `[B, depth_channels, H, W]`,
+    ///   `H, W ≥ 2^stages` (any size works; sizes divisible by `2^stages`
+    ///   lose no border row or column to the poolings)
+    /// - output `[B, C, H, W]`
+    ///
+    /// # Panics
+    /// When the two inputs differ in batch or size, or are smaller than
+    /// `2^stages` (a caller's bug: the data pipeline sizes the inputs).
+    pub fn forward(&self, rgb: Tensor<4>, depth: Tensor<4>) -> Tensor<4> {
+        let [b, _, h, w] = rgb.dims();
+        let [bd, _, hd, wd] = depth.dims();
+        assert_eq!(
+            [b, h, w],
+            [bd, hd, wd],
+            "ThreeStreamSeg: RGB and depth must share batch and size"
+        );
+        let stages = self.stages();
+        assert!(
+            h >= 1 << stages && w >= 1 << stages,
+            "ThreeStreamSeg: {h}×{w} is smaller than 2^{stages}"
+        );
+        let (mut r, mut d) = (rgb, depth);
+        let mut f: Option<Tensor<4>> = None;
+        // Pre-pool outputs of the previous stage (the CL modules' low level).
+        let mut prev: Option<[Tensor<4>; 3]> = None;
+        // Per stage and stream: skip, indices, size.
+        let mut skips: Vec<[Tensor<4>; 3]> = Vec::with_capacity(stages);
+        let mut pooled: Vec<[Pooled; 3]> = Vec::with_capacity(stages);
+        for s in 0..stages {
+            let mut rs = self.rgb_encoder[s].forward(r);
+            let mut ds = self.depth_encoder[s].forward(d);
+            let mut fs = f.map(|f| self.fused_encoder[s - 1].forward(f));
+            if let Some([pr, pd, pf]) = prev.take()
+                && !self.cross_layer_rgb.is_empty()
+            {
+                rs = self.cross_layer_rgb[s - 1].forward(pr, rs);
+                ds = self.cross_layer_depth[s - 1].forward(pd, ds);
+                fs = fs.map(|fs| self.cross_layer_fused[s - 1].forward(pf, fs));
+            }
+            if let Some(cm) = self.cross_modal.get(s) {
+                let o = cm.forward(rs, ds);
+                (rs, ds) = (o.rgb, o.depth);
+            }
+            let fs = match fs {
+                None => match &self.fusion {
+                    Some(conv) => conv.forward(Tensor::cat(vec![rs.clone(), ds.clone()], 1)),
+                    None => rs.clone() + ds.clone(),
+                },
+                Some(fs) if self.add_guided => fs + rs.clone() + ds.clone(),
+                Some(fs) => fs,
+            };
+            let p = [pool(rs.clone()), pool(ds.clone()), pool(fs.clone())];
+            r = p[0].output.clone();
+            d = p[1].output.clone();
+            f = Some(p[2].output.clone());
+            prev = Some([rs.clone(), ds.clone(), fs.clone()]);
+            skips.push([rs, ds, fs]);
+            pooled.push(p);
+        }
+        let decoders = [&self.rgb_decoder, &self.depth_decoder, &self.fused_decoder];
+        let mut outs = Vec::with_capacity(3);
+        for (stream, decoder) in decoders.into_iter().enumerate() {
+            let mut x = pooled[stages - 1][stream].output.clone();
+            for (k, block) in decoder.iter().enumerate() {
+                let s = stages - 1 - k;
+                let p = &pooled[s][stream];
+                let up = max_unpool2d(x, p.indices.clone(), p.size);
+                let skip = skips[s][stream].clone();
+                let merged = if self.concat_skips {
+                    Tensor::cat(vec![up, skip], 1)
+                } else {
+                    up + skip
+                };
+                x = block.forward(merged);
+            }
+            outs.push(x);
+        }
+        let logits = self.head.forward(Tensor::cat(outs, 1));
+        if self.output_relu {
+            relu(logits)
+        } else {
+            logits
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::module::Module;
+    use posekit_nn::testing::test_device;
+
+    fn tiny() -> ThreeStreamSegConfig {
+        ThreeStreamSegConfig::new(4)
+            .with_widths(vec![4, 8, 8])
+            .with_convs(vec![1, 2, 1])
+    }
+
+    #[test]
+    fn logits_have_the_input_size_for_every_variant() {
+        let d = test_device();
+        for (cm, cl, fusion, fused, skip) in [
+            (
+                true,
+                true,
+                InitialFusion::Concat1x1,
+                FusedStreamInput::AddGuided,
+                SkipMerge::Add,
+            ),
+            (
+                false,
+                true,
+                InitialFusion::Sum,
+                FusedStreamInput::Independent,
+                SkipMerge::Concat,
+            ),
+            (
+                true,
+                false,
+                InitialFusion::Concat1x1,
+                FusedStreamInput::Independent,
+                SkipMerge::Add,
+            ),
+            (
+                false,
+                false,
+                InitialFusion::Sum,
+                FusedStreamInput::AddGuided,
+                SkipMerge::Add,
+            ),
+        ] {
+            let net = tiny()
+                .with_cross_modal(cm)
+                .with_cross_layer(cl)
+                .with_initial_fusion(fusion)
+                .with_fused_input(fused)
+                .with_skip(skip)
+                .init(&d);
+            // 24 × 20 is divisible by 8; 27 × 19 is not (odd sizes pool
+            // with the last row/column dropped and unpool back to size).
+            for [h, w] in [[24, 20], [27, 19]] {
+                let y = net.forward(
+                    Tensor::ones([2, 3, h, w], &d),
+                    Tensor::ones([2, 1, h, w], &d),
+                );
+                assert_eq!(y.dims(), [2, 4, h, w]);
+            }
+        }
+    }
+
+    #[test]
+    fn module_counts_follow_the_ablation_switches() {
+        let d = test_device();
+        let full = tiny().init(&d);
+        assert_eq!(
+            (
+                full.cross_modal.len(),
+                full.cross_layer_rgb.len(),
+                full.fused_encoder.len()
+            ),
+            (3, 2, 2)
+        );
+        let none = tiny()
+            .with_cross_modal(false)
+            .with_cross_layer(false)
+            .init(&d);
+        assert!(none.cross_modal.is_empty() && none.cross_layer_fused.is_empty());
+        // The gates are all the ablation removes: CM has two 2→1 7×7 gates
+        // per stage (2·(98 + 1) parameters), CL one per stream per stage
+        // after the first (99 each).
+        let gate = 2 * 7 * 7 + 1;
+        assert_eq!(
+            full.num_params() - none.num_params(),
+            3 * 2 * gate + 3 * 2 * gate
+        );
+    }
+
+    #[test]
+    fn exact_parameter_count_of_a_small_network() {
+        // widths [4, 8], one conv per stage, Concat1x1 fusion, CM + CL,
+        // add skips, 3×3 head to 3 classes.
+        let net = ThreeStreamSegConfig::new(3)
+            .with_widths(vec![4, 8])
+            .with_convs(vec![1, 1])
+            .init(&test_device());
+        // Conv-BN (no bias): k²·i·o + 4·o (burn counts BN's γ, β and its
+        // running mean and variance).
+        let cna = |i: usize, o: usize, k: usize| k * k * i * o + 4 * o;
+        let encoders = cna(3, 4, 3) + cna(4, 8, 3) // RGB
+            + cna(1, 4, 3) + cna(4, 8, 3) // depth
+            + cna(4, 8, 3); // fused stage 1
+        let fusion = cna(8, 4, 1);
+        let gate = 2 * 7 * 7 + 1;
+        let cm = 2 * 2 * gate;
+        let cl = 3 * gate;
+        // Decoder stage 1: 8 → 4; stage 0: 4 → 4; per stream.
+        let decoders = 3 * (cna(8, 4, 3) + cna(4, 4, 3));
+        let head = 9 * 12 * 3 + 3;
+        assert_eq!(
+            net.num_params(),
+            encoders + fusion + cm + cl + decoders + head
+        );
+    }
+
+    #[test]
+    fn bad_configs_are_reported() {
+        assert!(tiny().with_convs(vec![1, 1]).check().is_err());
+        assert!(tiny().with_head_kernel(2).check().is_err());
+        assert!(ThreeStreamSegConfig::new(1).check().is_err());
+        assert!(
+            tiny()
+                .with_widths(vec![])
+                .with_convs(vec![])
+                .check()
+                .is_err()
+        );
+        assert_eq!(tiny().size_multiple(), 8);
+    }
+
+    #[test]
+    #[should_panic(expected = "ThreeStreamSeg: RGB and depth must share batch and size")]
+    fn mismatched_inputs_panic() {
+        let d = test_device();
+        tiny().init(&d).forward(
+            Tensor::zeros([1, 3, 16, 16], &d),
+            Tensor::zeros([1, 1, 16, 8], &d),
+        );
+    }
+}
