@@ -125,6 +125,12 @@ fn hand_picked() -> Vec<(&'static str, Case)> {
         ("3 groups of 2 → 3", case([2, 6, 9, 10], [9, 2, 3, 3], [1, 1], [(1, 1), (1, 1)], [1, 1], 3, true)),
         ("pointwise", case([4, 16, 7, 5], [9, 16, 1, 1], [1, 1], [(0, 0), (0, 0)], [1, 1], 1, true)),
         ("ResNet's strided 1×1 downsample", case([2, 8, 9, 9], [12, 8, 1, 1], [2, 2], [(0, 0), (0, 0)], [1, 1], 1, false)),
+        // 1×1 with padding at the end only: the output is larger than the
+        // input, so it is not the pointwise (input = column matrix) case.
+        // Taken for it, the kernels read and wrote past the planes (a heap
+        // corruption the random shapes hit about once in 15 runs).
+        ("1×1, end padding only", case([2, 6, 4, 5], [5, 6, 1, 1], [1, 1], [(0, 2), (0, 1)], [1, 1], 1, true)),
+        ("1×1, begin padding only", case([2, 6, 4, 5], [5, 6, 1, 1], [1, 1], [(1, 0), (2, 0)], [1, 1], 1, false)),
     ]
 }
 

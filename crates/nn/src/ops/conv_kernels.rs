@@ -185,9 +185,14 @@ impl ConvGeometry {
         self.batch * self.c_out * self.out_plane() * self.k()
     }
 
-    /// 1×1, stride 1, no padding: the input is its own column matrix.
+    /// 1×1, stride 1, no padding on either side: the input is its own
+    /// column matrix (`output == input`; `pad` holds only the leading
+    /// padding, so padding at the end shows as a larger output).
     fn pointwise(&self) -> bool {
-        self.kernel == [1, 1] && self.stride == [1, 1] && self.pad == [0, 0]
+        self.kernel == [1, 1]
+            && self.stride == [1, 1]
+            && self.pad == [0, 0]
+            && self.output == self.input
     }
 
     /// One input and one output channel per group.
