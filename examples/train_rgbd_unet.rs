@@ -160,8 +160,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         let train_s = t1.elapsed().as_secs_f64();
         let trained = TrainedRgbdUnet::load(&run_dir, &device)?;
         let t2 = Instant::now();
-        let (files, report) =
-            trained.predict_split(&data, "test", &run_dir.join("labels"), &device)?;
+        let out = trained.predict_split(&data, "test", &run_dir.join("labels"), &device)?;
+        let (files, report) = (out.files, out.report);
         let per_frame_ms = 1e3 * t2.elapsed().as_secs_f64() / files.len().max(1) as f64;
         let scene = ds.scene("test", 0)?;
         // Object ids → the run's classes, for the palette.

@@ -20,6 +20,10 @@ use posekit_train::tasks::rgbd_classifier::{
 use posekit_train::tasks::rgbd_unet::{RgbdUnetRun, TrainedRgbdUnet};
 use posekit_train::tasks::ssd::tiling::TilingConfig;
 use posekit_train::tasks::ssd::{SsdRun, TrainedSsd, write_detections_json};
+use posekit_train::tasks::three_stream::{
+    ThreeStreamPoseRun, ThreeStreamSegRun, ThreeStreamSystem, TrainedThreeStreamPose,
+    TrainedThreeStreamSeg,
+};
 use posekit_train::{DeviceChoice, TrainConfig};
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
@@ -139,9 +143,14 @@ enum Command {
     /// ssd300: a JSON array of COCO-style detections (scene_id, image_id,
     /// category_id, category, bbox as [x, y, w, h], score); frames larger
     /// than 300×300 are detected tile by tile.
-    /// rgbd-unet: a folder of 8-bit label PNGs, OUT/SCENE/IMAGE.png
-    /// (six-digit ids), pixel = object id (0 = background), at the frame's
-    /// size; prints mIoU and mPA against the split's visible masks.
+    /// rgbd-unet, three-stream-seg: a folder of 8-bit label PNGs,
+    /// OUT/SCENE/IMAGE.png (six-digit ids), pixel = object id (0 =
+    /// background), at the frame's size; prints mIoU and mPA against the
+    /// split's visible masks (three-stream-seg also the paper's aHash,
+    /// dHash, pHash distances and histogram similarities).
+    /// three-stream-pose: BOP results like densefusion, from the visible
+    /// masks, or with `--segmentation` from the regions a three-stream-seg
+    /// run segments (the paper's two-stage inference).
     Predict {
         /// The network.
         model: Model,
@@ -160,10 +169,15 @@ enum Command {
         /// Device.
         #[arg(long, default_value = "flex")]
         device: String,
-        /// densefusion: the refined poses (`iter`) or the estimator's
-        /// (`per`).
+        /// densefusion, three-stream-pose: the refined poses (`iter`) or
+        /// the estimator's (`per`).
         #[arg(long, value_enum, default_value = "iter")]
         stage: PoseStage,
+        /// three-stream-pose: run directory of `posekit train
+        /// three-stream-seg` whose regions are the masks (default: the
+        /// split's visible masks).
+        #[arg(long)]
+        segmentation: Option<PathBuf>,
     },
     /// Classification accuracy of a trained RGB-D classifier on a BOP split.
     EvalClassifier {
@@ -245,6 +259,12 @@ enum Model {
     /// per-pixel classes, centre directions, depth and quaternions, one
     /// RANSAC voting layer for centres, instances and rotation (seed 004).
     CenterVoting,
+    /// The hybrid network's segmentation: RGB, depth and fused streams with
+    /// cross-modal and cross-layer modules (seed 001 §3.2).
+    ThreeStreamSeg,
+    /// The hybrid network's pose stage: RGB, mask and point features with
+    /// CBAM, DenseFusion's heads and refiner (seed 001 §3.3).
+    ThreeStreamPose,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -574,6 +594,53 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Train {
+            model: Model::ThreeStreamSeg,
+            data,
+            config,
+            device,
+            out,
+            resume,
+            plain,
+            epochs,
+            seed,
+        } => {
+            let mut c: ThreeStreamSegRun = settings_or_default(config.as_deref())?;
+            override_training(&mut c.train, device.as_deref(), epochs, seed)?;
+            let result = c.train(&data, &out, resume, output_of(plain))?;
+            println!(
+                "trained three-stream-seg ({} classes + background) on {} frames ({} validation) into {}; {}",
+                result.class_ids.len(),
+                result.train_samples,
+                result.valid_samples,
+                out.display(),
+                run_summary(&result.state, "mIoU", |v| format!("{:.1}%", v * 100.0))
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Train {
+            model: Model::ThreeStreamPose,
+            data,
+            config,
+            device,
+            out,
+            resume,
+            plain,
+            epochs,
+            seed,
+        } => {
+            let mut c: ThreeStreamPoseRun = settings_or_default(config.as_deref())?;
+            override_training(&mut c.train, device.as_deref(), epochs, seed)?;
+            let result = c.train(&data, &out, resume, output_of(plain))?;
+            println!(
+                "trained three-stream-pose on {} samples ({} validation) into {}; {}",
+                result.train_samples,
+                result.valid_samples,
+                out.display(),
+                run_summary(&result.state, "ADD(-S)", |v| format!("{:.2} cm", v * 100.0))
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Train {
             model: Model::RgbdUnet,
             data,
             config,
@@ -664,6 +731,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             out,
             device,
             stage: _,
+            segmentation: _,
         } => {
             let device = parse_device(&device)?;
             let trained = TrainedCenterVoting::load(&run, &device)?;
@@ -680,6 +748,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             out,
             device,
             stage: _,
+            segmentation: _,
         } => {
             let device = parse_device(&device)?;
             let trained = TrainedKeypointVoting::load(&run, &device)?;
@@ -696,12 +765,17 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             out,
             device,
             stage: _,
+            segmentation: _,
         } => {
             let device = parse_device(&device)?;
             let trained = TrainedRgbdUnet::load(&run, &device)?;
-            let (files, report) = trained.predict_split(&data, &split, &out, &device)?;
-            print!("{}", report.to_markdown());
-            println!("{} label images written to {}", files.len(), out.display());
+            let pred = trained.predict_split(&data, &split, &out, &device)?;
+            print!("{}", pred.report.to_markdown());
+            println!(
+                "{} label images written to {}",
+                pred.files.len(),
+                out.display()
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Predict {
@@ -712,6 +786,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             out,
             device,
             stage: _,
+            segmentation: _,
         } => {
             let device = parse_device(&device)?;
             let trained = TrainedMultiTaskVgg::load(&run, &device)?;
@@ -728,6 +803,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             out,
             device,
             stage: _,
+            segmentation: _,
         } => {
             let device = parse_device(&device)?;
             let trained = TrainedSsd::load(&run, &device)?;
@@ -744,10 +820,80 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             out,
             device,
             stage,
+            segmentation: _,
         } => {
             let device = parse_device(&device)?;
             let trained = TrainedDenseFusion::load(&run, &device)?;
             let (per, iter) = trained.predict_split(&data, &split, &device)?;
+            let rows = if stage == PoseStage::Per { per } else { iter };
+            posekit_data::bop::write_results_csv(&rows, &out)?;
+            println!("{} pose estimates written to {}", rows.len(), out.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Predict {
+            model: Model::ThreeStreamSeg,
+            run,
+            data,
+            split,
+            out,
+            device,
+            stage: _,
+            segmentation: _,
+        } => {
+            let device = parse_device(&device)?;
+            let trained = TrainedThreeStreamSeg::load(&run, &device)?;
+            let pred = trained.predict_split(&data, &split, &out, &device)?;
+            print!("{}", pred.report.to_markdown());
+            if let Some(m) = pred.similarity {
+                println!(
+                    "label images against the visible masks (mean of {} frames): aHash {:.2}, \
+                     dHash {:.2}, pHash {:.2}, one-channel histogram {:.2} %, three-channel \
+                     histogram {:.2} %",
+                    pred.files.len(),
+                    m.a_hash,
+                    m.d_hash,
+                    m.p_hash,
+                    m.hist_gray_pct,
+                    m.hist_rgb_pct
+                );
+            }
+            println!(
+                "{} label images written to {}",
+                pred.files.len(),
+                out.display()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Predict {
+            model: Model::ThreeStreamPose,
+            run,
+            data,
+            split,
+            out,
+            device,
+            stage,
+            segmentation,
+        } => {
+            let device = parse_device(&device)?;
+            let trained = TrainedThreeStreamPose::load(&run, &device)?;
+            let (per, iter) = match segmentation {
+                None => trained.predict_split(&data, &split, &device)?,
+                Some(seg) => {
+                    let system = ThreeStreamSystem {
+                        segmenter: TrainedThreeStreamSeg::load(&seg, &device)?,
+                        pose: trained,
+                        config: Default::default(),
+                    };
+                    let p = system.predict_split(&data, &split, &device)?;
+                    println!(
+                        "{} frames: segmentation {:.0} ms, pose {:.0} ms per frame",
+                        p.frames,
+                        1e3 * p.segmentation_s / p.frames as f64,
+                        1e3 * p.pose_s / p.frames as f64
+                    );
+                    (p.per, p.iter)
+                }
+            };
             let rows = if stage == PoseStage::Per { per } else { iter };
             posekit_data::bop::write_results_csv(&rows, &out)?;
             println!("{} pose estimates written to {}", rows.len(), out.display());
@@ -761,6 +907,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             out,
             device,
             stage: _,
+            segmentation: _,
         } => {
             let (trained, crops, device) = classifier_on_split(&run, &data, &split, &device)?;
             let predictions = trained.predict(&crops, &device)?;
@@ -893,6 +1040,33 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             m.num_objects = classes;
             m.check().map_err(Message)?;
             print_summary(&m.init(&burn::tensor::Device::flex()), "center-voting");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Info {
+            model: Model::ThreeStreamSeg,
+            config,
+            classes,
+        } => {
+            let c: ThreeStreamSegRun = settings_or_default(config.as_deref())?;
+            if classes == 0 {
+                return fail("--classes: must be at least 1");
+            }
+            // --classes counts objects; the network adds the background.
+            let net = c.model_config(classes)?.init(&burn::tensor::Device::flex());
+            print_summary(&net, "three-stream-seg");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Info {
+            model: Model::ThreeStreamPose,
+            config,
+            classes,
+        } => {
+            let c: ThreeStreamPoseRun = settings_or_default(config.as_deref())?;
+            if classes == 0 {
+                return fail("--classes: must be at least 1");
+            }
+            let net = c.model.init(classes, &burn::tensor::Device::flex())?;
+            print_summary(&net, "three-stream-pose");
             Ok(ExitCode::SUCCESS)
         }
         Command::Info {

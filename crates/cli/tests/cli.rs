@@ -596,6 +596,156 @@ batch_size = 2
 }
 
 #[test]
+fn three_stream_stages_train_predict_labels_and_poses_and_report_their_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    for (split, seed) in [("train", "1"), ("val", "2")] {
+        synth(&data, split, "1", "2", seed, &[]);
+    }
+    let seg_cfg = dir.path().join("seg.toml");
+    std::fs::write(
+        &seg_cfg,
+        r#"
+[model]
+widths = [4, 8]
+convs = [1, 1]
+[input]
+width = 64
+height = 48
+[train]
+epochs = 1
+batch_size = 2
+"#,
+    )
+    .unwrap();
+    let seg = dir.path().join("seg");
+    let out = ok(&[
+        "train",
+        "three-stream-seg",
+        "--data",
+        s(&data),
+        "--out",
+        s(&seg),
+        "--config",
+        s(&seg_cfg),
+        "--plain",
+    ]);
+    assert!(
+        out.contains(
+            "trained three-stream-seg (7 classes + background) on 2 frames (2 validation)"
+        ),
+        "{out}"
+    );
+    let labels = dir.path().join("labels");
+    let out = ok(&[
+        "predict",
+        "three-stream-seg",
+        "--run",
+        s(&seg),
+        "--data",
+        s(&data),
+        "--split",
+        "val",
+        "--out",
+        s(&labels),
+    ]);
+    assert!(out.contains("2 label images written"), "{out}");
+    assert!(
+        out.contains("aHash") && out.contains("three-channel histogram"),
+        "{out}"
+    );
+    let (w, h, _) = posekit_data::image_io::read_labels(&labels.join("000000/000001.png")).unwrap();
+    assert_eq!((w, h), (640, 480));
+
+    let stream = r#"variant = "PlainDenseFusion"
+psp_channels = 32
+decoder_widths = [16, 8, 8]
+embedding_dim = 8
+dilation = [false, false, true]
+"#;
+    let feat = "emb_channels = 8\nwidth1 = 8\nwidth2 = 16\nglobal_hidden = 16\nglobal_width = 32\n";
+    let pose_cfg = dir.path().join("pose.toml");
+    std::fs::write(
+        &pose_cfg,
+        format!(
+            "[model]\nhead_widths = [16, 8, 8]\nrefiner_head_widths = [16, 8]\ncbam_reduction = 4\n\
+             [model.color]\n{stream}[model.mask]\n{stream}[model.fusion]\n{feat}\
+             [model.refiner_feat]\n{feat}\
+             [crop]\ncrop_size = 32\nnum_model_points = 30\nrefine_model_points = 40\n\
+             [crop.adaptive_points]\narea_threshold_px = 2000\nlarge_box_points = 24\n\
+             small_box_points = 48\n\
+             [schedule]\ndecay_after_epochs = 1\nrefine_after_epochs = 1\n\
+             [train]\nepochs = 2\nbatch_size = 4\n"
+        ),
+    )
+    .unwrap();
+    let pose = dir.path().join("pose");
+    let out = ok(&[
+        "train",
+        "three-stream-pose",
+        "--data",
+        s(&data),
+        "--out",
+        s(&pose),
+        "--config",
+        s(&pose_cfg),
+        "--plain",
+    ]);
+    assert!(out.contains("trained three-stream-pose on"), "{out}");
+    for extra in [vec![], vec!["--segmentation", s(&seg)]] {
+        let csv = dir.path().join("results.csv");
+        let mut args = vec![
+            "predict",
+            "three-stream-pose",
+            "--run",
+            s(&pose),
+            "--data",
+            s(&data),
+            "--split",
+            "val",
+            "--out",
+            s(&csv),
+        ];
+        args.extend(extra.iter().copied());
+        let out = ok(&args);
+        assert!(out.contains("pose estimates written"), "{out}");
+        if !extra.is_empty() {
+            assert!(out.contains("2 frames: segmentation"), "{out}");
+        }
+        let rows = posekit_data::bop::read_results_csv(&csv).unwrap();
+        assert!(rows.iter().all(|r| (1..=7).contains(&r.obj_id)));
+    }
+    // A segmentation run is not a pose run.
+    fails_with(
+        &[
+            "predict",
+            "three-stream-pose",
+            "--run",
+            s(&seg),
+            "--data",
+            s(&data),
+            "--out",
+            s(&dir.path().join("x.csv")),
+        ],
+        "three-stream-pose",
+    );
+    let info = ok(&["info", "three-stream-seg", "--classes", "21"]);
+    assert!(
+        info.contains("three-stream-seg:") && info.contains("cross_modal.0.rgb_gate"),
+        "{info}"
+    );
+    let info = ok(&["info", "three-stream-pose", "--classes", "21"]);
+    assert!(
+        info.contains("three-stream-pose:") && info.contains("estimator.mask_cnn"),
+        "{info}"
+    );
+    fails_with(
+        &["info", "three-stream-pose", "--classes", "0"],
+        "--classes",
+    );
+}
+
+#[test]
 fn ssd300_trains_predicts_coco_json_and_reports_torchvision_size() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");

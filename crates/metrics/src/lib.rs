@@ -14,7 +14,7 @@
 //!   mIoU, per-class pixel accuracy, mPA, accuracy;
 //! - the label-image similarity scores of the hybrid three-stream paper
 //!   (aHash, dHash, pHash distances, one- and three-channel histogram
-//!   similarity; [`mask_similarity`]);
+//!   similarity; [`mod@mask_similarity`]);
 //! - detection AP at an IoU threshold, VOC all-point interpolation
 //!   ([`detection`]);
 //! - report types that print as Markdown tables and serialise to JSON

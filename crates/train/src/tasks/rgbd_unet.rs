@@ -88,6 +88,10 @@ pub trait SegmenterConfig:
     /// The name runs of this network are stored under (`config.json`'s
     /// task kind, in error messages).
     fn kind() -> &'static str;
+    /// The smallest input side the network takes (default 1).
+    fn min_input_side(&self) -> usize {
+        1
+    }
 }
 
 impl SegmenterConfig for RgbdUnetConfig {
@@ -129,6 +133,9 @@ impl SegmenterConfig for ThreeStreamSegConfig {
     }
     fn kind() -> &'static str {
         "a three-stream-seg"
+    }
+    fn min_input_side(&self) -> usize {
+        self.size_multiple()
     }
 }
 
@@ -878,6 +885,16 @@ impl<C: SegmenterConfig> SegmentationRun<C> {
         }
         let config = self.model.with_classes(classes);
         check_model(&config)?;
+        let side = config.min_input_side();
+        if self.input.width < side || self.input.height < side {
+            return Err(TrainError::Config {
+                field: "input".into(),
+                reason: format!(
+                    "{}×{} is smaller than the network's {side} pixels (2 per pooling stage)",
+                    self.input.width, self.input.height
+                ),
+            });
+        }
         Ok(config)
     }
 }

@@ -209,6 +209,11 @@ fn pose_configs_check_their_embedding_widths() {
     let back: ThreeStreamSegRun =
         serde_json::from_str(&serde_json::to_string(&seg).unwrap()).unwrap();
     assert_eq!(back.model.widths, seg.model.widths);
+    // An input smaller than the network's poolings is refused up front.
+    let mut small = ThreeStreamSegRun::cpu_tiny();
+    small.input.width = 12;
+    let e = small.model_config(7).unwrap_err().to_string();
+    assert!(e.contains("input") && e.contains("16 pixels"), "{e}");
     // A partial file takes the defaults for the rest.
     let part: ThreeStreamSegRun = serde_json::from_str(r#"{"dice_weight": 0.5}"#).unwrap();
     assert_eq!(part.train.batch_size, 2);
