@@ -1082,13 +1082,46 @@ impl DenseFusionArch {
     }
 }
 
-/// Everything a DenseFusion run is configured by (the task section of the
-/// run's `config.json`; settable from a JSON or TOML file).
+/// The architecture section of a run on DenseFusion's schedule: what
+/// builds the network once the object count is known.
+pub trait DensePoseArch:
+    Clone + std::fmt::Debug + Serialize + serde::de::DeserializeOwned + Send + Sync + 'static
+{
+    /// The network.
+    type Model: DensePoseModel;
+    /// Builds the network for `num_objects` classes.
+    ///
+    /// # Errors
+    /// An inconsistent architecture (named).
+    fn build(&self, num_objects: usize, device: &Device) -> Result<Self::Model>;
+    /// The name runs of this network are stored under (`config.json`'s
+    /// task kind, in error messages).
+    fn kind() -> &'static str;
+}
+
+impl DensePoseArch for DenseFusionArch {
+    type Model = DenseFusion;
+    fn build(&self, num_objects: usize, device: &Device) -> Result<DenseFusion> {
+        Ok(self.init(num_objects, device))
+    }
+    fn kind() -> &'static str {
+        "a densefusion"
+    }
+}
+
+/// Everything a run on DenseFusion's schedule is configured by (the task
+/// section of the run's `config.json`; settable from a JSON or TOML file):
+/// DenseFusion's ([`DenseFusionRun`]) and the seed-001 CBAM pose network's
+/// (`three_stream::ThreeStreamPoseRun`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct DenseFusionRun {
+#[serde(
+    default,
+    deny_unknown_fields,
+    bound(deserialize = "A: DensePoseArch, DensePoseRun<A>: Default")
+)]
+pub struct DensePoseRun<A> {
     /// Architecture.
-    pub model: DenseFusionArch,
+    pub model: A,
     /// Cropping and point counts.
     pub crop: PoseCropConfig,
     /// Augmentation (`null` = off).
@@ -1106,6 +1139,9 @@ pub struct DenseFusionRun {
     /// Object ids to train on (`[]` = every object of the dataset).
     pub objects: Vec<u32>,
 }
+
+/// DenseFusion's run.
+pub type DenseFusionRun = DensePoseRun<DenseFusionArch>;
 
 impl Default for DenseFusionRun {
     fn default() -> Self {
@@ -1164,10 +1200,11 @@ impl DenseFusionRun {
     }
 }
 
-/// The task section of a DenseFusion run's `config.json`.
+/// The task section of a run's `config.json`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-struct SavedTask {
-    model: DenseFusionArch,
+#[serde(bound(deserialize = "A: DensePoseArch"))]
+struct SavedTask<A> {
+    model: A,
     crop: PoseCropConfig,
     augment: Option<PoseAugment>,
     schedule: DenseFusionSchedule,
@@ -1190,7 +1227,7 @@ pub struct DenseFusionRunResult {
     pub valid_samples: usize,
 }
 
-impl DenseFusionRun {
+impl<A: DensePoseArch> DensePoseRun<A> {
     /// Trains on the BOP dataset at `data` into `run` (see
     /// [`crate::Trainer::fit`] for `resume`).
     pub fn train(
@@ -1199,60 +1236,6 @@ impl DenseFusionRun {
         run: &Path,
         resume: bool,
         output: crate::progress::Output,
-    ) -> Result<DenseFusionRunResult> {
-        let fit = DensePoseFit {
-            crop: &self.crop,
-            augment: self.augment.as_ref(),
-            schedule: &self.schedule,
-            train: &self.train,
-            train_split: &self.train_split,
-            valid_split: &self.valid_split,
-            objects: &self.objects,
-        };
-        fit.run(
-            data,
-            run,
-            resume,
-            output,
-            |k, device| self.model.init(k, device),
-            |class_ids| SavedTask {
-                model: self.model.clone(),
-                crop: self.crop.clone(),
-                augment: self.augment.clone(),
-                schedule: self.schedule.clone(),
-                train_split: self.train_split.clone(),
-                valid_split: self.valid_split.clone(),
-                class_ids: class_ids.to_vec(),
-            },
-        )
-    }
-}
-
-/// What a run on DenseFusion's schedule trains with: DenseFusion's
-/// ([`DenseFusionRun`]) and the seed-001 pose network's share it.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct DensePoseFit<'a> {
-    pub crop: &'a PoseCropConfig,
-    pub augment: Option<&'a PoseAugment>,
-    pub schedule: &'a DenseFusionSchedule,
-    pub train: &'a TrainConfig,
-    pub train_split: &'a str,
-    pub valid_split: &'a str,
-    pub objects: &'a [u32],
-}
-
-impl DensePoseFit<'_> {
-    /// Loads the splits, builds the network with `init(objects, device)`
-    /// and trains it into `run`; `saved(class_ids)` is the task section of
-    /// `config.json`.
-    pub fn run<M: DensePoseModel, S: Serialize>(
-        &self,
-        data: &Path,
-        run: &Path,
-        resume: bool,
-        output: crate::progress::Output,
-        init: impl FnOnce(usize, &Device) -> M,
-        saved: impl FnOnce(&[u32]) -> S,
     ) -> Result<DenseFusionRunResult> {
         self.crop.validate()?;
         self.schedule.validate()?;
@@ -1263,31 +1246,39 @@ impl DensePoseFit<'_> {
                 .copied()
                 .collect()
         } else {
-            self.objects.to_vec()
+            self.objects.clone()
         };
-        let train = PoseDataset::from_bop(data, self.train_split, &class_ids, self.crop)?;
+        let train = PoseDataset::from_bop(data, &self.train_split, &class_ids, &self.crop)?;
         let valid = if self.valid_split.is_empty() {
             PoseDataset::default()
         } else {
-            PoseDataset::from_bop(data, self.valid_split, &class_ids, self.crop)?
+            PoseDataset::from_bop(data, &self.valid_split, &class_ids, &self.crop)?
         };
         let trainer = crate::Trainer::new(self.train.clone(), run)?.output(output);
         let device = trainer.init_device()?;
-        let model = init(class_ids.len(), &device);
-        let task = DensePoseTask::<M> {
+        let model = self.model.build(class_ids.len(), &device)?;
+        let task = DensePoseTask::<A::Model> {
             train,
             valid,
             crop: self.crop.clone(),
-            augment: self.augment.cloned(),
+            augment: self.augment.clone(),
             schedule: self.schedule.clone(),
             with_mask: model.uses_mask(),
             model: std::marker::PhantomData,
         };
-        let task_json =
-            serde_json::to_value(saved(&class_ids)).map_err(|e| TrainError::Config {
-                field: "task".into(),
-                reason: e.to_string(),
-            })?;
+        let saved = SavedTask {
+            model: self.model.clone(),
+            crop: self.crop.clone(),
+            augment: self.augment.clone(),
+            schedule: self.schedule.clone(),
+            train_split: self.train_split.clone(),
+            valid_split: self.valid_split.clone(),
+            class_ids: class_ids.clone(),
+        };
+        let task_json = serde_json::to_value(&saved).map_err(|e| TrainError::Config {
+            field: "task".into(),
+            reason: e.to_string(),
+        })?;
         let outcome = trainer.fit(&task, model, task_json, resume)?;
         Ok(DenseFusionRunResult {
             class_ids,
@@ -1367,12 +1358,26 @@ pub struct TrainedDensePose<M> {
 pub type TrainedDenseFusion = TrainedDensePose<DenseFusion>;
 
 impl TrainedDenseFusion {
-    /// Loads the best checkpoint of `run` (falling back to the latest) onto
-    /// `device`.
+    /// Loads the best checkpoint of a `densefusion` run (falling back to
+    /// the latest) onto `device`.
     pub fn load(run: &Path, device: &Device) -> Result<Self> {
+        Self::load_as::<DenseFusionArch>(run, device)
+    }
+}
+
+impl<M: DensePoseModel> TrainedDensePose<M> {
+    /// Loads the best checkpoint of `run` (falling back to the latest) onto
+    /// `device`; `A` is the run's architecture type (its kind).
+    pub fn load_as<A: DensePoseArch<Model = M>>(run: &Path, device: &Device) -> Result<Self> {
         let dir = crate::RunDir::open(run)?;
-        let task: SavedTask = dir.read_task("a densefusion")?;
-        let model = task.model.init(task.class_ids.len(), device);
+        let task: SavedTask<A> = dir.read_task(A::kind())?;
+        let model = task
+            .model
+            .build(task.class_ids.len(), device)
+            .map_err(|e| TrainError::Checkpoint {
+                path: run.join("config.json"),
+                reason: e.to_string(),
+            })?;
         Ok(Self {
             model: dir.load_best_model(model)?,
             class_ids: task.class_ids,
@@ -1380,9 +1385,7 @@ impl TrainedDenseFusion {
             schedule: task.schedule,
         })
     }
-}
 
-impl<M: DensePoseModel> TrainedDensePose<M> {
     /// The samples of a BOP split as this run makes them.
     pub fn samples(&self, data: &Path, split: &str) -> Result<PoseDataset> {
         PoseDataset::from_bop(data, split, &self.class_ids, &self.crop)

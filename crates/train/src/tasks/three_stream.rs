@@ -33,7 +33,7 @@ use serde::{Deserialize, Serialize};
 
 pub use super::densefusion::AdaptivePoints;
 use super::densefusion::{
-    DenseFusionRunResult, DenseFusionSchedule, DensePoseFit, NoPose, PoseAugment, PoseCropConfig,
+    DenseFusionSchedule, DensePoseArch, DensePoseRun, NoPose, PoseAugment, PoseCropConfig,
     PoseEstimate, RgbdView, TrainedDensePose,
 };
 use super::rgbd_unet::{ClassWeighting, SegInputConfig, SegmentationRun, TrainedSegmenter};
@@ -239,29 +239,22 @@ impl ThreeStreamPoseArch {
     }
 }
 
-/// Everything `posekit train three-stream-pose` needs (the task section of
-/// the run's `config.json`; settable from a JSON or TOML file).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ThreeStreamPoseRun {
-    /// Architecture.
-    pub model: ThreeStreamPoseArch,
-    /// Cropping and point counts. \[PAPER\] the adaptive count (Table 1);
-    /// \[DF\] the rest.
-    pub crop: PoseCropConfig,
-    /// Augmentation (`null` = off). \[DF\]; the paper mentions none.
-    pub augment: Option<PoseAugment>,
-    /// DenseFusion's schedule. \[DF\]; \[PAPER\] refinement "after about 30
-    /// epochs", iteration count not given (DenseFusion: 2).
-    pub schedule: DenseFusionSchedule,
-    /// Optimisation. \[PAPER\] Adam 1e-4, batch 8, 300 epochs.
-    pub train: TrainConfig,
-    /// BOP split to train on.
-    pub train_split: String,
-    /// BOP split that drives the schedule (`""` = none).
-    pub valid_split: String,
-    /// Object ids (`[]` = every object of the dataset).
-    pub objects: Vec<u32>,
+/// The pose stage's run (`posekit train three-stream-pose`): the
+/// architecture, the crops and point counts (\[PAPER\] the adaptive count of
+/// Table 1; \[DF\] the rest), DenseFusion's augmentation (the paper
+/// mentions none) and schedule (\[PAPER\] refinement "after about 30
+/// epochs", its iteration count not given; DenseFusion: 2), and the
+/// training settings (\[PAPER\] Adam 1e-4, batch 8, 300 epochs).
+pub type ThreeStreamPoseRun = DensePoseRun<ThreeStreamPoseArch>;
+
+impl DensePoseArch for ThreeStreamPoseArch {
+    type Model = ThreeStreamPose;
+    fn build(&self, num_objects: usize, device: &Device) -> Result<ThreeStreamPose> {
+        self.init(num_objects, device)
+    }
+    fn kind() -> &'static str {
+        "a three-stream-pose"
+    }
 }
 
 impl Default for ThreeStreamPoseRun {
@@ -326,58 +319,6 @@ impl ThreeStreamPoseRun {
             ..Self::default()
         }
     }
-
-    /// Trains on the BOP dataset at `data` into `run` (see
-    /// [`crate::Trainer::fit`] for `resume`).
-    pub fn train(
-        &self,
-        data: &Path,
-        run: &Path,
-        resume: bool,
-        output: crate::progress::Output,
-    ) -> Result<DenseFusionRunResult> {
-        self.model.check().map_err(|reason| TrainError::Config {
-            field: "model".into(),
-            reason,
-        })?;
-        let fit = DensePoseFit {
-            crop: &self.crop,
-            augment: self.augment.as_ref(),
-            schedule: &self.schedule,
-            train: &self.train,
-            train_split: &self.train_split,
-            valid_split: &self.valid_split,
-            objects: &self.objects,
-        };
-        fit.run(
-            data,
-            run,
-            resume,
-            output,
-            |k, device| self.model.config(k).init(device),
-            |class_ids| SavedPoseTask {
-                model: self.model.clone(),
-                crop: self.crop.clone(),
-                augment: self.augment.clone(),
-                schedule: self.schedule.clone(),
-                train_split: self.train_split.clone(),
-                valid_split: self.valid_split.clone(),
-                class_ids: class_ids.to_vec(),
-            },
-        )
-    }
-}
-
-/// The task section of a pose-stage run's `config.json`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct SavedPoseTask {
-    model: ThreeStreamPoseArch,
-    crop: PoseCropConfig,
-    augment: Option<PoseAugment>,
-    schedule: DenseFusionSchedule,
-    train_split: String,
-    valid_split: String,
-    class_ids: Vec<u32>,
 }
 
 impl TrainedThreeStreamSeg {
@@ -392,21 +333,7 @@ impl TrainedThreeStreamPose {
     /// Loads the best checkpoint of a `three-stream-pose` run (falling back
     /// to the latest) onto `device`.
     pub fn load(run: &Path, device: &Device) -> Result<Self> {
-        let dir = crate::RunDir::open(run)?;
-        let task: SavedPoseTask = dir.read_task("a three-stream-pose")?;
-        let model =
-            task.model
-                .init(task.class_ids.len(), device)
-                .map_err(|e| TrainError::Checkpoint {
-                    path: run.join("config.json"),
-                    reason: e.to_string(),
-                })?;
-        Ok(Self {
-            model: dir.load_best_model(model)?,
-            class_ids: task.class_ids,
-            crop: task.crop,
-            schedule: task.schedule,
-        })
+        Self::load_as::<ThreeStreamPoseArch>(run, device)
     }
 }
 
