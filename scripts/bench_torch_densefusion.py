@@ -275,7 +275,7 @@ def main():
             optim.step()
 
         for label, fn in [("estimator_forward", forward), ("refiner_iteration", refine), ("train_step", train_step)]:
-            med, lo, hi = measure(fn, runs=10, warmup=2)
+            med, lo, hi = (t * 1e3 for t in measure(fn, runs=10, warmup=2))
             print(f"densefusion {name} b{BATCH} {label}: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
 
 

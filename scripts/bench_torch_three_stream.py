@@ -24,7 +24,7 @@ arg-max) at 160x128 (cpu_tiny), 320x256 (default) and 640x480 (full widths),
 the training step of cpu_tiny (batch 8) and default (batch 2); pose of four
 objects with two refiner iterations and the training step of batch 8 for
 cpu_tiny and the paper's sizes. Prints the median and the spread of 10 runs
-after 2 warm-ups.
+after 2 warm-ups, in milliseconds.
 
 Usage: python3 scripts/bench_torch_three_stream.py [seg|pose]
 """
@@ -35,7 +35,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from bench_torch_densefusion import OBJECTS, Ppm, Refiner, ResNet18, Up, c1, df_loss, quat_to_rot
-from bench_torch_resnet18 import measure
+from benchutil import measure
 
 # --- segmentation -----------------------------------------------------------
 
@@ -111,7 +111,7 @@ class ThreeStreamSeg(nn.Module):
 SEG = {
     "cpu_tiny": dict(widths=[16, 32, 64, 64], convs=[1, 1, 2, 2], size=(160, 128), batch=8),
     "default": dict(widths=[64, 128, 256, 512, 512], convs=[2, 2, 3, 3, 3], size=(320, 256), batch=2),
-    "paper_640x480": dict(widths=[64, 128, 256, 512, 512], convs=[2, 2, 3, 3, 3], size=(640, 480), batch=None),
+    "paper": dict(widths=[64, 128, 256, 512, 512], convs=[2, 2, 3, 3, 3], size=(640, 480), batch=None),
 }
 
 
@@ -125,7 +125,7 @@ def bench_seg():
             with torch.no_grad():
                 return net(rgb, dep).argmax(1)
 
-        med, lo, hi = measure(segment, runs=10, warmup=2)
+        med, lo, hi = (t * 1e3 for t in measure(segment, runs=10, warmup=2))
         print(f"three_stream_seg {name} {w}x{h} segment_frame: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
         b = c["batch"]
         if b is None:
@@ -140,7 +140,7 @@ def bench_seg():
             F.cross_entropy(train(rgb, dep), labels).backward()
             optim.step()
 
-        med, lo, hi = measure(step, runs=10, warmup=2)
+        med, lo, hi = (t * 1e3 for t in measure(step, runs=10, warmup=2))
         print(f"three_stream_seg {name} {w}x{h} train_step_b{b}: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
 
 
@@ -275,7 +275,7 @@ def bench_pose():
                     r = r @ quat_to_rot(dq)
                 return tt
 
-        med, lo, hi = measure(pose, runs=10, warmup=2)
+        med, lo, hi = (t * 1e3 for t in measure(pose, runs=10, warmup=2))
         print(f"three_stream_pose {name} pose_4_objects_refined_x2: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
         net = CbamPoseNet(c).train()
         optim = torch.optim.Adam(net.parameters(), lr=1e-4)
@@ -288,7 +288,7 @@ def bench_pose():
             df_loss(q, points + t, conf, model_points, target, symmetric).backward()
             optim.step()
 
-        med, lo, hi = measure(step, runs=10, warmup=2)
+        med, lo, hi = (t * 1e3 for t in measure(step, runs=10, warmup=2))
         print(f"three_stream_pose {name} train_step_b8: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
 
 

@@ -13,9 +13,24 @@
 //!   the paper's (80-pixel crops, 1000 points, full widths); one training
 //!   step of batch 8.
 //!
-//! Figures: `docs/performance.md`. Run: `cargo bench -p posekit-train
-//! --bench three_stream` (`--profile dev --workspace` reuses the test
-//! build's dependencies).
+//! Measured 2026-12-13 on the project's 2-core machine (dev-profile
+//! binary; PyTorch 2.15 from `scripts/bench_torch_three_stream.py`):
+//!
+//! | benchmark | flex | PyTorch | ratio |
+//! |---|---:|---:|---:|
+//! | seg `cpu_tiny` 160×128 frame | 118 ms | 46.0 ms | 0.39× |
+//! | seg `cpu_tiny` training step b8 | 1.79 s | 0.887 s | 0.50× |
+//! | seg default 320×256 frame | 7.43 s | 2.06 s | 0.28× |
+//! | seg default training step b2 | 31.2 s | 15.0 s | 0.48× |
+//! | seg paper 640×480 frame | 28.9 s | 7.24 s | 0.25× |
+//! | pose `cpu_tiny`, 4 objects, 2 refinements | 124 ms | 67.8 ms | 0.55× |
+//! | pose `cpu_tiny` training step b8 | 1.03 s | 0.522 s | 0.51× |
+//! | pose paper, 4 objects, 2 refinements | 2.70 s | 0.814 s | 0.30× |
+//! | pose paper training step b8 | 27.6 s | 13.6 s | 0.49× |
+//!
+//! Figures and context: `docs/performance.md`. Run: `cargo bench -p
+//! posekit-train --bench three_stream` (`--profile dev --workspace` reuses
+//! the test build's dependencies).
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
@@ -54,7 +69,7 @@ fn segmentation(c: &mut Criterion) {
     for (name, run, train) in [
         ("cpu_tiny", ThreeStreamSegRun::cpu_tiny(), true),
         ("default", ThreeStreamSegRun::default(), true),
-        ("paper_640x480", paper_full, false),
+        ("paper", paper_full, false),
     ] {
         let size = [run.input.width, run.input.height];
         let mut group = c.benchmark_group(format!(

@@ -24,6 +24,11 @@
 //! not burn-train's `Learner`, whose schedules cannot depend on validation
 //! results (docs/training.md).
 //!
+//! The task, the run and the trained network are generic over the network
+//! ([`DensePoseModel`], [`DensePoseArch`]): the seed-001 CBAM pose network
+//! trains on the same schedule with its mask crops and adaptive point
+//! counts ([`super::three_stream`]).
+//!
 //! **NOTE:** DenseFusion trains on full-resolution crops of varying size
 //! with batch size 1 and gradient accumulation; here crops are resampled to
 //! one size so batches hold several samples. In the refiner phase

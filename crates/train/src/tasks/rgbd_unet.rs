@@ -1,5 +1,8 @@
 //! Training and evaluating the two-branch RGB-D segmentation U-Net
-//! ([`posekit_models::RgbdUnet`], shared/specs/seed-000-spec.md §3.3).
+//! ([`posekit_models::RgbdUnet`], shared/specs/seed-000-spec.md §3.3), and
+//! through the same functions and types any [`RgbdSegmenter`]: the
+//! seed-001 three-stream network trains here too
+//! ([`super::three_stream`]).
 //!
 //! A sample is one whole frame resampled to the input size: colour
 //! (bilinear), depth (nearest: depth is never interpolated across edges)
