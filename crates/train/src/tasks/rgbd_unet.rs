@@ -1063,6 +1063,20 @@ impl<M: RgbdSegmenter> TrainedSegmenter<M> {
                 ),
             });
         }
+        let side = task.model.min_input_side();
+        if task.input.width < side || task.input.height < side {
+            return Err(TrainError::Checkpoint {
+                path: run.join("config.json"),
+                reason: format!(
+                    "input {}×{} is smaller than the network's {side} pixels",
+                    task.input.width, task.input.height
+                ),
+            });
+        }
+        task.input.validate().map_err(|e| TrainError::Checkpoint {
+            path: run.join("config.json"),
+            reason: e.to_string(),
+        })?;
         let model = task.model.build(device);
         Ok(Self {
             model: dir.load_best_model(model)?,
