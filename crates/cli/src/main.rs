@@ -10,19 +10,21 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 use posekit_data::synth::meshes::BuiltinObject;
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
+use posekit_models::{RgbdUnetConfig, ThreeStreamSegConfig};
 use posekit_train::tasks::center_voting::{CenterVotingRun, TrainedCenterVoting};
-use posekit_train::tasks::densefusion::{DenseFusionRun, TrainedDenseFusion};
+use posekit_train::tasks::densefusion::{
+    DenseFusionArch, DensePoseArch, DensePoseRun, TrainedDenseFusion,
+};
 use posekit_train::tasks::keypoint_voting::{KeypointVotingRun, TrainedKeypointVoting};
 use posekit_train::tasks::multitask_vgg::{MultiTaskVggRun, TrainedMultiTaskVgg};
 use posekit_train::tasks::rgbd_classifier::{
     ClassifierDataset, RgbdClassifierRun, TrainedClassifier, class_names, write_predictions_csv,
 };
-use posekit_train::tasks::rgbd_unet::{RgbdUnetRun, TrainedRgbdUnet};
+use posekit_train::tasks::rgbd_unet::{SegmentationRun, SegmenterConfig, TrainedRgbdUnet};
 use posekit_train::tasks::ssd::tiling::TilingConfig;
 use posekit_train::tasks::ssd::{SsdRun, TrainedSsd, write_detections_json};
 use posekit_train::tasks::three_stream::{
-    ThreeStreamPoseRun, ThreeStreamSegRun, ThreeStreamSystem, TrainedThreeStreamPose,
-    TrainedThreeStreamSeg,
+    ThreeStreamPoseArch, ThreeStreamSystem, TrainedThreeStreamPose, TrainedThreeStreamSeg,
 };
 use posekit_train::{DeviceChoice, TrainConfig};
 
@@ -524,7 +526,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Train {
-            model: Model::Densefusion,
+            model: model @ (Model::Densefusion | Model::ThreeStreamPose),
             data,
             config,
             device,
@@ -534,17 +536,22 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             epochs,
             seed,
         } => {
-            let mut c: DenseFusionRun = settings_or_default(config.as_deref())?;
-            override_training(&mut c.train, device.as_deref(), epochs, seed)?;
-            let result = c.train(&data, &out, resume, output_of(plain))?;
-            println!(
-                "trained densefusion on {} samples ({} validation) into {}; {}",
-                result.train_samples,
-                result.valid_samples,
-                out.display(),
-                run_summary(&result.state, "ADD(-S)", |v| format!("{:.2} cm", v * 100.0))
-            );
-            Ok(ExitCode::SUCCESS)
+            let flags = TrainFlags {
+                data: &data,
+                device: device.as_deref(),
+                out: &out,
+                resume,
+                plain,
+                epochs,
+                seed,
+            };
+            let config = config.as_deref();
+            match model {
+                Model::Densefusion => {
+                    train_dense_pose::<DenseFusionArch>("densefusion", config, &flags)
+                }
+                _ => train_dense_pose::<ThreeStreamPoseArch>("three-stream-pose", config, &flags),
+            }
         }
         Command::Train {
             model: Model::Ssd300,
@@ -594,7 +601,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Train {
-            model: Model::ThreeStreamSeg,
+            model: model @ (Model::RgbdUnet | Model::ThreeStreamSeg),
             data,
             config,
             device,
@@ -604,70 +611,20 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             epochs,
             seed,
         } => {
-            let mut c: ThreeStreamSegRun = settings_or_default(config.as_deref())?;
-            override_training(&mut c.train, device.as_deref(), epochs, seed)?;
-            let result = c.train(&data, &out, resume, output_of(plain))?;
-            println!(
-                "trained three-stream-seg ({} classes + background) on {} frames ({} validation) into {}; {}",
-                result.class_ids.len(),
-                result.train_samples,
-                result.valid_samples,
-                out.display(),
-                run_summary(&result.state, "mIoU", |v| format!("{:.1}%", v * 100.0))
-            );
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Train {
-            model: Model::ThreeStreamPose,
-            data,
-            config,
-            device,
-            out,
-            resume,
-            plain,
-            epochs,
-            seed,
-        } => {
-            let mut c: ThreeStreamPoseRun = settings_or_default(config.as_deref())?;
-            override_training(&mut c.train, device.as_deref(), epochs, seed)?;
-            let result = c.train(&data, &out, resume, output_of(plain))?;
-            println!(
-                "trained three-stream-pose on {} samples ({} validation) into {}; {}",
-                result.train_samples,
-                result.valid_samples,
-                out.display(),
-                run_summary(&result.state, "ADD(-S)", |v| format!("{:.2} cm", v * 100.0))
-            );
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Train {
-            model: Model::RgbdUnet,
-            data,
-            config,
-            device,
-            out,
-            resume,
-            plain,
-            epochs,
-            seed,
-        } => {
-            let mut c: RgbdUnetRun = settings_or_default(config.as_deref())?;
-            override_training(&mut c.train, device.as_deref(), epochs, seed)?;
-            let result = c.train(&data, &out, resume, output_of(plain))?;
-            println!(
-                "trained rgbd-unet ({} classes + background{}) on {} frames ({} validation) into {}; {}",
-                result.class_ids.len(),
-                if result.aliases.is_empty() {
-                    String::new()
-                } else {
-                    format!("; merged objects {:?}", result.aliases)
-                },
-                result.train_samples,
-                result.valid_samples,
-                out.display(),
-                run_summary(&result.state, "mIoU", |v| format!("{:.1}%", v * 100.0))
-            );
-            Ok(ExitCode::SUCCESS)
+            let flags = TrainFlags {
+                data: &data,
+                device: device.as_deref(),
+                out: &out,
+                resume,
+                plain,
+                epochs,
+                seed,
+            };
+            let config = config.as_deref();
+            match model {
+                Model::RgbdUnet => train_segmenter::<RgbdUnetConfig>("rgbd-unet", config, &flags),
+                _ => train_segmenter::<ThreeStreamSegConfig>("three-stream-seg", config, &flags),
+            }
         }
         Command::Train {
             model: Model::KeypointVoting,
@@ -758,7 +715,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Predict {
-            model: Model::RgbdUnet,
+            model: model @ (Model::RgbdUnet | Model::ThreeStreamSeg),
             run,
             data,
             split,
@@ -768,9 +725,27 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             segmentation: _,
         } => {
             let device = parse_device(&device)?;
-            let trained = TrainedRgbdUnet::load(&run, &device)?;
-            let pred = trained.predict_split(&data, &split, &out, &device)?;
+            let pred = match model {
+                // The seed-001 paper's label-image measures go with its network.
+                Model::RgbdUnet => TrainedRgbdUnet::load(&run, &device)?
+                    .predict_split(&data, &split, &out, &device)?,
+                _ => TrainedThreeStreamSeg::load(&run, &device)?
+                    .predict_split(&data, &split, &out, &device)?,
+            };
             print!("{}", pred.report.to_markdown());
+            if let (Model::ThreeStreamSeg, Some(m)) = (model, pred.similarity) {
+                println!(
+                    "label images against the visible masks (mean of {} frames): aHash {:.2}, \
+                     dHash {:.2}, pHash {:.2}, one-channel histogram {:.2} %, three-channel \
+                     histogram {:.2} %",
+                    pred.files.len(),
+                    m.a_hash,
+                    m.d_hash,
+                    m.p_hash,
+                    m.hist_gray_pct,
+                    m.hist_rgb_pct
+                );
+            }
             println!(
                 "{} label images written to {}",
                 pred.files.len(),
@@ -828,40 +803,6 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             let rows = if stage == PoseStage::Per { per } else { iter };
             posekit_data::bop::write_results_csv(&rows, &out)?;
             println!("{} pose estimates written to {}", rows.len(), out.display());
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Predict {
-            model: Model::ThreeStreamSeg,
-            run,
-            data,
-            split,
-            out,
-            device,
-            stage: _,
-            segmentation: _,
-        } => {
-            let device = parse_device(&device)?;
-            let trained = TrainedThreeStreamSeg::load(&run, &device)?;
-            let pred = trained.predict_split(&data, &split, &out, &device)?;
-            print!("{}", pred.report.to_markdown());
-            if let Some(m) = pred.similarity {
-                println!(
-                    "label images against the visible masks (mean of {} frames): aHash {:.2}, \
-                     dHash {:.2}, pHash {:.2}, one-channel histogram {:.2} %, three-channel \
-                     histogram {:.2} %",
-                    pred.files.len(),
-                    m.a_hash,
-                    m.d_hash,
-                    m.p_hash,
-                    m.hist_gray_pct,
-                    m.hist_rgb_pct
-                );
-            }
-            println!(
-                "{} label images written to {}",
-                pred.files.len(),
-                out.display()
-            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Predict {
@@ -987,17 +928,17 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Info {
-            model: Model::Densefusion,
+            model: model @ (Model::Densefusion | Model::ThreeStreamPose),
             config,
             classes,
         } => {
-            let c: DenseFusionRun = settings_or_default(config.as_deref())?;
-            if classes == 0 {
-                return fail("--classes: must be at least 1");
+            let config = config.as_deref();
+            match model {
+                Model::Densefusion => {
+                    info_dense_pose::<DenseFusionArch>("densefusion", config, classes)
+                }
+                _ => info_dense_pose::<ThreeStreamPoseArch>("three-stream-pose", config, classes),
             }
-            let net = c.model.init(classes, &burn::tensor::Device::flex());
-            print_summary(&net, "densefusion");
-            Ok(ExitCode::SUCCESS)
         }
         Command::Info {
             model: Model::MultitaskVgg,
@@ -1043,45 +984,15 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Info {
-            model: Model::ThreeStreamSeg,
+            model: model @ (Model::RgbdUnet | Model::ThreeStreamSeg),
             config,
             classes,
         } => {
-            let c: ThreeStreamSegRun = settings_or_default(config.as_deref())?;
-            if classes == 0 {
-                return fail("--classes: must be at least 1");
+            let config = config.as_deref();
+            match model {
+                Model::RgbdUnet => info_segmenter::<RgbdUnetConfig>("rgbd-unet", config, classes),
+                _ => info_segmenter::<ThreeStreamSegConfig>("three-stream-seg", config, classes),
             }
-            // --classes counts objects; the network adds the background.
-            let net = c.model_config(classes)?.init(&burn::tensor::Device::flex());
-            print_summary(&net, "three-stream-seg");
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Info {
-            model: Model::ThreeStreamPose,
-            config,
-            classes,
-        } => {
-            let c: ThreeStreamPoseRun = settings_or_default(config.as_deref())?;
-            if classes == 0 {
-                return fail("--classes: must be at least 1");
-            }
-            let net = c.model.init(classes, &burn::tensor::Device::flex())?;
-            print_summary(&net, "three-stream-pose");
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Info {
-            model: Model::RgbdUnet,
-            config,
-            classes,
-        } => {
-            let c: RgbdUnetRun = settings_or_default(config.as_deref())?;
-            if classes == 0 {
-                return fail("--classes: must be at least 1");
-            }
-            // --classes counts objects; the network adds the background.
-            let net = c.model_config(classes)?.init(&burn::tensor::Device::flex());
-            print_summary(&net, "rgbd-unet");
-            Ok(ExitCode::SUCCESS)
         }
         Command::Info {
             model: Model::Ssd300,
@@ -1104,6 +1015,110 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
 }
 
 /// "last epoch: train loss L, best validation METRIC V (epoch E)".
+/// The flags every `posekit train` takes besides the network and its
+/// settings file.
+struct TrainFlags<'a> {
+    data: &'a Path,
+    device: Option<&'a str>,
+    out: &'a Path,
+    resume: bool,
+    plain: bool,
+    epochs: Option<usize>,
+    seed: Option<u64>,
+}
+
+/// `posekit train` of a segmentation network (`rgbd-unet`,
+/// `three-stream-seg`): its run from `config` (or the defaults), the flags
+/// applied, trained and summarised.
+fn train_segmenter<C: SegmenterConfig>(
+    name: &str,
+    config: Option<&Path>,
+    flags: &TrainFlags<'_>,
+) -> Result<ExitCode, Failure>
+where
+    SegmentationRun<C>: Default,
+{
+    let mut c: SegmentationRun<C> = settings_or_default(config)?;
+    override_training(&mut c.train, flags.device, flags.epochs, flags.seed)?;
+    let result = c.train(flags.data, flags.out, flags.resume, output_of(flags.plain))?;
+    println!(
+        "trained {name} ({} classes + background{}) on {} frames ({} validation) into {}; {}",
+        result.class_ids.len(),
+        if result.aliases.is_empty() {
+            String::new()
+        } else {
+            format!("; merged objects {:?}", result.aliases)
+        },
+        result.train_samples,
+        result.valid_samples,
+        flags.out.display(),
+        run_summary(&result.state, "mIoU", |v| format!("{:.1}%", v * 100.0))
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `posekit train` of a network on DenseFusion's schedule (`densefusion`,
+/// `three-stream-pose`).
+fn train_dense_pose<A: DensePoseArch>(
+    name: &str,
+    config: Option<&Path>,
+    flags: &TrainFlags<'_>,
+) -> Result<ExitCode, Failure>
+where
+    DensePoseRun<A>: Default,
+{
+    let mut c: DensePoseRun<A> = settings_or_default(config)?;
+    override_training(&mut c.train, flags.device, flags.epochs, flags.seed)?;
+    let result = c.train(flags.data, flags.out, flags.resume, output_of(flags.plain))?;
+    println!(
+        "trained {name} on {} samples ({} validation) into {}; {}",
+        result.train_samples,
+        result.valid_samples,
+        flags.out.display(),
+        run_summary(&result.state, "ADD(-S)", |v| format!("{:.2} cm", v * 100.0))
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `posekit info` of a segmentation network; `classes` counts objects
+/// (the network adds the background).
+fn info_segmenter<C: SegmenterConfig>(
+    name: &str,
+    config: Option<&Path>,
+    classes: usize,
+) -> Result<ExitCode, Failure>
+where
+    SegmentationRun<C>: Default,
+{
+    let c: SegmentationRun<C> = settings_or_default(config)?;
+    if classes == 0 {
+        return fail("--classes: must be at least 1");
+    }
+    let net = c
+        .model_config(classes)?
+        .build(&burn::tensor::Device::flex());
+    print_summary(&net, name);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `posekit info` of a network on DenseFusion's schedule.
+fn info_dense_pose<A: DensePoseArch>(
+    name: &str,
+    config: Option<&Path>,
+    classes: usize,
+) -> Result<ExitCode, Failure>
+where
+    DensePoseRun<A>: Default,
+{
+    let c: DensePoseRun<A> = settings_or_default(config)?;
+    if classes == 0 {
+        return fail("--classes: must be at least 1");
+    }
+    let net = c.model.build(classes, &burn::tensor::Device::flex())?;
+    print_summary(&net, name);
+    Ok(ExitCode::SUCCESS)
+}
+
 fn run_summary(
     state: &posekit_train::TrainState,
     metric: &str,
