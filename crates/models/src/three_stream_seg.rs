@@ -45,11 +45,11 @@
 use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::activation::relu;
-use burn::tensor::{Device, Int, Tensor};
+use burn::tensor::{Device, Tensor};
 use posekit_nn::blocks::conv_norm_act::conv_same;
 use posekit_nn::blocks::{
     ConvNormAct, ConvNormActConfig, CrossLayer, CrossLayerConfig, CrossModal, CrossModalConfig,
-    SpatialGateConfig, max_pool2d_indexed, max_unpool2d,
+    PooledWithIndices, SpatialGateConfig, max_pool2d_indexed, max_unpool2d,
 };
 use posekit_nn::conv::Conv2d;
 
@@ -315,22 +315,6 @@ pub struct ThreeStreamSeg {
     pub output_relu: bool,
 }
 
-/// A stream's pooled maps and what its decoder needs back.
-struct Pooled {
-    output: Tensor<4>,
-    indices: Tensor<4, Int>,
-    size: [usize; 2],
-}
-
-fn pool(x: Tensor<4>) -> Pooled {
-    let p = max_pool2d_indexed(x, 2, 2);
-    Pooled {
-        output: p.output,
-        indices: p.indices,
-        size: p.input_size,
-    }
-}
-
 impl ThreeStreamSeg {
     /// Encoder stages.
     pub fn stages(&self) -> usize {
@@ -363,16 +347,16 @@ impl ThreeStreamSeg {
         );
         let (mut r, mut d) = (rgb, depth);
         let mut f: Option<Tensor<4>> = None;
-        // Pre-pool outputs of the previous stage (the CL modules' low level).
-        let mut prev: Option<[Tensor<4>; 3]> = None;
         // Per stage and stream: skip, indices, size.
         let mut skips: Vec<[Tensor<4>; 3]> = Vec::with_capacity(stages);
-        let mut pooled: Vec<[Pooled; 3]> = Vec::with_capacity(stages);
+        let mut pooled: Vec<[PooledWithIndices; 3]> = Vec::with_capacity(stages);
         for s in 0..stages {
             let mut rs = self.rgb_encoder[s].forward(r);
             let mut ds = self.depth_encoder[s].forward(d);
             let mut fs = f.map(|f| self.fused_encoder[s - 1].forward(f));
-            if let Some([pr, pd, pf]) = prev.take()
+            // The previous stage's pre-pool outputs (its skips) are the CL
+            // modules' low level.
+            if let Some([pr, pd, pf]) = skips.last().cloned()
                 && !self.cross_layer_rgb.is_empty()
             {
                 rs = self.cross_layer_rgb[s - 1].forward(pr, rs);
@@ -391,11 +375,11 @@ impl ThreeStreamSeg {
                 Some(fs) if self.add_guided => fs + rs.clone() + ds.clone(),
                 Some(fs) => fs,
             };
-            let p = [pool(rs.clone()), pool(ds.clone()), pool(fs.clone())];
+            let pool = |x: &Tensor<4>| max_pool2d_indexed(x.clone(), 2, 2);
+            let p = [pool(&rs), pool(&ds), pool(&fs)];
             r = p[0].output.clone();
             d = p[1].output.clone();
             f = Some(p[2].output.clone());
-            prev = Some([rs.clone(), ds.clone(), fs.clone()]);
             skips.push([rs, ds, fs]);
             pooled.push(p);
         }
@@ -406,7 +390,7 @@ impl ThreeStreamSeg {
             for (k, block) in decoder.iter().enumerate() {
                 let s = stages - 1 - k;
                 let p = &pooled[s][stream];
-                let up = max_unpool2d(x, p.indices.clone(), p.size);
+                let up = max_unpool2d(x, p.indices.clone(), p.input_size);
                 let skip = skips[s][stream].clone();
                 let merged = if self.concat_skips {
                     Tensor::cat(vec![up, skip], 1)

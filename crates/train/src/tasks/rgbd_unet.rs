@@ -636,7 +636,7 @@ pub fn evaluate<M: RgbdSegmenter>(
     names: &[String],
     device: &Device,
 ) -> Result<SegmentationReport> {
-    Ok(evaluate_with_similarity(model, data, names, device)?.0)
+    Ok(confusion_over(model, data, device, |_, _| Ok(()))?.segmentation_report(names))
 }
 
 /// [`evaluate`] and the mean label-image similarity scores of the frames
