@@ -62,6 +62,7 @@ fn task() -> RgbdClassifierTask {
         valid: dataset(2, 1),
         num_classes: 7,
         augment: Some(Default::default()),
+        epoch_draws: Vec::new(),
     }
 }
 

@@ -568,6 +568,34 @@ pub struct RgbdClassifierTask {
     pub num_classes: usize,
     /// Augmentation of training batches (`None` = off).
     pub augment: Option<ClassifierAugment>,
+    /// The training crops an epoch draws, by index into `train.samples`
+    /// (each once, or repeated, see [`RgbdClassifierRun::look_alike_repeat`]);
+    /// empty = each crop once.
+    pub epoch_draws: Vec<usize>,
+}
+
+impl RgbdClassifierTask {
+    /// The crop behind position `i` of an epoch's draws.
+    fn draw(&self, i: usize) -> usize {
+        self.epoch_draws.get(i).copied().unwrap_or(i)
+    }
+}
+
+/// Each crop of `data` once, and those of the objects in `repeated` `repeat`
+/// times in all, in sample order.
+pub fn epoch_draws(data: &ClassifierDataset, repeated: &[u32], repeat: usize) -> Vec<usize> {
+    data.samples
+        .iter()
+        .enumerate()
+        .flat_map(|(i, s)| {
+            let n = if repeated.contains(&s.obj_id) {
+                repeat.max(1)
+            } else {
+                1
+            };
+            std::iter::repeat_n(i, n)
+        })
+        .collect()
 }
 
 /// A batch on the training device.
@@ -847,7 +875,11 @@ impl TrainTask for RgbdClassifierTask {
     type Batch = ClassifierBatch;
 
     fn train_len(&self) -> usize {
-        self.train.samples.len()
+        if self.epoch_draws.is_empty() {
+            self.train.samples.len()
+        } else {
+            self.epoch_draws.len()
+        }
     }
 
     fn batch(
@@ -857,9 +889,10 @@ impl TrainTask for RgbdClassifierTask {
         rng: &mut StdRng,
         device: &Device,
     ) -> Result<Self::Batch> {
+        let indices: Vec<usize> = indices.iter().map(|&i| self.draw(i)).collect();
         Ok(make_batch(
             &self.train,
-            indices,
+            &indices,
             self.augment.as_ref().map(|a| (a, rng)),
             device,
         ))
@@ -931,6 +964,13 @@ pub struct RgbdClassifierRun {
     pub train_split: String,
     /// BOP split that selects the best checkpoint (`""` = none: keep the last).
     pub valid_split: String,
+    /// Every training crop of a look-alike pair's objects (both of them,
+    /// whatever their view label; the pairs of [`CropConfig::look_alikes`])
+    /// is drawn this many times per epoch, so the one distinction that
+    /// rests on a small part (a handle in front of the body) gets a larger
+    /// share of the steps. \[EXT\] (the paper says nothing about sampling);
+    /// 1 = each crop once.
+    pub look_alike_repeat: usize,
 }
 
 impl Default for RgbdClassifierRun {
@@ -940,13 +980,14 @@ impl Default for RgbdClassifierRun {
             crop: CropConfig::default(),
             augment: Some(ClassifierAugment::default()),
             train: crate::trainer::TrainConfig {
-                epochs: 8,
+                epochs: 16,
                 batch_size: 32,
                 learning_rate: 2e-3,
                 ..Default::default()
             },
             train_split: "train".into(),
             valid_split: "val".into(),
+            look_alike_repeat: 1,
         }
     }
 }
@@ -961,6 +1002,13 @@ struct SavedTask {
     valid_split: String,
     /// Object id of each class index.
     class_ids: Vec<u32>,
+    /// Runs from before the field drew each crop once.
+    #[serde(default = "one")]
+    look_alike_repeat: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// A finished classifier run.
@@ -1011,10 +1059,25 @@ impl RgbdClassifierRun {
         } else {
             ClassifierDataset::from_bop(data, &self.valid_split, &self.crop)?.0
         };
+        if self.look_alike_repeat == 0 {
+            return Err(TrainError::Config {
+                field: "look_alike_repeat".into(),
+                reason: "must be at least 1 (1 = each crop once)".into(),
+            });
+        }
+        let pairs = match &self.crop.look_alikes {
+            Some(p) => p.clone(),
+            None => BopDataset::open(data)?
+                .catalog()?
+                .map(|c| c.look_alikes)
+                .unwrap_or_default(),
+        };
+        let repeated: Vec<u32> = pairs.iter().flat_map(|p| [p.object, p.twin]).collect();
         let num_classes = class_ids.len();
         let task = RgbdClassifierTask {
             num_classes,
             augment: self.augment.clone(),
+            epoch_draws: epoch_draws(&train, &repeated, self.look_alike_repeat),
             train,
             valid,
         };
@@ -1031,6 +1094,7 @@ impl RgbdClassifierRun {
             train_split: self.train_split.clone(),
             valid_split: self.valid_split.clone(),
             class_ids: class_ids.clone(),
+            look_alike_repeat: self.look_alike_repeat,
         };
         let task_json = serde_json::to_value(&saved).map_err(|e| TrainError::Config {
             field: "task".into(),
@@ -1150,6 +1214,40 @@ mod tests {
                 assert!((v[c] - want[c]).abs() < 1e-4, "pixel {i}: {v:?}");
             }
         }
+    }
+
+    #[test]
+    fn epoch_draws_repeat_the_look_alike_objects_crops() {
+        let sample = |obj_id| ClassifierSample {
+            color: Vec::new(),
+            depth: Vec::new(),
+            label: 0,
+            source: (0, 0, 0),
+            obj_id,
+        };
+        let data = ClassifierDataset {
+            samples: [1, 6, 2, 7, 6].map(sample).to_vec(),
+            crop_size: 16,
+            relabelled: 0,
+        };
+        assert_eq!(
+            epoch_draws(&data, &[6, 7], 3),
+            [0, 1, 1, 1, 2, 3, 3, 3, 4, 4, 4]
+        );
+        assert_eq!(epoch_draws(&data, &[6, 7], 1), [0, 1, 2, 3, 4]);
+        assert_eq!(epoch_draws(&data, &[], 3), [0, 1, 2, 3, 4]);
+        let task = RgbdClassifierTask {
+            train: data.clone(),
+            valid: ClassifierDataset::default(),
+            num_classes: 7,
+            augment: None,
+            epoch_draws: epoch_draws(&data, &[7], 2),
+        };
+        assert_eq!(task.train_len(), 6);
+        assert_eq!(
+            (0..6).map(|i| task.draw(i)).collect::<Vec<_>>(),
+            [0, 1, 2, 3, 3, 4]
+        );
     }
 
     #[test]
