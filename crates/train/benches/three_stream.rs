@@ -28,6 +28,11 @@
 //! | pose paper, 4 objects, 2 refinements | 2.70 s | 0.814 s | 0.30× |
 //! | pose paper training step b8 | 27.6 s | 13.6 s | 0.49× |
 //!
+//! Since the dependencies build without overflow checks in the dev profile
+//! (2026-12-13, evening), this binary gives 90.7 ms for the `cpu_tiny`
+//! frame (0.51×), 1.31 s for its training step (0.68×) and 17.8 s for the
+//! paper-size pose training step (0.76×), against the PyTorch column above.
+//!
 //! Figures and context: `docs/performance.md`. Run: `cargo bench -p
 //! posekit-train --bench three_stream` (`--profile dev --workspace` reuses
 //! the test build's dependencies).
