@@ -1053,18 +1053,18 @@ impl RgbdClassifierRun {
         output: crate::progress::Output,
     ) -> Result<ClassifierRunResult> {
         self.crop.validate()?;
-        let (train, class_ids) = ClassifierDataset::from_bop(data, &self.train_split, &self.crop)?;
-        let valid = if self.valid_split.is_empty() {
-            ClassifierDataset::default()
-        } else {
-            ClassifierDataset::from_bop(data, &self.valid_split, &self.crop)?.0
-        };
         if self.look_alike_repeat == 0 {
             return Err(TrainError::Config {
                 field: "look_alike_repeat".into(),
                 reason: "must be at least 1 (1 = each crop once)".into(),
             });
         }
+        let (train, class_ids) = ClassifierDataset::from_bop(data, &self.train_split, &self.crop)?;
+        let valid = if self.valid_split.is_empty() {
+            ClassifierDataset::default()
+        } else {
+            ClassifierDataset::from_bop(data, &self.valid_split, &self.crop)?.0
+        };
         let pairs = match &self.crop.look_alikes {
             Some(p) => p.clone(),
             None => BopDataset::open(data)?
