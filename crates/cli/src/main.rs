@@ -1014,7 +1014,6 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
     }
 }
 
-/// "last epoch: train loss L, best validation METRIC V (epoch E)".
 /// The flags every `posekit train` takes besides the network and its
 /// settings file.
 struct TrainFlags<'a> {
@@ -1119,6 +1118,7 @@ where
     Ok(ExitCode::SUCCESS)
 }
 
+/// "last epoch: train loss L, best validation METRIC V (epoch E)".
 fn run_summary(
     state: &posekit_train::TrainState,
     metric: &str,

@@ -168,6 +168,15 @@ impl std::fmt::Debug for ViewLabels {
     }
 }
 
+/// The look-alike pairs `config` names, or the dataset catalog's when it
+/// names none (`None`).
+fn look_alike_pairs(ds: &BopDataset, config: &CropConfig) -> Result<Vec<LookAlike>> {
+    Ok(match &config.look_alikes {
+        Some(p) => p.clone(),
+        None => ds.catalog()?.map(|c| c.look_alikes).unwrap_or_default(),
+    })
+}
+
 /// Spacing of the twin's surface samples, metres.
 const TWIN_SAMPLE_SPACING_M: f64 = 0.001;
 
@@ -216,11 +225,7 @@ impl ViewLabels {
     /// The pairs of `config.look_alikes`, or of the dataset's catalog when
     /// that is `None`, with the twins' models read from the dataset.
     pub fn for_dataset(ds: &BopDataset, config: &CropConfig) -> Result<Self> {
-        let pairs = match &config.look_alikes {
-            Some(p) => p.clone(),
-            None => ds.catalog()?.map(|c| c.look_alikes).unwrap_or_default(),
-        };
-        let twins = pairs
+        let twins = look_alike_pairs(ds, config)?
             .into_iter()
             .map(|pair| {
                 if !ds.models_info().contains_key(&pair.object) {
@@ -1065,14 +1070,10 @@ impl RgbdClassifierRun {
         } else {
             ClassifierDataset::from_bop(data, &self.valid_split, &self.crop)?.0
         };
-        let pairs = match &self.crop.look_alikes {
-            Some(p) => p.clone(),
-            None => BopDataset::open(data)?
-                .catalog()?
-                .map(|c| c.look_alikes)
-                .unwrap_or_default(),
-        };
-        let repeated: Vec<u32> = pairs.iter().flat_map(|p| [p.object, p.twin]).collect();
+        let repeated: Vec<u32> = look_alike_pairs(&BopDataset::open(data)?, &self.crop)?
+            .iter()
+            .flat_map(|p| [p.object, p.twin])
+            .collect();
         let num_classes = class_ids.len();
         let task = RgbdClassifierTask {
             num_classes,

@@ -199,6 +199,21 @@ impl SegInputConfig {
         Ok(())
     }
 
+    /// Checks that the input holds a network whose smallest input side
+    /// (2 per pooling stage) is `side` pixels.
+    pub fn fits(&self, side: usize) -> Result<()> {
+        if self.width < side || self.height < side {
+            return Err(TrainError::Config {
+                field: "input".into(),
+                reason: format!(
+                    "{}×{} is smaller than the network's {side} pixels (2 per pooling stage)",
+                    self.width, self.height
+                ),
+            });
+        }
+        Ok(())
+    }
+
     /// The network's depth channel of a raw depth map: `(z − offset) /
     /// scale`, 0 where there is no depth.
     pub fn encode_depth(&self, raw: &[u16], metres_per_unit: f64) -> Vec<f32> {
@@ -888,16 +903,7 @@ impl<C: SegmenterConfig> SegmentationRun<C> {
         }
         let config = self.model.with_classes(classes);
         check_model(&config)?;
-        let side = config.min_input_side();
-        if self.input.width < side || self.input.height < side {
-            return Err(TrainError::Config {
-                field: "input".into(),
-                reason: format!(
-                    "{}×{} is smaller than the network's {side} pixels (2 per pooling stage)",
-                    self.input.width, self.input.height
-                ),
-            });
-        }
+        self.input.fits(config.min_input_side())?;
         Ok(config)
     }
 }
@@ -1063,20 +1069,13 @@ impl<M: RgbdSegmenter> TrainedSegmenter<M> {
                 ),
             });
         }
-        let side = task.model.min_input_side();
-        if task.input.width < side || task.input.height < side {
-            return Err(TrainError::Checkpoint {
+        task.input
+            .validate()
+            .and_then(|()| task.input.fits(task.model.min_input_side()))
+            .map_err(|e| TrainError::Checkpoint {
                 path: run.join("config.json"),
-                reason: format!(
-                    "input {}×{} is smaller than the network's {side} pixels",
-                    task.input.width, task.input.height
-                ),
-            });
-        }
-        task.input.validate().map_err(|e| TrainError::Checkpoint {
-            path: run.join("config.json"),
-            reason: e.to_string(),
-        })?;
+                reason: e.to_string(),
+            })?;
         let model = task.model.build(device);
         Ok(Self {
             model: dir.load_best_model(model)?,
