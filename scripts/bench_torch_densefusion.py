@@ -23,7 +23,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from bench_torch_resnet18 import measure
+from benchutil import measure_ms
 
 BATCH = 8
 OBJECTS = 7
@@ -275,7 +275,7 @@ def main():
             optim.step()
 
         for label, fn in [("estimator_forward", forward), ("refiner_iteration", refine), ("train_step", train_step)]:
-            med, lo, hi = (t * 1e3 for t in measure(fn, runs=10, warmup=2))
+            med, lo, hi = measure_ms(fn, runs=10, warmup=2)
             print(f"densefusion {name} b{BATCH} {label}: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
 
 

@@ -12,7 +12,7 @@ Usage: python3 scripts/bench_torch_resnet18.py
 import torch
 import torchvision
 
-from benchutil import measure
+from benchutil import measure_ms
 
 
 def main():
@@ -35,7 +35,7 @@ def main():
 
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}")
     for name, fn in [("forward", forward), ("forward_backward", forward_backward)]:
-        med, lo, hi = (t * 1e3 for t in measure(fn))
+        med, lo, hi = measure_ms(fn)
         print(f"resnet18 8x3x128x128 {name}: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
 
 

@@ -25,7 +25,7 @@ import torchvision
 from torchvision.models.detection.anchor_utils import DefaultBoxGenerator
 from torchvision.models.detection.ssd import SSD
 
-from bench_torch_resnet18 import measure
+from benchutil import measure_ms
 
 DIV = 8
 CLASSES = 7
@@ -125,7 +125,7 @@ def main():
         keep = torchvision.ops.batched_nms(torch.cat(boxes), torch.cat(scores), torch.cat(labels), 0.45)
         return keep.numel()
 
-    med, lo, hi = (t * 1e3 for t in measure(tiled, runs=10, warmup=2))
+    med, lo, hi = measure_ms(tiled, runs=10, warmup=2)
     print(f"cpu_tiny tiled detection 1280x960 (20 tiles): {med:.0f} ms [{lo:.0f}, {hi:.0f}]")
 
     net.train()
@@ -144,7 +144,7 @@ def main():
         loss.backward()
         opt.step()
 
-    med, lo, hi = (t * 1e3 for t in measure(step, runs=10, warmup=2))
+    med, lo, hi = measure_ms(step, runs=10, warmup=2)
     print(f"cpu_tiny training step batch 8: {med:.0f} ms [{lo:.0f}, {hi:.0f}]")
 
 

@@ -35,7 +35,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from bench_torch_densefusion import OBJECTS, Ppm, Refiner, ResNet18, Up, c1, df_loss, quat_to_rot
-from benchutil import measure
+from benchutil import measure_ms
 
 # --- segmentation -----------------------------------------------------------
 
@@ -125,7 +125,7 @@ def bench_seg():
             with torch.no_grad():
                 return net(rgb, dep).argmax(1)
 
-        med, lo, hi = (t * 1e3 for t in measure(segment, runs=10, warmup=2))
+        med, lo, hi = measure_ms(segment, runs=10, warmup=2)
         print(f"three_stream_seg {name} {w}x{h} segment_frame: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
         b = c["batch"]
         if b is None:
@@ -140,7 +140,7 @@ def bench_seg():
             F.cross_entropy(train(rgb, dep), labels).backward()
             optim.step()
 
-        med, lo, hi = (t * 1e3 for t in measure(step, runs=10, warmup=2))
+        med, lo, hi = measure_ms(step, runs=10, warmup=2)
         print(f"three_stream_seg {name} {w}x{h} train_step_b{b}: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
 
 
@@ -275,7 +275,7 @@ def bench_pose():
                     r = r @ quat_to_rot(dq)
                 return tt
 
-        med, lo, hi = (t * 1e3 for t in measure(pose, runs=10, warmup=2))
+        med, lo, hi = measure_ms(pose, runs=10, warmup=2)
         print(f"three_stream_pose {name} pose_4_objects_refined_x2: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
         net = CbamPoseNet(c).train()
         optim = torch.optim.Adam(net.parameters(), lr=1e-4)
@@ -288,7 +288,7 @@ def bench_pose():
             df_loss(q, points + t, conf, model_points, target, symmetric).backward()
             optim.step()
 
-        med, lo, hi = (t * 1e3 for t in measure(step, runs=10, warmup=2))
+        med, lo, hi = measure_ms(step, runs=10, warmup=2)
         print(f"three_stream_pose {name} train_step_b8: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
 
 

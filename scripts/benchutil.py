@@ -13,3 +13,8 @@ def measure(fn, runs=20, warmup=3):
         fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times), min(times), max(times)
+
+
+def measure_ms(fn, runs=20, warmup=3):
+    """`measure` in milliseconds."""
+    return tuple(t * 1e3 for t in measure(fn, runs=runs, warmup=warmup))
