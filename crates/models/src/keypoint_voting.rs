@@ -45,6 +45,7 @@ use posekit_nn::blocks::{
     Upsampling, resize,
 };
 use posekit_nn::conv::{Conv2d, Conv2dConfig};
+use posekit_nn::ops::batch_norm;
 
 /// Where the pyramid's coarser levels come from.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
@@ -162,7 +163,8 @@ impl UpBlock {
     }
 
     pub(crate) fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        self.activation.forward(self.bn.forward(self.up.forward(x)))
+        self.activation
+            .forward(batch_norm(&self.bn, self.up.forward(x)))
     }
 }
 
@@ -206,7 +208,7 @@ impl PyramidNet {
             }
         } else if let Some(last) = taps.last_mut() {
             // Stage 4 carries the backbone's final pre-activation norm.
-            *last = relu(net.norm.forward(last.clone()));
+            *last = relu(batch_norm(&net.norm, last.clone()));
         }
         let [_, _, h4, w4] = taps[0].dims();
         let fused: Vec<Tensor<4>> = taps

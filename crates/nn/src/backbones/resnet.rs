@@ -15,6 +15,7 @@
 //! as torchvision's `_make_layer` does for bottlenecks.
 
 use crate::conv::{Conv2d, Conv2dConfig};
+use crate::ops::batch_norm;
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{BatchNorm, BatchNormConfig, Initializer, Linear, LinearConfig, PaddingConfig2d};
@@ -264,13 +265,13 @@ impl ResBlock {
     /// - output `[B, C_out, ⌈H/s⌉, ⌈W/s⌉]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let identity = match &self.downsample {
-            Some(d) => d.bn.forward(d.conv.forward(x.clone())),
+            Some(d) => batch_norm(&d.bn, d.conv.forward(x.clone())),
             None => x.clone(),
         };
-        let h = relu(self.bn1.forward(self.conv1.forward(x)));
-        let mut h = self.bn2.forward(self.conv2.forward(h));
+        let h = relu(batch_norm(&self.bn1, self.conv1.forward(x)));
+        let mut h = batch_norm(&self.bn2, self.conv2.forward(h));
         if let (Some(conv3), Some(bn3)) = (&self.conv3, &self.bn3) {
-            h = bn3.forward(conv3.forward(relu(h)));
+            h = batch_norm(bn3, conv3.forward(relu(h)));
         }
         relu(h + identity)
     }
@@ -302,7 +303,7 @@ impl ResNet {
     ///   stride 2), `c2` … `c5` = `layer1` … `layer4`
     ///   ([`ResNetConfig::stage_channels`]; strides 4, 8, 16, 32 undilated)
     pub fn forward(&self, x: Tensor<4>) -> BackboneFeatures {
-        let c1 = relu(self.bn1.forward(self.conv1.forward(x)));
+        let c1 = relu(batch_norm(&self.bn1, self.conv1.forward(x)));
         let pooled = max_pool2d(
             c1.clone(),
             MaxPoolOptions::new([3, 3])

@@ -12,6 +12,7 @@
 //! [`super::resnet`] (timm's `output_stride`).
 
 use crate::conv::{Conv2d, Conv2dConfig};
+use crate::ops::batch_norm;
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{BatchNorm, BatchNormConfig, Initializer, PaddingConfig2d};
@@ -165,14 +166,14 @@ impl PreActBottleneck {
     /// # Shapes
     /// - input `[B, C_in, H, W]`, output `[B, 4·planes, ⌈H/s⌉, ⌈W/s⌉]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let pre = relu(self.norm1.forward(x.clone()));
+        let pre = relu(batch_norm(&self.norm1, x.clone()));
         let shortcut = match &self.downsample {
             Some(d) => d.conv.forward(pre.clone()),
             None => x,
         };
         let h = self.conv1.forward(pre);
-        let h = self.conv2.forward(relu(self.norm2.forward(h)));
-        let h = self.conv3.forward(relu(self.norm3.forward(h)));
+        let h = self.conv2.forward(relu(batch_norm(&self.norm2, h)));
+        let h = self.conv3.forward(relu(batch_norm(&self.norm3, h)));
         h + shortcut
     }
 }
@@ -224,7 +225,7 @@ impl ResNetV2 {
             h = stage.blocks.iter().fold(h, |h, b| b.forward(h));
             outs.push(h.clone());
         }
-        let c5 = relu(self.norm.forward(h));
+        let c5 = relu(batch_norm(&self.norm, h));
         BackboneFeatures {
             c1,
             c2: outs[0].clone(),

@@ -10,6 +10,7 @@
 //! contiguously ([`crate::weights::TorchLayout::contiguous_indices`]).
 
 use crate::conv::{Conv2d, Conv2dConfig};
+use crate::ops::batch_norm;
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{
@@ -96,7 +97,7 @@ fn run_blocks(
         for _ in 0..n {
             h = convs[i].forward(h);
             if let Some(norm) = norms.get(i) {
-                h = norm.forward(h);
+                h = batch_norm(norm, h);
             }
             h = relu(h);
             i += 1;
@@ -360,7 +361,7 @@ pub struct SsdVggBase {
 impl SsdVggBase {
     fn act(&self, i: usize, x: Tensor<4>) -> Tensor<4> {
         match self.norms.get(i) {
-            Some(norm) => relu(norm.forward(x)),
+            Some(norm) => relu(batch_norm(norm, x)),
             None => relu(x),
         }
     }

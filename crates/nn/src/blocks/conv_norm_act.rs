@@ -2,6 +2,7 @@
 //! and head (torchvision `Conv2dNormActivation`).
 
 use crate::conv::{Conv2d, Conv2dConfig};
+use crate::ops::batch_norm;
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
@@ -158,7 +159,7 @@ impl ConvNormAct {
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let x = self.conv.forward(x);
         let x = match &self.bn {
-            Some(bn) => bn.forward(x),
+            Some(bn) => batch_norm(bn, x),
             None => x,
         };
         self.activation.forward(x)

@@ -8,6 +8,9 @@
 //! column buffer never holds more than [`COL_BUDGET`] floats, however large
 //! the image. Work is split over (image, group) pairs when there are enough
 //! of them for the thread pool; otherwise the gemm itself runs threaded.
+//! Small output planes (under [`SMALL_PLANE`] pixels, the deep stages of a
+//! backbone) are the exception: there several images share one column
+//! matrix and one gemm, so the gemm is wide enough to run at full speed.
 //! Pointwise convolutions (1×1, stride 1, no padding) skip the column buffer
 //! and multiply the input in place, and depthwise ones (one input and one
 //! output channel per group) use a direct stencil instead of a gemm of
@@ -17,6 +20,8 @@
 //! at the end; results therefore differ from a sequential sum by rounding
 //! only.
 
+use std::cell::RefCell;
+
 use gemm::{Parallelism, gemm};
 use rayon::prelude::*;
 
@@ -25,6 +30,13 @@ use rayon::prelude::*;
 /// 2-core machine: 2^16, 2^18 and 2^22 floats give 96, 104 and 84 GFLOP/s
 /// for conv3x3 64→64 at 8×64×128×128 (forward + both gradients).
 pub const COL_BUDGET: usize = 1 << 18;
+
+/// Output planes smaller than this many pixels are batched: several images
+/// share one gemm, whose columns then fill the micro-kernel's register
+/// tiles. One image of ResNet-18's last stage at 128×128 input is 4×4 = 16
+/// columns, a quarter of a tile; batching its 8 images took its training
+/// step from 377 ms to NEW ms (`cargo bench -p posekit-nn --bench resnet18`).
+pub const SMALL_PLANE: usize = 256;
 
 /// The shape of one convolution: everything the kernels need, checked once.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -214,6 +226,19 @@ impl ConvGeometry {
         (COL_BUDGET / per_row.max(1)).clamp(1, self.output[0])
     }
 
+    /// Images per gemm: 1, or for small output planes of ungrouped
+    /// convolutions enough images to give the gemm [`SMALL_PLANE`] columns,
+    /// as long as their column matrix stays within 4 · [`COL_BUDGET`].
+    fn images_per_gemm(&self) -> usize {
+        let np = self.out_plane();
+        if self.groups > 1 || np == 0 || np >= SMALL_PLANE {
+            1
+        } else {
+            let cap = (4 * COL_BUDGET) / (self.k() * np).max(1);
+            SMALL_PLANE.div_ceil(np).min(self.batch).min(cap).max(1)
+        }
+    }
+
     /// For output column `ox`, the input column of kernel column `kx`
     /// (`None` in the padding). The kernels work on whole row ranges from
     /// [`Self::valid_cols`]; the reference convolution of the tests uses this.
@@ -256,6 +281,62 @@ impl ConvGeometry {
 
 fn threads() -> usize {
     rayon::current_num_threads().max(1)
+}
+
+thread_local! {
+    /// Buffers [`Scratch`] hands out and takes back, per thread.
+    static SCRATCH: RefCell<Vec<Vec<f32>>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Buffers a thread keeps for reuse.
+const SCRATCH_KEPT: usize = 4;
+
+/// A working buffer of `len` floats from the thread's pool, returned to it
+/// on drop: column matrices and gathered planes are rebuilt for every
+/// convolution, and a fresh zeroed allocation each time cost a `memset`
+/// and, for large ones, page faults (11 % of a ResNet-18 training step's
+/// `perf` samples). Its values are unspecified (what the last user left);
+/// every user overwrites all of them before reading.
+struct Scratch(Vec<f32>);
+
+impl Scratch {
+    fn new(len: usize) -> Self {
+        let mut buf = SCRATCH
+            .with(|pool| pool.borrow_mut().pop())
+            .unwrap_or_default();
+        if buf.len() >= len {
+            buf.truncate(len);
+        } else {
+            buf.resize(len, 0.0);
+        }
+        Self(buf)
+    }
+}
+
+impl std::ops::Deref for Scratch {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Scratch {
+    fn deref_mut(&mut self) -> &mut [f32] {
+        &mut self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let buf = std::mem::take(&mut self.0);
+        // `try_with`: the pool may already be gone at thread exit.
+        let _ = SCRATCH.try_with(|pool| {
+            let mut pool = pool.borrow_mut();
+            if pool.len() < SCRATCH_KEPT {
+                pool.push(buf);
+            }
+        });
+    }
 }
 
 /// Row-major matrix view for [`gemm_acc`]: base pointer, row and column
@@ -317,20 +398,30 @@ unsafe fn gemm_acc(
     }
 }
 
-/// Fills `col` (`[K, rows·OW]`) with the patches of output rows
-/// `oy0..oy0+rows` of one group's input planes `x` (`[C/groups, H, W]`).
-fn im2col(g: &ConvGeometry, x: &[f32], oy0: usize, rows: usize, col: &mut [f32]) {
+/// Fills `col` (`K` rows of `rows·OW` values, `ld` apart) with the patches
+/// of output rows `oy0..oy0+rows` of one group's input planes `x`
+/// (`[C/groups, H, W]`).
+fn im2col(g: &ConvGeometry, x: &[f32], oy0: usize, rows: usize, col: &mut [f32], ld: usize) {
     let [kh, kw] = g.kernel;
     let [h, w] = g.input;
     let ow = g.output[1];
     let len = rows * ow;
+    // Stride 1 and output rows as wide as the input's ("same" padding): the
+    // patch row of a tap is the input shifted by a constant offset, so the
+    // valid rows are one copy and only the border columns are zeroed after.
+    // That avoids a copy call per row, most of the cost for small planes.
+    let shifted = g.stride == [1, 1] && ow == w;
     for ci in 0..g.cg() {
         let plane = &x[ci * h * w..(ci + 1) * h * w];
         for ky in 0..kh {
             for kx in 0..kw {
                 let r = (ci * kh + ky) * kw + kx;
-                let dst = &mut col[r * len..(r + 1) * len];
+                let dst = &mut col[r * ld..r * ld + len];
                 let (lo, hi) = g.valid_cols(kx);
+                if shifted {
+                    im2col_shifted(g, plane, oy0, rows, ky, kx, (lo, hi), dst);
+                    continue;
+                }
                 for (j, oy) in (oy0..oy0 + rows).enumerate() {
                     let out = &mut dst[j * ow..(j + 1) * ow];
                     let Some(iy) = g.in_row(oy, ky) else {
@@ -359,9 +450,57 @@ fn im2col(g: &ConvGeometry, x: &[f32], oy0: usize, rows: usize, col: &mut [f32])
     }
 }
 
-/// Adds the column matrix `col` (`[K, rows·OW]`, as built by [`im2col`])
-/// back into one group's input planes `dx`.
-fn col2im_add(g: &ConvGeometry, col: &[f32], oy0: usize, rows: usize, dx: &mut [f32]) {
+/// One tap's patch row for [`im2col`] at stride 1 with `OW = W`: output
+/// pixel `(j, ox)` reads input `(oy0 + j + ky·d − p, ox + kx·d − p)`, a
+/// constant offset within the valid rows and columns `lo..hi`.
+#[allow(clippy::too_many_arguments)]
+fn im2col_shifted(
+    g: &ConvGeometry,
+    plane: &[f32],
+    oy0: usize,
+    rows: usize,
+    ky: usize,
+    kx: usize,
+    (lo, hi): (usize, usize),
+    dst: &mut [f32],
+) {
+    let [h, w] = g.input;
+    let ow = w;
+    // Output rows j in j0..j1 read input rows inside the image.
+    let row_off = ky * g.dilation[0];
+    let j0 = (g.pad[0].saturating_sub(row_off))
+        .saturating_sub(oy0)
+        .min(rows);
+    let j1 = (h + g.pad[0])
+        .saturating_sub(row_off)
+        .saturating_sub(oy0)
+        .clamp(j0, rows);
+    dst[..j0 * ow].fill(0.0);
+    dst[j1 * ow..].fill(0.0);
+    if j0 == j1 {
+        return;
+    }
+    if lo >= hi {
+        dst[j0 * ow..j1 * ow].fill(0.0);
+        return;
+    }
+    let iy0 = oy0 + j0 + row_off - g.pad[0];
+    // Input column of output column `lo`: `lo + kx·d − p ≥ 0` by `lo`'s
+    // definition.
+    let col0 = lo + kx * g.dilation[1] - g.pad[1];
+    let (a, b) = (j0 * ow + lo, (j1 - 1) * ow + hi);
+    let start = iy0 * w + col0;
+    dst[a..b].copy_from_slice(&plane[start..start + (b - a)]);
+    // The copy wrapped the neighbouring rows into the border columns.
+    for row in dst[j0 * ow..j1 * ow].chunks_exact_mut(ow) {
+        row[..lo].fill(0.0);
+        row[hi..].fill(0.0);
+    }
+}
+
+/// Adds the column matrix `col` (`K` rows of `rows·OW` values, `ld` apart,
+/// as built by [`im2col`]) back into one group's input planes `dx`.
+fn col2im_add(g: &ConvGeometry, col: &[f32], oy0: usize, rows: usize, dx: &mut [f32], ld: usize) {
     let [kh, kw] = g.kernel;
     let [h, w] = g.input;
     let ow = g.output[1];
@@ -371,7 +510,7 @@ fn col2im_add(g: &ConvGeometry, col: &[f32], oy0: usize, rows: usize, dx: &mut [
         for ky in 0..kh {
             for kx in 0..kw {
                 let r = (ci * kh + ky) * kw + kx;
-                let src = &col[r * len..(r + 1) * len];
+                let src = &col[r * ld..r * ld + len];
                 let (lo, hi) = g.valid_cols(kx);
                 if lo >= hi {
                     continue;
@@ -448,6 +587,8 @@ pub fn conv2d_forward(
     let mut out = vec![0.0f32; ny];
     if g.depthwise() {
         depthwise_forward(g, x, weight, &mut out);
+    } else if g.images_per_gemm() > 1 {
+        forward_batched(g, x, weight, &mut out);
     } else {
         let (og, cg, k, np) = (g.og(), g.cg(), g.k(), g.out_plane());
         let (parallel, par) = plan(g.batch * g.groups);
@@ -476,10 +617,10 @@ pub fn conv2d_forward(
                 return;
             }
             let ow = g.output[1];
-            let mut col = vec![0.0f32; k * rows_block * ow];
+            let mut col = Scratch::new(k * rows_block * ow);
             for (oy0, rows) in g.row_blocks() {
                 let len = rows * ow;
-                im2col(g, xg, oy0, rows, &mut col[..k * len]);
+                im2col(g, xg, oy0, rows, &mut col[..k * len], len);
                 let rhs = Mat::new(col.as_ptr(), len, 1);
                 // SAFETY: dst block is og×len at row stride np, col k×len.
                 unsafe {
@@ -529,6 +670,10 @@ pub fn conv2d_input_grad(g: &ConvGeometry, weight: &[f32], dy: &[f32]) -> Vec<f3
         depthwise_input_grad(g, weight, dy, &mut dx);
         return dx;
     }
+    if g.images_per_gemm() > 1 {
+        input_grad_batched(g, weight, dy, &mut dx);
+        return dx;
+    }
     let (og, cg, k, np) = (g.og(), g.cg(), g.k(), g.out_plane());
     let (parallel, par) = plan(g.batch * g.groups);
     let rows_block = g.rows_per_block();
@@ -557,7 +702,7 @@ pub fn conv2d_input_grad(g: &ConvGeometry, weight: &[f32], dy: &[f32]) -> Vec<f3
             return;
         }
         let ow = g.output[1];
-        let mut col = vec![0.0f32; k * rows_block * ow];
+        let mut col = Scratch::new(k * rows_block * ow);
         for (oy0, rows) in g.row_blocks() {
             let len = rows * ow;
             let rhs = Mat::new(dyg[oy0 * ow..].as_ptr(), np, 1);
@@ -575,7 +720,7 @@ pub fn conv2d_input_grad(g: &ConvGeometry, weight: &[f32], dy: &[f32]) -> Vec<f3
                     par,
                 )
             };
-            col2im_add(g, &col[..k * len], oy0, rows, dst);
+            col2im_add(g, &col[..k * len], oy0, rows, dst, len);
         }
     });
     dx
@@ -657,8 +802,16 @@ pub fn conv2d_weight_grad(g: &ConvGeometry, x: &[f32], dy: &[f32]) -> (Vec<f32>,
         return (depthwise_weight_grad(g, x, dy), db);
     }
     let t = threads();
-    // Split the batch into at most `t` parts, each with its own accumulator.
-    let parts = if t > 1 && g.batch >= t { t } else { 1 };
+    let per_gemm = g.images_per_gemm();
+    // Split the batch into at most `t` parts, each with its own accumulator,
+    // unless the images are batched into wide gemms: those run threaded
+    // into one accumulator (the deep layers' weights are the largest, and
+    // per-part copies of them cost a pass each to clear and to add).
+    let parts = if per_gemm == 1 && t > 1 && g.batch >= t {
+        t
+    } else {
+        1
+    };
     let par = if parts == 1 && t > 1 {
         Parallelism::Rayon(t)
     } else {
@@ -668,8 +821,16 @@ pub fn conv2d_weight_grad(g: &ConvGeometry, x: &[f32], dy: &[f32]) -> (Vec<f32>,
     let partial = |p: usize| -> Vec<f32> {
         let mut dw = vec![0.0f32; nw];
         let mut started = false;
-        for b in p * per..((p + 1) * per).min(g.batch) {
-            weight_grad_image(g, x, dy, b, &mut dw, started, par);
+        let (mut b, end) = (p * per, ((p + 1) * per).min(g.batch));
+        while b < end {
+            if per_gemm > 1 {
+                let n = per_gemm.min(end - b);
+                weight_grad_images(g, x, dy, b, n, &mut dw, started, par);
+                b += n;
+            } else {
+                weight_grad_image(g, x, dy, b, &mut dw, started, par);
+                b += 1;
+            }
             started = true;
         }
         dw
@@ -700,11 +861,11 @@ fn weight_grad_image(
     let (og, cg, k, np) = (g.og(), g.cg(), g.k(), g.out_plane());
     let ow = g.output[1];
     let rows_block = g.rows_per_block();
-    let mut col = if g.pointwise() {
-        Vec::new()
+    let mut col = Scratch::new(if g.pointwise() {
+        0
     } else {
-        vec![0.0f32; k * rows_block * ow]
-    };
+        k * rows_block * ow
+    });
     for grp in 0..g.groups {
         let xg = &x[(b * g.c_in + grp * cg) * g.in_plane()..][..cg * g.in_plane()];
         let dyg = &dy[(b * g.c_out + grp * og) * np..][..og * np];
@@ -720,7 +881,7 @@ fn weight_grad_image(
         let mut acc = accumulate;
         for (oy0, rows) in g.row_blocks() {
             let len = rows * ow;
-            im2col(g, xg, oy0, rows, &mut col[..k * len]);
+            im2col(g, xg, oy0, rows, &mut col[..k * len], len);
             let lhs = Mat::new(dyg[oy0 * ow..].as_ptr(), np, 1);
             let rhs = Mat::new(col.as_ptr(), 1, len);
             // SAFETY: dst og×k, dy block og×len at stride np, colᵀ len×k.
@@ -728,6 +889,142 @@ fn weight_grad_image(
             acc = true;
         }
     }
+}
+
+// ---------------------------------------------------------------------------
+// Small output planes: several images per gemm (ungrouped convolutions).
+
+/// The `channels` planes of `np` values of images `b0..b0 + n` of `src`
+/// (`[N, channels, np]`), as one `[channels, n·np]` matrix.
+fn gather_images(src: &[f32], b0: usize, n: usize, channels: usize, np: usize) -> Scratch {
+    let cols = n * np;
+    let mut dst = Scratch::new(channels * cols);
+    for (c, row) in dst.chunks_exact_mut(cols).enumerate() {
+        for (j, seg) in row.chunks_exact_mut(np).enumerate() {
+            seg.copy_from_slice(&src[((b0 + j) * channels + c) * np..][..np]);
+        }
+    }
+    dst
+}
+
+/// The inverse of [`gather_images`]: a `[channels, n·np]` matrix back into
+/// `n` contiguous images `dst` (`[n, channels, np]`).
+fn scatter_images(src: &[f32], n: usize, channels: usize, np: usize, dst: &mut [f32]) {
+    let cols = n * np;
+    for (j, image) in dst.chunks_exact_mut(channels * np).enumerate() {
+        for (c, plane) in image.chunks_exact_mut(np).enumerate() {
+            plane.copy_from_slice(&src[c * cols + j * np..][..np]);
+        }
+    }
+}
+
+/// The column matrix of images `b0..b0 + n`, side by side: `K` rows of
+/// `n·OH·OW` values (whole output planes; the planes are small).
+fn im2col_images(g: &ConvGeometry, x: &[f32], b0: usize, n: usize) -> Scratch {
+    let (np, image) = (g.out_plane(), g.c_in * g.in_plane());
+    let cols = n * np;
+    let mut col = Scratch::new(g.k() * cols);
+    for j in 0..n {
+        let xj = &x[(b0 + j) * image..][..image];
+        im2col(g, xj, 0, g.output[0], &mut col[j * np..], cols);
+    }
+    col
+}
+
+/// [`conv2d_forward`] without the bias for small planes: one gemm per
+/// [`ConvGeometry::images_per_gemm`] images.
+fn forward_batched(g: &ConvGeometry, x: &[f32], weight: &[f32], out: &mut [f32]) {
+    let (k, np, per) = (g.k(), g.out_plane(), g.images_per_gemm());
+    let image_out = g.c_out * np;
+    let (parallel, par) = plan(g.batch.div_ceil(per));
+    for_each_chunk(out, per * image_out, parallel, |task, dst| {
+        let lhs = Mat::new(weight.as_ptr(), k, 1);
+        let n = dst.len() / image_out;
+        let cols = n * np;
+        let col = im2col_images(g, x, task * per, n);
+        let mut prod = Scratch::new(g.c_out * cols);
+        // SAFETY: prod is c_out×cols, weight c_out×k, col k×cols.
+        unsafe {
+            gemm_acc(
+                g.c_out,
+                cols,
+                k,
+                prod.as_mut_ptr(),
+                cols as isize,
+                lhs,
+                Mat::new(col.as_ptr(), cols, 1),
+                false,
+                par,
+            )
+        };
+        scatter_images(&prod, n, g.c_out, np, dst);
+    });
+}
+
+/// [`conv2d_input_grad`]'s gemm + col2im path for small planes: one gemm
+/// per [`ConvGeometry::images_per_gemm`] images.
+fn input_grad_batched(g: &ConvGeometry, weight: &[f32], dy: &[f32], dx: &mut [f32]) {
+    let (k, np, per) = (g.k(), g.out_plane(), g.images_per_gemm());
+    let image_in = g.c_in * g.in_plane();
+    let (parallel, par) = plan(g.batch.div_ceil(per));
+    for_each_chunk(dx, per * image_in, parallel, |task, dst| {
+        // Wᵀ: [k, c_out].
+        let lhs = Mat::new(weight.as_ptr(), 1, k);
+        let n = dst.len() / image_in;
+        let cols = n * np;
+        let dyc = gather_images(dy, task * per, n, g.c_out, np);
+        let mut col = Scratch::new(k * cols);
+        // SAFETY: col is k×cols, Wᵀ k×c_out, dyc c_out×cols.
+        unsafe {
+            gemm_acc(
+                k,
+                cols,
+                g.c_out,
+                col.as_mut_ptr(),
+                cols as isize,
+                lhs,
+                Mat::new(dyc.as_ptr(), cols, 1),
+                false,
+                par,
+            )
+        };
+        for (j, image) in dst.chunks_exact_mut(image_in).enumerate() {
+            col2im_add(g, &col[j * np..], 0, g.output[0], image, cols);
+        }
+    });
+}
+
+/// Adds the contribution of images `b0..b0 + n` to `dw` (overwriting it
+/// when `accumulate` is false) with one gemm: the small-plane form of
+/// [`weight_grad_image`].
+#[allow(clippy::too_many_arguments)]
+fn weight_grad_images(
+    g: &ConvGeometry,
+    x: &[f32],
+    dy: &[f32],
+    b0: usize,
+    n: usize,
+    dw: &mut [f32],
+    accumulate: bool,
+    par: Parallelism,
+) {
+    let (k, cols) = (g.k(), n * g.out_plane());
+    let dyc = gather_images(dy, b0, n, g.c_out, g.out_plane());
+    let col = im2col_images(g, x, b0, n);
+    // SAFETY: dw is c_out×k, dyc c_out×cols, colᵀ cols×k.
+    unsafe {
+        gemm_acc(
+            g.c_out,
+            k,
+            cols,
+            dw.as_mut_ptr(),
+            k as isize,
+            Mat::new(dyc.as_ptr(), cols, 1),
+            Mat::new(col.as_ptr(), 1, cols),
+            accumulate,
+            par,
+        )
+    };
 }
 
 // ---------------------------------------------------------------------------
@@ -1006,6 +1303,23 @@ mod tests {
         let g = ConvGeometry::new(case.0, case.1, case.2, case.3, case.4, case.5).unwrap();
         assert!(g.rows_per_block() < g.output[0]);
         check(case);
+    }
+
+    #[test]
+    fn small_planes_share_a_gemm() {
+        // (case, images per gemm): chunks of 3, 3, 1 images; strided (the
+        // input gradient's gemm + col2im path) in chunks of 2, 2, 1; and a
+        // plane just above the limit, one image per gemm.
+        let cases: [(Case, usize); 3] = [
+            (([7, 3, 10, 10], [4, 3, 3, 3], [1, 1], P1, [1, 1], 1), 3),
+            (([5, 2, 24, 24], [3, 2, 3, 3], [2, 2], P1, [1, 1], 1), 2),
+            (([2, 3, 17, 16], [3, 3, 3, 3], [1, 1], P1, [1, 1], 1), 1),
+        ];
+        for (case, per) in cases {
+            let g = ConvGeometry::new(case.0, case.1, case.2, case.3, case.4, case.5).unwrap();
+            assert_eq!(g.images_per_gemm(), per, "{case:?}");
+            check(case);
+        }
     }
 
     #[test]

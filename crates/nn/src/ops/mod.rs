@@ -17,8 +17,19 @@
 //! backward step with burn-autodiff, so gradients flow through it exactly
 //! as through burn's operation. `posekit_nn::conv::Conv2d` calls it; so
 //! does everything built from that module.
+//!
+//! [`batch_norm`] is burn-nn's `BatchNorm` forward on the same terms: on
+//! flex its statistics, output and gradients are fused kernels
+//! ([`norm_kernels`]) instead of burn's generic composition of tensor
+//! operations; elsewhere it is `BatchNorm::forward`. Every batch norm in
+//! posekit's networks goes through it. The same switch
+//! ([`set_conv_kernels`], `POSEKIT_CONV=burn`) turns both back to burn's.
 
+mod batch_norm;
 pub mod conv_kernels;
+pub mod norm_kernels;
+
+pub use batch_norm::batch_norm;
 
 use std::sync::atomic::{AtomicU8, Ordering};
 
@@ -80,13 +91,14 @@ pub fn conv2d_burn(
     burn::tensor::module::conv2d(x, weight, bias, options)
 }
 
-/// Which convolution [`conv2d`] runs where posekit's kernels apply.
+/// Which kernels [`conv2d`] and [`batch_norm`] run where posekit's apply.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ConvKernels {
     /// posekit's kernels on flex (the default).
     Posekit,
-    /// burn's convolution everywhere: for comparisons ("before" figures)
-    /// and for ruling the kernels out when chasing a numerical problem.
+    /// burn's convolution and batch norm everywhere: for comparisons
+    /// ("before" figures) and for ruling the kernels out when chasing a
+    /// numerical problem.
     Burn,
 }
 
