@@ -12,6 +12,10 @@
 //! | forward | 182.8 ms | 97.8 ms | 56.7 ms |
 //! | forward + backward | 685.7 ms | 467.2 ms (316–467) | 233.9 ms |
 //!
+//! With small-plane batching and the fused batch norm (12-13, later), four
+//! rounds against PyTorch run straight after: forward 74–97 ms against
+//! 57–67 ms, forward + backward 252–296 ms against 164–224 ms (0.63–0.76×).
+//!
 //! `POSEKIT_CONV=burn` runs the same network on burn's convolution.
 //!
 //! Run: `cargo bench -p posekit-nn --bench resnet18`

@@ -35,7 +35,8 @@ pub const COL_BUDGET: usize = 1 << 18;
 /// share one gemm, whose columns then fill the micro-kernel's register
 /// tiles. One image of ResNet-18's last stage at 128×128 input is 4×4 = 16
 /// columns, a quarter of a tile; batching its 8 images took its training
-/// step from 377 ms to NEW ms (`cargo bench -p posekit-nn --bench resnet18`).
+/// step from 377 ms to 327 ms (one run each, the same hour; `cargo bench
+/// --workspace --bench resnet18`).
 pub const SMALL_PLANE: usize = 256;
 
 /// The shape of one convolution: everything the kernels need, checked once.
@@ -281,6 +282,19 @@ impl ConvGeometry {
 
 fn threads() -> usize {
     rayon::current_num_threads().max(1)
+}
+
+/// `n` zeros, written by the thread pool: output buffers are allocated on
+/// the calling thread, where a plain `vec![0.0; n]` clears (and, for fresh
+/// memory, faults in) tens of megabytes while the pool waits.
+pub(crate) fn zeroed(n: usize) -> Vec<f32> {
+    let mut v = Vec::with_capacity(n);
+    if n < 1 << 16 || threads() == 1 {
+        v.resize(n, 0.0);
+    } else {
+        v.par_extend(rayon::iter::repeat_n(0.0f32, n));
+    }
+    v
 }
 
 thread_local! {
@@ -584,7 +598,7 @@ pub fn conv2d_forward(
         (nx, nw),
         "conv2d_forward: slice sizes"
     );
-    let mut out = vec![0.0f32; ny];
+    let mut out = zeroed(ny);
     if g.depthwise() {
         depthwise_forward(g, x, weight, &mut out);
     } else if g.images_per_gemm() > 1 {
@@ -665,7 +679,7 @@ pub fn conv2d_input_grad(g: &ConvGeometry, weight: &[f32], dy: &[f32]) -> Vec<f3
     if let Some((gt, wt)) = transposed(g, weight) {
         return conv2d_forward(&gt, dy, &wt, None);
     }
-    let mut dx = vec![0.0f32; nx];
+    let mut dx = zeroed(nx);
     if g.depthwise() {
         depthwise_input_grad(g, weight, dy, &mut dx);
         return dx;
@@ -764,18 +778,17 @@ fn transposed(g: &ConvGeometry, weight: &[f32]) -> Option<(ConvGeometry, Vec<f32
     )
     .ok()?;
     debug_assert_eq!(gt.output, g.input);
-    let mut wt = vec![0.0f32; weight.len()];
-    for grp in 0..g.groups {
-        for co in 0..og {
-            for ci in 0..cg {
-                let src = &weight[((grp * og + co) * cg + ci) * taps..][..taps];
-                let dst = &mut wt[((grp * cg + ci) * og + co) * taps..][..taps];
-                for (d, s) in dst.iter_mut().zip(src.iter().rev()) {
-                    *d = *s;
-                }
+    let mut wt = zeroed(weight.len());
+    // One task per (group, input channel): its `og` flipped kernels.
+    for_each_chunk(&mut wt, og * taps, threads() > 1, |task, dst| {
+        let (grp, ci) = (task / cg, task % cg);
+        for (co, d) in dst.chunks_exact_mut(taps).enumerate() {
+            let src = &weight[((grp * og + co) * cg + ci) * taps..][..taps];
+            for (d, s) in d.iter_mut().zip(src.iter().rev()) {
+                *d = *s;
             }
         }
-    }
+    });
     Some((gt, wt))
 }
 
@@ -819,7 +832,7 @@ pub fn conv2d_weight_grad(g: &ConvGeometry, x: &[f32], dy: &[f32]) -> (Vec<f32>,
     };
     let per = g.batch.div_ceil(parts);
     let partial = |p: usize| -> Vec<f32> {
-        let mut dw = vec![0.0f32; nw];
+        let mut dw = zeroed(nw);
         let mut started = false;
         let (mut b, end) = (p * per, ((p + 1) * per).min(g.batch));
         while b < end {

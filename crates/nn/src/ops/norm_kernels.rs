@@ -15,6 +15,8 @@
 
 use rayon::prelude::*;
 
+use super::conv_kernels::zeroed;
+
 /// Values summed in `f32` before the partial sum goes into the `f64` total.
 const BLOCK: usize = 4096;
 
@@ -137,7 +139,7 @@ pub fn channel_affine(shape: NormShape, x: &[f32], scale: &[f32], shift: &[f32])
         (shape.channels, shape.channels),
         "channel_affine: per-channel sizes"
     );
-    let mut y = vec![0.0f32; x.len()];
+    let mut y = zeroed(x.len());
     if shape.spatial == 0 {
         return y;
     }
@@ -213,7 +215,7 @@ pub fn batch_norm_backward(
         })
         .collect();
     let (dbeta, dgamma): (Vec<f32>, Vec<f32>) = sums.into_iter().unzip();
-    let mut dx = vec![0.0f32; x.len()];
+    let mut dx = zeroed(x.len());
     let m = shape.per_channel() as f32;
     let s = shape.spatial;
     if s > 0 {
