@@ -9,17 +9,9 @@ use burn::nn::{BatchNorm, BatchNormConfig};
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
 use posekit_nn::ops::{batch_norm, uses_posekit_kernels};
 
-/// Largest |a − b| over the largest |b|.
-fn rel_diff(a: TensorData, b: TensorData) -> f32 {
-    let a = a.try_to_vec::<f32>().unwrap();
-    let b = b.try_to_vec::<f32>().unwrap();
-    assert_eq!(a.len(), b.len());
-    let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-12);
-    a.iter()
-        .zip(&b)
-        .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()))
-        / scale
-}
+#[path = "common/rel_diff.rs"]
+mod rel_diff;
+use rel_diff::rel_diff;
 
 /// A layer with non-trivial γ, β and running statistics.
 fn layer(channels: usize, device: &Device) -> BatchNorm {

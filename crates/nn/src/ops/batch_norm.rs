@@ -7,6 +7,7 @@ use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::{Flex, FlexTensor, Layout};
+use burn::module::RunningState;
 use burn::nn::BatchNorm;
 use burn::tensor::{Bytes, DType, Shape, Tensor, TensorData};
 
@@ -173,21 +174,17 @@ fn train_flex<const D: usize>(bn: &BatchNorm, x: &Tensor<D>) -> Option<Tensor<D>
         OpsKind::UnTracked(prep) => prep.finish(y),
     };
     // burn-nn's running-statistics update, term for term.
-    let stat = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [shape.channels]), &device);
     let m = bn.momentum;
-    let running_mean = bn
-        .running_mean
-        .value_sync()
-        .to_device(&device)
-        .mul_scalar(1.0 - m)
-        .add(stat(mean).mul_scalar(m));
-    let running_var = bn
-        .running_var
-        .value_sync()
-        .to_device(&device)
-        .mul_scalar(1.0 - m)
-        .add(stat(var).mul_scalar(m));
-    bn.running_mean.update(running_mean.detach());
-    bn.running_var.update(running_var.detach());
+    let update = |running: &RunningState<Tensor<1>>, batch: Vec<f32>| {
+        let batch = Tensor::<1>::from_data(TensorData::new(batch, [shape.channels]), &device);
+        let value = running
+            .value_sync()
+            .to_device(&device)
+            .mul_scalar(1.0 - m)
+            .add(batch.mul_scalar(m));
+        running.update(value.detach());
+    };
+    update(&bn.running_mean, mean);
+    update(&bn.running_var, var);
     Some(Tensor::from_primitive::<FlexAd>(out))
 }
