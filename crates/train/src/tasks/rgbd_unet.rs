@@ -866,7 +866,9 @@ impl RgbdUnetRun {
     /// 8/16/32/64 with a 64-wide bottleneck, median-frequency class weights
     /// (on these frames 96 % of the pixels are background, and the plain
     /// cross-entropy first learns to predict background everywhere), Adam
-    /// 3e-3 with cosine decay, batch 8, 10 epochs.
+    /// 3e-3 with cosine decay, batch 8, 14 epochs: what the example's
+    /// 15-minute budget holds on a 2-core machine with room for a slower
+    /// day (one epoch of its 600 frames took 52–56 s, release build).
     pub fn cpu_tiny() -> Self {
         Self {
             model: RgbdUnetConfig::new(0)
@@ -879,7 +881,7 @@ impl RgbdUnetRun {
             },
             class_weighting: ClassWeighting::MedianFrequency,
             train: TrainConfig {
-                epochs: 10,
+                epochs: 14,
                 learning_rate: 3e-3,
                 ..Self::default().train
             },
