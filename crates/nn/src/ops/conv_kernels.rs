@@ -10,15 +10,16 @@
 //! of them for the thread pool; otherwise the gemm itself runs threaded.
 //! Small output planes (under [`SMALL_PLANE`] pixels, the deep stages of a
 //! backbone) are the exception: there several images share one column
-//! matrix and one gemm, so the gemm is wide enough to run at full speed.
-//! Pointwise convolutions (1×1, stride 1, no padding) skip the column buffer
+//! matrix (at most 4 · [`COL_BUDGET`] floats) and one gemm, so the gemm is
+//! wide enough to run at full speed. Column buffers come from a per-thread
+//! pool rather than a fresh allocation per call. Pointwise convolutions (1×1, stride 1, no padding) skip the column buffer
 //! and multiply the input in place, and depthwise ones (one input and one
 //! output channel per group) use a direct stencil instead of a gemm of
 //! inner size `KH·KW`.
 //!
 //! The weight gradient accumulates per thread and the partial sums are added
-//! at the end; results therefore differ from a sequential sum by rounding
-//! only.
+//! at the end (batched small planes: one accumulator, threaded gemms);
+//! results therefore differ from a sequential sum by rounding only.
 
 use std::cell::RefCell;
 

@@ -84,7 +84,9 @@ impl ThreeStreamSegRun {
     /// The CPU configuration of `cargo run --release --example
     /// train_three_stream`: 160×128 input, four stages of widths
     /// 16/32/64/64 with 1/1/2/2 convolutions per stream, median-frequency
-    /// class weights, Adam 3e-3 with cosine decay, batch 8, 7 epochs.
+    /// class weights, Adam 3e-3 with cosine decay, batch 8, 11 epochs (7
+    /// before the faster flex kernels; 11 keep the example inside its
+    /// 25 minutes).
     /// \[EXT\]
     pub fn cpu_tiny() -> Self {
         Self {
@@ -98,7 +100,7 @@ impl ThreeStreamSegRun {
             },
             class_weighting: ClassWeighting::MedianFrequency,
             train: TrainConfig {
-                epochs: 7,
+                epochs: 11,
                 batch_size: 8,
                 learning_rate: 3e-3,
                 lr_schedule: LrSchedule::Cosine,
