@@ -16,7 +16,8 @@
 //! rounds against PyTorch run straight after: forward 74–97 ms against
 //! 57–67 ms, forward + backward 252–296 ms against 164–224 ms (0.63–0.76×).
 //!
-//! `POSEKIT_CONV=burn` runs the same network on burn's convolution.
+//! `POSEKIT_CONV=burn` runs the same network on burn's convolution and
+//! batch norm.
 //!
 //! Run: `cargo bench -p posekit-nn --bench resnet18`
 
