@@ -6,13 +6,13 @@ use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
-use burn::backend::flex::{Flex, FlexTensor, Layout};
+use burn::backend::flex::{Flex, FlexTensor};
 use burn::module::RunningState;
 use burn::nn::BatchNorm;
-use burn::tensor::{Bytes, DType, Shape, Tensor, TensorData};
+use burn::tensor::{DType, Tensor, TensorData};
 
 use super::norm_kernels::{self, NormShape};
-use super::{FlexAd, Route, device_route, slice};
+use super::{FlexAd, Route, device_route, flex_tensor, slice};
 
 /// Applies `bn` to `x` exactly as `bn.forward(x)` does, with the same
 /// running-statistics update in training, but on flex (`f32`) through
@@ -55,14 +55,6 @@ fn kernel_shape<const D: usize>(x: &Tensor<D>, per_channel: &[Tensor<1>]) -> Opt
         .then_some(shape)
 }
 
-fn flex_tensor_of(data: Vec<f32>, dims: &[usize]) -> FlexTensor {
-    FlexTensor::new(
-        Bytes::from_elems(data),
-        Layout::contiguous(Shape::from(dims.to_vec())),
-        DType::F32,
-    )
-}
-
 /// The values of a small per-channel tensor.
 fn values(t: Tensor<1>) -> Option<Vec<f32>> {
     t.into_data().try_to_vec::<f32>().ok()
@@ -83,7 +75,7 @@ fn inference_flex<const D: usize>(bn: &BatchNorm, x: &Tensor<D>) -> Option<Tenso
         bn.epsilon,
     );
     let y = norm_kernels::channel_affine(shape, slice(&xp), &scale, &shift);
-    Some(Tensor::from_primitive::<Flex>(flex_tensor_of(y, &x.dims())))
+    Some(Tensor::from_primitive::<Flex>(flex_tensor(y, &x.dims())))
 }
 
 /// What the backward step keeps: the input and `γ` checkpoints, the shape
@@ -121,13 +113,13 @@ impl Backward<Flex, 3> for BatchNormTrainStep {
             slice(&gamma),
         );
         if let Some(node) = node_x {
-            grads.register::<Flex>(node.id, flex_tensor_of(dx, &dims));
+            grads.register::<Flex>(node.id, flex_tensor(dx, &dims));
         }
         if let Some(node) = node_gamma {
-            grads.register::<Flex>(node.id, flex_tensor_of(dgamma, &[shape.channels]));
+            grads.register::<Flex>(node.id, flex_tensor(dgamma, &[shape.channels]));
         }
         if let Some(node) = node_beta {
-            grads.register::<Flex>(node.id, flex_tensor_of(dbeta, &[shape.channels]));
+            grads.register::<Flex>(node.id, flex_tensor(dbeta, &[shape.channels]));
         }
     }
 }
@@ -147,7 +139,7 @@ fn train_flex<const D: usize>(bn: &BatchNorm, x: &Tensor<D>) -> Option<Tensor<D>
     let (mean, var) = norm_kernels::batch_stats(shape, slice(&xc));
     let (scale, shift) = norm_kernels::affine_of(&mean, &var, slice(&gc), slice(&bc), bn.epsilon);
     let dims = x.dims().to_vec();
-    let y = flex_tensor_of(
+    let y = flex_tensor(
         norm_kernels::channel_affine(shape, slice(&xc), &scale, &shift),
         &dims,
     );

@@ -202,13 +202,14 @@ impl Route {
 /// `to_contiguous`, which copies only strided views).
 fn slice(t: &FlexTensor) -> &[f32] {
     t.as_slice::<f32>()
-        .expect("posekit conv2d: a contiguous f32 flex tensor")
+        .expect("posekit_nn::ops: a contiguous f32 flex tensor")
 }
 
-fn flex_tensor<const D: usize>(data: Vec<f32>, shape: [usize; D]) -> FlexTensor {
+/// A contiguous `f32` flex tensor of `dims` holding `data`.
+fn flex_tensor(data: Vec<f32>, dims: &[usize]) -> FlexTensor {
     FlexTensor::new(
         Bytes::from_elems(data),
-        Layout::contiguous(Shape::new(shape)),
+        Layout::contiguous(Shape::from(dims.to_vec())),
         DType::F32,
     )
 }
@@ -250,7 +251,7 @@ fn forward_primitive(
     let (x, weight) = (x.to_contiguous(), weight.to_contiguous());
     let bias = bias.map(FlexTensor::to_contiguous);
     let out = conv_kernels::conv2d_forward(g, slice(&x), slice(&weight), bias.as_ref().map(slice));
-    flex_tensor(out, output_shape(g))
+    flex_tensor(out, &output_shape(g))
 }
 
 fn flex_forward(
@@ -302,7 +303,7 @@ fn backward_step<const N: usize>(
         let dx = conv_kernels::conv2d_input_grad(&g, slice(&weight), slice(&dy));
         grads.register::<Flex>(
             node.id,
-            flex_tensor(dx, [g.batch, g.c_in, g.input[0], g.input[1]]),
+            flex_tensor(dx, &[g.batch, g.c_in, g.input[0], g.input[1]]),
         );
     }
     if node_w.is_some() || node_b.is_some() {
@@ -310,11 +311,11 @@ fn backward_step<const N: usize>(
         if let Some(node) = node_w {
             grads.register::<Flex>(
                 node.id,
-                flex_tensor(dw, [g.c_out, g.cg(), g.kernel[0], g.kernel[1]]),
+                flex_tensor(dw, &[g.c_out, g.cg(), g.kernel[0], g.kernel[1]]),
             );
         }
         if let Some(node) = node_b {
-            grads.register::<Flex>(node.id, flex_tensor(db, [g.c_out]));
+            grads.register::<Flex>(node.id, flex_tensor(db, &[g.c_out]));
         }
     }
 }
