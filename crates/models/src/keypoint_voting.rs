@@ -35,7 +35,6 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::nn::conv::{ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig};
-use burn::tensor::activation::relu;
 use burn::tensor::module::max_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
@@ -45,7 +44,7 @@ use posekit_nn::blocks::{
     Upsampling, resize,
 };
 use posekit_nn::conv::{Conv2d, Conv2dConfig};
-use posekit_nn::ops::batch_norm;
+use posekit_nn::ops::{batch_norm, batch_norm_relu};
 
 /// Where the pyramid's coarser levels come from.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
@@ -208,7 +207,7 @@ impl PyramidNet {
             }
         } else if let Some(last) = taps.last_mut() {
             // Stage 4 carries the backbone's final pre-activation norm.
-            *last = relu(batch_norm(&net.norm, last.clone()));
+            *last = batch_norm_relu(&net.norm, last.clone());
         }
         let [_, _, h4, w4] = taps[0].dims();
         let fused: Vec<Tensor<4>> = taps

@@ -46,7 +46,7 @@ use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 use posekit_nn::backbones::{SsdVggBase, SsdVggBaseConfig};
 use posekit_nn::conv::{Conv2d, Conv2dConfig};
-use posekit_nn::ops::batch_norm;
+use posekit_nn::ops::batch_norm_relu;
 use posekit_nn::weights::{TorchLayout, TorchWeights};
 
 pub use coder::BoxCoder;
@@ -205,7 +205,7 @@ pub struct SsdExtraBlock {
 impl SsdExtraBlock {
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let act = |i: usize, x: Tensor<4>| match self.norms.get(i) {
-            Some(n) => relu(batch_norm(n, x)),
+            Some(n) => batch_norm_relu(n, x),
             None => relu(x),
         };
         act(1, self.expand.forward(act(0, self.reduce.forward(x))))

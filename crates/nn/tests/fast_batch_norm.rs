@@ -2,12 +2,14 @@
 //! burn-nn's `BatchNorm::forward`: in training the output, the gradients of
 //! the input, γ and β, and the running statistics after the update; in
 //! inference the output; ranks 2 to 4; and the fallbacks (a frozen layer on
-//! an autodiff device, ndarray).
+//! an autodiff device, ndarray). `batch_norm_relu` against burn's ReLU after
+//! burn's batch norm, the same way.
 
 use burn::module::{Module, Param};
 use burn::nn::{BatchNorm, BatchNormConfig};
+use burn::tensor::activation::relu;
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
-use posekit_nn::ops::{batch_norm, uses_posekit_kernels};
+use posekit_nn::ops::{batch_norm, batch_norm_relu, uses_posekit_kernels};
 
 #[path = "common/rel_diff.rs"]
 mod rel_diff;
@@ -36,9 +38,10 @@ fn layer(channels: usize, device: &Device) -> BatchNorm {
     bn
 }
 
-/// Runs one training step both ways on autodiff flex; returns the relative
-/// differences of the output, dx, dγ, dβ, running mean and running var.
-fn compare_training<const D: usize>(dims: [usize; D]) -> [f32; 6] {
+/// Runs one training step both ways on autodiff flex, with the fused ReLU
+/// or without; returns the relative differences of the output, dx, dγ, dβ,
+/// running mean and running var.
+fn compare_training<const D: usize>(dims: [usize; D], with_relu: bool) -> [f32; 6] {
     let device = Device::flex().autodiff();
     assert!(uses_posekit_kernels(&device));
     device.seed(7);
@@ -49,10 +52,11 @@ fn compare_training<const D: usize>(dims: [usize; D]) -> [f32; 6] {
         let bn = layer(dims[1], &device);
         let x = Tensor::<D>::from_data(x.clone(), &device).require_grad();
         let w = Tensor::<D>::from_data(w.clone(), &device);
-        let y = if fast {
-            batch_norm(&bn, x.clone())
-        } else {
-            bn.forward(x.clone())
+        let y = match (fast, with_relu) {
+            (true, false) => batch_norm(&bn, x.clone()),
+            (true, true) => batch_norm_relu(&bn, x.clone()),
+            (false, false) => bn.forward(x.clone()),
+            (false, true) => relu(bn.forward(x.clone())),
         };
         // A loss whose gradient is not uniform over the pixels.
         let grads = (y.clone() * w).sum().backward();
@@ -75,15 +79,55 @@ fn compare_training<const D: usize>(dims: [usize; D]) -> [f32; 6] {
 
 #[test]
 fn training_matches_burn_for_ranks_2_to_4() {
-    let cases = [
-        compare_training([6, 5]).to_vec(),
-        compare_training([3, 4, 13]).to_vec(),
-        compare_training([2, 3, 7, 9]).to_vec(),
-        // More than one summation block per plane.
-        compare_training([2, 2, 70, 61]).to_vec(),
-    ];
-    for diffs in cases {
-        assert!(diffs.iter().all(|&d| d < 1e-4), "{diffs:?}");
+    for with_relu in [false, true] {
+        let cases = [
+            compare_training([6, 5], with_relu).to_vec(),
+            compare_training([3, 4, 13], with_relu).to_vec(),
+            compare_training([2, 3, 7, 9], with_relu).to_vec(),
+            // More than one summation block per plane.
+            compare_training([2, 2, 70, 61], with_relu).to_vec(),
+        ];
+        for diffs in cases {
+            assert!(
+                diffs.iter().all(|&d| d < 1e-4),
+                "ReLU {with_relu}: {diffs:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_fused_relu_zeroes_the_negative_half_and_its_gradient() {
+    // β of -10 clamps channel 0 everywhere, of 10 channel 3 nowhere; the
+    // two in between are clamped in part.
+    let device = Device::flex().autodiff();
+    device.seed(5);
+    let mut bn = layer(4, &device);
+    bn.beta = Param::from_tensor(Tensor::<1>::from_data(
+        TensorData::new(vec![-10.0f32, -0.3, 0.3, 10.0], [4]),
+        &device,
+    ));
+    let dims = [2, 4, 6, 5];
+    let x = Tensor::<4>::random(dims, Distribution::Normal(0.0, 1.0), &device).require_grad();
+    let w = Tensor::<4>::random(dims, Distribution::Normal(0.0, 1.0), &device);
+    let y = batch_norm_relu(&bn, x.clone());
+    let grads = (y.clone() * w).sum().backward();
+    let ys: Vec<f32> = y.into_data().try_to_vec().unwrap();
+    let g: Vec<f32> = x.grad(&grads).unwrap().into_data().try_to_vec().unwrap();
+    let per = 30;
+    let channel = |v: &[f32], c: usize| -> Vec<f32> {
+        (0..2)
+            .flat_map(|b| v[(b * 4 + c) * per..][..per].to_vec())
+            .collect()
+    };
+    assert!(ys.iter().all(|&v| v >= 0.0));
+    assert!(channel(&ys, 0).iter().all(|&v| v == 0.0));
+    assert!(channel(&g, 0).iter().all(|&v| v == 0.0));
+    assert!(channel(&ys, 3).iter().all(|&v| v > 0.0));
+    assert!(channel(&g, 3).iter().any(|&v| v != 0.0));
+    for c in [1, 2] {
+        let zeros = channel(&ys, c).iter().filter(|&&v| v == 0.0).count();
+        assert!(zeros > 0 && zeros < 2 * per, "channel {c}: {zeros} zeros");
     }
 }
 
@@ -96,9 +140,14 @@ fn inference_matches_burn() {
     let x = Tensor::<4>::random([2, 4, 5, 6], Distribution::Normal(1.0, 2.0), &device);
     let d = rel_diff(
         batch_norm(&bn, x.clone()).into_data(),
-        bn.forward(x).into_data(),
+        bn.forward(x.clone()).into_data(),
     );
     assert!(d < 1e-5, "{d}");
+    let d = rel_diff(
+        batch_norm_relu(&bn, x.clone()).into_data(),
+        relu(bn.forward(x)).into_data(),
+    );
+    assert!(d < 1e-5, "ReLU: {d}");
 }
 
 #[test]

@@ -15,7 +15,7 @@
 //! as torchvision's `_make_layer` does for bottlenecks.
 
 use crate::conv::{Conv2d, Conv2dConfig};
-use crate::ops::batch_norm;
+use crate::ops::{batch_norm, batch_norm_relu};
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{BatchNorm, BatchNormConfig, Initializer, Linear, LinearConfig, PaddingConfig2d};
@@ -268,7 +268,7 @@ impl ResBlock {
             Some(d) => batch_norm(&d.bn, d.conv.forward(x.clone())),
             None => x.clone(),
         };
-        let h = relu(batch_norm(&self.bn1, self.conv1.forward(x)));
+        let h = batch_norm_relu(&self.bn1, self.conv1.forward(x));
         let mut h = batch_norm(&self.bn2, self.conv2.forward(h));
         if let (Some(conv3), Some(bn3)) = (&self.conv3, &self.bn3) {
             h = batch_norm(bn3, conv3.forward(relu(h)));
@@ -303,7 +303,7 @@ impl ResNet {
     ///   stride 2), `c2` … `c5` = `layer1` … `layer4`
     ///   ([`ResNetConfig::stage_channels`]; strides 4, 8, 16, 32 undilated)
     pub fn forward(&self, x: Tensor<4>) -> BackboneFeatures {
-        let c1 = relu(batch_norm(&self.bn1, self.conv1.forward(x)));
+        let c1 = batch_norm_relu(&self.bn1, self.conv1.forward(x));
         let pooled = max_pool2d(
             c1.clone(),
             MaxPoolOptions::new([3, 3])

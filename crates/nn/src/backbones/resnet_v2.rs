@@ -12,11 +12,10 @@
 //! [`super::resnet`] (timm's `output_stride`).
 
 use crate::conv::{Conv2d, Conv2dConfig};
-use crate::ops::batch_norm;
+use crate::ops::batch_norm_relu;
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{BatchNorm, BatchNormConfig, Initializer, PaddingConfig2d};
-use burn::tensor::activation::relu;
 use burn::tensor::module::{adaptive_avg_pool2d, max_pool2d};
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
@@ -166,14 +165,14 @@ impl PreActBottleneck {
     /// # Shapes
     /// - input `[B, C_in, H, W]`, output `[B, 4·planes, ⌈H/s⌉, ⌈W/s⌉]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let pre = relu(batch_norm(&self.norm1, x.clone()));
+        let pre = batch_norm_relu(&self.norm1, x.clone());
         let shortcut = match &self.downsample {
             Some(d) => d.conv.forward(pre.clone()),
             None => x,
         };
         let h = self.conv1.forward(pre);
-        let h = self.conv2.forward(relu(batch_norm(&self.norm2, h)));
-        let h = self.conv3.forward(relu(batch_norm(&self.norm3, h)));
+        let h = self.conv2.forward(batch_norm_relu(&self.norm2, h));
+        let h = self.conv3.forward(batch_norm_relu(&self.norm3, h));
         h + shortcut
     }
 }
@@ -225,7 +224,7 @@ impl ResNetV2 {
             h = stage.blocks.iter().fold(h, |h, b| b.forward(h));
             outs.push(h.clone());
         }
-        let c5 = relu(batch_norm(&self.norm, h));
+        let c5 = batch_norm_relu(&self.norm, h);
         BackboneFeatures {
             c1,
             c2: outs[0].clone(),

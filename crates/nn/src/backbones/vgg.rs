@@ -10,7 +10,7 @@
 //! contiguously ([`crate::weights::TorchLayout::contiguous_indices`]).
 
 use crate::conv::{Conv2d, Conv2dConfig};
-use crate::ops::batch_norm;
+use crate::ops::batch_norm_relu;
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{
@@ -96,10 +96,10 @@ fn run_blocks(
         }
         for _ in 0..n {
             h = convs[i].forward(h);
-            if let Some(norm) = norms.get(i) {
-                h = batch_norm(norm, h);
-            }
-            h = relu(h);
+            h = match norms.get(i) {
+                Some(norm) => batch_norm_relu(norm, h),
+                None => relu(h),
+            };
             i += 1;
         }
         outs.push(h.clone());
@@ -361,7 +361,7 @@ pub struct SsdVggBase {
 impl SsdVggBase {
     fn act(&self, i: usize, x: Tensor<4>) -> Tensor<4> {
         match self.norms.get(i) {
-            Some(norm) => relu(batch_norm(norm, x)),
+            Some(norm) => batch_norm_relu(norm, x),
             None => relu(x),
         }
     }

@@ -2,7 +2,7 @@
 //! and head (torchvision `Conv2dNormActivation`).
 
 use crate::conv::{Conv2d, Conv2dConfig};
-use crate::ops::batch_norm;
+use crate::ops::{batch_norm, batch_norm_relu};
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
@@ -158,11 +158,11 @@ impl ConvNormAct {
     /// - output `[B, C_out, H', W']`, `H' = ⌊(H + 2p − d(k − 1) − 1)/s⌋ + 1`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let x = self.conv.forward(x);
-        let x = match &self.bn {
-            Some(bn) => batch_norm(bn, x),
-            None => x,
-        };
-        self.activation.forward(x)
+        match (&self.bn, self.activation) {
+            (Some(bn), Activation::Relu) => batch_norm_relu(bn, x),
+            (Some(bn), activation) => activation.forward(batch_norm(bn, x)),
+            (None, activation) => activation.forward(x),
+        }
     }
 }
 

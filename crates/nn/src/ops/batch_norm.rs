@@ -1,5 +1,6 @@
 //! [`batch_norm`]: burn-nn's `BatchNorm` forward, with posekit's kernels
-//! ([`norm_kernels`](super::norm_kernels)) on flex.
+//! ([`norm_kernels`](super::norm_kernels)) on flex; [`batch_norm_relu`]: the
+//! same followed by a ReLU, fused.
 
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
@@ -33,14 +34,40 @@ use super::{FlexAd, Route, device_route, flex_tensor, slice};
 /// # Shapes
 /// - `x`: `[batch, channels, ...]`, output the same.
 pub fn batch_norm<const D: usize>(bn: &BatchNorm, x: Tensor<D>) -> Tensor<D> {
+    norm(bn, x, false)
+}
+
+/// `relu(batch_norm(bn, x))`, with the ReLU fused into the batch norm's
+/// kernels on flex: the output pass clamps at zero and the backward step
+/// masks the incoming gradient while it reads it, where a separate ReLU
+/// costs a pass over the tensor forward and two backward (the mask and the
+/// product). The values and gradients are those of the two layers in turn.
+///
+/// Wherever [`batch_norm`] falls back to `bn.forward`, this is
+/// `relu(bn.forward(x))`.
+///
+/// # Shapes
+/// - `x`: `[batch, channels, ...]`, output the same.
+pub fn batch_norm_relu<const D: usize>(bn: &BatchNorm, x: Tensor<D>) -> Tensor<D> {
+    norm(bn, x, true)
+}
+
+fn norm<const D: usize>(bn: &BatchNorm, x: Tensor<D>, relu: bool) -> Tensor<D> {
     let device = x.device();
     let training = device.is_autodiff() && bn.training.is_enabled();
     let fast = match device_route(&device) {
-        Some(Route::FlexAutodiff) if training => train_flex(bn, &x),
-        Some(Route::Flex) if !training => inference_flex(bn, &x),
+        Some(Route::FlexAutodiff) if training => train_flex(bn, &x, relu),
+        Some(Route::Flex) if !training => inference_flex(bn, &x, relu),
         _ => None,
     };
-    fast.unwrap_or_else(|| bn.forward(x))
+    fast.unwrap_or_else(|| {
+        let y = bn.forward(x);
+        if relu {
+            burn::tensor::activation::relu(y)
+        } else {
+            y
+        }
+    })
 }
 
 /// The `[N, C, ...]` shape of `x` when posekit's kernels apply to it and to
@@ -60,7 +87,7 @@ fn values(t: Tensor<1>) -> Option<Vec<f32>> {
     t.into_data().try_to_vec::<f32>().ok()
 }
 
-fn inference_flex<const D: usize>(bn: &BatchNorm, x: &Tensor<D>) -> Option<Tensor<D>> {
+fn inference_flex<const D: usize>(bn: &BatchNorm, x: &Tensor<D>, relu: bool) -> Option<Tensor<D>> {
     let device = x.device();
     let mean = bn.running_mean.value().to_device(&device);
     let var = bn.running_var.value().to_device(&device);
@@ -74,13 +101,22 @@ fn inference_flex<const D: usize>(bn: &BatchNorm, x: &Tensor<D>) -> Option<Tenso
         &values(beta)?,
         bn.epsilon,
     );
-    let y = norm_kernels::channel_affine(shape, slice(&xp), &scale, &shift);
+    let y = norm_kernels::channel_affine(shape, slice(&xp), &scale, &shift, relu);
     Some(Tensor::from_primitive::<Flex>(flex_tensor(y, &x.dims())))
 }
 
 /// What the backward step keeps: the input and `γ` checkpoints, the shape
-/// and dims, and the batch mean and `1/√(var + ε)`.
-type BnState = (NodeId, NodeId, NormShape, Vec<usize>, Vec<f32>, Vec<f32>);
+/// and dims, the batch mean and `1/√(var + ε)`, and with a fused ReLU the
+/// forward pass's per-channel scale and shift.
+type BnState = (
+    NodeId,
+    NodeId,
+    NormShape,
+    Vec<usize>,
+    Vec<f32>,
+    Vec<f32>,
+    Option<(Vec<f32>, Vec<f32>)>,
+);
 
 /// The backward step of training-mode batch norm on flex.
 #[derive(Debug)]
@@ -97,7 +133,7 @@ impl Backward<Flex, 3> for BatchNormTrainStep {
     ) {
         let [node_x, node_gamma, node_beta] = ops.parents;
         let dy = grads.consume::<Flex>(&ops.node).to_contiguous();
-        let (x_id, gamma_id, shape, dims, mean, inv_std) = ops.state;
+        let (x_id, gamma_id, shape, dims, mean, inv_std, relu) = ops.state;
         let x = checkpointer
             .retrieve_node_output::<FlexTensor>(x_id)
             .to_contiguous();
@@ -111,6 +147,7 @@ impl Backward<Flex, 3> for BatchNormTrainStep {
             &mean,
             &inv_std,
             slice(&gamma),
+            relu.as_ref().map(|(a, t)| (a.as_slice(), t.as_slice())),
         );
         if let Some(node) = node_x {
             grads.register::<Flex>(node.id, flex_tensor(dx, &dims));
@@ -124,7 +161,7 @@ impl Backward<Flex, 3> for BatchNormTrainStep {
     }
 }
 
-fn train_flex<const D: usize>(bn: &BatchNorm, x: &Tensor<D>) -> Option<Tensor<D>> {
+fn train_flex<const D: usize>(bn: &BatchNorm, x: &Tensor<D>, relu: bool) -> Option<Tensor<D>> {
     let device = x.device();
     let (gamma, beta) = (bn.gamma.val(), bn.beta.val());
     let shape = kernel_shape(x, &[gamma.clone(), beta.clone()])?;
@@ -140,7 +177,7 @@ fn train_flex<const D: usize>(bn: &BatchNorm, x: &Tensor<D>) -> Option<Tensor<D>
     let (scale, shift) = norm_kernels::affine_of(&mean, &var, slice(&gc), slice(&bc), bn.epsilon);
     let dims = x.dims().to_vec();
     let y = flex_tensor(
-        norm_kernels::channel_affine(shape, slice(&xc), &scale, &shift),
+        norm_kernels::channel_affine(shape, slice(&xc), &scale, &shift, relu),
         &dims,
     );
     let kind = BatchNormTrainStep
@@ -160,6 +197,7 @@ fn train_flex<const D: usize>(bn: &BatchNorm, x: &Tensor<D>) -> Option<Tensor<D>
                 dims,
                 mean.clone(),
                 inv_std,
+                relu.then_some((scale, shift)),
             );
             prep.finish(state, y)
         }

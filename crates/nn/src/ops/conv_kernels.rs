@@ -298,6 +298,40 @@ pub(crate) fn zeroed(n: usize) -> Vec<f32> {
     v
 }
 
+/// A vector of `n` values written by `f(task, piece)` over its
+/// `chunk`-sized pieces (the last may be shorter), in parallel or not,
+/// without clearing it first: for outputs that are overwritten anyway, the
+/// clearing pass of [`zeroed`] is a write over the whole buffer for
+/// nothing (3–5 % of a ResNet-18 training step, from `perf`).
+///
+/// # Safety
+/// `f` must write every value of the piece it is given (`chunk` must be
+/// non-zero when `n` is).
+pub(crate) unsafe fn filled<F>(n: usize, chunk: usize, parallel: bool, f: F) -> Vec<f32>
+where
+    F: Fn(usize, &mut [std::mem::MaybeUninit<f32>]) + Sync + Send,
+{
+    let mut v = Vec::with_capacity(n);
+    let spare = &mut v.spare_capacity_mut()[..n];
+    if n > 0 {
+        assert!(chunk > 0, "filled: chunks of 0 values");
+        if parallel && threads() > 1 {
+            spare
+                .par_chunks_mut(chunk)
+                .enumerate()
+                .for_each(|(i, c)| f(i, c));
+        } else {
+            spare
+                .chunks_mut(chunk)
+                .enumerate()
+                .for_each(|(i, c)| f(i, c));
+        }
+    }
+    // SAFETY: the caller's `f` initialised all `n` values.
+    unsafe { v.set_len(n) };
+    v
+}
+
 thread_local! {
     /// Buffers [`Scratch`] hands out and takes back, per thread.
     static SCRATCH: RefCell<Vec<Vec<f32>>> = const { RefCell::new(Vec::new()) };
@@ -417,8 +451,31 @@ unsafe fn gemm_acc(
 /// of output rows `oy0..oy0+rows` of one group's input planes `x`
 /// (`[C/groups, H, W]`).
 fn im2col(g: &ConvGeometry, x: &[f32], oy0: usize, rows: usize, col: &mut [f32], ld: usize) {
-    let [kh, kw] = g.kernel;
     let [h, w] = g.input;
+    let taps = g.kernel[0] * g.kernel[1];
+    for ci in 0..g.cg() {
+        im2col_channel(
+            g,
+            &x[ci * h * w..(ci + 1) * h * w],
+            oy0,
+            rows,
+            &mut col[ci * taps * ld..],
+            ld,
+        );
+    }
+}
+
+/// [`im2col`] for one input plane: its `KH·KW` rows of `col`, `ld` apart.
+fn im2col_channel(
+    g: &ConvGeometry,
+    plane: &[f32],
+    oy0: usize,
+    rows: usize,
+    col: &mut [f32],
+    ld: usize,
+) {
+    let [kh, kw] = g.kernel;
+    let w = g.input[1];
     let ow = g.output[1];
     let len = rows * ow;
     // Stride 1 and output rows as wide as the input's ("same" padding): the
@@ -426,40 +483,67 @@ fn im2col(g: &ConvGeometry, x: &[f32], oy0: usize, rows: usize, col: &mut [f32],
     // valid rows are one copy and only the border columns are zeroed after.
     // That avoids a copy call per row, most of the cost for small planes.
     let shifted = g.stride == [1, 1] && ow == w;
-    for ci in 0..g.cg() {
-        let plane = &x[ci * h * w..(ci + 1) * h * w];
-        for ky in 0..kh {
-            for kx in 0..kw {
-                let r = (ci * kh + ky) * kw + kx;
-                let dst = &mut col[r * ld..r * ld + len];
-                let (lo, hi) = g.valid_cols(kx);
-                if shifted {
-                    im2col_shifted(g, plane, oy0, rows, ky, kx, (lo, hi), dst);
+    for ky in 0..kh {
+        for kx in 0..kw {
+            let r = ky * kw + kx;
+            let dst = &mut col[r * ld..r * ld + len];
+            let (lo, hi) = g.valid_cols(kx);
+            if shifted {
+                im2col_shifted(g, plane, oy0, rows, ky, kx, (lo, hi), dst);
+                continue;
+            }
+            for (j, oy) in (oy0..oy0 + rows).enumerate() {
+                let out = &mut dst[j * ow..(j + 1) * ow];
+                let Some(iy) = g.in_row(oy, ky) else {
+                    out.fill(0.0);
                     continue;
+                };
+                let src = &plane[iy * w..(iy + 1) * w];
+                out[..lo].fill(0.0);
+                out[hi..].fill(0.0);
+                if lo < hi {
+                    let start = lo * g.stride[1] + kx * g.dilation[1] - g.pad[1];
+                    copy_strided(&mut out[lo..hi], &src[start..], g.stride[1]);
                 }
-                for (j, oy) in (oy0..oy0 + rows).enumerate() {
-                    let out = &mut dst[j * ow..(j + 1) * ow];
-                    let Some(iy) = g.in_row(oy, ky) else {
-                        out.fill(0.0);
-                        continue;
-                    };
-                    let src = &plane[iy * w..(iy + 1) * w];
-                    out[..lo].fill(0.0);
-                    out[hi..].fill(0.0);
-                    if lo < hi {
-                        let start = lo * g.stride[1] + kx * g.dilation[1] - g.pad[1];
-                        if g.stride[1] == 1 {
-                            out[lo..hi].copy_from_slice(&src[start..start + hi - lo]);
-                        } else {
-                            for (o, v) in out[lo..hi]
-                                .iter_mut()
-                                .zip(src[start..].iter().step_by(g.stride[1]))
-                            {
-                                *o = *v;
-                            }
-                        }
-                    }
+            }
+        }
+    }
+}
+
+/// `dst[i] = src[i · stride]`. Stride 2 (every downsampling layer) has its
+/// own loop in blocks of eight, which the compiler vectorises, where
+/// `step_by` was a scalar loop with a check per value (most of im2col's own
+/// time in a ResNet-18 step). `src` must hold `(dst.len() − 1)·stride + 1`
+/// values.
+#[inline]
+fn copy_strided(dst: &mut [f32], src: &[f32], stride: usize) {
+    let n = dst.len();
+    if n == 0 {
+        return;
+    }
+    match stride {
+        1 => dst.copy_from_slice(&src[..n]),
+        2 => {
+            // Eight values from sixteen at a time, as fixed-size arrays the
+            // compiler turns into shuffles; the rest one by one.
+            let full = (n / 8).min(src.len() / 16);
+            for (d, s) in dst[..8 * full]
+                .chunks_exact_mut(8)
+                .zip(src[..16 * full].chunks_exact(16))
+            {
+                let d: &mut [f32; 8] = d.try_into().expect("chunks of 8");
+                let s: &[f32; 16] = s.try_into().expect("chunks of 16");
+                for (l, d) in d.iter_mut().enumerate() {
+                    *d = s[2 * l];
                 }
+            }
+            for (i, d) in dst.iter_mut().enumerate().skip(8 * full) {
+                *d = src[2 * i];
+            }
+        }
+        _ => {
+            for (d, v) in dst.iter_mut().zip(src.iter().step_by(stride)) {
+                *d = *v;
             }
         }
     }
@@ -565,6 +649,12 @@ fn plan(tasks: usize) -> (bool, Parallelism) {
     }
 }
 
+/// Whether a gemm run with `par` uses the thread pool, so the copies around
+/// it should too.
+fn threaded(par: Parallelism) -> bool {
+    matches!(par, Parallelism::Rayon(t) if t > 1)
+}
+
 /// Runs `f(task, chunk)` over the `chunk`-sized pieces of `out`, in parallel
 /// or not.
 fn for_each_chunk<F>(out: &mut [f32], chunk: usize, parallel: bool, f: F)
@@ -599,16 +689,18 @@ pub fn conv2d_forward(
         (nx, nw),
         "conv2d_forward: slice sizes"
     );
-    let mut out = zeroed(ny);
-    if g.depthwise() {
+    let mut out = if g.depthwise() {
+        let mut out = zeroed(ny);
         depthwise_forward(g, x, weight, &mut out);
+        out
     } else if g.images_per_gemm() > 1 {
-        forward_batched(g, x, weight, &mut out);
+        forward_batched(g, x, weight)
     } else {
         let (og, cg, k, np) = (g.og(), g.cg(), g.k(), g.out_plane());
         let (parallel, par) = plan(g.batch * g.groups);
         let rows_block = g.rows_per_block();
-        for_each_chunk(&mut out, og * np, parallel, |task, dst| {
+        let fill = |task: usize, piece: &mut [std::mem::MaybeUninit<f32>]| {
+            let dst = piece.as_mut_ptr().cast::<f32>();
             let (b, grp) = (task / g.groups, task % g.groups);
             let xg = &x[(b * g.c_in + grp * cg) * g.in_plane()..][..cg * g.in_plane()];
             let wg = &weight[grp * og * k..(grp + 1) * og * k];
@@ -616,19 +708,7 @@ pub fn conv2d_forward(
             if g.pointwise() {
                 let rhs = Mat::new(xg.as_ptr(), np, 1);
                 // SAFETY: dst is og×np, wg og×k, xg k×np (k = cg).
-                unsafe {
-                    gemm_acc(
-                        og,
-                        np,
-                        k,
-                        dst.as_mut_ptr(),
-                        np as isize,
-                        lhs,
-                        rhs,
-                        false,
-                        par,
-                    )
-                };
+                unsafe { gemm_acc(og, np, k, dst, np as isize, lhs, rhs, false, par) };
                 return;
             }
             let ow = g.output[1];
@@ -643,7 +723,7 @@ pub fn conv2d_forward(
                         og,
                         len,
                         k,
-                        dst[oy0 * ow..].as_mut_ptr(),
+                        dst.add(oy0 * ow),
                         np as isize,
                         lhs,
                         rhs,
@@ -652,8 +732,15 @@ pub fn conv2d_forward(
                     )
                 };
             }
-        });
-    }
+        };
+        // SAFETY: every piece (one image's group of `og` planes) is written
+        // whole by its gemms with `accumulate` false: the pointwise one at
+        // once, the others block of rows by block. (gemm-common 0.19 copies
+        // a partial edge tile of `dst` into its scratch before storing it,
+        // but with `accumulate` false, alpha 0, the copied values are never
+        // used.)
+        unsafe { filled(ny, og * np, parallel, fill) }
+    };
     if let Some(bias) = bias {
         assert_eq!(bias.len(), g.c_out, "conv2d_forward: bias size");
         let np = g.out_plane();
@@ -779,17 +866,30 @@ fn transposed(g: &ConvGeometry, weight: &[f32]) -> Option<(ConvGeometry, Vec<f32
     )
     .ok()?;
     debug_assert_eq!(gt.output, g.input);
-    let mut wt = zeroed(weight.len());
-    // One task per (group, input channel): its `og` flipped kernels.
-    for_each_chunk(&mut wt, og * taps, threads() > 1, |task, dst| {
-        let (grp, ci) = (task / cg, task % cg);
-        for (co, d) in dst.chunks_exact_mut(taps).enumerate() {
-            let src = &weight[((grp * og + co) * cg + ci) * taps..][..taps];
-            for (d, s) in d.iter_mut().zip(src.iter().rev()) {
-                *d = *s;
+    // One task per group and block of `cb` input channels: their `og`
+    // flipped kernels each. Per output channel the block's source kernels
+    // are one contiguous run, where one input channel at a time read a
+    // strided 9 floats per cache line.
+    let cb = [32, 16, 8, 4, 2, 1]
+        .into_iter()
+        .find(|b| cg % b == 0)
+        .unwrap_or(1);
+    // SAFETY: a piece is `cb` input channels × `og` output channels ×
+    // `taps`, and every (i, co, tap) of it is written.
+    let wt = unsafe {
+        filled(weight.len(), cb * og * taps, true, |task, dst| {
+            let (grp, ci0) = (task / (cg / cb), task % (cg / cb) * cb);
+            for co in 0..og {
+                let src = &weight[((grp * og + co) * cg + ci0) * taps..][..cb * taps];
+                for (i, s) in src.chunks_exact(taps).enumerate() {
+                    let d = &mut dst[(i * og + co) * taps..][..taps];
+                    for (d, s) in d.iter_mut().zip(s.iter().rev()) {
+                        d.write(*s);
+                    }
+                }
             }
-        }
-    });
+        })
+    };
     Some((gt, wt))
 }
 
@@ -908,54 +1008,84 @@ fn weight_grad_image(
 // ---------------------------------------------------------------------------
 // Small output planes: several images per gemm (ungrouped convolutions).
 
+// These copies run on the thread pool (`parallel`) when their gemm does:
+// then there is a single task, and a serial copy on the calling thread
+// would leave the pool idle (7 % of a ResNet-18 training step's wall time,
+// from `perf`, before they did).
+
 /// The `channels` planes of `np` values of images `b0..b0 + n` of `src`
 /// (`[N, channels, np]`), as one `[channels, n·np]` matrix.
-fn gather_images(src: &[f32], b0: usize, n: usize, channels: usize, np: usize) -> Scratch {
+fn gather_images(
+    src: &[f32],
+    b0: usize,
+    n: usize,
+    (channels, np): (usize, usize),
+    parallel: bool,
+) -> Scratch {
     let cols = n * np;
     let mut dst = Scratch::new(channels * cols);
-    for (c, row) in dst.chunks_exact_mut(cols).enumerate() {
+    for_each_chunk(&mut dst, cols, parallel, |c, row| {
         for (j, seg) in row.chunks_exact_mut(np).enumerate() {
             seg.copy_from_slice(&src[((b0 + j) * channels + c) * np..][..np]);
         }
-    }
+    });
     dst
 }
 
 /// The inverse of [`gather_images`]: a `[channels, n·np]` matrix back into
-/// `n` contiguous images `dst` (`[n, channels, np]`).
-fn scatter_images(src: &[f32], n: usize, channels: usize, np: usize, dst: &mut [f32]) {
-    let cols = n * np;
-    for (j, image) in dst.chunks_exact_mut(channels * np).enumerate() {
+/// contiguous images `dst` (`[n, channels, np]`), every value written.
+fn scatter_images(
+    src: &[f32],
+    (channels, np): (usize, usize),
+    dst: &mut [std::mem::MaybeUninit<f32>],
+    parallel: bool,
+) {
+    let cols = dst.len() / channels;
+    let copy = |j: usize, image: &mut [std::mem::MaybeUninit<f32>]| {
         for (c, plane) in image.chunks_exact_mut(np).enumerate() {
-            plane.copy_from_slice(&src[c * cols + j * np..][..np]);
+            plane.write_copy_of_slice(&src[c * cols + j * np..][..np]);
         }
+    };
+    if parallel {
+        dst.par_chunks_mut(channels * np)
+            .enumerate()
+            .for_each(|(j, image)| copy(j, image));
+    } else {
+        dst.chunks_mut(channels * np)
+            .enumerate()
+            .for_each(|(j, image)| copy(j, image));
     }
 }
 
 /// The column matrix of images `b0..b0 + n`, side by side: `K` rows of
-/// `n·OH·OW` values (whole output planes; the planes are small).
-fn im2col_images(g: &ConvGeometry, x: &[f32], b0: usize, n: usize) -> Scratch {
-    let (np, image) = (g.out_plane(), g.c_in * g.in_plane());
+/// `n·OH·OW` values (whole output planes; the planes are small). In
+/// parallel, one task per input channel (its `KH·KW` rows).
+fn im2col_images(g: &ConvGeometry, x: &[f32], b0: usize, n: usize, parallel: bool) -> Scratch {
+    let (np, plane) = (g.out_plane(), g.in_plane());
     let cols = n * np;
+    let taps = g.kernel[0] * g.kernel[1];
     let mut col = Scratch::new(g.k() * cols);
-    for j in 0..n {
-        let xj = &x[(b0 + j) * image..][..image];
-        im2col(g, xj, 0, g.output[0], &mut col[j * np..], cols);
-    }
+    for_each_chunk(&mut col, taps * cols, parallel, |ci, rows| {
+        for j in 0..n {
+            let xj = &x[((b0 + j) * g.c_in + ci) * plane..][..plane];
+            im2col_channel(g, xj, 0, g.output[0], &mut rows[j * np..], cols);
+        }
+    });
     col
 }
 
 /// [`conv2d_forward`] without the bias for small planes: one gemm per
 /// [`ConvGeometry::images_per_gemm`] images.
-fn forward_batched(g: &ConvGeometry, x: &[f32], weight: &[f32], out: &mut [f32]) {
+fn forward_batched(g: &ConvGeometry, x: &[f32], weight: &[f32]) -> Vec<f32> {
     let (k, np, per) = (g.k(), g.out_plane(), g.images_per_gemm());
     let image_out = g.c_out * np;
     let (parallel, par) = plan(g.batch.div_ceil(per));
-    for_each_chunk(out, per * image_out, parallel, |task, dst| {
+    let inner = threaded(par);
+    let fill = |task: usize, dst: &mut [std::mem::MaybeUninit<f32>]| {
         let lhs = Mat::new(weight.as_ptr(), k, 1);
         let n = dst.len() / image_out;
         let cols = n * np;
-        let col = im2col_images(g, x, task * per, n);
+        let col = im2col_images(g, x, task * per, n, inner);
         let mut prod = Scratch::new(g.c_out * cols);
         // SAFETY: prod is c_out×cols, weight c_out×k, col k×cols.
         unsafe {
@@ -971,8 +1101,10 @@ fn forward_batched(g: &ConvGeometry, x: &[f32], weight: &[f32], out: &mut [f32])
                 par,
             )
         };
-        scatter_images(&prod, n, g.c_out, np, dst);
-    });
+        scatter_images(&prod, (g.c_out, np), dst, inner);
+    };
+    // SAFETY: `scatter_images` writes each piece's `n` images whole.
+    unsafe { filled(g.batch * image_out, per * image_out, parallel, fill) }
 }
 
 /// [`conv2d_input_grad`]'s gemm + col2im path for small planes: one gemm
@@ -981,12 +1113,13 @@ fn input_grad_batched(g: &ConvGeometry, weight: &[f32], dy: &[f32], dx: &mut [f3
     let (k, np, per) = (g.k(), g.out_plane(), g.images_per_gemm());
     let image_in = g.c_in * g.in_plane();
     let (parallel, par) = plan(g.batch.div_ceil(per));
+    let inner = threaded(par);
     for_each_chunk(dx, per * image_in, parallel, |task, dst| {
         // Wᵀ: [k, c_out].
         let lhs = Mat::new(weight.as_ptr(), 1, k);
         let n = dst.len() / image_in;
         let cols = n * np;
-        let dyc = gather_images(dy, task * per, n, g.c_out, np);
+        let dyc = gather_images(dy, task * per, n, (g.c_out, np), inner);
         let mut col = Scratch::new(k * cols);
         // SAFETY: col is k×cols, Wᵀ k×c_out, dyc c_out×cols.
         unsafe {
@@ -1002,9 +1135,9 @@ fn input_grad_batched(g: &ConvGeometry, weight: &[f32], dy: &[f32], dx: &mut [f3
                 par,
             )
         };
-        for (j, image) in dst.chunks_exact_mut(image_in).enumerate() {
+        for_each_chunk(dst, image_in, inner, |j, image| {
             col2im_add(g, &col[j * np..], 0, g.output[0], image, cols);
-        }
+        });
     });
 }
 
@@ -1023,8 +1156,9 @@ fn weight_grad_images(
     par: Parallelism,
 ) {
     let (k, cols) = (g.k(), n * g.out_plane());
-    let dyc = gather_images(dy, b0, n, g.c_out, g.out_plane());
-    let col = im2col_images(g, x, b0, n);
+    let inner = threaded(par);
+    let dyc = gather_images(dy, b0, n, (g.c_out, g.out_plane()), inner);
+    let col = im2col_images(g, x, b0, n, inner);
     // SAFETY: dw is c_out×k, dyc c_out×cols, colᵀ cols×k.
     unsafe {
         gemm_acc(
@@ -1291,6 +1425,7 @@ mod tests {
         ("dilation 2", ([2, 3, 11, 10], [2, 3, 3, 3], [1, 1], [(2, 2), (2, 2)], [2, 2], 1)),
         ("dilation (1, 4), stride (2, 1)", ([1, 2, 9, 9], [2, 2, 3, 3], [2, 1], [(0, 0), (4, 4)], [1, 4], 1)),
         ("2 groups", ([2, 6, 7, 7], [4, 3, 3, 3], [1, 1], P1, [1, 1], 2)),
+        ("2 groups of 8 channels (flipped in blocks of 8)", ([2, 16, 5, 6], [6, 8, 3, 3], [1, 1], P1, [1, 1], 2)),
         ("depthwise, stride 2", ([3, 5, 8, 7], [5, 1, 3, 3], [2, 2], P1, [1, 1], 5)),
         ("depthwise 5×5, dilation 2", ([2, 4, 9, 9], [4, 1, 5, 5], [1, 1], [(2, 2), (2, 2)], [2, 2], 4)),
         ("channel multiplier 2 (grouped, not depthwise)", ([2, 3, 6, 6], [6, 1, 3, 3], [1, 1], P1, [1, 1], 3)),
@@ -1322,11 +1457,15 @@ mod tests {
     #[test]
     fn small_planes_share_a_gemm() {
         // (case, images per gemm): chunks of 3, 3, 1 images; strided (the
-        // input gradient's gemm + col2im path) in chunks of 2, 2, 1; and a
-        // plane just above the limit, one image per gemm.
-        let cases: [(Case, usize); 3] = [
+        // input gradient's gemm + col2im path) in chunks of 2, 2, 1; both
+        // again as a single chunk, whose copies run on the pool beside a
+        // threaded gemm; and a plane just above the limit, one image per
+        // gemm.
+        let cases: [(Case, usize); 5] = [
             (([7, 3, 10, 10], [4, 3, 3, 3], [1, 1], P1, [1, 1], 1), 3),
             (([5, 2, 24, 24], [3, 2, 3, 3], [2, 2], P1, [1, 1], 1), 2),
+            (([2, 3, 10, 10], [4, 3, 3, 3], [1, 1], P1, [1, 1], 1), 2),
+            (([2, 2, 24, 24], [3, 2, 3, 3], [2, 2], P1, [1, 1], 1), 2),
             (([2, 3, 17, 16], [3, 3, 3, 3], [1, 1], P1, [1, 1], 1), 1),
         ];
         for (case, per) in cases {

@@ -29,7 +29,7 @@ mod batch_norm;
 pub mod conv_kernels;
 pub mod norm_kernels;
 
-pub use batch_norm::batch_norm;
+pub use batch_norm::{batch_norm, batch_norm_relu};
 
 use std::sync::atomic::{AtomicU8, Ordering};
 

@@ -15,7 +15,7 @@
 
 use rayon::prelude::*;
 
-use super::conv_kernels::zeroed;
+use super::conv_kernels::filled;
 
 /// Values summed in `f32` before the partial sum goes into the `f64` total.
 const BLOCK: usize = 4096;
@@ -66,29 +66,28 @@ impl NormShape {
     }
 }
 
-/// `Σ f(i)` over `0..n` in `f32` blocks added in `f64`; `f` reads the
-/// `i`-th value of one or two slices.
+/// `Σ f(a[i], b[i])` in `f32` blocks of [`BLOCK`] added in `f64`. The
+/// blocks are summed in eight lanes over `chunks_exact`, so the loop has no
+/// bounds checks and the compiler vectorises it (also with a select in `f`).
 #[inline]
-fn block_sum(n: usize, f: impl Fn(usize) -> f32) -> f64 {
+fn block_sum(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) -> f64 {
+    debug_assert_eq!(a.len(), b.len());
     let mut total = 0.0f64;
-    let mut start = 0;
-    while start < n {
-        let end = (start + BLOCK).min(n);
+    for (ab, bb) in a.chunks(BLOCK).zip(b.chunks(BLOCK)) {
         let mut lanes = [0.0f32; 8];
-        let mut i = start;
-        while i + 8 <= end {
-            for (l, lane) in lanes.iter_mut().enumerate() {
-                *lane += f(i + l);
+        let (ac, bc) = (ab.chunks_exact(8), bb.chunks_exact(8));
+        let rest: f32 = ac
+            .remainder()
+            .iter()
+            .zip(bc.remainder())
+            .map(|(&x, &y)| f(x, y))
+            .sum();
+        for (x8, y8) in ac.zip(bc) {
+            for ((lane, &x), &y) in lanes.iter_mut().zip(x8).zip(y8) {
+                *lane += f(x, y);
             }
-            i += 8;
-        }
-        let mut rest = 0.0f32;
-        while i < end {
-            rest += f(i);
-            i += 1;
         }
         total += lanes.iter().map(|&v| f64::from(v)).sum::<f64>() + f64::from(rest);
-        start = end;
     }
     total
 }
@@ -109,7 +108,7 @@ pub fn batch_stats(shape: NormShape, x: &[f32]) -> (Vec<f32>, Vec<f32>) {
             let sum: f64 = (0..shape.batch)
                 .map(|b| {
                     let p = shape.plane(x, b, c);
-                    block_sum(p.len(), |i| p[i])
+                    block_sum(p, p, |v, _| v)
                 })
                 .sum();
             let mean = sum / m as f64;
@@ -117,8 +116,8 @@ pub fn batch_stats(shape: NormShape, x: &[f32]) -> (Vec<f32>, Vec<f32>) {
             let sq: f64 = (0..shape.batch)
                 .map(|b| {
                     let p = shape.plane(x, b, c);
-                    block_sum(p.len(), |i| {
-                        let d = p[i] - mf;
+                    block_sum(p, p, |v, _| {
+                        let d = v - mf;
                         d * d
                     })
                 })
@@ -129,30 +128,43 @@ pub fn batch_stats(shape: NormShape, x: &[f32]) -> (Vec<f32>, Vec<f32>) {
     stats.into_iter().unzip()
 }
 
-/// `y = x · scale[c] + shift[c]`, per channel.
+/// `y = x · scale[c] + shift[c]`, per channel, then `max(y, 0)` if `relu`.
 ///
 /// Panics if the slices do not fit `shape`.
-pub fn channel_affine(shape: NormShape, x: &[f32], scale: &[f32], shift: &[f32]) -> Vec<f32> {
+pub fn channel_affine(
+    shape: NormShape,
+    x: &[f32],
+    scale: &[f32],
+    shift: &[f32],
+    relu: bool,
+) -> Vec<f32> {
     assert_eq!(x.len(), shape.len(), "channel_affine: slice size");
     assert_eq!(
         (scale.len(), shift.len()),
         (shape.channels, shape.channels),
         "channel_affine: per-channel sizes"
     );
-    let mut y = zeroed(x.len());
     if shape.spatial == 0 {
-        return y;
+        return Vec::new();
     }
     let s = shape.spatial;
-    y.par_chunks_mut(s)
-        .zip(x.par_chunks(s))
-        .enumerate()
-        .for_each(|(p, (out, inp))| {
+    // SAFETY: piece `p` is plane `p` of `s` values, each written once.
+    unsafe {
+        filled(x.len(), s, true, |p, out| {
             let c = p % shape.channels;
             let (a, t) = (scale[c], shift[c]);
-            out.iter_mut().zip(inp).for_each(|(o, &v)| *o = v * a + t);
-        });
-    y
+            let inp = &x[p * s..][..s];
+            if relu {
+                out.iter_mut().zip(inp).for_each(|(o, &v)| {
+                    o.write((v * a + t).max(0.0));
+                });
+            } else {
+                out.iter_mut().zip(inp).for_each(|(o, &v)| {
+                    o.write(v * a + t);
+                });
+            }
+        })
+    }
 }
 
 /// `scale = γ / √(var + ε)` and `shift = β − mean · scale`: batch norm as a
@@ -181,6 +193,12 @@ pub fn affine_of(
 /// - `dβ = Σ dy`, `dγ = Σ dy·x̂`;
 /// - `dx = γ·inv_std·(dy − dβ/M − x̂·dγ/M)`, `M = N·S`.
 ///
+/// With `relu = Some((scale, shift))` the layer was followed by a ReLU
+/// ([`channel_affine`] with `relu`, from these `scale` and `shift`), and `dy`
+/// is the gradient of the ReLU's output: it is masked to the positions whose
+/// pre-activation `x · scale + shift` (recomputed, the same `f32`
+/// operations) is positive, as the ReLU's own backward step would.
+///
 /// Panics if the slices do not fit `shape`.
 pub fn batch_norm_backward(
     shape: NormShape,
@@ -189,6 +207,7 @@ pub fn batch_norm_backward(
     mean: &[f32],
     inv_std: &[f32],
     gamma: &[f32],
+    relu: Option<(&[f32], &[f32])>,
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     assert_eq!(
         (x.len(), dy.len()),
@@ -201,6 +220,13 @@ pub fn batch_norm_backward(
         (c_n, c_n, c_n),
         "batch_norm_backward: per-channel sizes"
     );
+    if let Some((scale, shift)) = relu {
+        assert_eq!(
+            (scale.len(), shift.len()),
+            (c_n, c_n),
+            "batch_norm_backward: ReLU affine sizes"
+        );
+    }
     let sums: Vec<(f32, f32)> = (0..c_n)
         .into_par_iter()
         .map(|c| {
@@ -208,32 +234,54 @@ pub fn batch_norm_backward(
             let (mut s_dy, mut s_dyx) = (0.0f64, 0.0f64);
             for b in 0..shape.batch {
                 let (xp, gp) = (shape.plane(x, b, c), shape.plane(dy, b, c));
-                s_dy += block_sum(gp.len(), |i| gp[i]);
-                s_dyx += block_sum(gp.len(), |i| gp[i] * (xp[i] - mc));
+                match relu {
+                    Some((scale, shift)) => {
+                        let (a, t) = (scale[c], shift[c]);
+                        let g = |x: f32, g: f32| if x * a + t > 0.0 { g } else { 0.0 };
+                        s_dy += block_sum(xp, gp, g);
+                        s_dyx += block_sum(xp, gp, |x, dy| g(x, dy) * (x - mc));
+                    }
+                    None => {
+                        s_dy += block_sum(gp, gp, |g, _| g);
+                        s_dyx += block_sum(xp, gp, |x, g| g * (x - mc));
+                    }
+                }
             }
             (s_dy as f32, (s_dyx * f64::from(inv_std[c])) as f32)
         })
         .collect();
     let (dbeta, dgamma): (Vec<f32>, Vec<f32>) = sums.into_iter().unzip();
-    let mut dx = zeroed(x.len());
     let m = shape.per_channel() as f32;
     let s = shape.spatial;
-    if s > 0 {
-        dx.par_chunks_mut(s)
-            .zip(x.par_chunks(s).zip(dy.par_chunks(s)))
-            .enumerate()
-            .for_each(|(p, (out, (xp, gp)))| {
-                let c = p % c_n;
-                let k = gamma[c] * inv_std[c];
-                let mean_dy = dbeta[c] / m;
-                // x̂·dγ/M = (x − mean)·inv_std·dγ/M.
-                let slope = inv_std[c] * dgamma[c] / m;
-                let mc = mean[c];
-                for ((o, &xv), &g) in out.iter_mut().zip(xp).zip(gp) {
-                    *o = k * (g - mean_dy - (xv - mc) * slope);
-                }
-            });
+    if s == 0 {
+        return (Vec::new(), dgamma, dbeta);
     }
+    // SAFETY: piece `p` is plane `p` of `s` values, each written once.
+    let dx = unsafe {
+        filled(x.len(), s, true, |p, out| {
+            let (xp, gp) = (&x[p * s..][..s], &dy[p * s..][..s]);
+            let c = p % c_n;
+            let k = gamma[c] * inv_std[c];
+            let mean_dy = dbeta[c] / m;
+            // x̂·dγ/M = (x − mean)·inv_std·dγ/M.
+            let slope = inv_std[c] * dgamma[c] / m;
+            let mc = mean[c];
+            match relu {
+                Some((scale, shift)) => {
+                    let (a, t) = (scale[c], shift[c]);
+                    for ((o, &xv), &g) in out.iter_mut().zip(xp).zip(gp) {
+                        let g = if xv * a + t > 0.0 { g } else { 0.0 };
+                        o.write(k * (g - mean_dy - (xv - mc) * slope));
+                    }
+                }
+                None => {
+                    for ((o, &xv), &g) in out.iter_mut().zip(xp).zip(gp) {
+                        o.write(k * (g - mean_dy - (xv - mc) * slope));
+                    }
+                }
+            }
+        })
+    };
     (dx, dgamma, dbeta)
 }
 
@@ -314,14 +362,14 @@ mod tests {
             };
             let (x, dy) = (data(shape.len(), 1), data(shape.len(), 2));
             let gamma: Vec<f32> = (0..c).map(|i| 0.5 + i as f32).collect();
-            let beta: Vec<f32> = (0..c).map(|i| i as f32 - 1.0).collect();
+            let beta: Vec<f32> = (0..c).map(|i| 0.5 * i as f32 - 0.25).collect();
             let eps = 1e-5;
             let [mean, var, dx, dg, db] = reference(shape, &x, &dy, &gamma, eps);
             let (m, v) = batch_stats(shape, &x);
             close(&m, &mean, 1e-6, "mean");
             close(&v, &var, 1e-5, "var");
             let (scale, shift) = affine_of(&m, &v, &gamma, &beta, eps);
-            let y = channel_affine(shape, &x, &scale, &shift);
+            let y = channel_affine(shape, &x, &scale, &shift, false);
             let want_y: Vec<f64> = x
                 .iter()
                 .enumerate()
@@ -336,10 +384,28 @@ mod tests {
                 .iter()
                 .map(|&v| (1.0 / (f64::from(v) + eps).sqrt()) as f32)
                 .collect();
-            let (gx, gg, gb) = batch_norm_backward(shape, &x, &dy, &m, &inv, &gamma);
+            let (gx, gg, gb) = batch_norm_backward(shape, &x, &dy, &m, &inv, &gamma, None);
             close(&gx, &dx, 1e-4, "dx");
             close(&gg, &dg, 1e-5, "dgamma");
             close(&gb, &db, 1e-6, "dbeta");
+
+            // With the ReLU: its output, and the same gradients for the
+            // masked `dy` (zero where the pre-activation is not positive).
+            let y_relu = channel_affine(shape, &x, &scale, &shift, true);
+            let want_relu: Vec<f64> = want_y.iter().map(|v| v.max(0.0)).collect();
+            close(&y_relu, &want_relu, 1e-5, "relu(y)");
+            let masked: Vec<f32> = dy
+                .iter()
+                .zip(&y)
+                .map(|(&g, &v)| if v > 0.0 { g } else { 0.0 })
+                .collect();
+            assert!(masked.contains(&0.0) && masked.iter().any(|&g| g != 0.0));
+            let [_, _, dx, dg, db] = reference(shape, &x, &masked, &gamma, eps);
+            let (gx, gg, gb) =
+                batch_norm_backward(shape, &x, &dy, &m, &inv, &gamma, Some((&scale, &shift)));
+            close(&gx, &dx, 1e-4, "dx (ReLU)");
+            close(&gg, &dg, 1e-5, "dgamma (ReLU)");
+            close(&gb, &db, 1e-6, "dbeta (ReLU)");
         }
     }
 
