@@ -25,7 +25,6 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::tensor::module::max_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 use posekit_nn::backbones::{EfficientNet, EfficientNetConfig, EfficientNetVariant};
@@ -33,6 +32,7 @@ use posekit_nn::blocks::{
     Activation, BiFpnLayer, BiFpnLayerConfig, ConvNormAct, ConvNormActConfig, ResizeMode, resize,
 };
 use posekit_nn::conv::{Conv2d, Conv2dConfig};
+use posekit_nn::ops::max_pool2d;
 
 use crate::keypoint_voting::UpBlock;
 

@@ -35,7 +35,6 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::nn::conv::{ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig};
-use burn::tensor::module::max_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 use posekit_nn::backbones::{ResNet, ResNetConfig, ResNetDepth, ResNetV2, ResNetV2Config};
@@ -44,6 +43,7 @@ use posekit_nn::blocks::{
     Upsampling, resize,
 };
 use posekit_nn::conv::{Conv2d, Conv2dConfig};
+use posekit_nn::ops::max_pool2d;
 use posekit_nn::ops::{batch_norm, batch_norm_relu};
 
 /// Where the pyramid's coarser levels come from.

@@ -21,11 +21,12 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::activation::relu;
-use burn::tensor::module::{adaptive_avg_pool2d, max_pool2d};
+use burn::tensor::module::adaptive_avg_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 use posekit_nn::backbones::{Vgg, VggConfig, VggDepth};
 use posekit_nn::blocks::{ConvNormAct, ConvNormActConfig, ResizeMode, resize};
+use posekit_nn::ops::max_pool2d;
 
 /// How the fused 1/32 map becomes the FC heads' input.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]

@@ -18,9 +18,11 @@
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig, MaxPool2d, MaxPool2dConfig};
-use burn::nn::{Linear, LinearConfig};
+use burn::nn::{Linear, LinearConfig, PaddingConfig2d};
+use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Int, Tensor};
 use posekit_nn::blocks::{ConvNormAct, ConvNormActConfig};
+use posekit_nn::ops::max_pool2d;
 
 /// Configuration of [`RgbdClassifier`].
 #[derive(Config, Debug)]
@@ -116,7 +118,8 @@ pub struct RgbdClassifier {
     pub color: Vec<ConvNormAct>,
     /// Depth branch: four convolution stages.
     pub depth: Vec<ConvNormAct>,
-    /// 2×2 max-pooling after every stage.
+    /// 2×2 max-pooling after every stage (its settings; it runs through
+    /// `posekit_nn::ops::max_pool2d`, posekit's kernel on flex).
     pub pool: MaxPool2d,
     /// Global average pooling of the last stage.
     pub global: AdaptiveAvgPool2d,
@@ -134,9 +137,24 @@ pub struct RgbdClassifierOutput {
 }
 
 impl RgbdClassifier {
+    /// [`Self::pool`], through posekit's max pooling where its padding is
+    /// `Valid` (as [`RgbdClassifierConfig::init`] builds it), else its own
+    /// forward.
+    fn pool_stage(&self, x: Tensor<4>) -> Tensor<4> {
+        let p = &self.pool;
+        if p.padding != PaddingConfig2d::Valid {
+            return p.forward(x);
+        }
+        let options = MaxPoolOptions::new(p.kernel_size)
+            .with_stride(p.stride)
+            .with_dilation(p.dilation)
+            .with_ceil_mode(p.ceil_mode);
+        max_pool2d(x, options)
+    }
+
     fn branch(&self, stages: &[ConvNormAct], mut x: Tensor<4>) -> Tensor<2> {
         for stage in stages {
-            x = self.pool.forward(stage.forward(x));
+            x = self.pool_stage(stage.forward(x));
         }
         let [b, c, _, _] = x.dims();
         self.global.forward(x).reshape([b, c])

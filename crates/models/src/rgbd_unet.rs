@@ -32,7 +32,6 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::tensor::module::max_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 use posekit_nn::blocks::{
@@ -40,6 +39,7 @@ use posekit_nn::blocks::{
     Rrb, RrbConfig, Upsampling,
 };
 use posekit_nn::conv::{Conv2d, Conv2dConfig};
+use posekit_nn::ops::max_pool2d;
 
 /// Where the fused colour ‖ depth features of a stage go.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]

@@ -15,12 +15,13 @@
 //! as torchvision's `_make_layer` does for bottlenecks.
 
 use crate::conv::{Conv2d, Conv2dConfig};
+use crate::ops::max_pool2d;
 use crate::ops::{batch_norm, batch_norm_relu};
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{BatchNorm, BatchNormConfig, Initializer, Linear, LinearConfig, PaddingConfig2d};
 use burn::tensor::activation::relu;
-use burn::tensor::module::{adaptive_avg_pool2d, max_pool2d};
+use burn::tensor::module::adaptive_avg_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 

@@ -13,10 +13,11 @@
 
 use crate::conv::{Conv2d, Conv2dConfig};
 use crate::ops::batch_norm_relu;
+use crate::ops::max_pool2d;
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{BatchNorm, BatchNormConfig, Initializer, PaddingConfig2d};
-use burn::tensor::module::{adaptive_avg_pool2d, max_pool2d};
+use burn::tensor::module::adaptive_avg_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 

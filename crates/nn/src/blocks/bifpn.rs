@@ -13,10 +13,10 @@
 //! depthwise-separable 3×3 convolution with batch norm, applied after SiLU
 //! (as in the official implementation).
 
+use crate::ops::max_pool2d;
 use burn::config::Config;
 use burn::module::{Module, Param};
 use burn::tensor::activation::{relu, silu};
-use burn::tensor::module::max_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 
 use super::decoder::{ResizeMode, resize};

@@ -19,10 +19,10 @@
 //! a ReLU or sigmoid.
 
 use crate::conv::Conv2d;
+use crate::ops::max_pool2d;
 use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::activation::relu;
-use burn::tensor::module::max_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 
 use super::decoder::{ResizeMode, resize};

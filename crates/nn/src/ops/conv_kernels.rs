@@ -11,8 +11,11 @@
 //! Small output planes (under [`SMALL_PLANE`] pixels, the deep stages of a
 //! backbone) are the exception: there several images share one column
 //! matrix (at most 4 · [`COL_BUDGET`] floats) and one gemm, so the gemm is
-//! wide enough to run at full speed. Column buffers come from a per-thread
-//! pool rather than a fresh allocation per call. Pointwise convolutions (1×1, stride 1, no padding) skip the column buffer
+//! wide enough to run at full speed; when that leaves a single gemm, its
+//! column copies run on the thread pool beside the threaded gemm. Column
+//! buffers come from a per-thread pool rather than a fresh allocation per
+//! call, and outputs that the gemms overwrite whole are not cleared first.
+//! Pointwise convolutions (1×1, stride 1, no padding) skip the column buffer
 //! and multiply the input in place, and depthwise ones (one input and one
 //! output channel per group) use a direct stencil instead of a gemm of
 //! inner size `KH·KW`.

@@ -22,14 +22,20 @@
 //! flex its statistics, output and gradients are fused kernels
 //! ([`norm_kernels`]) instead of burn's generic composition of tensor
 //! operations; elsewhere it is `BatchNorm::forward`. Every batch norm in
-//! posekit's networks goes through it. The same switch
+//! posekit's networks goes through it, and [`batch_norm_relu`] where a ReLU
+//! follows (the ReLU fused into the same kernels). The same switch
 //! ([`set_conv_kernels`], `POSEKIT_CONV=burn`) turns both back to burn's.
+//!
+//! [`max_pool2d`] is burn's `max_pool2d` on the same terms (floor mode,
+//! symmetric padding; otherwise burn's), with the same switch.
 
 mod batch_norm;
 pub mod conv_kernels;
+mod max_pool;
 pub mod norm_kernels;
 
 pub use batch_norm::{batch_norm, batch_norm_relu};
+pub use max_pool::max_pool2d;
 
 use std::sync::atomic::{AtomicU8, Ordering};
 

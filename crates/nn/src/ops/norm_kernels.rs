@@ -1,6 +1,7 @@
 //! Batch-norm kernels on `f32` slices laid out `[N, C, S]` (`S` the product
 //! of the spatial sizes): the batch statistics, the per-channel affine map
-//! and the training backward pass, each one or two passes over the tensor.
+//! and the training backward pass, each one or two passes over the tensor,
+//! optionally with a ReLU after the batch norm fused in.
 //!
 //! burn's generic batch norm (what flex runs) is built from tensor
 //! operations: two transposed copies for the statistics, a subtraction, a
