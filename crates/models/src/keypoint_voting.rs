@@ -43,8 +43,7 @@ use posekit_nn::blocks::{
     Upsampling, resize,
 };
 use posekit_nn::conv::{Conv2d, Conv2dConfig};
-use posekit_nn::ops::max_pool2d;
-use posekit_nn::ops::{batch_norm, batch_norm_relu};
+use posekit_nn::ops::{batch_norm, batch_norm_relu, max_pool2d};
 
 /// Where the pyramid's coarser levels come from.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]

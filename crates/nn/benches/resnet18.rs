@@ -15,6 +15,10 @@
 //! With small-plane batching and the fused batch norm (12-13, later), four
 //! rounds against PyTorch run straight after: forward 74–97 ms against
 //! 57–67 ms, forward + backward 252–296 ms against 164–224 ms (0.63–0.76×).
+//! With the ReLU fused into the batch norm, uncleared outputs, pooled copies
+//! beside threaded gemms and posekit's max pooling (12-14), seven rounds:
+//! forward 63–84 ms against 55–73 ms (0.85–1.02×), forward + backward
+//! 198–256 ms against 162–207 ms (0.69–0.82×, median 0.80×).
 //!
 //! `POSEKIT_CONV=burn` runs the same network on burn's convolution and
 //! batch norm.

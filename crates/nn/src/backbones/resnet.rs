@@ -15,8 +15,7 @@
 //! as torchvision's `_make_layer` does for bottlenecks.
 
 use crate::conv::{Conv2d, Conv2dConfig};
-use crate::ops::max_pool2d;
-use crate::ops::{batch_norm, batch_norm_relu};
+use crate::ops::{batch_norm, batch_norm_relu, max_pool2d};
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{BatchNorm, BatchNormConfig, Initializer, Linear, LinearConfig, PaddingConfig2d};
@@ -270,10 +269,13 @@ impl ResBlock {
             None => x.clone(),
         };
         let h = batch_norm_relu(&self.bn1, self.conv1.forward(x));
-        let mut h = batch_norm(&self.bn2, self.conv2.forward(h));
-        if let (Some(conv3), Some(bn3)) = (&self.conv3, &self.bn3) {
-            h = batch_norm(bn3, conv3.forward(relu(h)));
-        }
+        let h = self.conv2.forward(h);
+        let h = match (&self.conv3, &self.bn3) {
+            (Some(conv3), Some(bn3)) => {
+                batch_norm(bn3, conv3.forward(batch_norm_relu(&self.bn2, h)))
+            }
+            _ => batch_norm(&self.bn2, h),
+        };
         relu(h + identity)
     }
 }

@@ -12,8 +12,7 @@
 //! [`super::resnet`] (timm's `output_stride`).
 
 use crate::conv::{Conv2d, Conv2dConfig};
-use crate::ops::batch_norm_relu;
-use crate::ops::max_pool2d;
+use crate::ops::{batch_norm_relu, max_pool2d};
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{BatchNorm, BatchNormConfig, Initializer, PaddingConfig2d};

@@ -514,21 +514,22 @@ fn im2col_channel(
 }
 
 /// `dst[i] = src[i · stride]`. Stride 2 (every downsampling layer) has its
-/// own loop in blocks of eight, which the compiler vectorises, where
-/// `step_by` was a scalar loop with a check per value (most of im2col's own
-/// time in a ResNet-18 step). `src` must hold `(dst.len() − 1)·stride + 1`
-/// values.
+/// own loop over fixed-size blocks of eight, which compiles to unrolled
+/// moves without bounds checks, where `step_by` checked every value (most
+/// of im2col's own time in a ResNet-18 step). `src` must hold
+/// `(dst.len() − 1)·stride + 1` values.
 #[inline]
 fn copy_strided(dst: &mut [f32], src: &[f32], stride: usize) {
     let n = dst.len();
     if n == 0 {
         return;
     }
+    debug_assert!(src.len() > (n - 1) * stride, "copy_strided: short source");
     match stride {
         1 => dst.copy_from_slice(&src[..n]),
         2 => {
-            // Eight values from sixteen at a time, as fixed-size arrays the
-            // compiler turns into shuffles; the rest one by one.
+            // Eight values from sixteen at a time, as fixed-size arrays
+            // (no bounds checks); the rest one by one.
             let full = (n / 8).min(src.len() / 16);
             for (d, s) in dst[..8 * full]
                 .chunks_exact_mut(8)

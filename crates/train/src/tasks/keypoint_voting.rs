@@ -1064,7 +1064,7 @@ impl KeypointVotingRun {
                 ..KeypointLossConfig::default()
             },
             train: TrainConfig {
-                epochs: 5,
+                epochs: 11,
                 lr_schedule: LrSchedule::Step {
                     every_epochs: 1,
                     gamma: 0.75,
