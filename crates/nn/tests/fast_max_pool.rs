@@ -1,8 +1,9 @@
 //! posekit's flex max pooling (`posekit_nn::ops::max_pool2d`) against burn's
 //! `max_pool2d`: values and input gradients for the windows the networks
 //! use (2×2/2, ResNet's 3×3/2 with padding 1, stride 1 "same", dilation 2,
-//! odd sizes), with ties and a NaN; and the fallbacks (ceil mode,
-//! asymmetric padding, ndarray) give burn's results.
+//! odd sizes, ceil mode on an even size), with ties and a NaN; and the
+//! fallbacks (ceil mode with a partial window, asymmetric padding, ndarray)
+//! give burn's results.
 
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
@@ -34,6 +35,11 @@ fn cases() -> Vec<([usize; 4], MaxPoolOptions<2>)> {
                 .with_stride([1, 1])
                 .with_padding([2, 2])
                 .with_dilation([2, 2]),
+        ),
+        // Ceil mode on an even size: floor mode's windows, posekit's kernel.
+        (
+            [1, 2, 8, 6],
+            MaxPoolOptions::new([2, 2]).with_ceil_mode(true),
         ),
         // Fallbacks to burn's kernel.
         (

@@ -5,7 +5,7 @@
 //! one output value at a time with the window's bounds worked out inside
 //! the loop: in `perf`, 52 % of the RGB-D classifier's inference (four 2×2
 //! poolings per branch) was that kernel. Here the 2×2 stride-2 window (what
-//! VGG, U-Net, SegNet and the classifier use) has its own loop, other
+//! VGG, the U-Net and the classifier use) has its own loop, other
 //! windows a general one with the valid kernel range per output row and
 //! column worked out once, and the training forward keeps a `u32` index per
 //! output within its plane for the backward step, which adds each output
@@ -29,9 +29,11 @@ use super::{FlexAd, Route, device_route, flex_tensor, slice};
 /// the first maximum of its window, as burn's does.
 ///
 /// posekit's kernels run on flex (`f32`, with or without autodiff) for
-/// floor-mode pooling with symmetric padding of at most half the dilated
-/// kernel (so every window holds an input value); every other case,
-/// backend or dtype, and `POSEKIT_CONV=burn`, runs burn's.
+/// symmetric padding of at most half the dilated kernel (so every window
+/// holds an input value), in floor mode or in ceil mode where that adds no
+/// window (the windows tile the padded input exactly, as 2×2 windows on an
+/// even size); every other case, backend or dtype, and `POSEKIT_CONV=burn`,
+/// runs burn's.
 ///
 /// # Shapes
 /// - `x`: `[batch, channels, height, width]`
@@ -62,7 +64,7 @@ pub(crate) struct PoolGeometry {
 
 impl PoolGeometry {
     fn of(x: &Tensor<4>, o: &MaxPoolOptions<2>) -> Option<Self> {
-        if x.dtype() != DType::F32 || o.ceil_mode {
+        if x.dtype() != DType::F32 {
             return None;
         }
         let [n, c, h, w] = x.dims();
@@ -82,6 +84,11 @@ impl PoolGeometry {
             }
             pad[a] = begin;
             let span = (input[a] + 2 * begin).checked_sub(extent + 1)?;
+            // Ceil mode only where it gives floor mode's windows (the last
+            // one ends at the padded input's end), as on even sizes.
+            if o.ceil_mode && span % o.stride[a] != 0 {
+                return None;
+            }
             output[a] = span / o.stride[a] + 1;
         }
         let plane = h.checked_mul(w)?;
@@ -363,7 +370,11 @@ mod tests {
             .with_stride([2, 2])
             .with_padding([1, 1]);
         assert_eq!(accepted(stem).unwrap().output, [5, 4]);
+        // Ceil mode: 9 rows leave a partial window (burn's), 8 columns none.
         assert!(accepted(MaxPoolOptions::new([2, 2]).with_ceil_mode(true)).is_none());
+        let x8 = Tensor::<4>::zeros([1, 1, 8, 6], &burn::tensor::Device::flex());
+        let even = PoolGeometry::of(&x8, &MaxPoolOptions::new([2, 2]).with_ceil_mode(true));
+        assert_eq!(even.unwrap().output, [4, 3]);
         assert!(
             accepted(MaxPoolOptions::new([3, 3]).with_padding_pairs([(1, 0), (1, 0)])).is_none()
         );

@@ -26,8 +26,9 @@
 //! follows (the ReLU fused into the same kernels). The same switch
 //! ([`set_conv_kernels`], `POSEKIT_CONV=burn`) turns both back to burn's.
 //!
-//! [`max_pool2d`] is burn's `max_pool2d` on the same terms (floor mode,
-//! symmetric padding; otherwise burn's), with the same switch.
+//! [`max_pool2d`] is burn's `max_pool2d` on the same terms (symmetric
+//! padding, no partial windows in ceil mode; otherwise burn's), with the
+//! same switch.
 
 mod batch_norm;
 pub mod conv_kernels;

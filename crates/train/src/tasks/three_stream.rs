@@ -287,8 +287,8 @@ impl ThreeStreamPoseRun {
     /// The CPU configuration of `cargo run --release --example
     /// train_three_stream`: [`ThreeStreamPoseArch::tiny`], DenseFusion's
     /// CPU schedule (48-pixel crops, 100 model points, 500 for the refiner,
-    /// Adam 1e-3 with batch 8, five estimator epochs, then the decay and
-    /// the refiner), and the paper's adaptive rule scaled to the smaller
+    /// Adam 1e-3 with batch 8, seven estimator epochs, then the decay and
+    /// three refiner epochs), and the paper's adaptive rule scaled to the smaller
     /// point budget: 256 points for boxes of at least 2000 pixels, 512
     /// below. \[EXT\]
     pub fn cpu_tiny() -> Self {
@@ -307,12 +307,12 @@ impl ThreeStreamPoseRun {
                 ..PoseCropConfig::default()
             },
             schedule: DenseFusionSchedule {
-                decay_after_epochs: Some(5),
-                refine_after_epochs: Some(5),
+                decay_after_epochs: Some(7),
+                refine_after_epochs: Some(7),
                 ..DenseFusionSchedule::default()
             },
             train: TrainConfig {
-                epochs: 8,
+                epochs: 10,
                 batch_size: 8,
                 learning_rate: 1e-3,
                 lr_schedule: LrSchedule::Constant,
