@@ -318,17 +318,7 @@ where
     let spare = &mut v.spare_capacity_mut()[..n];
     if n > 0 {
         assert!(chunk > 0, "filled: chunks of 0 values");
-        if parallel && threads() > 1 {
-            spare
-                .par_chunks_mut(chunk)
-                .enumerate()
-                .for_each(|(i, c)| f(i, c));
-        } else {
-            spare
-                .chunks_mut(chunk)
-                .enumerate()
-                .for_each(|(i, c)| f(i, c));
-        }
+        for_each_chunk(spare, chunk, parallel && threads() > 1, f);
     }
     // SAFETY: the caller's `f` initialised all `n` values.
     unsafe { v.set_len(n) };
@@ -661,9 +651,10 @@ fn threaded(par: Parallelism) -> bool {
 
 /// Runs `f(task, chunk)` over the `chunk`-sized pieces of `out`, in parallel
 /// or not.
-fn for_each_chunk<F>(out: &mut [f32], chunk: usize, parallel: bool, f: F)
+fn for_each_chunk<T, F>(out: &mut [T], chunk: usize, parallel: bool, f: F)
 where
-    F: Fn(usize, &mut [f32]) + Sync + Send,
+    T: Send,
+    F: Fn(usize, &mut [T]) + Sync + Send,
 {
     if chunk == 0 {
         return;
@@ -1045,20 +1036,11 @@ fn scatter_images(
     parallel: bool,
 ) {
     let cols = dst.len() / channels;
-    let copy = |j: usize, image: &mut [std::mem::MaybeUninit<f32>]| {
+    for_each_chunk(dst, channels * np, parallel, |j, image| {
         for (c, plane) in image.chunks_exact_mut(np).enumerate() {
             plane.write_copy_of_slice(&src[c * cols + j * np..][..np]);
         }
-    };
-    if parallel {
-        dst.par_chunks_mut(channels * np)
-            .enumerate()
-            .for_each(|(j, image)| copy(j, image));
-    } else {
-        dst.chunks_mut(channels * np)
-            .enumerate()
-            .for_each(|(j, image)| copy(j, image));
-    }
+    });
 }
 
 /// The column matrix of images `b0..b0 + n`, side by side: `K` rows of

@@ -153,6 +153,13 @@ pub(crate) fn max_pool_forward(g: &PoolGeometry, x: &[f32], indexed: bool) -> (V
     } else {
         Vec::new()
     };
+    // The valid kernel columns of each output column, the same in every
+    // plane (the 2×2 path needs none).
+    let cols: Vec<(usize, usize)> = if g.is_2x2() {
+        Vec::new()
+    } else {
+        (0..ow).map(|ox| g.taps(1, ox)).collect()
+    };
     let pool_plane = |p: usize, out: &mut [std::mem::MaybeUninit<f32>], idx: &mut [u32]| {
         let xp = &x[p * ip..][..ip];
         if g.is_2x2() {
@@ -178,7 +185,6 @@ pub(crate) fn max_pool_forward(g: &PoolGeometry, x: &[f32], indexed: bool) -> (V
             }
             return;
         }
-        let cols: Vec<(usize, usize)> = (0..ow).map(|ox| g.taps(1, ox)).collect();
         for (oy, row) in out.chunks_exact_mut(ow).enumerate() {
             let (ky0, ky1) = g.taps(0, oy);
             for (ox, o) in row.iter_mut().enumerate() {
