@@ -398,8 +398,15 @@ mod tests {
             burn::tensor::Distribution::Uniform(-1.0, 1.0),
             &d,
         );
-        let near = Tensor::<4>::zeros([1, 1, 12, 12], &d);
-        let far = Tensor::<4>::ones([1, 1, 12, 12], &d);
+        // A textured depth map, not a constant one: with a constant map a
+        // tiny randomly initialised branch can leave every channel dead
+        // after its ReLUs (seen in about 2 % of inits).
+        let near = Tensor::<4>::random(
+            [1, 1, 12, 12],
+            burn::tensor::Distribution::Uniform(0.0, 2.0),
+            &d,
+        );
+        let far = near.clone() * 1.5 + 0.5;
         let delta = |net: &RgbdUnet| {
             let a = net.forward(color.clone(), near.clone());
             let b = net.forward(color.clone(), far.clone());
@@ -407,7 +414,12 @@ mod tests {
         };
         let with = tiny().init(&d);
         let without = tiny().with_depth_branch(false).init(&d);
-        assert!(delta(&with) > 1e-4, "depth must reach the logits");
+        // Through a freshly initialised net the depth branch moves the logits
+        // by about 1 % of their size, sometimes far less (a long tail down
+        // to 1e-5 over 400 inits): any change at all shows the path is
+        // wired, and a missing path gives exactly zero.
+        let dw = delta(&with);
+        assert!(dw > 0.0, "depth must reach the logits: {dw}");
         assert_eq!(delta(&without), 0.0);
     }
 
