@@ -393,7 +393,10 @@ pub trait TrainTask: Sync {
     }
 
     /// The validation metric that selects the best checkpoint, and whether
-    /// higher is better; `None` = keep the last epoch as best.
+    /// higher is better; `None` = keep the last epoch as best. A tie goes
+    /// to the later epoch, so a metric stuck at one value (an accuracy of
+    /// 0 early in a short run) keeps the latest weights, not the first
+    /// epoch's.
     fn selection_metric(&self) -> Option<(&str, bool)>;
 }
 
@@ -707,7 +710,7 @@ impl Trainer {
                     Some((Some(_), _)) if best_phase.is_some_and(|p| stage.phase > p) => true,
                     Some((Some(v), higher)) => state
                         .best
-                        .is_none_or(|(b, _)| if higher { v > b } else { v < b }),
+                        .is_none_or(|(b, _)| at_least_as_good(v, b, higher)),
                 };
                 if improved {
                     state.best = selected.and_then(|(v, _)| v).map(|v| (v, epoch));
@@ -944,6 +947,16 @@ pub fn scalar<const D: usize>(t: &Tensor<D>, what: &'static str) -> Result<f64> 
     })
 }
 
+/// Whether validation value `v` replaces the best so far, `best`: a tie
+/// goes to the later epoch.
+fn at_least_as_good(v: f64, best: f64, higher_is_better: bool) -> bool {
+    if higher_is_better {
+        v >= best
+    } else {
+        v <= best
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -970,6 +983,17 @@ mod tests {
             *w = lin.weight.val().into_scalar::<f32>();
         }
         out
+    }
+
+    #[test]
+    fn a_tied_validation_value_selects_the_later_epoch() {
+        // An accuracy stuck at 0 must not pin the best checkpoint to epoch 1.
+        assert!(at_least_as_good(0.0, 0.0, true));
+        assert!(at_least_as_good(0.2, 0.1, true));
+        assert!(!at_least_as_good(0.1, 0.2, true));
+        assert!(at_least_as_good(3.0, 3.0, false));
+        assert!(at_least_as_good(2.0, 3.0, false));
+        assert!(!at_least_as_good(4.0, 3.0, false));
     }
 
     #[test]
