@@ -4,12 +4,18 @@
 //! classes; and the voting layer after the network for one 640×480 image
 //! with 8 objects (60×60 px each, 30 % random directions and
 //! quaternions): per class, centre RANSAC with sequential instance
-//! separation, the mean inlier depth, and weighted quaternion RANSAC. The
-//! figures are in docs/performance.md.
+//! separation, the mean inlier depth, and weighted quaternion RANSAC; and
+//! one training step (forward, loss, backward, SGD with momentum) of
+//! `CenterVotingRun::cpu_tiny` (160×128, batch 8, seven classes) on
+//! generated frames, with the default shape-match loss and with QLoss.
+//! `scripts/bench_torch_center_voting.py` times the forward passes and
+//! the QLoss step in PyTorch; the figures are in docs/performance.md.
 //!
 //! Run: `cargo bench -p posekit-train --bench center_voting`
 //! (`--profile dev --workspace` reuses the test build's dependencies).
 
+use burn::module::Module;
+use burn::optim::GradientsParams;
 use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Point2, Point3, Vector2, Vector3};
@@ -17,7 +23,12 @@ use posekit_geometry::rotation::random_rotation;
 use posekit_geometry::{Intrinsics, Pose};
 use posekit_models::{CenterHeadLayout, CenterVotingConfig};
 use posekit_nn::backbones::EfficientNetVariant;
-use posekit_train::tasks::center_voting::{CenterHostOutput, CenterInference, estimate_instances};
+use posekit_data::bop::BopDataset;
+use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
+use posekit_train::tasks::center_voting::{
+    CenterDataset, CenterHostOutput, CenterInference, CenterVotingRun, RotationLoss, center_loss,
+    estimate_instances, make_batch,
+};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use std::hint::black_box;
 
@@ -121,12 +132,77 @@ fn voting(c: &mut Criterion) {
     group.finish();
 }
 
+fn train_step(c: &mut Criterion) {
+    let run = CenterVotingRun::cpu_tiny();
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let base = SynthConfig {
+        frames_per_scene: 4,
+        ..SynthConfig::default()
+    };
+    let split = SplitSpec {
+        name: "train",
+        scenes: 2,
+        seed: 41,
+    };
+    write_splits(dir.path(), &base, &[split]).expect("the generator writes its frames");
+    let class_ids: Vec<u32> = BopDataset::open(dir.path())
+        .expect("the generated dataset opens")
+        .models_info()
+        .keys()
+        .copied()
+        .collect();
+    let data = CenterDataset::from_bop(
+        dir.path(),
+        "train",
+        &class_ids,
+        &run.input,
+        run.loss_points,
+    )
+    .expect("the generated frames load");
+    let ad = Device::flex().autodiff();
+    let config = posekit_models::CenterVotingConfig {
+        num_objects: class_ids.len(),
+        ..run.model.clone()
+    };
+    let indices: Vec<usize> = (0..run.train.batch_size).collect();
+    let mut rng = StdRng::seed_from_u64(4);
+    let batch = make_batch(&data, &indices, config.head_layout, None, &mut rng, &ad);
+    let weights = vec![1.0f32; class_ids.len() + 1];
+    let mut group = c.benchmark_group("center_voting_cpu_tiny_b8_flex");
+    group.sample_size(10);
+    for (name, rotation) in [
+        ("train_step_shape_match", RotationLoss::ShapeMatch),
+        ("train_step_qloss", RotationLoss::QLoss),
+    ] {
+        let loss_config = posekit_train::tasks::center_voting::CenterLossConfig {
+            rotation,
+            ..run.loss.clone()
+        };
+        let mut model = config.init(&ad).train();
+        let mut optim = run.train.optimizer.init(0.0, None);
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                let loss = center_loss(
+                    model.forward(batch.rgb.clone()),
+                    batch.targets.clone(),
+                    &loss_config,
+                    &weights,
+                )
+                .expect("the batch fits the network");
+                let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+                model = optim.step(run.train.learning_rate, model.clone(), grads);
+            })
+        });
+    }
+    group.finish();
+}
+
 criterion_group! {
     name = benches;
     config = {
         posekit_nn::alloc::keep_freed_memory();
         Criterion::default()
     };
-    targets = voting, forward
+    targets = voting, forward, train_step
 }
 criterion_main!(benches);
