@@ -18,8 +18,10 @@ again in PyTorch, layer for layer:
   classes and 7K pose channels (2K directions, K depths, 4K quaternions,
   normalised per class).
 
-The training step is cpu_tiny's (B0, BiFPN 64 x 3, decoder 64 -> 32,
-160x128, batch 8, seven classes) with the QLoss rotation term:
+The training steps are cpu_tiny's (B0, BiFPN 64 x 3, decoder 64 -> 32,
+160x128, batch 8, seven classes) and the paper's sizes' (B4, BiFPN
+224 x 7, decoder 256 -> 128, 640x480 padded to 640x512, batch 1, seven
+classes), with the QLoss rotation term:
 cross-entropy + masked smooth-L1 on each pixel's class directions and
 depth + mean over the foreground of log(1e-4 + 1 - |q.q*|), SGD 1e-3 with
 momentum 0.9. (posekit's bench times the same step with QLoss and with
@@ -31,7 +33,7 @@ Timed on the CPU with PyTorch's default threads, median of 10 runs after
 2 warm-ups (scripts/benchutil.py): the forward pass at 480x640 (padded to
 512x640), batch 1, eight classes, eval mode, no_grad, for B0 (BiFPN
 64 x 3) and B4 (224 x 7) with the default decoder 256 -> 128; and the
-training step.
+training steps.
 
 Usage: python3 scripts/bench_torch_center_voting.py [forward|train]
 """
@@ -151,9 +153,9 @@ def smooth_l1(x):
     return torch.where(a < 1, 0.5 * x * x, a - 0.5)
 
 
-def train_step_fn(objects=7, batch=8, h=128, w=160):
+def train_step_fn(objects=7, batch=8, h=128, w=160, variant="b0", width=64, repeats=3, decoder=(64, 32), pad=32):
     torch.manual_seed(3)
-    net = CenterVoting("b0", objects, 64, 3, (64, 32), 32).train()
+    net = CenterVoting(variant, objects, width, repeats, decoder, pad).train()
     opt = torch.optim.SGD(net.parameters(), lr=1e-3, momentum=0.9)
     x = torch.randn(batch, 3, h, w)
     labels = torch.where(torch.rand(batch, h, w) < 0.25,
@@ -197,6 +199,9 @@ def main():
     if "train" in which:
         med, lo, hi = measure(train_step_fn(), runs=10, warmup=2)
         print(f"cpu_tiny train step b8 160x128 (QLoss): {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
+        step = train_step_fn(batch=1, h=480, w=640, variant="b4", width=224, repeats=7, decoder=(256, 128), pad=128)
+        med, lo, hi = measure(step, runs=10, warmup=2)
+        print(f"paper train step b1 640x480 B4 (QLoss): {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
 
 
 if __name__ == "__main__":

@@ -20,7 +20,8 @@ Timed on the CPU with PyTorch's default threads, median of 10 runs after
 - forward at 480x640, batch 1, one object class, eval mode, no_grad, for
   both designs (widths 256);
 - one training step of cpu_tiny (pyramid and decoder 64 wide, 160x128,
-  batch 8, seven classes): forward, cross-entropy + per-component
+  batch 8, seven classes) and of the paper's sizes (widths 256, 640x480,
+  batch 1, one class): forward, cross-entropy + per-component
   smooth-L1 on each pixel's class vectors summed over the keypoints and
   averaged over the mask pixels + 1e-3 x the distance-regularised voting
   loss, backward, Adam.
@@ -149,9 +150,9 @@ def smooth_l1(x):
     return torch.where(a < 1, 0.5 * x * x, a - 0.5)
 
 
-def train_step_fn(objects=7, batch=8, h=128, w=160):
+def train_step_fn(objects=7, batch=8, h=128, w=160, width=64):
     torch.manual_seed(3)
-    net = Pyramid(objects, 64, 64).train()
+    net = Pyramid(objects, width, width).train()
     opt = torch.optim.Adam(net.parameters(), 1e-3)
     x = torch.randn(batch, 3, h, w)
     labels = torch.where(torch.rand(batch, h, w) < 0.25,
@@ -191,6 +192,8 @@ def main():
         print(f"forward 480x640 {name}: {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
     med, lo, hi = measure(train_step_fn(), runs=10, warmup=2)
     print(f"cpu_tiny train step b8 160x128: {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
+    med, lo, hi = measure(train_step_fn(objects=1, batch=1, h=480, w=640, width=256), runs=10, warmup=2)
+    print(f"paper train step b1 640x480: {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
 
 
 if __name__ == "__main__":

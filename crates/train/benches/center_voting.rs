@@ -6,8 +6,9 @@
 //! quaternions): per class, centre RANSAC with sequential instance
 //! separation, the mean inlier depth, and weighted quaternion RANSAC; and
 //! one training step (forward, loss, backward, SGD with momentum) of
-//! `CenterVotingRun::cpu_tiny` (160×128, batch 8, seven classes) on
-//! generated frames, with the default shape-match loss and with QLoss.
+//! `CenterVotingRun::cpu_tiny` (160×128, batch 8, seven classes) and of
+//! the paper's sizes (B4, 640×480, batch 1) on generated frames, with the
+//! default shape-match loss and with QLoss.
 //! `scripts/bench_torch_center_voting.py` times the forward passes and
 //! the QLoss step in PyTorch; the figures are in docs/performance.md.
 //!
@@ -26,8 +27,8 @@ use posekit_nn::backbones::EfficientNetVariant;
 use posekit_data::bop::BopDataset;
 use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
 use posekit_train::tasks::center_voting::{
-    CenterDataset, CenterHostOutput, CenterInference, CenterVotingRun, RotationLoss, center_loss,
-    estimate_instances, make_batch,
+    CenterDataset, CenterHostOutput, CenterInference, CenterLossConfig, CenterVotingRun,
+    RotationLoss, center_loss, estimate_instances, make_batch,
 };
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use std::hint::black_box;
@@ -132,51 +133,28 @@ fn voting(c: &mut Criterion) {
     group.finish();
 }
 
-fn train_step(c: &mut Criterion) {
-    let run = CenterVotingRun::cpu_tiny();
-    let dir = tempfile::tempdir().expect("a temporary directory");
-    let base = SynthConfig {
-        frames_per_scene: 4,
-        ..SynthConfig::default()
-    };
-    let split = SplitSpec {
-        name: "train",
-        scenes: 2,
-        seed: 41,
-    };
-    write_splits(dir.path(), &base, &[split]).expect("the generator writes its frames");
-    let class_ids: Vec<u32> = BopDataset::open(dir.path())
-        .expect("the generated dataset opens")
-        .models_info()
-        .keys()
-        .copied()
-        .collect();
-    let data = CenterDataset::from_bop(
-        dir.path(),
-        "train",
-        &class_ids,
-        &run.input,
-        run.loss_points,
-    )
-    .expect("the generated frames load");
+/// One training step of `run` (forward, loss, backward, its optimiser) on
+/// the first `run.train.batch_size` generated frames of `data`, timed as
+/// `group/name_*` for the shape-match loss and QLoss.
+fn bench_steps(c: &mut Criterion, group: &str, run: &CenterVotingRun, data: &CenterDataset) {
     let ad = Device::flex().autodiff();
     let config = posekit_models::CenterVotingConfig {
-        num_objects: class_ids.len(),
+        num_objects: data.class_ids.len(),
         ..run.model.clone()
     };
     let indices: Vec<usize> = (0..run.train.batch_size).collect();
     let mut rng = StdRng::seed_from_u64(4);
-    let batch = make_batch(&data, &indices, config.head_layout, None, &mut rng, &ad);
-    let weights = vec![1.0f32; class_ids.len() + 1];
-    let mut group = c.benchmark_group("center_voting_cpu_tiny_b8_flex");
+    let batch = make_batch(data, &indices, config.head_layout, None, &mut rng, &ad);
+    let weights = vec![1.0f32; data.class_ids.len() + 1];
+    let mut group = c.benchmark_group(group);
     group.sample_size(10);
     for (name, rotation) in [
         ("train_step_shape_match", RotationLoss::ShapeMatch),
         ("train_step_qloss", RotationLoss::QLoss),
     ] {
-        let loss_config = posekit_train::tasks::center_voting::CenterLossConfig {
+        let loss_config = CenterLossConfig {
             rotation,
-            ..run.loss.clone()
+            ..run.loss
         };
         let mut model = config.init(&ad).train();
         let mut optim = run.train.optimizer.init(0.0, None);
@@ -195,6 +173,38 @@ fn train_step(c: &mut Criterion) {
         });
     }
     group.finish();
+}
+
+fn train_step(c: &mut Criterion) {
+    let tiny = CenterVotingRun::cpu_tiny();
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let base = SynthConfig {
+        frames_per_scene: 4,
+        ..SynthConfig::default()
+    };
+    let split = SplitSpec {
+        name: "train",
+        scenes: 2,
+        seed: 41,
+    };
+    write_splits(dir.path(), &base, &[split]).expect("the generator writes its frames");
+    let class_ids: Vec<u32> = BopDataset::open(dir.path())
+        .expect("the generated dataset opens")
+        .models_info()
+        .keys()
+        .copied()
+        .collect();
+    let load = |run: &CenterVotingRun| {
+        CenterDataset::from_bop(dir.path(), "train", &class_ids, &run.input, run.loss_points)
+            .expect("the generated frames load")
+    };
+    bench_steps(c, "center_voting_cpu_tiny_b8_flex", &tiny, &load(&tiny));
+    // The paper's sizes: B4, BiFPN 224 × 7, decoder 256 → 128, 640×480
+    // (padded to 640×512), 500 loss points; batch 1 (the paper's batch is
+    // not stated; a step of batch B costs about B times this one).
+    let mut paper = CenterVotingRun::default();
+    paper.train.batch_size = 1;
+    bench_steps(c, "center_voting_paper_640x480_b1_flex", &paper, &load(&paper));
 }
 
 criterion_group! {

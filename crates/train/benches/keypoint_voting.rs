@@ -2,7 +2,8 @@
 //! 480×640 for the paper's design (ResNet-50 v2 feature pyramid, widths
 //! 256) and PVNet's ResNet-18 design, one object class as in the paper's
 //! per-object LINEMOD models; one training step (forward, backward, Adam)
-//! of `KeypointVotingRun::cpu_tiny` (160×128, batch 8, seven classes); and
+//! of `KeypointVotingRun::cpu_tiny` (160×128, batch 8, seven classes) and
+//! of the paper's sizes (one class, widths 256, 640×480, batch 1); and
 //! the inference after the network for one object: RANSAC voting for 8
 //! keypoints over 10k mask pixels (30 % random directions) and EPnP.
 //! OpenCV's EPnP on the same correspondences comes from
@@ -117,6 +118,24 @@ fn train_step(c: &mut Criterion) {
     group.bench_function("train_step", |b| {
         b.iter(|| {
             let loss = keypoint_loss(&model, batch.clone(), &run.loss, 1e-3, &[]);
+            let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+            model = optim.step(1e-3, model.clone(), grads);
+        })
+    });
+    group.finish();
+
+    // The paper's sizes: one object (a model per object, as on LINEMOD),
+    // widths 256, 640×480, batch 1 (the paper's batch is not stated; a
+    // step of batch B costs about B times this one).
+    let paper = KeypointVotingRun::default();
+    let mut group = c.benchmark_group("keypoint_voting_paper_640x480_b1_flex");
+    group.sample_size(10);
+    let mut model = paper.model.clone().init(&ad).train();
+    let mut optim = AdamConfig::new().init();
+    let batch = tiny_batch(1, [1, paper.input.height, paper.input.width], &ad);
+    group.bench_function("train_step", |b| {
+        b.iter(|| {
+            let loss = keypoint_loss(&model, batch.clone(), &paper.loss, 1e-3, &[]);
             let grads = GradientsParams::from_grads(loss.total.backward(), &model);
             model = optim.step(1e-3, model.clone(), grads);
         })
