@@ -16,8 +16,13 @@ of 10 runs after 2 warm-ups (the timing helper of bench_torch_resnet18.py):
   the positives, cross-entropy over positives and 3:1 hard negatives, one
   prior in 50 positive as in the Rust benchmark), backward, Adam.
 
-Usage: python3 scripts/bench_torch_ssd.py
+With --full, also torchvision's full-width SSD300 (no batch norm), the
+Rust benchmark's `POSEKIT_BENCH_FULL=1` configuration.
+
+Usage: python3 scripts/bench_torch_ssd.py [--full]
 """
+import sys
+
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
@@ -27,20 +32,20 @@ from torchvision.models.detection.ssd import SSD
 
 from benchutil import measure_ms
 
-DIV = 8
 CLASSES = 7
 
 
-def conv(cin, cout, k, **kw):
-    return [nn.Conv2d(cin, cout, k, **kw), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)]
-
-
 class Extractor(nn.Module):
-    """posekit's SsdVggBase + extras at width / DIV with batch norm."""
+    """posekit's SsdVggBase + extras at width / div, with batch norm when bn."""
 
-    def __init__(self):
+    def __init__(self, div, bn):
         super().__init__()
-        w = lambda n: n // DIV  # noqa: E731
+        w = lambda n: n // div  # noqa: E731
+
+        def conv(cin, cout, k, **kw):
+            norm = [nn.BatchNorm2d(cout)] if bn else []
+            return [nn.Conv2d(cin, cout, k, **kw), *norm, nn.ReLU(inplace=True)]
+
         layers, c = [], 3
         for v in [64, 64, "M", 128, 128, "M", 256, 256, 256, "C", 512, 512, 512]:
             if v == "M":
@@ -74,13 +79,13 @@ class Extractor(nn.Module):
         return {str(i): v for i, v in enumerate(out)}
 
 
-def model():
+def model(div, bn):
     anchors = DefaultBoxGenerator(
         [[2], [2, 3], [2, 3], [2, 3], [2], [2]],
         scales=[0.07, 0.15, 0.33, 0.51, 0.69, 0.87, 1.05],
         steps=[8, 16, 32, 64, 100, 300],
     )
-    return SSD(Extractor(), anchors, (300, 300), CLASSES,
+    return SSD(Extractor(div, bn), anchors, (300, 300), CLASSES,
                image_mean=[0.48235, 0.45882, 0.40784],
                image_std=[1.0 / 255.0, 1.0 / 255.0, 1.0 / 255.0])
 
@@ -99,8 +104,16 @@ def multibox(loc, conf, loc_t, labels):
 
 
 def main():
+    configs = [("cpu_tiny", 8, True)]
+    if "--full" in sys.argv[1:]:
+        configs.append(("full", 1, False))
+    for name, div, bn in configs:
+        bench(name, div, bn)
+
+
+def bench(name, div, bn):
     torch.manual_seed(0)
-    net = model()
+    net = model(div, bn)
     net.eval()
     frame = torch.rand(3, 960, 1280)
     xs = [0, 245, 490, 735, 980]
@@ -126,7 +139,7 @@ def main():
         return keep.numel()
 
     med, lo, hi = measure_ms(tiled, runs=10, warmup=2)
-    print(f"cpu_tiny tiled detection 1280x960 (20 tiles): {med:.0f} ms [{lo:.0f}, {hi:.0f}]")
+    print(f"{name} tiled detection 1280x960 (20 tiles): {med:.0f} ms [{lo:.0f}, {hi:.0f}]")
 
     net.train()
     opt = torch.optim.Adam(net.parameters(), lr=1e-4)
@@ -145,7 +158,7 @@ def main():
         opt.step()
 
     med, lo, hi = measure_ms(step, runs=10, warmup=2)
-    print(f"cpu_tiny training step batch 8: {med:.0f} ms [{lo:.0f}, {hi:.0f}]")
+    print(f"{name} training step batch 8: {med:.0f} ms [{lo:.0f}, {hi:.0f}]")
 
 
 if __name__ == "__main__":

@@ -20,12 +20,12 @@ use burn::optim::GradientsParams;
 use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Point2, Point3, Vector2, Vector3};
+use posekit_data::bop::BopDataset;
+use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
 use posekit_geometry::rotation::random_rotation;
 use posekit_geometry::{Intrinsics, Pose};
 use posekit_models::{CenterHeadLayout, CenterVotingConfig};
 use posekit_nn::backbones::EfficientNetVariant;
-use posekit_data::bop::BopDataset;
-use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
 use posekit_train::tasks::center_voting::{
     CenterDataset, CenterHostOutput, CenterInference, CenterLossConfig, CenterVotingRun,
     RotationLoss, center_loss, estimate_instances, make_batch,
@@ -204,7 +204,12 @@ fn train_step(c: &mut Criterion) {
     // not stated; a step of batch B costs about B times this one).
     let mut paper = CenterVotingRun::default();
     paper.train.batch_size = 1;
-    bench_steps(c, "center_voting_paper_640x480_b1_flex", &paper, &load(&paper));
+    bench_steps(
+        c,
+        "center_voting_paper_640x480_b1_flex",
+        &paper,
+        &load(&paper),
+    );
 }
 
 criterion_group! {
