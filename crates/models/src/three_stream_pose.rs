@@ -383,25 +383,29 @@ mod tests {
     #[test]
     fn the_mask_changes_the_hypotheses() {
         let d = test_device();
-        let net = burn::module::Module::valid(&tiny(2).init(&d));
         let full = input(1, 5, &d);
         let empty = DensePoseInput {
             mask: Some(Tensor::zeros([1, 1, 32, 32], &d)),
             ..full.clone()
         };
-        let a: Vec<f32> = net
-            .forward(full)
-            .rotation_quat
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap();
-        let b: Vec<f32> = net
-            .forward(empty)
-            .rotation_quat
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap();
-        let diff: f32 = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).sum();
+        let quats = |net: &CbamPoseNet, x: DensePoseInput| -> Vec<f32> {
+            net.forward(x)
+                .rotation_quat
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap()
+        };
+        // A freshly initialised tiny mask stream is dead after its ReLUs for
+        // every input in about 1.5 % of inits (300 tried), so the change is
+        // asked of one of three nets; a stream that is not wired to the
+        // heads changes nothing in any of them.
+        let diff = (0..3)
+            .map(|_| {
+                let net = burn::module::Module::valid(&tiny(2).init(&d));
+                let (a, b) = (quats(&net, full.clone()), quats(&net, empty.clone()));
+                a.iter().zip(&b).map(|(x, y)| (x - y).abs()).sum::<f32>()
+            })
+            .fold(0.0f32, f32::max);
         assert!(diff > 1e-6, "the mask stream must reach the heads ({diff})");
     }
 

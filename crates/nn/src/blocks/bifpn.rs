@@ -16,7 +16,7 @@
 use crate::ops::max_pool2d;
 use burn::config::Config;
 use burn::module::{Module, Param};
-use burn::tensor::activation::{relu, silu};
+use burn::tensor::activation::relu;
 use burn::tensor::ops::MaxPoolOptions;
 
 use super::decoder::{ResizeMode, resize};
@@ -140,7 +140,7 @@ impl BiFpnLayer {
         for (k, i) in (0..n - 1).rev().enumerate() {
             let [_, _, h, w] = dims[i];
             let up = resize_to(td[i + 1].clone(), h, w);
-            td[i] = self.td_convs[k].forward(silu(fuse(
+            td[i] = self.td_convs[k].forward(crate::ops::silu(fuse(
                 &self.td_weights[k],
                 inputs[i].clone(),
                 vec![up],
@@ -163,7 +163,7 @@ impl BiFpnLayer {
             } else {
                 vec![td[i].clone(), down]
             };
-            out.push(self.out_convs[i - 1].forward(silu(fuse(
+            out.push(self.out_convs[i - 1].forward(crate::ops::silu(fuse(
                 &self.out_weights[i - 1],
                 inputs[i].clone(),
                 rest,

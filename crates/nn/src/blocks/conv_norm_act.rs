@@ -6,7 +6,7 @@ use crate::ops::{batch_norm, batch_norm_relu};
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
-use burn::tensor::activation::{leaky_relu, relu, sigmoid, silu};
+use burn::tensor::activation::{leaky_relu, relu, sigmoid};
 use burn::tensor::{Device, Tensor};
 
 /// An element-wise activation.
@@ -33,7 +33,7 @@ impl Activation {
         match *self {
             Activation::Relu => relu(x),
             Activation::LeakyRelu { slope } => leaky_relu(x, slope),
-            Activation::Silu => silu(x),
+            Activation::Silu => crate::ops::silu(x),
             Activation::Sigmoid => sigmoid(x),
             Activation::Identity => x,
         }

@@ -28,15 +28,17 @@
 //!
 //! [`max_pool2d`] is burn's `max_pool2d` on the same terms (symmetric
 //! padding, no partial windows in ceil mode; otherwise burn's), with the
-//! same switch.
+//! same switch; [`silu`] is burn's `silu` as one pass each way.
 
 mod batch_norm;
 pub mod conv_kernels;
 mod max_pool;
 pub mod norm_kernels;
+mod silu;
 
 pub use batch_norm::{batch_norm, batch_norm_relu};
 pub use max_pool::max_pool2d;
+pub use silu::{silu, silu_backward, silu_forward};
 
 use std::sync::atomic::{AtomicU8, Ordering};
 
