@@ -16,7 +16,6 @@
 //! (`--profile dev --workspace` reuses the test build's dependencies).
 
 use burn::module::Module;
-use burn::optim::GradientsParams;
 use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Point2, Point3, Vector2, Vector3};
@@ -32,6 +31,10 @@ use posekit_train::tasks::center_voting::{
 };
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use std::hint::black_box;
+
+#[path = "common/train_step.rs"]
+mod train_step;
+use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
@@ -158,18 +161,16 @@ fn bench_steps(c: &mut Criterion, group: &str, run: &CenterVotingRun, data: &Cen
         };
         let mut model = config.init(&ad).train();
         let mut optim = run.train.optimizer.init(0.0, None);
-        group.bench_function(name, |b| {
-            b.iter(|| {
-                let loss = center_loss(
-                    model.forward(batch.rgb.clone()),
-                    batch.targets.clone(),
-                    &loss_config,
-                    &weights,
-                )
-                .expect("the batch fits the network");
-                let grads = GradientsParams::from_grads(loss.total.backward(), &model);
-                model = optim.step(run.train.learning_rate, model.clone(), grads);
-            })
+        let lr = run.train.learning_rate;
+        bench_train_step(&mut group, name, &mut model, &mut optim, lr, |m| {
+            center_loss(
+                m.forward(batch.rgb.clone()),
+                batch.targets.clone(),
+                &loss_config,
+                &weights,
+            )
+            .expect("the batch fits the network")
+            .total
         });
     }
     group.finish();

@@ -24,12 +24,16 @@
 //! --workspace` reuses the test build's dependencies)
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::AdamConfig;
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 use criterion::{Criterion, criterion_group, criterion_main};
 use posekit_models::densefusion::{PoseBatch, best_hypotheses, object_indices};
 use posekit_train::Stage;
 use posekit_train::tasks::densefusion::{DenseFusionBatch, DenseFusionRun, densefusion_loss};
+
+#[path = "common/train_step.rs"]
+mod train_step;
+use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
@@ -119,14 +123,14 @@ fn densefusion(c: &mut Criterion) {
         let mut trained = model.fork(&ad).train();
         let mut optim = AdamConfig::new().init();
         let b_ad = batch(&run, &ad);
-        group.bench_function("train_step", |bench| {
-            bench.iter(|| {
-                let loss =
-                    densefusion_loss(&trained, b_ad.clone(), &run.schedule, &Stage::default());
-                let grads = GradientsParams::from_grads(loss.backward(), &trained);
-                trained = optim.step(1e-4, trained.clone(), grads);
-            })
-        });
+        bench_train_step(
+            &mut group,
+            "train_step",
+            &mut trained,
+            &mut optim,
+            1e-4,
+            |m| densefusion_loss(m, b_ad.clone(), &run.schedule, &Stage::default()),
+        );
         group.finish();
     }
 }

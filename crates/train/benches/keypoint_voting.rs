@@ -13,7 +13,7 @@
 //! (`--profile dev --workspace` reuses the test build's dependencies).
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::AdamConfig;
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Point2, Point3, Vector3};
@@ -25,6 +25,10 @@ use posekit_train::tasks::keypoint_voting::{
 };
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use std::hint::black_box;
+
+#[path = "common/train_step.rs"]
+mod train_step;
+use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
@@ -98,49 +102,56 @@ fn tiny_batch(classes: usize, [b, h, w]: [usize; 3], device: &Device) -> Keypoin
     }
 }
 
-fn train_step(c: &mut Criterion) {
-    const CLASSES: usize = 7;
-    let run = KeypointVotingRun::cpu_tiny();
-    let mut group = c.benchmark_group("keypoint_voting_cpu_tiny_b8_flex");
+/// One training step (forward, loss, backward, Adam) of `run`'s network
+/// for `classes` objects on a random batch of `batch` frames at `run`'s
+/// input size, timed as `group/train_step`.
+fn bench_step(
+    c: &mut Criterion,
+    group: &str,
+    run: &KeypointVotingRun,
+    classes: usize,
+    batch: usize,
+) {
+    let mut group = c.benchmark_group(group);
     group.sample_size(10);
     let ad = Device::flex().autodiff();
     let config = KeypointVotingConfig {
-        num_objects: CLASSES,
+        num_objects: classes,
         ..run.model.clone()
     };
     let mut model = config.init(&ad).train();
     let mut optim = AdamConfig::new().init();
-    let batch = tiny_batch(
-        CLASSES,
-        [run.train.batch_size, run.input.height, run.input.width],
-        &ad,
+    let data = tiny_batch(classes, [batch, run.input.height, run.input.width], &ad);
+    bench_train_step(
+        &mut group,
+        "train_step",
+        &mut model,
+        &mut optim,
+        1e-3,
+        |m| keypoint_loss(m, data.clone(), &run.loss, 1e-3, &[]).total,
     );
-    group.bench_function("train_step", |b| {
-        b.iter(|| {
-            let loss = keypoint_loss(&model, batch.clone(), &run.loss, 1e-3, &[]);
-            let grads = GradientsParams::from_grads(loss.total.backward(), &model);
-            model = optim.step(1e-3, model.clone(), grads);
-        })
-    });
     group.finish();
+}
 
+fn train_step(c: &mut Criterion) {
+    let tiny = KeypointVotingRun::cpu_tiny();
+    bench_step(
+        c,
+        "keypoint_voting_cpu_tiny_b8_flex",
+        &tiny,
+        7,
+        tiny.train.batch_size,
+    );
     // The paper's sizes: one object (a model per object, as on LINEMOD),
     // widths 256, 640×480, batch 1 (the paper's batch is not stated; a
     // step of batch B costs about B times this one).
-    let paper = KeypointVotingRun::default();
-    let mut group = c.benchmark_group("keypoint_voting_paper_640x480_b1_flex");
-    group.sample_size(10);
-    let mut model = paper.model.clone().init(&ad).train();
-    let mut optim = AdamConfig::new().init();
-    let batch = tiny_batch(1, [1, paper.input.height, paper.input.width], &ad);
-    group.bench_function("train_step", |b| {
-        b.iter(|| {
-            let loss = keypoint_loss(&model, batch.clone(), &paper.loss, 1e-3, &[]);
-            let grads = GradientsParams::from_grads(loss.total.backward(), &model);
-            model = optim.step(1e-3, model.clone(), grads);
-        })
-    });
-    group.finish();
+    bench_step(
+        c,
+        "keypoint_voting_paper_640x480_b1_flex",
+        &KeypointVotingRun::default(),
+        1,
+        1,
+    );
 }
 
 /// One object's network output at 640×480: a 100×100 square of the class,

@@ -12,7 +12,6 @@
 //! (`--profile dev --workspace` reuses the test build's dependencies).
 
 use burn::module::Module;
-use burn::optim::GradientsParams;
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
 use criterion::{Criterion, criterion_group, criterion_main};
 use posekit_models::MultiTaskVggConfig;
@@ -20,6 +19,10 @@ use posekit_train::OptimizerChoice;
 use posekit_train::tasks::multitask_vgg::{
     LabelWeights, MultiTaskBatch, MultiTaskVggRun, multitask_loss,
 };
+
+#[path = "common/train_step.rs"]
+mod train_step;
+use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
@@ -99,12 +102,8 @@ fn train_step(c: &mut Criterion) {
         let mut model = config.init(&ad).train();
         let mut optim = OptimizerChoice::keras_rmsprop().init(0.0, None);
         let x = batch(b, h, w, &ad);
-        group.bench_function(name, |bench| {
-            bench.iter(|| {
-                let loss = multitask_loss(&model, x.clone(), &run.loss, &weights);
-                let grads = GradientsParams::from_grads(loss.backward(), &model);
-                model = optim.step(1e-3, model.clone(), grads);
-            })
+        bench_train_step(&mut group, name, &mut model, &mut optim, 1e-3, |model| {
+            multitask_loss(model, x.clone(), &run.loss, &weights)
         });
     }
     group.finish();

@@ -12,10 +12,14 @@
 //! `cargo bench -p posekit-train --bench rgbd_classifier`.
 
 use burn::nn::loss::CrossEntropyLossConfig;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::AdamConfig;
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 use criterion::{Criterion, criterion_group, criterion_main};
 use posekit_train::tasks::rgbd_classifier::{RgbdClassifierRun, depth_channels};
+
+#[path = "common/train_step.rs"]
+mod train_step;
+use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
@@ -44,16 +48,19 @@ fn bench_run(c: &mut Criterion, name: &str, run: &RgbdClassifierRun) {
     let labels: Vec<i64> = (0..batch).map(|i| (i % CLASSES) as i64).collect();
     let labels = Tensor::<1, Int>::from_data(TensorData::new(labels, [batch]), &ad);
     let lr = run.train.learning_rate;
-    g.bench_function(format!("train_step_b{batch}"), |b| {
-        b.iter(|| {
+    bench_train_step(
+        &mut g,
+        format!("train_step_b{batch}"),
+        &mut model,
+        &mut optim,
+        lr,
+        |model| {
             let logits = model.forward(color.clone(), depth.clone()).logits;
-            let loss = CrossEntropyLossConfig::new()
+            CrossEntropyLossConfig::new()
                 .init(&ad)
-                .forward(logits, labels.clone());
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
-            model = optim.step(lr, model.clone(), grads);
-        })
-    });
+                .forward(logits, labels.clone())
+        },
+    );
     g.finish();
 }
 

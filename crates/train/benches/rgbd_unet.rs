@@ -10,11 +10,15 @@
 //! Figures in `docs/performance.md`. Run:
 //! `cargo bench -p posekit-train --bench rgbd_unet`.
 
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::AdamConfig;
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 use criterion::{Criterion, criterion_group, criterion_main};
 use posekit_models::RgbdUnetConfig;
 use posekit_train::tasks::rgbd_unet::{RgbdUnetRun, SegBatch, segmentation_loss};
+
+#[path = "common/train_step.rs"]
+mod train_step;
+use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
@@ -65,13 +69,14 @@ fn bench_config(c: &mut Criterion, name: &str, config: &RgbdUnetConfig, [h, w]: 
     let weights: Vec<f32> = (0..CLASSES)
         .map(|k| if k == 0 { 0.05 } else { 1.0 })
         .collect();
-    g.bench_function(format!("train_step_{BATCH}x{w}x{h}"), |b| {
-        b.iter(|| {
-            let loss = segmentation_loss(&model, data.clone(), &weights, 0.0);
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
-            model = optim.step(1e-3, model.clone(), grads);
-        })
-    });
+    bench_train_step(
+        &mut g,
+        format!("train_step_{BATCH}x{w}x{h}"),
+        &mut model,
+        &mut optim,
+        1e-3,
+        |model| segmentation_loss(model, data.clone(), &weights, 0.0),
+    );
     g.finish();
 }
 

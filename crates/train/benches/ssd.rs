@@ -10,10 +10,8 @@
 //! `cargo bench -p posekit-train --bench ssd` (set `POSEKIT_BENCH_FULL=1`
 //! for the full-width network, about a minute per sample).
 
-use std::collections::BTreeMap;
-
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::AdamConfig;
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 use criterion::{Criterion, criterion_group, criterion_main};
 use image::RgbImage;
@@ -21,6 +19,11 @@ use posekit_models::ssd::PostprocessConfig;
 use posekit_nn::losses::MultiboxLossConfig;
 use posekit_train::tasks::ssd::tiling::{TilingConfig, detect_tiled};
 use posekit_train::tasks::ssd::{DetectionClasses, DetectionDataConfig, SsdArch, TrainedSsd};
+use std::collections::BTreeMap;
+
+#[path = "common/train_step.rs"]
+mod train_step;
+use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
@@ -84,22 +87,24 @@ fn bench_config(c: &mut Criterion, name: &str, arch: &SsdArch) {
         .map(|i| if i % 50 == 0 { 2 } else { 0 })
         .collect();
     let labels = Tensor::<2, Int>::from_data(TensorData::new(labels, [8, 8732]), &ad);
-    g.bench_function("train_step_batch8", |b| {
-        b.iter(|| {
-            let out = model.forward(images.clone());
-            let l = loss
-                .forward(
-                    out.bbox_regression,
-                    out.cls_logits,
-                    offsets.clone(),
-                    labels.clone(),
-                )
-                .unwrap()
-                .loss;
-            let grads = GradientsParams::from_grads(l.backward(), &model);
-            model = optim.step(1e-4, model.clone(), grads);
-        })
-    });
+    bench_train_step(
+        &mut g,
+        "train_step_batch8",
+        &mut model,
+        &mut optim,
+        1e-4,
+        |m| {
+            let out = m.forward(images.clone());
+            loss.forward(
+                out.bbox_regression,
+                out.cls_logits,
+                offsets.clone(),
+                labels.clone(),
+            )
+            .unwrap()
+            .loss
+        },
+    );
     g.finish();
     let _ = model.num_params();
 }

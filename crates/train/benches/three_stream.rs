@@ -38,7 +38,7 @@
 //! the test build's dependencies).
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::AdamConfig;
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 use criterion::{Criterion, criterion_group, criterion_main};
 use posekit_models::densefusion::{DensePoseModel, PoseBatch, best_hypotheses, object_indices};
@@ -46,6 +46,10 @@ use posekit_train::Stage;
 use posekit_train::tasks::densefusion::{DenseFusionBatch, densefusion_loss};
 use posekit_train::tasks::rgbd_unet::{SegBatch, SegmenterConfig, segmentation_loss};
 use posekit_train::tasks::three_stream::{ThreeStreamPoseRun, ThreeStreamSegRun};
+
+#[path = "common/train_step.rs"]
+mod train_step;
+use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
@@ -100,13 +104,14 @@ fn segmentation(c: &mut Criterion) {
             let mut optim = AdamConfig::new().init();
             let b = seg_batch(run.train.batch_size, size, &ad);
             let weights = vec![1.0f32; OBJECTS + 1];
-            group.bench_function(format!("train_step_b{}", run.train.batch_size), |bench| {
-                bench.iter(|| {
-                    let loss = segmentation_loss(&net, b.clone(), &weights, 0.0);
-                    let grads = GradientsParams::from_grads(loss.backward(), &net);
-                    net = optim.step(1e-4, net.clone(), grads);
-                })
-            });
+            bench_train_step(
+                &mut group,
+                format!("train_step_b{}", run.train.batch_size),
+                &mut net,
+                &mut optim,
+                1e-4,
+                |net| segmentation_loss(net, b.clone(), &weights, 0.0),
+            );
         }
         group.finish();
     }
@@ -183,13 +188,14 @@ fn pose(c: &mut Criterion) {
         let mut net = run.model.init(OBJECTS, &ad).unwrap().train();
         let mut optim = AdamConfig::new().init();
         let b = pose_batch(&run, 8, &ad);
-        group.bench_function("train_step_b8", |bench| {
-            bench.iter(|| {
-                let loss = densefusion_loss(&net, b.clone(), &run.schedule, &Stage::default());
-                let grads = GradientsParams::from_grads(loss.backward(), &net);
-                net = optim.step(1e-4, net.clone(), grads);
-            })
-        });
+        bench_train_step(
+            &mut group,
+            "train_step_b8",
+            &mut net,
+            &mut optim,
+            1e-4,
+            |net| densefusion_loss(net, b.clone(), &run.schedule, &Stage::default()),
+        );
         group.finish();
     }
 }
