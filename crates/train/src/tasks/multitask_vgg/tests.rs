@@ -327,20 +327,21 @@ fn the_loss_falls_on_a_fixed_batch() {
     assert!((total - pose - dice).abs() < 1e-5, "{total} {pose} {dice}");
     assert!(dice > 0.5 && pose > 0.0);
     let mut losses = Vec::new();
-    for _ in 0..10 {
+    for _ in 0..20 {
         let loss = multitask_loss(&model, batch.clone(), &pose_only, &weights);
         losses.push(loss.clone().into_scalar::<f32>());
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         model = optim.step(1e-3, model, grads);
     }
     assert!(losses.iter().all(|l| l.is_finite()));
-    // Adam at 1e-3 on one batch oscillates once near the bottom (a run
-    // went 0.090 → 0.039 at step 5 → 0.048 at step 9, another passed
-    // with the same code: the initial weights are not reproducible while
-    // other tests draw random numbers at the same time), so the last five
-    // steps are judged by their best.
-    let late = losses[5..].iter().copied().fold(f32::INFINITY, f32::min);
-    assert!(late < 0.5 * losses[0], "{losses:?}");
+    // The initial weights are not reproducible while other tests draw
+    // random numbers at the same time, and the fall depends on them: over
+    // 60 seeds (a scratch run), 10 steps left the best of steps 5–9 above
+    // half the first loss for 8, while after 20 steps the best of the last
+    // 10 was at most 0.54 of it. The bound leaves room above that; steps
+    // that do not descend stay near 1.
+    let late = losses[10..].iter().copied().fold(f32::INFINITY, f32::min);
+    assert!(late < 0.7 * losses[0], "{losses:?}");
 }
 
 #[test]
