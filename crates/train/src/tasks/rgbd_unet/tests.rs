@@ -301,7 +301,11 @@ fn the_loss_falls_on_a_fixed_batch_and_matches_its_definition() {
         model = optim.step(1e-2, model, grads);
     }
     assert!(losses.iter().all(|l| l.is_finite()));
-    assert!(losses[39] < 0.5 * losses[0], "{losses:?}");
+    // The initial weights are not reproducible while other tests draw
+    // random numbers at the same time: over 40 seeds (a scratch run) the
+    // last loss was 0.30–0.56 of the first, so 0.5 failed for 3 of them.
+    // Steps that do not descend stay near 1.
+    assert!(losses[39] < 0.7 * losses[0], "{losses:?}");
 }
 
 #[test]
