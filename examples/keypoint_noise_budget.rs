@@ -92,11 +92,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         ..SynthConfig::default()
     };
     write_splits(&data, &base, &[TEST])?;
-    let class_ids: Vec<u32> = BopDataset::open(&data)?
-        .models_info()
-        .keys()
-        .copied()
-        .collect();
+    let class_ids = BopDataset::open(&data)?.object_ids();
     let settings = KeypointVotingRun::cpu_tiny().keypoints;
     let mut md = String::new();
     writeln!(

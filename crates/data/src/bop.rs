@@ -357,6 +357,12 @@ impl BopDataset {
         &self.models_info
     }
 
+    /// The ids of the dataset's objects (those of `models_info.json`), in
+    /// ascending order.
+    pub fn object_ids(&self) -> Vec<u32> {
+        self.models_info.keys().copied().collect()
+    }
+
     /// Path of an object's mesh.
     pub fn model_path(&self, obj_id: u32) -> PathBuf {
         self.root.join(format!("models/obj_{obj_id:06}.ply"))

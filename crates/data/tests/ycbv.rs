@@ -131,6 +131,7 @@ fn ycbv_to_bop_and_back_keeps_poses_and_masks() {
     .unwrap();
     let ds = BopDataset::open(out.path()).unwrap();
     assert_eq!(ds.models_info().len(), 21);
+    assert_eq!(ds.object_ids(), (1..=21).collect::<Vec<u32>>());
     // The mug is asymmetric, the foam brick symmetric (datasets-spec/ycbv.json).
     assert!(!ds.models_info()[&14].is_symmetric());
     assert!(ds.models_info()[&21].is_symmetric());

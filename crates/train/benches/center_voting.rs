@@ -189,12 +189,9 @@ fn train_step(c: &mut Criterion) {
         seed: 41,
     };
     write_splits(dir.path(), &base, &[split]).expect("the generator writes its frames");
-    let class_ids: Vec<u32> = BopDataset::open(dir.path())
+    let class_ids = BopDataset::open(dir.path())
         .expect("the generated dataset opens")
-        .models_info()
-        .keys()
-        .copied()
-        .collect();
+        .object_ids();
     let load = |run: &CenterVotingRun| {
         CenterDataset::from_bop(dir.path(), "train", &class_ids, &run.input, run.loss_points)
             .expect("the generated frames load")

@@ -1230,7 +1230,7 @@ impl CenterVotingRun {
     ) -> crate::Result<CenterVotingRunResult> {
         let ds = BopDataset::open(data)?;
         let class_ids: Vec<u32> = if self.objects.is_empty() {
-            ds.models_info().keys().copied().collect()
+            ds.object_ids()
         } else {
             self.objects.clone()
         };

@@ -1113,7 +1113,7 @@ impl KeypointVotingRun {
     ) -> Result<KeypointVotingRunResult> {
         let ds = BopDataset::open(data)?;
         let class_ids: Vec<u32> = if self.objects.is_empty() {
-            ds.models_info().keys().copied().collect()
+            ds.object_ids()
         } else {
             self.objects.clone()
         };

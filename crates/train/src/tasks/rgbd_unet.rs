@@ -964,7 +964,7 @@ impl<C: SegmenterConfig> SegmentationRun<C> {
         self.input.validate()?;
         let ds = BopDataset::open(data)?;
         let objects: Vec<u32> = if self.objects.is_empty() {
-            ds.models_info().keys().copied().collect()
+            ds.object_ids()
         } else {
             self.objects.clone()
         };
