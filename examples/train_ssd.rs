@@ -19,7 +19,8 @@
 //! detected tile by tile (20 tiles), and each object also alone in a
 //! 300×300 crop centred on it ([`check_tiled`]). The report gives the share
 //! of the objects found alone that the tiled pass finds, and the objects
-//! that the tiled pass reports twice (seam duplicates). Everything goes
+//! that the tiled pass reports more often than the crop alone (seam
+//! duplicates). Everything goes
 //! under `target/posekit-examples/ssd/` (`report.md`).
 //!
 //! The same training from the command line:
@@ -45,7 +46,7 @@ static ALLOC: posekit_nn::alloc::Allocator = posekit_nn::alloc::Allocator;
 
 const TRAIN: [SplitSpec<'static>; 1] = [SplitSpec {
     name: "train",
-    scenes: 45,
+    scenes: 100,
     seed: 1,
 }];
 const HELD_OUT: [SplitSpec<'static>; 2] = [
@@ -158,13 +159,14 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let tiled_s = t2.elapsed().as_secs_f64();
     writeln!(
         md,
-        "Tiled detection of 4 frames of 1280×960 ({} tiles each, score ≥ 0.3): {} objects of at least 2 % of a tile; {} found in a crop of their own, of which the tiled pass finds {} ({:.1} %); {} objects reported twice. {:.1} s.\n",
+        "Tiled detection of 4 frames of 1280×960 ({} tiles each, score ≥ 0.3): {} objects of at least 2 % of a tile; {} found in a crop of their own, of which the tiled pass finds {} ({:.1} %); {} seam duplicates (objects the tiled pass reports more often than the crop alone); {} objects reported more than once in their own crop. {:.1} s.\n",
         check.tiles,
         check.objects,
         check.found_alone,
         check.found_tiled,
         100.0 * check.recall(),
         check.duplicates,
+        check.repeated_alone,
         tiled_s
     )?;
     writeln!(

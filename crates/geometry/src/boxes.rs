@@ -295,6 +295,12 @@ pub struct TileMerge {
     /// edge and more than this share of the smaller lies inside the other.
     /// \[EXT\] 0.6; 1 turns the rule off (a plain NMS).
     pub min_cover: f64,
+    /// Two boxes of a class from different tiles are also one object when
+    /// either is cut and, clipped to the part of the frame that both tiles
+    /// see, they overlap by more than this IoU: the two pieces of an object
+    /// much wider than the overlap share only the overlap band, so
+    /// `min_cover` misses them. \[EXT\] 0.5; 1 turns the rule off.
+    pub min_band_iou: f64,
     /// A box edge within this many pixels of a tile's inner edge is cut.
     /// \[EXT\] 2.
     pub edge_margin: f64,
@@ -305,6 +311,7 @@ impl Default for TileMerge {
         Self {
             nms_threshold: 0.45,
             min_cover: 0.6,
+            min_band_iou: 0.5,
             edge_margin: 2.0,
         }
     }
@@ -321,15 +328,47 @@ fn is_cut(b: &BBox, tile: &Tile, (width, height): (usize, usize), margin: f64) -
         || (tile.y0 + tile.height < height && b.y2 >= y1 - margin)
 }
 
+/// The part of the image inside both `a` and `b`, if any.
+fn overlap(a: &BBox, b: &BBox) -> Option<BBox> {
+    let r = BBox {
+        x1: a.x1.max(b.x1),
+        y1: a.y1.max(b.y1),
+        x2: a.x2.min(b.x2),
+        y2: a.y2.min(b.y2),
+    };
+    (r.x1 < r.x2 && r.y1 < r.y2).then_some(r)
+}
+
+/// IoU of `a` and `b` clipped to `view` (0 when either misses it).
+fn iou_within(a: &BBox, b: &BBox, view: &BBox) -> f64 {
+    match (overlap(a, view), overlap(b, view)) {
+        (Some(a), Some(b)) => a.iou(&b),
+        _ => 0.0,
+    }
+}
+
+/// A candidate or kept box of [`merge_tile_detections`].
+#[derive(Clone, Copy)]
+struct Kept {
+    det: Detection,
+    /// Touches an inner tile edge (a piece of the object).
+    cut: bool,
+    /// The part of the frame its tiles see (their bounding box).
+    seen: BBox,
+}
+
 /// Maps per-tile detections (in tile pixels) back to the `width × height`
 /// image and merges them, best score first. An object that crosses a seam
 /// shows whole in one tile and cut in its neighbour, and the cut box
 /// overlaps the whole one by little IoU, so a plain NMS keeps both. Here a
 /// candidate of the same class as a kept box is one object with it when
 /// either touches an inner tile edge and more than `min_cover` of the
-/// smaller lies inside the other: a whole view then replaces a kept piece,
-/// two pieces (of an object larger than the overlap) merge into their
-/// union, and a piece of a kept whole box is dropped. Otherwise a
+/// smaller lies inside the other, or the two, clipped to the part of the
+/// frame both tiles see, overlap by IoU above `min_band_iou` (the pieces of
+/// an object wider than the overlap). A kept piece then becomes its union
+/// with the candidate (a whole view replaces it, two pieces join, and a
+/// smaller box inside the piece, a view of a part of the object, leaves it
+/// as it is), and a candidate joining a kept whole box is dropped. Otherwise a
 /// candidate is suppressed at IoU above `nms_threshold`. Detections with a
 /// non-finite score or an invalid box are dropped.
 pub fn merge_tile_detections(
@@ -337,52 +376,68 @@ pub fn merge_tile_detections(
     image: (usize, usize),
     merge: &TileMerge,
 ) -> Vec<Detection> {
-    let candidates: Vec<(Detection, bool)> = per_tile
+    let candidates: Vec<Kept> = per_tile
         .iter()
         .flat_map(|(tile, dets)| {
+            let seen = BBox {
+                x1: tile.x0 as f64,
+                y1: tile.y0 as f64,
+                x2: (tile.x0 + tile.width) as f64,
+                y2: (tile.y0 + tile.height) as f64,
+            };
             dets.iter().map(move |d| {
-                let bbox = d.bbox.translate(tile.x0 as f64, tile.y0 as f64);
-                (
-                    Detection { bbox, ..*d },
-                    is_cut(&bbox, tile, image, merge.edge_margin),
-                )
+                let bbox = d.bbox.translate(seen.x1, seen.y1);
+                Kept {
+                    det: Detection { bbox, ..*d },
+                    cut: is_cut(&bbox, tile, image, merge.edge_margin),
+                    seen,
+                }
             })
         })
-        .filter(|(d, _)| d.score.is_finite() && d.bbox.is_valid())
+        .filter(|c| c.det.score.is_finite() && c.det.bbox.is_valid())
         .collect();
     let mut order: Vec<usize> = (0..candidates.len()).collect();
-    order.sort_by(|&a, &b| candidates[b].0.score.total_cmp(&candidates[a].0.score));
-    let mut kept: Vec<(Detection, bool)> = Vec::new();
+    order.sort_by(|&a, &b| candidates[b].det.score.total_cmp(&candidates[a].det.score));
+    let mut kept: Vec<Kept> = Vec::new();
     for i in order {
-        let (d, cut) = candidates[i];
+        let c = &candidates[i];
+        let d = &c.det;
         let mut suppressed = false;
-        for (k, k_cut) in kept.iter_mut().filter(|(k, _)| k.class_id == d.class_id) {
-            let smaller = d.bbox.area().min(k.bbox.area());
-            let same_object = (cut || *k_cut)
-                && smaller > 0.0
-                && k.bbox.intersection_area(&d.bbox) / smaller > merge.min_cover;
+        for k in kept.iter_mut().filter(|k| k.det.class_id == d.class_id) {
+            let smaller = d.bbox.area().min(k.det.bbox.area());
+            let covered =
+                smaller > 0.0 && k.det.bbox.intersection_area(&d.bbox) / smaller > merge.min_cover;
+            let same_object = (c.cut || k.cut)
+                && (covered
+                    || overlap(&c.seen, &k.seen).is_some_and(|both| {
+                        // Only for a tile that sees more than the kept
+                        // box's tiles: within one tile this is plain NMS.
+                        both != c.seen
+                            && iou_within(&d.bbox, &k.det.bbox, &both) > merge.min_band_iou
+                    }));
             if same_object {
-                match (*k_cut, cut) {
-                    (true, false) => {
-                        k.bbox = d.bbox;
-                        *k_cut = false;
-                    }
-                    (true, true) => k.bbox = k.bbox.union(&d.bbox),
-                    (false, _) => {}
+                if k.cut {
+                    // A kept piece grows by whatever joins it: a whole view
+                    // (the union is that view), another piece, or a part
+                    // box inside it (no change). It is whole from then on
+                    // only when a larger whole view joined it.
+                    k.cut = c.cut || d.bbox.area() < k.det.bbox.area();
+                    k.det.bbox = k.det.bbox.union(&d.bbox);
+                    k.seen = k.seen.union(&c.seen);
                 }
                 suppressed = true;
                 break;
             }
-            if k.bbox.iou(&d.bbox) > merge.nms_threshold {
+            if k.det.bbox.iou(&d.bbox) > merge.nms_threshold {
                 suppressed = true;
                 break;
             }
         }
         if !suppressed {
-            kept.push((d, cut));
+            kept.push(*c);
         }
     }
-    kept.into_iter().map(|(d, _)| d).collect()
+    kept.into_iter().map(|k| k.det).collect()
 }
 
 #[cfg(test)]
@@ -514,9 +569,10 @@ mod tests {
         assert_eq!(merged.len(), 1);
         assert_eq!(merged[0].bbox.to_array(), [280.0, 100.0, 340.0, 150.0]);
         assert_eq!(merged[0].score, 0.9);
-        // A plain NMS (cover rule off) keeps both.
+        // A plain NMS (both rules off) keeps both.
         let plain = TileMerge {
             min_cover: 1.0,
+            min_band_iou: 1.0,
             ..TileMerge::default()
         };
         assert_eq!(merge_tile_detections(&seam, image, &plain).len(), 2);
@@ -530,6 +586,65 @@ mod tests {
         let merged = merge_tile_detections(&wide, image, &TileMerge::default());
         assert_eq!(merged.len(), 1);
         assert_eq!(merged[0].bbox.to_array(), [220.0, 100.0, 400.0, 150.0]);
+        // Wider still, [150, 400]: the pieces [150, 300] and [245, 400]
+        // share 55 of the smaller's 150 px (under `min_cover`), but inside
+        // the band x 245–300 that both tiles see they are the same box.
+        let wider = [
+            (tile(0), vec![det(b(150.0, 100.0, 300.0, 150.0), 0.8)]),
+            (tile(245), vec![det(b(0.0, 102.0, 155.0, 150.0), 0.7)]),
+        ];
+        let merged = merge_tile_detections(&wider, image, &TileMerge::default());
+        assert_eq!(merged.len(), 1);
+        assert_eq!(merged[0].bbox.to_array(), [150.0, 100.0, 400.0, 150.0]);
+        let cover_only = TileMerge {
+            min_band_iou: 1.0,
+            ..TileMerge::default()
+        };
+        assert_eq!(merge_tile_detections(&wider, image, &cover_only).len(), 2);
+        // Two objects of one class side by side in the band, [230, 270]
+        // and [275, 330]: each tile sees one whole and one cut; the cut
+        // views join their own objects only.
+        let pair = [
+            (
+                tile(0),
+                vec![
+                    det(b(230.0, 100.0, 270.0, 150.0), 0.9),
+                    det(b(275.0, 100.0, 300.0, 150.0), 0.8),
+                ],
+            ),
+            (
+                tile(245),
+                vec![
+                    det(b(0.0, 100.0, 25.0, 150.0), 0.85),
+                    det(b(30.0, 100.0, 85.0, 150.0), 0.7),
+                ],
+            ),
+        ];
+        let merged = merge_tile_detections(&pair, image, &TileMerge::default());
+        let boxes: Vec<[f64; 4]> = merged.iter().map(|d| d.bbox.to_array()).collect();
+        assert_eq!(
+            boxes,
+            [[230.0, 100.0, 270.0, 150.0], [275.0, 100.0, 330.0, 150.0]]
+        );
+        // Object [260, 100, 320, 150]: tile 0's piece [260, 300] and, at
+        // lower scores, tile 1's box [270, 110, 290, 140] inside the piece
+        // (a view of a part of the object) and its whole view. The part
+        // leaves the piece as it is (it used to replace it, and the whole
+        // view then stood beside it), and the whole view replaces it.
+        let part = [
+            (tile(0), vec![det(b(260.0, 100.0, 300.0, 150.0), 0.9)]),
+            (
+                tile(245),
+                vec![
+                    det(b(25.0, 110.0, 45.0, 140.0), 0.6),
+                    det(b(15.0, 100.0, 75.0, 150.0), 0.5),
+                ],
+            ),
+        ];
+        let merged = merge_tile_detections(&part, image, &TileMerge::default());
+        assert_eq!(merged.len(), 1);
+        assert_eq!(merged[0].bbox.to_array(), [260.0, 100.0, 320.0, 150.0]);
+        assert_eq!(merged[0].score, 0.9);
         // Another class or a box away from the seam is not merged.
         let apart = [
             (tile(0), vec![det(b(280.0, 100.0, 300.0, 150.0), 0.9)]),

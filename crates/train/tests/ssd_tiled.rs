@@ -57,13 +57,15 @@ fn tiled_detection_matches_detection_alone_without_seam_duplicates() {
     }
     eprintln!("{check:?}");
     assert_eq!(check.tiles, 20);
-    // Not vacuous: the detector finds most objects alone (28 of 40).
-    assert!(check.found_alone >= 25, "{check:?}");
+    // Not vacuous: the detector finds nearly every object alone (38 of 40).
+    assert!(check.found_alone >= 35, "{check:?}");
+    // The target: 90 %. This detector: 38 of 38. The merge rule
+    // before 2026-12-14 (a small box of a part of an object replaced a cut
+    // piece, and the two pieces of an object much wider than the overlap
+    // stayed apart) found 36 of them, and three objects twice.
+    assert!(check.recall() >= 0.9, "{check:?}");
     assert_eq!(check.duplicates, 0, "{check:?}");
-    // The target is 0.9. This small detector reaches 23 of 28
-    // (0.82): the misses are views it scores just above 0.3 alone and just
-    // below at a tile's edge, not merge failures (every one has a tile
-    // detection at IoU > 0.5). The bound guards the merge: the first rule
-    // (whole boxes ranked first) gave 21 of 28. The target stays open.
-    assert!(check.recall() >= 0.8, "{check:?}");
+    // The detector's own repeats (a whole box and one of a part, alone as
+    // in the tiled pass): three objects, not counted as seam duplicates.
+    assert!(check.repeated_alone <= 5, "{check:?}");
 }

@@ -905,7 +905,8 @@ impl Default for SsdRun {
 impl SsdRun {
     /// The CPU-budget run of `cargo run --example train_ssd` (\[EXT\]): the
     /// network at width/8 with batch norm (it trains from scratch), batch
-    /// 8, Adam 2e-3 with a cosine decay.
+    /// 8, Adam 2e-3 with a cosine decay over 24 epochs (the example's 1 000
+    /// frames: about 10 minutes on 2 cores, release build).
     pub fn cpu_tiny() -> Self {
         Self {
             model: SsdArch {
@@ -913,7 +914,7 @@ impl SsdRun {
                 batch_norm: true,
             },
             train: crate::trainer::TrainConfig {
-                epochs: 8,
+                epochs: 24,
                 batch_size: 8,
                 learning_rate: 2e-3,
                 lr_schedule: crate::trainer::LrSchedule::Cosine,

@@ -7,11 +7,13 @@
 //! are mapped back and merged. An object that crosses a seam shows whole in
 //! one tile and cut in its neighbour; the cut box touches the neighbour's
 //! inner edge and overlaps the whole one by little IoU, so a plain NMS
-//! keeps both. The merge ([`merge_tile_detections`]) therefore treats two boxes of a
-//! class as one object when either is cut and the smaller lies mostly
-//! (`min_cover`) inside the other: the whole view replaces the piece, and
-//! the pieces of an object larger than the overlap (cut in every tile)
-//! merge into their union. \[GAP\] in the paper
+//! keeps both. The merge ([`merge_tile_detections`]) therefore treats two
+//! boxes of a class as one object when either is cut and the smaller lies
+//! mostly (`min_cover`) inside the other, or when, from different tiles,
+//! they agree inside the part of the frame both tiles see (`min_band_iou`;
+//! the pieces of an object much wider than the overlap, cut in every tile,
+//! share only that band). A kept piece becomes its union with what joins
+//! it: the whole view replaces it and pieces join. \[GAP\] in the paper
 //! (seed-000-spec §3.1, erratum 9): overlap and merge rule.
 //!
 //! **Tracking.** [`CropTracker`] centres a window on the previous box,
@@ -130,8 +132,13 @@ pub struct TiledCheck {
     pub found_alone: usize,
     /// Of those, found by the tiled pass too.
     pub found_tiled: usize,
-    /// Objects the tiled pass reports more than once.
+    /// Seam duplicates: objects the tiled pass reports more than once and
+    /// more often than the detector does in a crop of their own.
     pub duplicates: usize,
+    /// Objects the detector reports more than once in a crop of their own
+    /// (a box of the whole object and one of a part of it, say): its own
+    /// repeats, which tiling does not add.
+    pub repeated_alone: usize,
     /// Tiles of the frame.
     pub tiles: usize,
 }
@@ -143,6 +150,7 @@ impl TiledCheck {
         self.found_alone += other.found_alone;
         self.found_tiled += other.found_tiled;
         self.duplicates += other.duplicates;
+        self.repeated_alone += other.repeated_alone;
         self.tiles = other.tiles;
     }
 
@@ -159,9 +167,11 @@ impl TiledCheck {
 /// Runs [`detect_tiled`] on `frame` and detects each of `objects` (box in
 /// frame pixels, class) alone in a `config.tile`-sized crop centred on it
 /// (shifted to stay inside the frame). An object is found when a detection
-/// of its class with at least `min_score` overlaps it by IoU > 0.5; it is
-/// duplicated when the tiled pass has more than one such detection on it
-/// (IoU > 0.5, or more than half of the detection inside the object).
+/// of its class with at least `min_score` overlaps it by IoU > 0.5. A
+/// detection is on the object when it has its class, at least `min_score`,
+/// and IoU > 0.5 with it or more than half of its box inside it (a piece
+/// cut at a seam); the object is a seam duplicate when the tiled pass has
+/// more than one detection on it and more than the crop alone has.
 pub fn check_tiled<D: Detector + ?Sized>(
     detector: &D,
     frame: &RgbImage,
@@ -188,6 +198,15 @@ pub fn check_tiled<D: Detector + ?Sized>(
             .filter(|d| d.class_id == class && d.score >= min_score && d.bbox.iou(b) > 0.5)
             .count()
     };
+    let on_object = |dets: &[Detection], b: &BBox, class: usize| {
+        dets.iter()
+            .filter(|d| {
+                d.class_id == class
+                    && d.score >= min_score
+                    && (d.bbox.iou(b) > 0.5 || d.bbox.intersection_area(b) > 0.5 * d.bbox.area())
+            })
+            .count()
+    };
     let mut out = TiledCheck {
         objects: objects.len(),
         tiles: tiled.tiles.len(),
@@ -195,19 +214,15 @@ pub fn check_tiled<D: Detector + ?Sized>(
     };
     for (((b, class), (x0, y0)), dets) in objects.iter().zip(&origins).zip(&alone) {
         let local = b.translate(-x0, -y0);
-        // On the object: IoU > 0.5, or more than half of the box inside it
-        // (a piece cut at a seam).
-        let on_object = tiled
-            .detections
-            .iter()
-            .filter(|d| {
-                d.class_id == *class
-                    && d.score >= min_score
-                    && (d.bbox.iou(b) > 0.5 || d.bbox.intersection_area(b) > 0.5 * d.bbox.area())
-            })
-            .count();
-        if on_object > 1 {
+        let (tiled_on, alone_on) = (
+            on_object(&tiled.detections, b, *class),
+            on_object(dets, &local, *class),
+        );
+        if tiled_on > 1 && tiled_on > alone_on {
             out.duplicates += 1;
+        }
+        if alone_on > 1 {
+            out.repeated_alone += 1;
         }
         if found(dets, &local, *class) > 0 {
             out.found_alone += 1;
@@ -501,6 +516,7 @@ pub(crate) mod tests {
                 found_alone: 3,
                 found_tiled: 3,
                 duplicates: 0,
+                repeated_alone: 0,
                 tiles: 20,
             }
         );
@@ -508,6 +524,7 @@ pub(crate) mod tests {
         let plain = TilingConfig {
             merge: TileMerge {
                 min_cover: 1.0,
+                min_band_iou: 1.0,
                 ..TileMerge::default()
             },
             ..TilingConfig::default()
@@ -521,6 +538,13 @@ pub(crate) mod tests {
         let blind = Oracle { objects: vec![] };
         let c = check_tiled(&blind, &frame, &objects, &TilingConfig::default(), 0.3).unwrap();
         assert_eq!((c.found_alone, c.found_tiled, c.recall()), (0, 0, 1.0));
+        // A detector that also boxes a part of the third object, alone as
+        // in the tiled pass: its own repeat, not a seam duplicate.
+        let mut seen = objects.clone();
+        seen.push((bx(1005.0, 505.0, 1020.0, 520.0), 2));
+        let parts = Oracle { objects: seen };
+        let c = check_tiled(&parts, &frame, &objects, &TilingConfig::default(), 0.3).unwrap();
+        assert_eq!((c.duplicates, c.repeated_alone, c.found_tiled), (0, 1, 3));
     }
 
     #[test]
@@ -533,6 +557,7 @@ pub(crate) mod tests {
         let plain = TilingConfig {
             merge: TileMerge {
                 min_cover: 1.0,
+                min_band_iou: 1.0,
                 ..TileMerge::default()
             },
             ..TilingConfig::default()
