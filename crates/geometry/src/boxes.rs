@@ -201,6 +201,18 @@ pub struct Tile {
     pub height: usize,
 }
 
+impl Tile {
+    /// The tile's area of the image, in image pixels.
+    pub fn rect(&self) -> BBox {
+        BBox {
+            x1: self.x0 as f64,
+            y1: self.y0 as f64,
+            x2: (self.x0 + self.width) as f64,
+            y2: (self.y0 + self.height) as f64,
+        }
+    }
+}
+
 /// A cover of an image by fixed-size, evenly spread, overlapping tiles.
 ///
 /// Along each axis the grid uses the fewest tiles whose overlaps are all at
@@ -320,12 +332,11 @@ impl Default for TileMerge {
 /// Whether `b` (image pixels) touches an edge of `tile` that is not the
 /// edge of the `width × height` image.
 fn is_cut(b: &BBox, tile: &Tile, (width, height): (usize, usize), margin: f64) -> bool {
-    let (x0, y0) = (tile.x0 as f64, tile.y0 as f64);
-    let (x1, y1) = (x0 + tile.width as f64, y0 + tile.height as f64);
-    (tile.x0 > 0 && b.x1 <= x0 + margin)
-        || (tile.y0 > 0 && b.y1 <= y0 + margin)
-        || (tile.x0 + tile.width < width && b.x2 >= x1 - margin)
-        || (tile.y0 + tile.height < height && b.y2 >= y1 - margin)
+    let r = tile.rect();
+    (tile.x0 > 0 && b.x1 <= r.x1 + margin)
+        || (tile.y0 > 0 && b.y1 <= r.y1 + margin)
+        || (tile.x0 + tile.width < width && b.x2 >= r.x2 - margin)
+        || (tile.y0 + tile.height < height && b.y2 >= r.y2 - margin)
 }
 
 /// The part of the image inside both `a` and `b`, if any.
@@ -379,12 +390,7 @@ pub fn merge_tile_detections(
     let candidates: Vec<Kept> = per_tile
         .iter()
         .flat_map(|(tile, dets)| {
-            let seen = BBox {
-                x1: tile.x0 as f64,
-                y1: tile.y0 as f64,
-                x2: (tile.x0 + tile.width) as f64,
-                y2: (tile.y0 + tile.height) as f64,
-            };
+            let seen = tile.rect();
             dets.iter().map(move |d| {
                 let bbox = d.bbox.translate(seen.x1, seen.y1);
                 Kept {
