@@ -5,7 +5,7 @@
 //! scenes.
 //!
 //! ```text
-//! cargo run --release --example train_rgbd_unet [-- [--ablation] [--merge-look-alikes]]
+//! cargo run --release --example train_rgbd_unet [-- [--ablation] [--split-look-alikes]]
 //! ```
 //!
 //! It writes a BOP dataset with three splits rendered from different seeds
@@ -14,9 +14,10 @@
 //! frame and reports the paper's metrics, mIoU and mPA over the seven
 //! objects and the background, at the frames' own 640×480 resolution.
 //! `--ablation` also trains the same network without its depth branch on
-//! the same data and budget, and reports both. `--merge-look-alikes`
-//! segments the mug and the cup (same texture, one has a handle) as one
-//! class, which the UAV pipeline's classifier splits. Everything goes under
+//! the same data and budget, and reports both. The mug and the cup (same
+//! texture, one has a handle) are one class, as in the UAV system, whose
+//! RGB-D classifier splits them (`RgbdUnetRun::cpu_tiny`);
+//! `--split-look-alikes` segments them as two classes instead. Everything goes under
 //! `target/posekit-examples/rgbd-unet/`: a Markdown report (`report.md`),
 //! each run's label PNGs (`run-K/labels/`) and a few side-by-side pictures
 //! (`run-K/frame-*.png`: colour, ground truth, prediction).
@@ -69,27 +70,29 @@ fn main() {
 }
 
 /// The runs to train: the two-branch network, then with `--ablation` the
-/// colour-only one; `--merge-look-alikes` segments the mug and the cup as
-/// one class in both.
+/// colour-only one; `--split-look-alikes` segments the mug and the cup as
+/// two classes in both.
 /// The named runs and the command-line flags that chose them.
 type Runs = (Vec<(&'static str, RgbdUnetRun)>, String);
 
 fn runs() -> Result<Runs, String> {
-    let (mut ablation, mut merge) = (false, false);
+    let (mut ablation, mut split) = (false, false);
     for arg in std::env::args().skip(1) {
         match arg.as_str() {
             "--ablation" => ablation = true,
-            "--merge-look-alikes" => merge = true,
-            _ => return Err("usage: train_rgbd_unet [--ablation] [--merge-look-alikes]".into()),
+            "--split-look-alikes" => split = true,
+            _ => return Err("usage: train_rgbd_unet [--ablation] [--split-look-alikes]".into()),
         }
     }
-    let flags = [(ablation, " --ablation"), (merge, " --merge-look-alikes")]
+    let flags = [(ablation, " --ablation"), (split, " --split-look-alikes")]
         .iter()
         .filter(|f| f.0)
         .map(|f| f.1)
         .collect::<String>();
     let mut full = RgbdUnetRun::cpu_tiny();
-    full.merge_look_alikes = merge;
+    if split {
+        full.merge_look_alikes = false;
+    }
     let mut runs = vec![("colour + depth (two branches)", full.clone())];
     if ablation {
         let mut rgb = full;

@@ -241,6 +241,13 @@ pub enum ClassWeighting {
     /// `f_c` the share of class `c` among the pixels of the training frames
     /// where `c` appears. \[EXT\]
     MedianFrequency,
+    /// The square root of the median-frequency weights,
+    /// `w_c = √(median(f) / f_c)`: the rare classes still weigh more than
+    /// the background, but by far less, so the network trades fewer false
+    /// positives for its recall (with the full weights the background of
+    /// these frames counts 1/40 of an object pixel, and the objects'
+    /// masks come out too large). \[EXT\]
+    SqrtMedianFrequency,
 }
 
 /// The class weights of `labels` (one label map per frame) over
@@ -278,8 +285,13 @@ pub fn class_weights(weighting: ClassWeighting, labels: &[&[u8]], num_classes: u
     } else {
         0.5 * (seen[seen.len() / 2 - 1] + seen[seen.len() / 2])
     };
+    let power = if weighting == ClassWeighting::SqrtMedianFrequency {
+        0.5
+    } else {
+        1.0
+    };
     freq.iter()
-        .map(|f| f.map_or(1.0, |f| (median / f) as f32))
+        .map(|f| f.map_or(1.0, |f| (median / f).powf(power) as f32))
         .collect()
 }
 
@@ -863,12 +875,16 @@ impl Default for RgbdUnetRun {
 
 impl RgbdUnetRun {
     /// The CPU configuration of the example: 160×120 input, widths
-    /// 8/16/32/64 with a 64-wide bottleneck, median-frequency class weights
-    /// (on these frames 96 % of the pixels are background, and the plain
-    /// cross-entropy first learns to predict background everywhere), Adam
-    /// 3e-3 with cosine decay, batch 8, 14 epochs: what the example's
-    /// 15-minute budget holds on a 2-core machine with room for a slower
-    /// day (one epoch of its 600 frames took 52–56 s, release build).
+    /// 8/16/32/64 with a 64-wide bottleneck; the square root of the
+    /// median-frequency class weights plus a soft-dice term of weight 1 (on
+    /// these frames 96 % of the pixels are background: the plain
+    /// cross-entropy first learns to predict background everywhere, and the
+    /// full median-frequency weights make every object's mask too large);
+    /// the mug and the cup as one class, which the UAV system's RGB-D
+    /// classifier splits; Adam 3e-3 with cosine decay, batch 8, 14 epochs:
+    /// what the example's 15-minute budget holds on a 2-core machine with
+    /// room for a slower day (one epoch of its 600 frames took 24–32 s on
+    /// 2026-12-14, 47–57 s on an older host, release build).
     pub fn cpu_tiny() -> Self {
         Self {
             model: RgbdUnetConfig::new(0)
@@ -879,7 +895,9 @@ impl RgbdUnetRun {
                 height: 120,
                 ..SegInputConfig::default()
             },
-            class_weighting: ClassWeighting::MedianFrequency,
+            class_weighting: ClassWeighting::SqrtMedianFrequency,
+            dice_weight: 1.0,
+            merge_look_alikes: true,
             train: TrainConfig {
                 epochs: 14,
                 learning_rate: 3e-3,

@@ -14,6 +14,10 @@ fn median_frequency_weights_by_hand() {
     for (got, want) in w.iter().zip(expected) {
         assert!((f64::from(*got) - want).abs() < 1e-6, "{w:?}");
     }
+    let sqrt = class_weights(ClassWeighting::SqrtMedianFrequency, &[&a, &b], 4);
+    for (got, want) in sqrt.iter().zip(expected) {
+        assert!((f64::from(*got) - want.sqrt()).abs() < 1e-6, "{sqrt:?}");
+    }
     assert_eq!(
         class_weights(ClassWeighting::Uniform, &[&a, &b], 4),
         vec![1.0; 4]
