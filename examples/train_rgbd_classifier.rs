@@ -18,7 +18,7 @@
 //! The same run from the command line:
 //!
 //! ```text
-//! posekit synth --out DATA --split train --scenes 40 --frames-per-scene 10 --seed 1
+//! posekit synth --out DATA --split train --scenes 120 --frames-per-scene 10 --seed 1
 //! posekit synth --out DATA --split val   --scenes 4  --frames-per-scene 10 --seed 2
 //! posekit synth --out DATA --split test  --scenes 12 --frames-per-scene 10 --seed 3
 //! posekit train rgbd-classifier --data DATA --out RUN
@@ -40,7 +40,7 @@ static ALLOC: posekit_nn::alloc::Allocator = posekit_nn::alloc::Allocator;
 const SPLITS: [SplitSpec<'static>; 3] = [
     SplitSpec {
         name: "train",
-        scenes: 40,
+        scenes: 120,
         seed: 1,
     },
     SplitSpec {

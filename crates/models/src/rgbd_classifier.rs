@@ -53,6 +53,12 @@ pub struct RgbdClassifierConfig {
     /// halvings); this field is what the training task resizes crops to.
     #[config(default = 64)]
     pub input_size: usize,
+    /// 3×3 convolutions per stage, before its max-pooling. \[VAGUE\]: the
+    /// paper shows one convolution and one pooling per stage (spec §3.4:
+    /// one); 2 is VGG's stage, which sees a few-pixel relief (a handle in
+    /// front of a body) at every scale before pooling halves it. \[EXT\]
+    #[config(default = 1)]
+    pub convs_per_stage: usize,
 }
 
 impl RgbdClassifierConfig {
@@ -75,6 +81,10 @@ impl RgbdClassifierConfig {
             "RgbdClassifier: input channels must be positive"
         );
         assert!(
+            self.convs_per_stage > 0,
+            "RgbdClassifier: convs_per_stage must be positive"
+        );
+        assert!(
             self.input_size >= 16,
             "RgbdClassifier: input_size must be at least 16 (four 2× poolings)"
         );
@@ -87,7 +97,8 @@ impl RgbdClassifierConfig {
             let mut c = in_channels;
             self.widths
                 .iter()
-                .map(|&w| {
+                .flat_map(|&w| std::iter::repeat_n(w, self.convs_per_stage))
+                .map(|w| {
                     let conv = ConvNormActConfig::new(c, w)
                         .with_norm(self.batch_norm)
                         .init(device);
@@ -102,6 +113,7 @@ impl RgbdClassifierConfig {
             pool: MaxPool2dConfig::new([2, 2]).with_strides([2, 2]).init(),
             global: AdaptiveAvgPool2dConfig::new([1, 1]).init(),
             fc: LinearConfig::new(self.widths[3], self.num_classes).init(device),
+            convs_per_stage: self.convs_per_stage,
         }
     }
 }
@@ -114,9 +126,10 @@ impl RgbdClassifierConfig {
 /// - logits `[B, K]`; fused features `[B, widths[3]]`
 #[derive(Module, Debug)]
 pub struct RgbdClassifier {
-    /// Colour branch: four convolution stages.
+    /// Colour branch: the convolutions of four stages, stage by stage
+    /// (`convs_per_stage` each).
     pub color: Vec<ConvNormAct>,
-    /// Depth branch: four convolution stages.
+    /// Depth branch, laid out as the colour branch.
     pub depth: Vec<ConvNormAct>,
     /// 2×2 max-pooling after every stage (its settings; it runs through
     /// `posekit_nn::ops::max_pool2d`, posekit's kernel on flex).
@@ -125,6 +138,9 @@ pub struct RgbdClassifier {
     pub global: AdaptiveAvgPool2d,
     /// The classifier over the fused vector.
     pub fc: Linear,
+    /// Convolutions per stage: the max-pooling follows every
+    /// `convs_per_stage`-th convolution.
+    pub convs_per_stage: usize,
 }
 
 /// What [`RgbdClassifier::forward`] returns.
@@ -152,9 +168,12 @@ impl RgbdClassifier {
         max_pool2d(x, options)
     }
 
-    fn branch(&self, stages: &[ConvNormAct], mut x: Tensor<4>) -> Tensor<2> {
-        for stage in stages {
-            x = self.pool_stage(stage.forward(x));
+    fn branch(&self, convs: &[ConvNormAct], mut x: Tensor<4>) -> Tensor<2> {
+        for stage in convs.chunks(self.convs_per_stage.max(1)) {
+            for conv in stage {
+                x = conv.forward(x);
+            }
+            x = self.pool_stage(x);
         }
         let [b, c, _, _] = x.dims();
         self.global.forward(x).reshape([b, c])
@@ -210,6 +229,35 @@ mod tests {
             posekit_nn::weights::parameter_count(&net),
             387_936 + 387_360 + 1_920 + 1_285
         );
+    }
+
+    #[test]
+    fn two_convolutions_per_stage() {
+        let device = test_device();
+        let net = RgbdClassifierConfig::new(3)
+            .with_widths([4, 8, 8, 16])
+            .with_convs_per_stage(2)
+            .init(&device);
+        assert_eq!(net.color.len(), 8);
+        assert_eq!(net.depth.len(), 8);
+        let out = net.forward(
+            Tensor::zeros([1, 3, 32, 32], &device),
+            Tensor::zeros([1, 1, 32, 32], &device),
+        );
+        assert_eq!(out.logits.dims(), [1, 3]);
+        assert_eq!(out.fused.dims(), [1, 16]);
+        // Per branch, stage by stage (c_in·w·9 + w·w·9, BN 2·2w):
+        // colour 3·4·9 + 4·4·9 + 4·8·9 + 8·8·9 + 8·8·9 + 8·8·9 + 8·16·9 + 16·16·9,
+        // depth the same with a 1-channel first convolution.
+        let convs =
+            |c0: usize| 9 * (c0 * 4 + 4 * 4 + 4 * 8 + 8 * 8 + 8 * 8 + 8 * 8 + 8 * 16 + 16 * 16);
+        let bn = 2 * 2 * (4 + 4 + 8 + 8 + 8 + 8 + 16 + 16);
+        assert_eq!(
+            posekit_nn::weights::parameter_count(&net),
+            convs(3) + convs(1) + bn + 16 * 3 + 3
+        );
+        // The default keeps the spec's one convolution per stage.
+        assert_eq!(RgbdClassifierConfig::new(3).convs_per_stage, 1);
     }
 
     #[test]

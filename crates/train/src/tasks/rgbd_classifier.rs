@@ -6,7 +6,9 @@
 //! target regions" from the segmentation; here the visible ground-truth mask
 //! plays the segmentation's part and (with `mask_background`) everything
 //! outside it is blanked: zero colour, and depth [`DEPTH_FAR`] ("far
-//! behind"), so the depth branch sees the silhouette. Colour is scaled to about unit
+//! behind"), so the depth branch sees the silhouette; with `show_occluders`
+//! what lies in front of the object (an occluder) keeps its depth, so a
+//! notch an occluder cuts is not read as a gap. Colour is scaled to about unit
 //! variance; depth becomes the distance from the median depth of the
 //! object's pixels, in units of `depth_unit_m`, so the depth branch sees
 //! shape rather than range.
@@ -53,6 +55,14 @@ pub struct CropConfig {
     /// Blank everything outside the instance's visible mask (zero colour,
     /// depth [`DEPTH_FAR`]).
     pub mask_background: bool,
+    /// With `mask_background`, a pixel outside the mask whose depth lies in
+    /// front of the object's median keeps its relative depth instead of
+    /// [`DEPTH_FAR`]: an occluder then reads as something in front, and
+    /// the notch it cuts into the silhouette is not a gap behind the body
+    /// (which is what a mug's handle leaves). \[EXT\]: on by default; runs
+    /// saved before the field read as off.
+    #[serde(default)]
+    pub show_occluders: bool,
     /// Objects of which one is the other plus a part, with one texture (see
     /// [`LookAlike`]); a view of the object that shows none of the part is
     /// labelled as its twin. `None` (the default) takes the pairs from the
@@ -90,6 +100,7 @@ impl Default for CropConfig {
             min_visible_pixels: 600,
             depth_unit_m: 0.05,
             mask_background: true,
+            show_occluders: true,
             look_alikes: None,
             part_distance_m: 0.005,
             part_min_share: 0.02,
@@ -510,6 +521,10 @@ pub fn crop_instance(
     depth.resize(depth_channels(config) * s * s, 0.0);
     for (i, p) in crop.rgb.pixels().enumerate() {
         if !keep(i) {
+            let rel = (metres[i] - median) / config.depth_unit_m;
+            if config.show_occluders && metres[i] > 0.0 && rel < 0.0 {
+                depth[i] = (rel as f32).max(-DEPTH_FAR);
+            }
             continue;
         }
         for c in 0..3 {
@@ -941,6 +956,9 @@ pub struct ClassifierArch {
     pub widths: [usize; 4],
     /// Batch norm after each convolution (\[EXT\], see the model's config).
     pub batch_norm: bool,
+    /// 3×3 convolutions per stage (\[VAGUE\]; spec: 1; see the model's
+    /// config). Runs saved before the field read as 1.
+    pub convs_per_stage: usize,
 }
 
 impl Default for ClassifierArch {
@@ -948,6 +966,7 @@ impl Default for ClassifierArch {
         Self {
             widths: [32, 64, 128, 256],
             batch_norm: true,
+            convs_per_stage: 1,
         }
     }
 }
@@ -1042,6 +1061,7 @@ impl ClassifierArch {
         posekit_models::RgbdClassifierConfig::new(num_classes)
             .with_widths(self.widths)
             .with_batch_norm(self.batch_norm)
+            .with_convs_per_stage(self.convs_per_stage)
             .with_input_size(crop.crop_size)
             .with_depth_channels(depth_channels(crop))
     }
@@ -1062,6 +1082,15 @@ impl RgbdClassifierRun {
             return Err(TrainError::Config {
                 field: "look_alike_repeat".into(),
                 reason: "must be at least 1 (1 = each crop once)".into(),
+            });
+        }
+        if self.model.convs_per_stage == 0 || self.model.widths.contains(&0) {
+            return Err(TrainError::Config {
+                field: "model".into(),
+                reason: format!(
+                    "widths {:?} and convs_per_stage {} must all be at least 1",
+                    self.model.widths, self.model.convs_per_stage
+                ),
             });
         }
         let (train, class_ids) = ClassifierDataset::from_bop(data, &self.train_split, &self.crop)?;
@@ -1215,6 +1244,94 @@ mod tests {
                 assert!((v[c] - want[c]).abs() < 1e-4, "pixel {i}: {v:?}");
             }
         }
+    }
+
+    #[test]
+    fn an_occluder_reads_as_in_front_and_the_background_as_far() {
+        use posekit_data::bop::Instance;
+        use posekit_data::image_io::{DepthImage, Mask};
+        use posekit_geometry::Pose;
+        // 32×32 frame, depth in mm: background plane at 2 m, the object a
+        // square at 1 m (columns 4..28, rows 4..28), an occluder at 0.9 m
+        // over its right part (columns 20..32). The visible mask is the
+        // object's unoccluded part.
+        let n = 32;
+        let mut depth = vec![2000u16; n * n];
+        let mut visible = vec![false; n * n];
+        for y in 4..28 {
+            for x in 4..28 {
+                depth[y * n + x] = 1000;
+                visible[y * n + x] = true;
+            }
+        }
+        for y in 0..n {
+            for x in 20..n {
+                depth[y * n + x] = 900;
+                visible[y * n + x] = false;
+            }
+        }
+        let frame = Frame {
+            scene_id: 0,
+            im_id: 0,
+            rgb: image::RgbImage::new(n as u32, n as u32),
+            depth: DepthImage {
+                width: n,
+                height: n,
+                data: depth,
+            },
+            depth_scale: posekit_geometry::DepthScale::new(1e-3).unwrap(),
+            intrinsics: Intrinsics::new(50.0, 50.0, 16.0, 16.0).unwrap(),
+            instances: vec![Instance {
+                obj_id: 1,
+                pose: Pose::identity(),
+                mask: None,
+                mask_visib: Some(Mask {
+                    width: n,
+                    height: n,
+                    data: visible,
+                }),
+                info: None,
+            }],
+        };
+        // The visible box is 16 × 24 px; with context 1 the crop is its
+        // 24 × 24 square, resampled 1:1 (crop_size 24): columns 0..24 of
+        // the crop are frame columns 0..24, rows 4..28.
+        let config = CropConfig {
+            crop_size: 24,
+            context: 1.0,
+            min_visible_pixels: 10,
+            look_alikes: Some(Vec::new()),
+            ..CropConfig::default()
+        };
+        assert!(config.show_occluders);
+        let at = |sample: &ClassifierSample, x: usize, y: usize| sample.depth[y * 24 + x];
+        let shown = crop_instance(&frame, 0, 0, &config).unwrap().unwrap();
+        // Object pixels sit at the median, 0; the background left of it
+        // (crop column 1 = frame column 1, 2 m) is far; the occluder
+        // (column 22 = frame column 22, 0.9 m) is 0.1 m = 2 units in front.
+        assert!(at(&shown, 10, 10).abs() < 1e-6);
+        assert_eq!(at(&shown, 1, 10), DEPTH_FAR);
+        assert!(
+            (at(&shown, 22, 10) + 2.0).abs() < 1e-4,
+            "{}",
+            at(&shown, 22, 10)
+        );
+        let hidden = crop_instance(
+            &frame,
+            0,
+            0,
+            &CropConfig {
+                show_occluders: false,
+                ..config
+            },
+        )
+        .unwrap()
+        .unwrap();
+        assert_eq!(at(&hidden, 22, 10), DEPTH_FAR);
+        assert_eq!(at(&hidden, 1, 10), DEPTH_FAR);
+        // Runs saved before the field existed keep their crops.
+        let old: CropConfig = serde_json::from_str(r#"{"crop_size": 64}"#).unwrap();
+        assert!(!old.show_occluders);
     }
 
     #[test]

@@ -83,10 +83,11 @@ impl Default for ThreeStreamSegRun {
 impl ThreeStreamSegRun {
     /// The CPU configuration of `cargo run --release --example
     /// train_three_stream`: 160×128 input, four stages of widths
-    /// 16/32/64/64 with 1/1/2/2 convolutions per stream, median-frequency
-    /// class weights, Adam 3e-3 with cosine decay, batch 8, 11 epochs (7
-    /// before the faster flex kernels; 11 keep the example inside its
-    /// 25 minutes).
+    /// 16/32/64/64 with 1/1/2/2 convolutions per stream, the square root of
+    /// the median-frequency class weights plus a soft-dice term of weight 1
+    /// (the U-Net's recipe: the full weights make every object's mask too
+    /// large), Adam 3e-3 with cosine decay, batch 8, 11 epochs (7 before
+    /// the faster flex kernels; 11 keep the example inside its 25 minutes).
     /// \[EXT\]
     pub fn cpu_tiny() -> Self {
         Self {
@@ -98,7 +99,8 @@ impl ThreeStreamSegRun {
                 height: 128,
                 ..SegInputConfig::default()
             },
-            class_weighting: ClassWeighting::MedianFrequency,
+            class_weighting: ClassWeighting::SqrtMedianFrequency,
+            dice_weight: 1.0,
             train: TrainConfig {
                 epochs: 11,
                 batch_size: 8,
