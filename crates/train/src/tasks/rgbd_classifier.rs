@@ -1051,6 +1051,20 @@ pub struct ClassifierRunResult {
 }
 
 impl ClassifierArch {
+    /// Checks that every width and `convs_per_stage` is at least 1.
+    pub fn validate(&self) -> Result<()> {
+        if self.convs_per_stage == 0 || self.widths.contains(&0) {
+            return Err(TrainError::Config {
+                field: "model".into(),
+                reason: format!(
+                    "widths {:?} and convs_per_stage {} must all be at least 1",
+                    self.widths, self.convs_per_stage
+                ),
+            });
+        }
+        Ok(())
+    }
+
     /// The network's config for `num_classes` classes and the crops
     /// `crop` makes (their size and depth channels).
     pub fn model_config(
@@ -1084,15 +1098,7 @@ impl RgbdClassifierRun {
                 reason: "must be at least 1 (1 = each crop once)".into(),
             });
         }
-        if self.model.convs_per_stage == 0 || self.model.widths.contains(&0) {
-            return Err(TrainError::Config {
-                field: "model".into(),
-                reason: format!(
-                    "widths {:?} and convs_per_stage {} must all be at least 1",
-                    self.model.widths, self.model.convs_per_stage
-                ),
-            });
-        }
+        self.model.validate()?;
         let (train, class_ids) = ClassifierDataset::from_bop(data, &self.train_split, &self.crop)?;
         let valid = if self.valid_split.is_empty() {
             ClassifierDataset::default()
@@ -1165,6 +1171,10 @@ impl TrainedClassifier {
     pub fn load(run: &Path, device: &Device) -> Result<Self> {
         let dir = crate::RunDir::open(run)?;
         let task: SavedTask = dir.read_task("an rgbd-classifier")?;
+        task.model.validate().map_err(|e| TrainError::Checkpoint {
+            path: run.join("config.json"),
+            reason: e.to_string(),
+        })?;
         let model = task
             .model
             .model_config(task.class_ids.len(), &task.crop)
@@ -1332,6 +1342,26 @@ mod tests {
         // Runs saved before the field existed keep their crops.
         let old: CropConfig = serde_json::from_str(r#"{"crop_size": 64}"#).unwrap();
         assert!(!old.show_occluders);
+    }
+
+    #[test]
+    fn architecture_fields_are_checked() {
+        assert!(ClassifierArch::default().validate().is_ok());
+        let arch: ClassifierArch = serde_json::from_str(r#"{"widths": [8, 8, 8, 8]}"#).unwrap();
+        assert_eq!(arch.convs_per_stage, 1, "runs saved before the field");
+        for bad in [
+            ClassifierArch {
+                convs_per_stage: 0,
+                ..ClassifierArch::default()
+            },
+            ClassifierArch {
+                widths: [8, 0, 8, 8],
+                ..ClassifierArch::default()
+            },
+        ] {
+            let e = bad.validate().unwrap_err().to_string();
+            assert!(e.contains("model") && e.contains("at least 1"), "{e}");
+        }
     }
 
     #[test]
