@@ -11,8 +11,9 @@
 //! It writes a BOP dataset with three splits rendered from different seeds
 //! (`train`, `val` for the best epoch, `test` held out), trains the CPU
 //! configuration (`RgbdUnetRun::cpu_tiny`) on flex, segments every test
-//! frame and reports the paper's metrics, mIoU and mPA over the seven
-//! objects and the background, at the frames' own 640×480 resolution.
+//! frame and reports the paper's metrics, mIoU and mPA over the classes
+//! (the seven objects, the mug and the cup counting as one) and the
+//! background, at the frames' own 640×480 resolution.
 //! `--ablation` also trains the same network without its depth branch on
 //! the same data and budget, and reports both. The mug and the cup (same
 //! texture, one has a handle) are one class, as in the UAV system, whose
@@ -69,12 +70,12 @@ fn main() {
     }
 }
 
-/// The runs to train: the two-branch network, then with `--ablation` the
-/// colour-only one; `--split-look-alikes` segments the mug and the cup as
-/// two classes in both.
 /// The named runs and the command-line flags that chose them.
 type Runs = (Vec<(&'static str, RgbdUnetRun)>, String);
 
+/// The runs to train: the two-branch network, then with `--ablation` the
+/// colour-only one; `--split-look-alikes` segments the mug and the cup as
+/// two classes in both.
 fn runs() -> Result<Runs, String> {
     let (mut ablation, mut split) = (false, false);
     for arg in std::env::args().skip(1) {
