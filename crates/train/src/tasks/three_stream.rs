@@ -86,8 +86,9 @@ impl ThreeStreamSegRun {
     /// 16/32/64/64 with 1/1/2/2 convolutions per stream, the square root of
     /// the median-frequency class weights plus a soft-dice term of weight 1
     /// (the U-Net's recipe: the full weights make every object's mask too
-    /// large), Adam 3e-3 with cosine decay, batch 8, 11 epochs (7 before
-    /// the faster flex kernels; 11 keep the example inside its 25 minutes).
+    /// large), Adam 3e-3 with cosine decay, batch 8, 22 epochs (7, then 11
+    /// before the faster flex kernels; 22 took about 450 s on 2026-12-14,
+    /// which keeps the example well inside its 25 minutes).
     /// \[EXT\]
     pub fn cpu_tiny() -> Self {
         Self {
@@ -102,7 +103,7 @@ impl ThreeStreamSegRun {
             class_weighting: ClassWeighting::SqrtMedianFrequency,
             dice_weight: 1.0,
             train: TrainConfig {
-                epochs: 11,
+                epochs: 22,
                 batch_size: 8,
                 learning_rate: 3e-3,
                 lr_schedule: LrSchedule::Cosine,
