@@ -62,32 +62,35 @@ pub struct RgbdClassifierConfig {
 }
 
 impl RgbdClassifierConfig {
-    /// Checks the configuration.
+    /// Checks the configuration: classes, widths, input channels and
+    /// convolutions per stage positive, an input size of at least 16.
+    pub fn check(&self) -> Result<(), String> {
+        if self.num_classes == 0 {
+            return Err("RgbdClassifier: num_classes must be positive".into());
+        }
+        if self.widths.contains(&0) || self.convs_per_stage == 0 {
+            return Err(format!(
+                "RgbdClassifier: widths {:?} and convs_per_stage {} must all be at least 1",
+                self.widths, self.convs_per_stage
+            ));
+        }
+        if self.color_channels == 0 || self.depth_channels == 0 {
+            return Err("RgbdClassifier: input channels must be positive".into());
+        }
+        if self.input_size < 16 {
+            return Err("RgbdClassifier: input_size must be at least 16 (four 2× poolings)".into());
+        }
+        Ok(())
+    }
+
+    /// Checks the configuration ([`Self::check`]).
     ///
     /// # Panics
-    /// On no classes, a zero width or zero input channels, or an input size
-    /// below 16.
+    /// On a configuration [`Self::check`] rejects.
     pub fn assertions(&self) {
-        assert!(
-            self.num_classes > 0,
-            "RgbdClassifier: num_classes must be positive"
-        );
-        assert!(
-            self.widths.iter().all(|&w| w > 0),
-            "RgbdClassifier: widths must be positive"
-        );
-        assert!(
-            self.color_channels > 0 && self.depth_channels > 0,
-            "RgbdClassifier: input channels must be positive"
-        );
-        assert!(
-            self.convs_per_stage > 0,
-            "RgbdClassifier: convs_per_stage must be positive"
-        );
-        assert!(
-            self.input_size >= 16,
-            "RgbdClassifier: input_size must be at least 16 (four 2× poolings)"
-        );
+        if let Err(e) = self.check() {
+            panic!("{e}");
+        }
     }
 
     /// Builds the network.

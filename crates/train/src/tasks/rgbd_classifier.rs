@@ -521,8 +521,8 @@ pub fn crop_instance(
     depth.resize(depth_channels(config) * s * s, 0.0);
     for (i, p) in crop.rgb.pixels().enumerate() {
         if !keep(i) {
-            let rel = (metres[i] - median) / config.depth_unit_m;
-            if config.show_occluders && metres[i] > 0.0 && rel < 0.0 {
+            if config.show_occluders && metres[i] > 0.0 && metres[i] < median {
+                let rel = (metres[i] - median) / config.depth_unit_m;
                 depth[i] = (rel as f32).max(-DEPTH_FAR);
             }
             continue;
@@ -1051,18 +1051,16 @@ pub struct ClassifierRunResult {
 }
 
 impl ClassifierArch {
-    /// Checks that every width and `convs_per_stage` is at least 1.
-    pub fn validate(&self) -> Result<()> {
-        if self.convs_per_stage == 0 || self.widths.contains(&0) {
-            return Err(TrainError::Config {
+    /// Checks the architecture through the network's own
+    /// [`posekit_models::RgbdClassifierConfig::check`] (with one class: the
+    /// class count comes from the dataset later).
+    pub fn validate(&self, crop: &CropConfig) -> Result<()> {
+        self.model_config(1, crop)
+            .check()
+            .map_err(|reason| TrainError::Config {
                 field: "model".into(),
-                reason: format!(
-                    "widths {:?} and convs_per_stage {} must all be at least 1",
-                    self.widths, self.convs_per_stage
-                ),
-            });
-        }
-        Ok(())
+                reason,
+            })
     }
 
     /// The network's config for `num_classes` classes and the crops
@@ -1098,7 +1096,7 @@ impl RgbdClassifierRun {
                 reason: "must be at least 1 (1 = each crop once)".into(),
             });
         }
-        self.model.validate()?;
+        self.model.validate(&self.crop)?;
         let (train, class_ids) = ClassifierDataset::from_bop(data, &self.train_split, &self.crop)?;
         let valid = if self.valid_split.is_empty() {
             ClassifierDataset::default()
@@ -1171,14 +1169,12 @@ impl TrainedClassifier {
     pub fn load(run: &Path, device: &Device) -> Result<Self> {
         let dir = crate::RunDir::open(run)?;
         let task: SavedTask = dir.read_task("an rgbd-classifier")?;
-        task.model.validate().map_err(|e| TrainError::Checkpoint {
+        let config = task.model.model_config(task.class_ids.len(), &task.crop);
+        config.check().map_err(|reason| TrainError::Checkpoint {
             path: run.join("config.json"),
-            reason: e.to_string(),
+            reason,
         })?;
-        let model = task
-            .model
-            .model_config(task.class_ids.len(), &task.crop)
-            .init(device);
+        let model = config.init(device);
         Ok(Self {
             model: dir.load_best_model(model)?,
             class_ids: task.class_ids,
@@ -1346,7 +1342,8 @@ mod tests {
 
     #[test]
     fn architecture_fields_are_checked() {
-        assert!(ClassifierArch::default().validate().is_ok());
+        let crop = CropConfig::default();
+        assert!(ClassifierArch::default().validate(&crop).is_ok());
         let arch: ClassifierArch = serde_json::from_str(r#"{"widths": [8, 8, 8, 8]}"#).unwrap();
         assert_eq!(arch.convs_per_stage, 1, "runs saved before the field");
         for bad in [
@@ -1359,7 +1356,7 @@ mod tests {
                 ..ClassifierArch::default()
             },
         ] {
-            let e = bad.validate().unwrap_err().to_string();
+            let e = bad.validate(&crop).unwrap_err().to_string();
             assert!(e.contains("model") && e.contains("at least 1"), "{e}");
         }
     }

@@ -87,7 +87,7 @@ impl ThreeStreamSegRun {
     /// the median-frequency class weights plus a soft-dice term of weight 1
     /// (the U-Net's recipe: the full weights make every object's mask too
     /// large), Adam 3e-3 with cosine decay, batch 8, 22 epochs (7, then 11
-    /// before the faster flex kernels; 22 took about 450 s on 2026-12-14,
+    /// before the faster flex kernels; 22 took 468 s on 2026-12-14,
     /// which keeps the example well inside its 25 minutes).
     /// \[EXT\]
     pub fn cpu_tiny() -> Self {
