@@ -12,7 +12,7 @@
 //! | masked smooth-L1 vector field (PVNet) | [`vector_field_loss`] |
 //! | distance-regularised voting loss | [`voting_loss`], [`voting_loss_dense`] (a keypoint per pixel) |
 //! | soft dice | [`soft_dice_loss`] |
-//! | per-axis weighted MSE (seed 002) | [`AxisWeights`], [`weighted_mse_loss`] |
+//! | per-axis weighted MSE (seed 002) | [`AxisWeights`], [`weighted_mse_loss`], [`weighted_squared_errors`] (per sample) |
 //! | per-pixel cross-entropy | [`cross_entropy_2d`] |
 //! | SSD multibox with 3:1 hard-negative mining | [`MultiboxLossConfig`] |
 
@@ -34,7 +34,7 @@ pub use pose::{
     DenseFusionLoss, DenseFusionLossConfig, DenseFusionLossOutput, RefinerLossOutput, add_distance,
     add_s_distance, point_matching_distance, q_loss, refiner_loss, shape_match_loss,
 };
-pub use weighted_mse::{AxisWeights, weighted_mse_loss};
+pub use weighted_mse::{AxisWeights, weighted_mse_loss, weighted_squared_errors};
 
 /// Bad input to a loss: shapes that do not fit, labels out of range,
 /// degenerate statistics. Losses return it instead of panicking on data.

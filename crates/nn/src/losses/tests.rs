@@ -677,6 +677,15 @@ fn axis_weights_match_a_hand_computation() {
         scalar(weighted_mse_loss(pred.clone(), pred.clone(), &w).unwrap()),
         0.0
     );
+    // The per-sample terms: 0.01 and 0.02, before the mean over M.
+    let rows = vec_of(weighted_squared_errors(pred.clone(), pred.zeros_like(), &w).unwrap());
+    assert_eq!(rows.len(), 2);
+    assert!(
+        (rows[0] - 0.01).abs() < 1e-7 && (rows[1] - 0.02).abs() < 1e-7,
+        "{rows:?}"
+    );
+    let one_row = t2(&[[0.16, 0.0, 0.0]], &d);
+    assert!(weighted_squared_errors(pred.clone(), one_row, &w).is_err());
     let target: Vec<f32> = vec![0.1, -0.2, 0.4, 0.3, 0.0, -0.5];
     let wf = w.clone();
     check_gradient(

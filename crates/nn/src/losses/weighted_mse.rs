@@ -94,7 +94,30 @@ impl AxisWeights {
 ///
 /// # Shapes
 /// - `pred`, `target` `[M, P]`, output `[1]`
+///
+/// # Errors
+/// Shapes that do not fit each other or the weights, or an empty batch.
 pub fn weighted_mse_loss(
+    pred: Tensor<2>,
+    target: Tensor<2>,
+    weights: &AxisWeights,
+) -> Result<Tensor<1>, LossError> {
+    let m = pred.dims()[0];
+    Ok(weighted_squared_errors(pred, target, weights)?
+        .sum()
+        .div_scalar(m as f64))
+}
+
+/// The per-sample terms of [`weighted_mse_loss`], `Σ_j (ω̃_j (x_ji −
+/// x̂_ji))²` for each row `i` (for per-sample choices such as a quaternion's
+/// sign before the batch mean).
+///
+/// # Shapes
+/// - `pred`, `target` `[M, P]`, output `[M]`
+///
+/// # Errors
+/// Shapes that do not fit each other or the weights, or an empty batch.
+pub fn weighted_squared_errors(
     pred: Tensor<2>,
     target: Tensor<2>,
     weights: &AxisWeights,
@@ -113,5 +136,5 @@ pub fn weighted_mse_loss(
     }
     let w: Vec<f32> = weights.weights.iter().map(|&w| w as f32).collect();
     let w = Tensor::<1>::from_data(TensorData::new(w, [p]), &pred.device()).reshape([1, p]);
-    Ok(((pred - target) * w).square().sum().div_scalar(m as f64))
+    Ok(((pred - target) * w).square().sum_dim(1).reshape([m]))
 }

@@ -46,7 +46,7 @@ use posekit_metrics::auc::ycb_auc;
 use posekit_metrics::model::ObjectModel;
 use posekit_metrics::pose_errors::add_m;
 use posekit_models::{MultiTaskVgg, MultiTaskVggConfig};
-use posekit_nn::losses::{AxisWeights, soft_dice_loss, weighted_mse_loss};
+use posekit_nn::losses::{AxisWeights, soft_dice_loss, weighted_squared_errors};
 use posekit_nn::weights::{LoadOptions, LoadReport, TorchWeights};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use serde::{Deserialize, Serialize};
@@ -222,6 +222,16 @@ pub struct MultiTaskLoss {
     /// Smoothing of the soft dice. \[IMPL-CHOICE\] spec: 1 (the Keras
     /// idiom).
     pub dice_smooth: f64,
+    /// Score the quaternion against whichever of `q` and `−q` (the same
+    /// rotation) it lies nearer, per sample: `min(Σ ω̃²(q̂ − q)², Σ
+    /// ω̃²(q̂ + q)²)` (and likewise for plain MSE). \[IMPL-CHOICE\]; the
+    /// paper regresses the label as it is (`false`). With labels on the
+    /// `w ≥ 0` hemisphere, rotations near 180° (`w ≈ 0`; 38 % of uniformly
+    /// random rotations have `w < 0.3`) flip the sign of `x, y, z` between
+    /// nearly equal views, and the fixed-sign MSE pulls those predictions
+    /// to zero. On the generator's scenes it made no measurable difference
+    /// (docs/performance.md).
+    pub quaternion_sign_invariant: bool,
 }
 
 impl Default for MultiTaskLoss {
@@ -233,6 +243,7 @@ impl Default for MultiTaskLoss {
             lambda_rotation: 1.0,
             lambda_mask: 1.0,
             dice_smooth: 1.0,
+            quaternion_sign_invariant: false,
         }
     }
 }
@@ -658,32 +669,12 @@ pub fn multitask_loss(
 ) -> Tensor<1> {
     const SHAPES: &str = "multi-task batches and weights are built consistent";
     let out = model.forward(batch.rgb, batch.mask);
-    let pose = match (loss.weighting, loss.joint) {
-        (AxisWeighting::Plain, _) => {
-            let lt = (out.translation - batch.translation).square().mean();
-            let lr = (out.quaternion - batch.quaternion).square().mean();
-            lt.mul_scalar(loss.lambda_translation) + lr.mul_scalar(loss.lambda_rotation)
-        }
-        (AxisWeighting::PerAxis, true) => {
-            let pred = Tensor::cat(vec![out.translation, out.quaternion], 1);
-            let target = Tensor::cat(vec![batch.translation, batch.quaternion], 1);
-            let w = AxisWeights {
-                weights: weights.translation.clone(),
-            };
-            weighted_mse_loss(pred, target, &w).expect(SHAPES)
-        }
-        (AxisWeighting::PerAxis, false) => {
-            let wt = AxisWeights {
-                weights: weights.translation.clone(),
-            };
-            let wr = AxisWeights {
-                weights: weights.rotation.clone(),
-            };
-            let lt = weighted_mse_loss(out.translation, batch.translation, &wt).expect(SHAPES);
-            let lr = weighted_mse_loss(out.quaternion, batch.quaternion, &wr).expect(SHAPES);
-            lt.mul_scalar(loss.lambda_translation) + lr.mul_scalar(loss.lambda_rotation)
-        }
-    };
+    let pose = pose_loss(
+        [out.translation, out.quaternion],
+        [batch.translation, batch.quaternion],
+        loss,
+        weights,
+    );
     match out.mask_logits {
         Some(logits) if loss.lambda_mask > 0.0 => {
             let dice =
@@ -691,6 +682,58 @@ pub fn multitask_loss(
             pose + dice.mul_scalar(loss.lambda_mask)
         }
         _ => pose,
+    }
+}
+
+/// The pose part of [`multitask_loss`] for `[B, 3]` translations and
+/// `[B, 4]` quaternions, predicted and true: `λ_T L_T + λ_R L_R` (the
+/// joint per-axis loss has no λ).
+///
+/// # Panics
+/// On inconsistent shapes (a bug: batches and [`LabelWeights`] are built
+/// consistent).
+pub fn pose_loss(
+    [pred_t, pred_q]: [Tensor<2>; 2],
+    [target_t, target_q]: [Tensor<2>; 2],
+    loss: &MultiTaskLoss,
+    weights: &LabelWeights,
+) -> Tensor<1> {
+    const SHAPES: &str = "multi-task batches and weights are built consistent";
+    let b = pred_t.dims()[0].max(1) as f64;
+    // Per-sample weighted squared errors; the plain MSE is the mean over
+    // the components, the weighted one their weighted sum (Keras' `mse`
+    // and the paper's Eq. 1), both averaged over the batch.
+    let (wt, wq, scale_t, scale_q) = match (loss.weighting, loss.joint) {
+        (AxisWeighting::Plain, _) => (vec![1.0; 3], vec![1.0; 4], 1.0 / 3.0, 0.25),
+        (AxisWeighting::PerAxis, true) => {
+            let w = &weights.translation;
+            assert_eq!(w.len(), 7, "{SHAPES}");
+            (w[..3].to_vec(), w[3..].to_vec(), 1.0, 1.0)
+        }
+        (AxisWeighting::PerAxis, false) => (
+            weights.translation.clone(),
+            weights.rotation.clone(),
+            1.0,
+            1.0,
+        ),
+    };
+    let (wt, wq) = (AxisWeights { weights: wt }, AxisWeights { weights: wq });
+    let per_sample =
+        |pred, target, w: &AxisWeights| weighted_squared_errors(pred, target, w).expect(SHAPES);
+    let lt = per_sample(pred_t, target_t, &wt)
+        .sum()
+        .mul_scalar(scale_t / b);
+    let q = per_sample(pred_q.clone(), target_q.clone(), &wq);
+    let q = if loss.quaternion_sign_invariant {
+        q.min_pair(per_sample(pred_q, target_q.neg(), &wq))
+    } else {
+        q
+    };
+    let lr = q.sum().mul_scalar(scale_q / b);
+    if loss.joint && loss.weighting == AxisWeighting::PerAxis {
+        lt + lr
+    } else {
+        lt.mul_scalar(loss.lambda_translation) + lr.mul_scalar(loss.lambda_rotation)
     }
 }
 

@@ -405,3 +405,85 @@ fn a_run_config_file_sets_only_what_it_names() {
     .to_string();
     assert!(e.contains("/nonexistent/voc"), "{e}");
 }
+
+#[test]
+fn pose_loss_by_hand_and_the_quaternion_sign() {
+    let device = Device::flex();
+    let rows = |v: &[[f32; 4]]| {
+        let flat: Vec<f32> = v.iter().flatten().copied().collect();
+        Tensor::<2>::from_data(TensorData::new(flat, [v.len(), 4]), &device)
+    };
+    let t = |v: &[[f32; 3]]| {
+        let flat: Vec<f32> = v.iter().flatten().copied().collect();
+        Tensor::<2>::from_data(TensorData::new(flat, [v.len(), 3]), &device)
+    };
+    let weights = LabelWeights {
+        translation: vec![0.5, 0.3, 0.2],
+        rotation: vec![0.1, 0.2, 0.3, 0.4],
+    };
+    let q = [[0.1, 0.5, -0.5, 0.7], [0.9, 0.1, 0.3, -0.3]];
+    // Sample 0 predicts −q (the same rotation), sample 1 is off by 0.1 in x.
+    let pred_q = [[-0.1, -0.5, 0.5, -0.7], [0.9, 0.2, 0.3, -0.3]];
+    let (pt, tt) = (
+        [[0.1, 0.0, 0.5], [0.0, 0.0, 1.0]],
+        [[0.0, 0.0, 0.5], [0.0, 0.2, 1.0]],
+    );
+    let run = |loss: &MultiTaskLoss| {
+        pose_loss([t(&pt), rows(&pred_q)], [t(&tt), rows(&q)], loss, &weights).into_scalar::<f32>()
+            as f64
+    };
+    let loss = MultiTaskLoss {
+        lambda_translation: 2.0,
+        lambda_rotation: 3.0,
+        ..MultiTaskLoss::default()
+    };
+    // L_T = (0.5²·0.1² + 0.3²·0.2²) / 2.
+    let lt = (0.25 * 0.01 + 0.09 * 0.04) / 2.0;
+    // Sample 0: Σ w²(2q)²; sample 1: 0.2²·0.1².
+    let s0: f64 = [0.1f64, 0.5, 0.5, 0.7]
+        .iter()
+        .zip([0.1f64, 0.2, 0.3, 0.4])
+        .map(|(q, w)| w * w * 4.0 * q * q)
+        .sum();
+    let s1 = 0.04 * 0.01;
+    let fixed = run(&loss);
+    assert!(
+        (fixed - (2.0 * lt + 3.0 * (s0 + s1) / 2.0)).abs() < 1e-6,
+        "{fixed}"
+    );
+    let invariant = run(&MultiTaskLoss {
+        quaternion_sign_invariant: true,
+        ..loss.clone()
+    });
+    assert!(
+        (invariant - (2.0 * lt + 3.0 * s1 / 2.0)).abs() < 1e-6,
+        "{invariant}"
+    );
+    // Keras' plain `mse`: the mean over the components and the batch.
+    let plain = run(&MultiTaskLoss {
+        weighting: AxisWeighting::Plain,
+        quaternion_sign_invariant: true,
+        ..loss.clone()
+    });
+    let lt_plain = (0.01 + 0.04) / 6.0;
+    assert!(
+        (plain - (2.0 * lt_plain + 3.0 * 0.01 / 8.0)).abs() < 1e-6,
+        "{plain}"
+    );
+    // The joint weights: one set over [t, q], no λ.
+    let joint = LabelWeights {
+        translation: vec![0.5, 0.3, 0.2, 0.1, 0.2, 0.3, 0.4],
+        rotation: Vec::new(),
+    };
+    let j = pose_loss(
+        [t(&pt), rows(&pred_q)],
+        [t(&tt), rows(&q)],
+        &MultiTaskLoss {
+            joint: true,
+            ..loss.clone()
+        },
+        &joint,
+    )
+    .into_scalar::<f32>() as f64;
+    assert!((j - (lt + (s0 + s1) / 2.0)).abs() < 1e-6, "{j}");
+}
