@@ -656,6 +656,9 @@ pub fn make_batch(
     }
 }
 
+/// Why [`multitask_loss`] and [`pose_loss`] may panic on shapes.
+const SHAPES: &str = "multi-task batches and weights are built consistent";
+
 /// The multi-task loss of a batch.
 ///
 /// # Panics
@@ -667,7 +670,6 @@ pub fn multitask_loss(
     loss: &MultiTaskLoss,
     weights: &LabelWeights,
 ) -> Tensor<1> {
-    const SHAPES: &str = "multi-task batches and weights are built consistent";
     let out = model.forward(batch.rgb, batch.mask);
     let pose = pose_loss(
         [out.translation, out.quaternion],
@@ -698,8 +700,7 @@ pub fn pose_loss(
     loss: &MultiTaskLoss,
     weights: &LabelWeights,
 ) -> Tensor<1> {
-    const SHAPES: &str = "multi-task batches and weights are built consistent";
-    let b = pred_t.dims()[0].max(1) as f64;
+    let b = pred_t.dims()[0] as f64;
     // Per-sample weighted squared errors; the plain MSE is the mean over
     // the components, the weighted one their weighted sum (Keras' `mse`
     // and the paper's Eq. 1), both averaged over the batch.
