@@ -25,6 +25,7 @@ use std::time::Instant;
 
 use posekit_data::bop::write_results_csv;
 use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
+use posekit_metrics::HeadlineReport;
 use posekit_train::Output;
 use posekit_train::tasks::center_voting::{CenterVotingRun, RotationLoss, TrainedCenterVoting};
 
@@ -59,7 +60,10 @@ fn main() {
     }
 }
 
-fn runs() -> Result<Vec<(&'static str, CenterVotingRun)>, String> {
+/// The runs: the figures' key, the table's name and the configuration.
+type Runs = Vec<(&'static str, &'static str, CenterVotingRun)>;
+
+fn runs() -> Result<Runs, String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let ablation = match args.as_slice() {
         [] => false,
@@ -67,14 +71,22 @@ fn runs() -> Result<Vec<(&'static str, CenterVotingRun)>, String> {
         _ => return Err("usage: train_center_voting [--ablation]".into()),
     };
     let base = CenterVotingRun::cpu_tiny();
-    let mut runs = vec![("shape-match loss with translation", base.clone())];
+    let mut runs = vec![(
+        "shape_match",
+        "shape-match loss with translation",
+        base.clone(),
+    )];
     if ablation {
         let mut without = base.clone();
         without.loss.with_translation = false;
-        runs.push(("shape-match loss without translation", without));
+        runs.push((
+            "shape_match_no_translation",
+            "shape-match loss without translation",
+            without,
+        ));
         let mut q = base;
         q.loss.rotation = RotationLoss::QLoss;
-        runs.push(("QLoss", q));
+        runs.push(("q_loss", "QLoss", q));
     }
     Ok(runs)
 }
@@ -102,7 +114,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         "# Centre-voting network on held-out synthetic scenes\n\n`cargo run --release --example train_center_voting{}`: the built-in generator's seven objects, two to four a frame, RGB only; every visible test instance. Data {data_s:.0} s.\n\n| run | test instances | ADD(-S) < 10 % d | not found | same-object pairs | pairs separated | epochs | training (s) |\n|---|---:|---:|---:|---:|---:|---:|---:|",
         if runs.len() > 1 { " -- --ablation" } else { "" }
     )?;
-    for (k, (name, config)) in runs.iter().enumerate() {
+    let mut headline = HeadlineReport::new("train_center_voting");
+    for (k, (key, name, config)) in runs.iter().enumerate() {
         let run_dir = root.join(format!("run-{k}"));
         if run_dir.exists() {
             std::fs::remove_dir_all(&run_dir)?;
@@ -126,6 +139,14 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             100.0 * report.pairs_separated,
             result.state.epochs_done,
         )?;
+        headline
+            .set(format!("{key}.instances"), report.instances as f64)
+            .set(format!("{key}.add_or_add_s_10pct"), 100.0 * report.add_10)
+            .set(format!("{key}.not_found"), report.not_found as f64)
+            .set(
+                format!("{key}.pairs_separated"),
+                100.0 * report.pairs_separated,
+            );
         eprintln!(
             "{name}: ADD(-S) {:.1} %, pairs separated {:.1} %, {train_s:.0} s",
             100.0 * report.add_10,
@@ -134,6 +155,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     }
     writeln!(md, "\nTotal {:.0} s.", t0.elapsed().as_secs_f64())?;
     std::fs::write(root.join("report.md"), &md)?;
+    headline.seconds = t0.elapsed().as_secs_f64();
+    headline.write(&root.join("report.json"))?;
     println!("{md}");
     Ok(())
 }

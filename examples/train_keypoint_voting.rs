@@ -24,6 +24,7 @@ use std::time::Instant;
 
 use posekit_data::bop::write_results_csv;
 use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
+use posekit_metrics::HeadlineReport;
 use posekit_models::KeypointBackbone;
 use posekit_train::Output;
 use posekit_train::tasks::keypoint_voting::{KeypointVotingRun, TrainedKeypointVoting};
@@ -59,7 +60,10 @@ fn main() {
     }
 }
 
-fn runs() -> Result<Vec<(&'static str, KeypointVotingRun)>, String> {
+/// The runs: the figures' key, the table's name and the configuration.
+type Runs = Vec<(&'static str, &'static str, KeypointVotingRun)>;
+
+fn runs() -> Result<Runs, String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let ablation = match args.as_slice() {
         [] => false,
@@ -67,14 +71,22 @@ fn runs() -> Result<Vec<(&'static str, KeypointVotingRun)>, String> {
         _ => return Err("usage: train_keypoint_voting [--ablation]".into()),
     };
     let base = KeypointVotingRun::cpu_tiny();
-    let mut runs = vec![("ResNet-50 v2 pyramid, voting loss", base.clone())];
+    let mut runs = vec![(
+        "resnet50v2",
+        "ResNet-50 v2 pyramid, voting loss",
+        base.clone(),
+    )];
     if ablation {
         let mut plain = base.clone();
         plain.loss.voting_loss = false;
-        runs.push(("ResNet-50 v2 pyramid, no voting loss", plain));
+        runs.push((
+            "resnet50v2_no_voting_loss",
+            "ResNet-50 v2 pyramid, no voting loss",
+            plain,
+        ));
         let mut pvnet = base;
         pvnet.model.backbone = KeypointBackbone::PvnetResNet18;
-        runs.push(("PVNet ResNet-18, voting loss", pvnet));
+        runs.push(("pvnet_resnet18", "PVNet ResNet-18, voting loss", pvnet));
     }
     Ok(runs)
 }
@@ -103,7 +115,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         "# Keypoint-voting network on held-out synthetic scenes\n\n`cargo run --release --example train_keypoint_voting{}`: the built-in generator's seven objects, RGB only; one pose per object and test frame (its first instance). Data {data_s:.0} s.\n\n| run | test instances | ADD(-S) < 10 % d | 2D proj. < 5 px | not found | epochs | training (s) |\n|---|---:|---:|---:|---:|---:|---:|",
         if runs.len() > 1 { " -- --ablation" } else { "" }
     )?;
-    for (k, (name, config)) in runs.iter().enumerate() {
+    let mut headline = HeadlineReport::new("train_keypoint_voting");
+    for (k, (key, name, config)) in runs.iter().enumerate() {
         let run_dir = root.join(format!("run-{k}"));
         if run_dir.exists() {
             std::fs::remove_dir_all(&run_dir)?;
@@ -126,6 +139,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             report.not_found,
             result.state.epochs_done,
         )?;
+        headline
+            .set(format!("{key}.instances"), report.instances as f64)
+            .set(format!("{key}.add_or_add_s_10pct"), 100.0 * report.add_10)
+            .set(format!("{key}.proj_2d_5px"), 100.0 * report.proj_5px)
+            .set(format!("{key}.not_found"), report.not_found as f64);
         eprintln!(
             "{name}: ADD(-S) {:.1} %, 2D projection {:.1} %, {train_s:.0} s",
             100.0 * report.add_10,
@@ -134,6 +152,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     }
     writeln!(md, "\nTotal {:.0} s.", t0.elapsed().as_secs_f64())?;
     std::fs::write(root.join("report.md"), &md)?;
+    headline.seconds = t0.elapsed().as_secs_f64();
+    headline.write(&root.join("report.json"))?;
     println!("{md}");
     Ok(())
 }

@@ -25,6 +25,7 @@ use std::time::Instant;
 
 use posekit_data::bop::write_results_csv;
 use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
+use posekit_metrics::HeadlineReport;
 use posekit_metrics::pose_eval::PoseMetricsConfig;
 use posekit_metrics::report::PoseReport;
 use posekit_models::MaskInput;
@@ -63,9 +64,12 @@ fn main() {
     }
 }
 
+/// The runs: the figures' key, the table's name and the configuration.
+type Runs = Vec<(&'static str, &'static str, MultiTaskVggRun)>;
+
 /// The runs to train: the paper's network, then with `--ablation` its two
 /// ablations.
-fn runs() -> Result<Vec<(&'static str, MultiTaskVggRun)>, String> {
+fn runs() -> Result<Runs, String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let ablation = match args.as_slice() {
         [] => false,
@@ -73,15 +77,19 @@ fn runs() -> Result<Vec<(&'static str, MultiTaskVggRun)>, String> {
         _ => return Err("usage: train_multitask_vgg [--ablation]".into()),
     };
     let full = MultiTaskVggRun::cpu_tiny();
-    let mut runs = vec![("weighted + mask branch + decoder", full.clone())];
+    let mut runs = vec![("weighted", "weighted + mask branch + decoder", full.clone())];
     if ablation {
         let mut plain = full.clone();
         plain.loss.weighting = AxisWeighting::Plain;
-        runs.push(("plain MSE + mask branch + decoder", plain));
+        runs.push(("plain_mse", "plain MSE + mask branch + decoder", plain));
         let mut bare = full;
         bare.model.mask_input = MaskInput::MaskedImage;
         bare.model.decoder = false;
-        runs.push(("weighted, no mask branch, no decoder", bare));
+        runs.push((
+            "no_mask_branch",
+            "weighted, no mask branch, no decoder",
+            bare,
+        ));
     }
     Ok(runs)
 }
@@ -108,7 +116,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         "|---|---:|---:|---:|---:|---:|---:|---:|".to_string(),
     ];
     let mut details = String::new();
-    for (k, (name, config)) in runs.iter().enumerate() {
+    let mut headline = HeadlineReport::new("train_multitask_vgg");
+    for (k, (key, name, config)) in runs.iter().enumerate() {
         let run_dir = root.join(format!("run-{k}"));
         if run_dir.exists() {
             std::fs::remove_dir_all(&run_dir)?;
@@ -123,6 +132,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         let eval = evaluate_results(&data, "test", &csv, PoseMetricsConfig::default())?;
         eval.plot(&run_dir.join("accuracy.png"))?;
         let r: &PoseReport = &eval.report;
+        headline
+            .pose_row(&format!("{key}.all"), &r.all)
+            .set(format!("{key}.mean.add_auc"), r.mean.auc_add);
         summary.push(format!(
             "| {name} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {train_s:.0} |",
             r.all.instances,
@@ -159,6 +171,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         summary.join("\n")
     );
     std::fs::write(root.join("report.md"), &report)?;
+    headline.seconds = total_s;
+    headline.write(&root.join("report.json"))?;
     println!("\n{}", summary.join("\n"));
     println!(
         "\ntotal {total_s:.0}s; report: {}",

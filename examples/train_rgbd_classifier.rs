@@ -29,6 +29,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
+use posekit_metrics::HeadlineReport;
 use posekit_train::Output;
 use posekit_train::tasks::rgbd_classifier::{RgbdClassifierRun, TrainedClassifier, class_names};
 
@@ -117,5 +118,15 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         report.confusion[cup][mug],
         run_dir.display()
     );
+    let mut headline = HeadlineReport::new("train_rgbd_classifier");
+    headline.seconds = t0.elapsed().as_secs_f64();
+    headline
+        .set("accuracy", 100.0 * report.accuracy)
+        .set("pair_accuracy", 100.0 * report.accuracy_over(&[mug, cup]))
+        .set("test_crops", crops.samples.len() as f64);
+    for (name, acc) in names.iter().zip(&report.per_class) {
+        headline.set(format!("{name}.accuracy"), 100.0 * acc);
+    }
+    headline.write(&root.join("report.json"))?;
     Ok(())
 }

@@ -30,6 +30,7 @@ use image::{Rgb, RgbImage};
 use posekit_data::bop::BopDataset;
 use posekit_data::image_io::read_labels;
 use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
+use posekit_metrics::HeadlineReport;
 use posekit_train::Output;
 use posekit_train::tasks::rgbd_unet::{RgbdUnetRun, SegDataset, TrainedRgbdUnet};
 
@@ -70,6 +71,9 @@ fn main() {
     }
 }
 
+/// The ablation run's name.
+const COLOUR_ONLY: &str = "colour only (depth branch removed)";
+
 /// The named runs and the command-line flags that chose them.
 type Runs = (Vec<(&'static str, RgbdUnetRun)>, String);
 
@@ -98,7 +102,7 @@ fn runs() -> Result<Runs, String> {
     if ablation {
         let mut rgb = full;
         rgb.model.depth_branch = false;
-        runs.push(("colour only (depth branch removed)", rgb));
+        runs.push((COLOUR_ONLY, rgb));
     }
     Ok((runs, flags))
 }
@@ -154,6 +158,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         "|---|---:|---:|---:|---:|---:|".to_string(),
     ];
     let mut details = String::new();
+    let mut headline = HeadlineReport::new("train_rgbd_unet");
     for (k, (name, config)) in runs.iter().enumerate() {
         let run_dir = root.join(format!("run-{k}"));
         if run_dir.exists() {
@@ -182,6 +187,22 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             picture(&frame.rgb, &gt, &pred).save(run_dir.join(format!("frame-{im}.png")))?;
         }
         let pct = |v: Option<f64>| v.map_or("—".into(), |x| format!("{:.1}", 100.0 * x));
+        let key = if *name == COLOUR_ONLY {
+            "rgb_only"
+        } else {
+            "rgbd"
+        };
+        let percent = |v: Option<f64>| v.map_or(f64::NAN, |x| 100.0 * x);
+        headline
+            .set(format!("{key}.miou"), percent(report.mean_iou))
+            .set(format!("{key}.mpa"), percent(report.mean_accuracy))
+            .set(
+                format!("{key}.pixel_accuracy"),
+                percent(report.overall_accuracy),
+            );
+        for class in &report.classes {
+            headline.set(format!("{key}.{}.iou", class.name), percent(class.iou));
+        }
         summary.push(format!(
             "| {name} | {} | {} | {} | {} | {train_s:.0} |",
             pct(report.mean_iou),
@@ -231,6 +252,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         summary.join("\n")
     );
     std::fs::write(root.join("report.md"), &report)?;
+    headline.seconds = total_s;
+    headline.write(&root.join("report.json"))?;
     println!("\n{}", summary.join("\n"));
     println!(
         "\ntotal {total_s:.0}s; report: {}",

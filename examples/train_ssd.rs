@@ -36,6 +36,7 @@ use std::time::Instant;
 
 use posekit_data::synth::{SplitSpec, SynthConfig, SyntheticGenerator, write_splits};
 use posekit_geometry::Intrinsics;
+use posekit_metrics::HeadlineReport;
 use posekit_train::Output;
 use posekit_train::tasks::ssd::tiling::{TiledCheck, TilingConfig, check_tiled};
 use posekit_train::tasks::ssd::{SsdRun, TrainedSsd};
@@ -176,6 +177,18 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         run_dir.display()
     )?;
     std::fs::write(root.join("report.md"), &md)?;
+    let mut headline = HeadlineReport::new("train_ssd");
+    headline.seconds = t0.elapsed().as_secs_f64();
+    headline
+        .set("map_50", report.mean_ap.unwrap_or(f64::NAN))
+        .set("tiled.objects", check.found_alone as f64)
+        .set("tiled.found", check.found_tiled as f64)
+        .set("tiled.recall", 100.0 * check.recall())
+        .set("tiled.seam_duplicates", check.duplicates as f64);
+    for (name, ap) in trained.classes.names.iter().zip(&report.per_class) {
+        headline.set(format!("{name}.ap_50"), ap.unwrap_or(f64::NAN));
+    }
+    headline.write(&root.join("report.json"))?;
     println!("\n{md}");
     Ok(())
 }

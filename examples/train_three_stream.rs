@@ -32,6 +32,7 @@ use std::time::Instant;
 
 use posekit_data::bop::{BopResult, write_results_csv};
 use posekit_data::synth::{SplitSpec, SynthConfig, write_splits};
+use posekit_metrics::HeadlineReport;
 use posekit_metrics::pose_eval::PoseMetricsConfig;
 use posekit_metrics::report::PoseRow;
 use posekit_train::Output;
@@ -94,13 +95,13 @@ fn fresh(dir: &Path) -> Result<(), Error> {
 }
 
 /// Trains one segmentation run into `dir` and scores it on the test split:
-/// its table row and its training time.
+/// its table row, its training time and its test mIoU (%).
 fn segmentation(
     name: &str,
     run: &ThreeStreamSegRun,
     data: &Path,
     dir: &Path,
-) -> Result<(String, f64), Error> {
+) -> Result<(String, f64, f64), Error> {
     fresh(dir)?;
     let device = burn::tensor::Device::flex();
     let t = Instant::now();
@@ -129,6 +130,7 @@ fn segmentation(
             100.0 * miou
         ),
         train_s,
+        100.0 * miou,
     ))
 }
 
@@ -174,45 +176,47 @@ fn run() -> Result<(), Error> {
 
     // Stage 1: segmentation (and its ablations).
     let full = ThreeStreamSegRun::cpu_tiny();
-    let mut seg_runs = vec![("CM + CL", full.clone())];
+    let mut seg_runs = vec![("cm_cl", "CM + CL", full.clone())];
     if ablation {
-        for (name, cm, cl) in [
-            ("without CL", true, false),
-            ("without CM", false, true),
-            ("without CM and CL", false, false),
+        for (key, name, cm, cl) in [
+            ("no_cl", "without CL", true, false),
+            ("no_cm", "without CM", false, true),
+            ("no_cm_cl", "without CM and CL", false, false),
         ] {
             let mut r = full.clone();
             r.model.cross_modal = cm;
             r.model.cross_layer = cl;
-            seg_runs.push((name, r));
+            seg_runs.push((key, name, r));
         }
     }
+    let mut headline = HeadlineReport::new("train_three_stream");
     let mut seg_table = vec![
         "| segmentation | aHash ↓ | dHash ↓ | pHash ↓ | 1-ch hist (%) ↑ | 3-ch hist (%) ↑ | mIoU (%) | training (s) | predict + score (ms / frame) |".to_string(),
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|".to_string(),
     ];
     let mut train_s = 0.0;
-    for (k, (name, r)) in seg_runs.iter().enumerate() {
-        let (row, s) = segmentation(name, r, &data, &root.join(format!("seg-{k}")))?;
+    for (k, (key, name, r)) in seg_runs.iter().enumerate() {
+        let (row, s, miou) = segmentation(name, r, &data, &root.join(format!("seg-{k}")))?;
         seg_table.push(row);
+        headline.set(format!("seg.{key}.miou"), miou);
         if k == 0 {
             train_s += s;
         }
     }
 
     // Stage 2: pose (and without CBAM).
-    let mut pose_runs = vec![("CBAM", ThreeStreamPoseRun::cpu_tiny())];
+    let mut pose_runs = vec![("cbam", "CBAM", ThreeStreamPoseRun::cpu_tiny())];
     if ablation {
         let mut r = ThreeStreamPoseRun::cpu_tiny();
         r.model.cbam = false;
-        pose_runs.push(("without CBAM", r));
+        pose_runs.push(("no_cbam", "without CBAM", r));
     }
     let mut pose_table = vec![
         "| pose stage, masks, stage | instances | ADD-S AUC | ADD-S < 2 cm (%) | median ADD-S (cm) |".to_string(),
         "|---|---:|---:|---:|---:|".to_string(),
     ];
     let mut timing = String::new();
-    for (k, (name, r)) in pose_runs.iter().enumerate() {
+    for (k, (key, name, r)) in pose_runs.iter().enumerate() {
         let dir = root.join(format!("pose-{k}"));
         fresh(&dir)?;
         let t = Instant::now();
@@ -229,6 +233,7 @@ fn run() -> Result<(), Error> {
         let (per, iter) = trained.predict_split(&data, "test", &device)?;
         for (stage, rows) in [("per", per), ("iter", iter)] {
             let e = score(&data, &dir, &format!("gt-masks-{stage}"), &rows)?;
+            headline.pose_row(&format!("pose.{key}.gt_masks.{stage}"), &e.report.all);
             pose_table.push(pose_row(
                 &format!("{name}, annotated masks, {stage}"),
                 &e.report.all,
@@ -243,6 +248,7 @@ fn run() -> Result<(), Error> {
         let split = system.predict_split(&data, "test", &device)?;
         for (stage, rows) in [("per", &split.per), ("iter", &split.iter)] {
             let e = score(&data, &dir, &format!("segmented-{stage}"), rows)?;
+            headline.pose_row(&format!("pose.{key}.segmented.{stage}"), &e.report.all);
             pose_table.push(pose_row(
                 &format!("{name}, segmented (CM + CL), {stage}"),
                 &e.report.all,
@@ -279,6 +285,8 @@ fn run() -> Result<(), Error> {
         pose_table.join("\n")
     );
     std::fs::write(root.join("report.md"), &report)?;
+    headline.seconds = total_s;
+    headline.write(&root.join("report.json"))?;
     println!("\n{report}");
     println!("report: {}", root.join("report.md").display());
     Ok(())

@@ -39,6 +39,7 @@ use posekit_data::bop::Frame;
 use posekit_data::image_io::Mask;
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 use posekit_geometry::{Intrinsics, LengthUnit, Pose};
+use posekit_metrics::HeadlineReport;
 use posekit_metrics::ObjectModel;
 use posekit_metrics::auc::{accuracy_below, ycb_auc};
 use posekit_metrics::pose_errors::{add_m, add_s_m};
@@ -607,6 +608,32 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             .join(", ")
     )?;
     std::fs::write(out.join("report.md"), &md)?;
+    let share = |a: usize, b: usize| {
+        if b == 0 {
+            f64::NAN
+        } else {
+            100.0 * a as f64 / b as f64
+        }
+    };
+    let mut headline = HeadlineReport::new("uav_pipeline");
+    headline.seconds = load_s + render_s + pipeline_s;
+    headline
+        .set("detect.found", share(df, dn))
+        .set("track.found", share(tf, tn))
+        .set("segment.target_mask_iou", mean(&target_ious))
+        .set("segment.objects_mask_iou", mean(&object_ious))
+        .set("classify.right", share(right, asked))
+        .set("final_metre.add_s_auc", 100.0 * auc)
+        .set("final_metre.add_auc", 100.0 * add_auc)
+        .set(
+            "final_metre.add_s_2cm",
+            if final_metre.is_empty() {
+                f64::NAN
+            } else {
+                100.0 * accuracy_below(&final_metre, 0.02)
+            },
+        );
+    headline.write(&out.join("report.json"))?;
     let summary = md
         .split("\n## Frames")
         .next()

@@ -43,6 +43,14 @@ pub enum MetricsError {
     /// An object id that was never registered with the evaluator.
     #[error("unknown object id {0}")]
     UnknownObject(u32),
+    /// A report file that cannot be written or read.
+    #[error("{}: {reason}", path.display())]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
 }
 
 /// Short alias.

@@ -54,6 +54,7 @@ pub mod auc;
 pub mod confusion;
 pub mod detection;
 pub mod error;
+pub mod headline;
 pub mod mask_similarity;
 pub mod model;
 pub mod pose_errors;
@@ -64,6 +65,7 @@ pub use auc::{accuracy_below, ycb_auc};
 pub use confusion::{ConfusionMatrix, SegmentationReport};
 pub use detection::{DetectionEvaluator, DetectionReport, GroundTruthBox};
 pub use error::MetricsError;
+pub use headline::HeadlineReport;
 pub use mask_similarity::{MaskSimilarity, MaskSimilarityMean, mask_similarity};
 pub use model::ObjectModel;
 pub use pose_errors::{

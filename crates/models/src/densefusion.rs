@@ -277,6 +277,14 @@ pub struct DenseFusionPoseNetConfig {
     /// Hidden widths of each head. \[DF\] 640, 256, 128.
     #[config(default = "[640, 256, 128]")]
     pub head_widths: [usize; 3],
+    /// How the points enter the geometry stream. `None` (DenseFusion):
+    /// camera-frame metres as they are. `Some(s)`: centred on the sample's
+    /// own mean point and divided by `s` metres, so that the object's shape
+    /// (a few centimetres) and not its distance (most of each coordinate)
+    /// spans the stream's input. The translation hypotheses stay
+    /// `point + offset` in the camera frame either way. \[EXT\]
+    #[config(default = "None")]
+    pub centred_point_scale_m: Option<f64>,
 }
 
 /// Outputs of the quaternion, translation and confidence heads per class.
@@ -298,6 +306,11 @@ impl DenseFusionPoseNetConfig {
         assert_eq!(
             self.fusion.emb_channels, self.color.embedding_dim,
             "DenseFusionPoseNet: fusion.emb_channels must equal color.embedding_dim"
+        );
+        assert!(
+            self.centred_point_scale_m
+                .is_none_or(|s| s.is_finite() && s > 0.0),
+            "DenseFusionPoseNet: centred_point_scale_m must be positive"
         );
     }
 
@@ -325,6 +338,7 @@ impl DenseFusionPoseNetConfig {
             conv4_t: c(h3, qt * k),
             conv4_c: c(h3, qc * k),
             num_objects: k,
+            centred_point_scale_m: self.centred_point_scale_m,
         }
     }
 }
@@ -364,6 +378,9 @@ pub struct DenseFusionPoseNet {
     /// `K`.
     #[module(skip)]
     pub num_objects: usize,
+    /// [`DenseFusionPoseNetConfig::centred_point_scale_m`].
+    #[module(skip)]
+    pub centred_point_scale_m: Option<f64>,
 }
 
 /// What [`DenseFusionPoseNet::forward`] returns, per chosen point.
@@ -435,7 +452,14 @@ impl DenseFusionPoseNet {
         );
         check_objects("DenseFusionPoseNet", &obj, b);
         let emb = gather_pixels(self.cnn.forward(image), &choose); // [B, E, N]
-        let x = self.feat.forward(points.swap_dims(1, 2), emb.clone()).fused; // [B, 1408, N]
+        let geometry = match self.centred_point_scale_m {
+            Some(s) => (points.clone() - points.mean_dim(1)).div_scalar(s),
+            None => points,
+        };
+        let x = self
+            .feat
+            .forward(geometry.swap_dims(1, 2), emb.clone())
+            .fused; // [B, 1408, N]
         self.heads(x, &obj, emb)
     }
 

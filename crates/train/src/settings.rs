@@ -19,7 +19,14 @@ use crate::error::{Result, TrainError};
 /// whole. Errors name the path of an unknown key or of a value that does
 /// not fit.
 pub fn from_partial<T: Default + Serialize + DeserializeOwned>(partial: Value) -> Result<T> {
-    let mut base = serde_json::to_value(T::default()).map_err(|e| TrainError::Config {
+    merged_over(&T::default(), partial)
+}
+
+/// `base` with the values of `partial` merged over it, by the rules of
+/// [`from_partial`] (which merges over `T::default()`): e.g. a settings
+/// file over `DenseFusionRun::cpu_tiny()`.
+pub fn merged_over<T: Serialize + DeserializeOwned>(base: &T, partial: Value) -> Result<T> {
+    let mut base = serde_json::to_value(base).map_err(|e| TrainError::Config {
         field: "settings".into(),
         reason: format!("the defaults do not serialise: {e}"),
     })?;
@@ -86,6 +93,28 @@ mod tests {
         inner: Inner,
         list: Vec<u32>,
         name: String,
+    }
+
+    #[test]
+    fn a_partial_file_merges_over_any_base() {
+        let base = Outer {
+            inner: Inner { a: 7, b: None },
+            list: vec![9],
+            name: "tiny".into(),
+        };
+        let v = merged_over(&base, serde_json::json!({"inner": {"b": 3}})).unwrap();
+        assert_eq!(
+            v,
+            Outer {
+                inner: Inner { a: 7, b: Some(3) },
+                list: vec![9],
+                name: "tiny".into()
+            }
+        );
+        let e = merged_over(&base, serde_json::json!({"nme": "x"}))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("nme"), "{e}");
     }
 
     #[test]

@@ -274,3 +274,70 @@ fn mismatched_embedding_widths_panic() {
         .with_color(ColorStreamConfig::new().with_embedding_dim(16))
         .init(&test_device());
 }
+
+#[test]
+fn centred_points_make_the_hypotheses_follow_a_shift_of_the_cloud() {
+    // With the cloud centred on its mean, moving every point by v changes
+    // nothing the network computes: the offsets, rotations and confidences
+    // are the same, so each translation hypothesis (point + offset) moves
+    // by v. With DenseFusion's raw points the offsets change.
+    let d = test_device();
+    let tiny = |scale: Option<f64>| {
+        DenseFusionPoseNetConfig::new(2)
+            .with_color(
+                ColorStreamConfig::new()
+                    .with_psp_channels(32)
+                    .with_rrb_channels(8)
+                    .with_decoder_widths([16, 8, 8])
+                    .with_embedding_dim(4),
+            )
+            .with_fusion(
+                DenseFusionFeatConfig::new()
+                    .with_emb_channels(4)
+                    .with_width1(8)
+                    .with_width2(8)
+                    .with_global_hidden(8)
+                    .with_global_width(8),
+            )
+            .with_head_widths([8, 8, 8])
+            .with_centred_point_scale_m(scale)
+            .init(&d)
+    };
+    let (image, points, choose) = inputs(2, 16, 16, 5, &d);
+    let shift = Tensor::<1>::from_floats([0.2, -0.1, 0.4], &d).reshape([1, 1, 3]);
+    let obj = object_indices(&[1, 0], &d);
+    for (scale, invariant) in [(Some(0.05), true), (None, false)] {
+        let net = tiny(scale);
+        let a = net.forward(image.clone(), points.clone(), choose.clone(), obj.clone());
+        let b = net.forward(
+            image.clone(),
+            points.clone() + shift.clone(),
+            choose.clone(),
+            obj.clone(),
+        );
+        let diff = floats((a.translation_offset - b.translation_offset).abs().max());
+        if invariant {
+            assert!(diff[0] < 1e-5, "offsets moved by {diff:?}");
+            a.rotation_quat.into_data().assert_approx_eq::<f32>(
+                &b.rotation_quat.into_data(),
+                Tolerance::rel_abs(1e-5, 1e-6),
+            );
+            a.confidence
+                .into_data()
+                .assert_approx_eq::<f32>(&b.confidence.into_data(), Tolerance::rel_abs(1e-5, 1e-6));
+        } else {
+            assert!(
+                diff[0] > 1e-4,
+                "raw points: the offsets should change, {diff:?}"
+            );
+        }
+    }
+}
+
+#[test]
+#[should_panic(expected = "centred_point_scale_m")]
+fn a_zero_point_scale_is_refused() {
+    let _ = DenseFusionPoseNetConfig::new(1)
+        .with_centred_point_scale_m(Some(0.0))
+        .init(&test_device());
+}

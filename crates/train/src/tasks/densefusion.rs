@@ -1029,6 +1029,11 @@ pub struct DenseFusionArch {
     pub refiner_feat: DenseFusionFeatConfig,
     /// Hidden widths of the refiner's heads. \[DF\] 512, 128.
     pub refiner_head_widths: [usize; 2],
+    /// The estimator's geometry input: `None` (DenseFusion) the points in
+    /// camera-frame metres, `Some(s)` centred on their mean and divided by
+    /// `s` metres (`DenseFusionPoseNetConfig::centred_point_scale_m`).
+    /// \[DF\] none; \[EXT\]
+    pub centred_point_scale_m: Option<f64>,
 }
 
 impl Default for DenseFusionArch {
@@ -1039,6 +1044,7 @@ impl Default for DenseFusionArch {
             head_widths: [640, 256, 128],
             refiner_feat: DenseFusionFeatConfig::new(),
             refiner_head_widths: [512, 128],
+            centred_point_scale_m: None,
         }
     }
 }
@@ -1068,6 +1074,7 @@ impl DenseFusionArch {
                 .with_global_hidden(128)
                 .with_global_width(256),
             refiner_head_widths: [128, 32],
+            centred_point_scale_m: None,
         }
     }
 
@@ -1078,6 +1085,7 @@ impl DenseFusionArch {
                 .with_color(self.color.clone())
                 .with_fusion(self.fusion.clone())
                 .with_head_widths(self.head_widths)
+                .with_centred_point_scale_m(self.centred_point_scale_m)
                 .init(device),
             PoseRefineNetConfig::new(num_objects)
                 .with_feat(self.refiner_feat.clone())
@@ -1171,14 +1179,16 @@ impl Default for DenseFusionRun {
 
 impl DenseFusionRun {
     /// The small CPU configuration of `cargo run --example
-    /// train_densefusion`: [`DenseFusionArch::tiny`] with output stride 16,
+    /// train_densefusion`: [`DenseFusionArch::tiny`] with output stride 16
+    /// and the geometry stream on centred points (5 cm to the unit),
     /// 48-pixel crops, 256 points, 100 model points (500 for the refiner),
-    /// a larger learning rate with batch 8, and the decay and the refiner
-    /// phase forced after set epochs when the margins are not reached.
-    /// \[EXT\]
+    /// a larger learning rate with batch 8, and the decay (after 8 epochs)
+    /// and the refiner phase (after 12, then 5 refiner epochs) forced when
+    /// the margins are not reached. \[EXT\]
     pub fn cpu_tiny() -> Self {
         let mut model = DenseFusionArch::tiny();
         model.color.dilation = [false, false, true];
+        model.centred_point_scale_m = Some(0.05);
         Self {
             model,
             crop: PoseCropConfig {
@@ -1189,12 +1199,12 @@ impl DenseFusionRun {
                 ..PoseCropConfig::default()
             },
             schedule: DenseFusionSchedule {
-                decay_after_epochs: Some(5),
-                refine_after_epochs: Some(5),
+                decay_after_epochs: Some(8),
+                refine_after_epochs: Some(12),
                 ..DenseFusionSchedule::default()
             },
             train: TrainConfig {
-                epochs: 9,
+                epochs: 17,
                 batch_size: 8,
                 learning_rate: 1e-3,
                 lr_schedule: crate::trainer::LrSchedule::Constant,

@@ -347,6 +347,19 @@ fn a_run_config_file_sets_only_what_it_names() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("model.color.psp_chanels"), "{e}");
+    // Runs saved before the centred-points option read as DenseFusion's raw
+    // points; the CPU configuration centres them.
+    let mut saved = serde_json::to_value(DenseFusionArch::tiny()).unwrap();
+    saved
+        .as_object_mut()
+        .unwrap()
+        .remove("centred_point_scale_m");
+    let old: DenseFusionArch = serde_json::from_value(saved).unwrap();
+    assert_eq!(old.centred_point_scale_m, None);
+    assert_eq!(
+        DenseFusionRun::cpu_tiny().model.centred_point_scale_m,
+        Some(0.05)
+    );
     // The saved form reads back to the same run.
     let tiny = DenseFusionRun::cpu_tiny();
     let back: DenseFusionRun =
