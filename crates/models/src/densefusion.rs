@@ -556,6 +556,13 @@ pub struct PoseRefineNetConfig {
     /// Hidden widths of the two heads. \[DF\] 512, 128.
     #[config(default = "[512, 128]")]
     pub head_widths: [usize; 2],
+    /// The unit of the refiner's point input and translation output:
+    /// `None` (DenseFusion) metres; `Some(s)`: the re-framed cloud enters
+    /// divided by `s` metres and the translation correction comes out in
+    /// units of `s`, so that centimetre-sized clouds and corrections span
+    /// the network's range. \[EXT\]
+    #[config(default = "None")]
+    pub point_scale_m: Option<f64>,
 }
 
 impl PoseRefineNetConfig {
@@ -569,6 +576,10 @@ impl PoseRefineNetConfig {
         assert!(
             self.head_widths.iter().all(|&w| w > 0),
             "PoseRefineNet: head widths must be positive"
+        );
+        assert!(
+            self.point_scale_m.is_none_or(|s| s.is_finite() && s > 0.0),
+            "PoseRefineNet: point_scale_m must be positive"
         );
     }
 
@@ -588,6 +599,7 @@ impl PoseRefineNetConfig {
             conv3_r: l(h2, HEAD_OUTPUTS[0] * k),
             conv3_t: l(h2, HEAD_OUTPUTS[1] * k),
             num_objects: k,
+            point_scale_m: self.point_scale_m,
         }
     }
 }
@@ -613,6 +625,9 @@ pub struct PoseRefineNet {
     /// `K`.
     #[module(skip)]
     pub num_objects: usize,
+    /// [`PoseRefineNetConfig::point_scale_m`].
+    #[module(skip)]
+    pub point_scale_m: Option<f64>,
 }
 
 /// One correction of [`PoseRefineNet::forward`].
@@ -649,6 +664,10 @@ impl PoseRefineNet {
         let [b, _, pc] = points.dims();
         assert_eq!(pc, 3, "PoseRefineNet: points must be [B, N, 3]");
         check_objects("PoseRefineNet", &obj, b);
+        let points = match self.point_scale_m {
+            Some(s) => points.div_scalar(s),
+            None => points,
+        };
         let g = self.feat.forward(points.swap_dims(1, 2), embedding); // [B, 1024]
         let r = self.conv3_r.forward(relu(
             self.conv2_r.forward(relu(self.conv1_r.forward(g.clone()))),
@@ -660,9 +679,13 @@ impl PoseRefineNet {
         let pick = |x: Tensor<2>, per: usize| {
             class_slice(x.reshape([b, per * k, 1]), &obj, per).reshape([b, per])
         };
+        let translation = pick(t, HEAD_OUTPUTS[1]);
         PoseRefineOutput {
             rotation_quat: pick(r, HEAD_OUTPUTS[0]),
-            translation: pick(t, HEAD_OUTPUTS[1]),
+            translation: match self.point_scale_m {
+                Some(s) => translation.mul_scalar(s),
+                None => translation,
+            },
         }
     }
 

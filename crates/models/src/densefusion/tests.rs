@@ -341,3 +341,39 @@ fn a_zero_point_scale_is_refused() {
         .with_centred_point_scale_m(Some(0.0))
         .init(&test_device());
 }
+
+#[test]
+fn a_refiner_point_scale_is_a_change_of_unit() {
+    // With point_scale_m = s the refiner sees the cloud in units of s and
+    // answers its translation in them: the same weights on p / s in metres
+    // give the same rotation and a translation s times smaller.
+    let d = test_device();
+    let metres = PoseRefineNetConfig::new(2).init(&d);
+    let mut scaled = metres.clone();
+    scaled.point_scale_m = Some(0.05);
+    let (_, points, _) = inputs(2, 8, 8, 6, &d);
+    let emb = Tensor::<1>::from_floats(
+        (0..2 * 32 * 6)
+            .map(|i| (i % 5) as f32 * 0.1)
+            .collect::<Vec<_>>()
+            .as_slice(),
+        &d,
+    )
+    .reshape([2, 32, 6]);
+    let obj = object_indices(&[0, 1], &d);
+    let a = scaled.forward(points.clone(), emb.clone(), obj.clone());
+    let b = metres.forward(points.div_scalar(0.05), emb, obj);
+    a.rotation_quat
+        .into_data()
+        .assert_approx_eq::<f32>(&b.rotation_quat.into_data(), Tolerance::rel_abs(1e-5, 1e-6));
+    a.translation.into_data().assert_approx_eq::<f32>(
+        &b.translation.mul_scalar(0.05).into_data(),
+        Tolerance::rel_abs(1e-5, 1e-7),
+    );
+    let bad = std::panic::catch_unwind(|| {
+        PoseRefineNetConfig::new(1)
+            .with_point_scale_m(Some(-1.0))
+            .init(&test_device())
+    });
+    assert!(bad.is_err());
+}

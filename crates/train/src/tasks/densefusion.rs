@@ -1034,6 +1034,10 @@ pub struct DenseFusionArch {
     /// `s` metres (`DenseFusionPoseNetConfig::centred_point_scale_m`).
     /// \[DF\] none; \[EXT\]
     pub centred_point_scale_m: Option<f64>,
+    /// The refiner's point and translation unit, metres
+    /// (`PoseRefineNetConfig::point_scale_m`; `None`: metres, DenseFusion).
+    /// \[DF\] none; \[EXT\]
+    pub refiner_point_scale_m: Option<f64>,
 }
 
 impl Default for DenseFusionArch {
@@ -1045,6 +1049,7 @@ impl Default for DenseFusionArch {
             refiner_feat: DenseFusionFeatConfig::new(),
             refiner_head_widths: [512, 128],
             centred_point_scale_m: None,
+            refiner_point_scale_m: None,
         }
     }
 }
@@ -1075,6 +1080,7 @@ impl DenseFusionArch {
                 .with_global_width(256),
             refiner_head_widths: [128, 32],
             centred_point_scale_m: None,
+            refiner_point_scale_m: None,
         }
     }
 
@@ -1090,6 +1096,7 @@ impl DenseFusionArch {
             PoseRefineNetConfig::new(num_objects)
                 .with_feat(self.refiner_feat.clone())
                 .with_head_widths(self.refiner_head_widths)
+                .with_point_scale_m(self.refiner_point_scale_m)
                 .init(device),
         )
     }
