@@ -1122,6 +1122,17 @@ pub trait DensePoseArch:
 impl DensePoseArch for DenseFusionArch {
     type Model = DenseFusion;
     fn build(&self, num_objects: usize, device: &Device) -> Result<DenseFusion> {
+        for (field, scale) in [
+            ("model.centred_point_scale_m", self.centred_point_scale_m),
+            ("model.refiner_point_scale_m", self.refiner_point_scale_m),
+        ] {
+            if let Some(s) = scale.filter(|s| !(s.is_finite() && *s > 0.0)) {
+                return Err(TrainError::Config {
+                    field: field.into(),
+                    reason: format!("{s} m: must be a positive length (or null for metres)"),
+                });
+            }
+        }
         Ok(self.init(num_objects, device))
     }
     fn kind() -> &'static str {

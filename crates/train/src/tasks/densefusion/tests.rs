@@ -360,6 +360,15 @@ fn a_run_config_file_sets_only_what_it_names() {
         DenseFusionRun::cpu_tiny().model.centred_point_scale_m,
         Some(0.05)
     );
+    // A point unit that is not a positive length is a named error, not a
+    // panic (it may come from a run's config.json).
+    let mut bad = DenseFusionArch::tiny();
+    bad.refiner_point_scale_m = Some(0.0);
+    let e = bad
+        .build(2, &burn::tensor::Device::flex())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("model.refiner_point_scale_m"), "{e}");
     // The saved form reads back to the same run.
     let tiny = DenseFusionRun::cpu_tiny();
     let back: DenseFusionRun =
