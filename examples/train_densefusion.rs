@@ -3,7 +3,7 @@
 //! on the built-in synthetic data and evaluates it on held-out scenes.
 //!
 //! ```text
-//! cargo run --release --example train_densefusion [-- --variant plain|rrb|both] [--seeds K]
+//! cargo run --release --example train_densefusion [-- --variant plain|rrb|both] [--seeds K] [--config SETTINGS.json]
 //! ```
 //!
 //! It writes a BOP dataset with three splits rendered from different seeds
@@ -15,10 +15,10 @@
 //! plain DenseFusion one after the other and prints them side by side;
 //! `--seeds K` trains each variant K times on the same data, with the
 //! run's training seed and the K − 1 after it (the first run is the
-//! default one), and adds their mean and spread; `--config SETTINGS.json` merges a
-//! partial settings file (the `posekit train densefusion --config` format,
-//! JSON) over `DenseFusionRun::cpu_tiny` (the variant flag still chooses
-//! the colour stream).
+//! default one), and adds their mean and spread; `--config SETTINGS.json`
+//! merges a partial settings file (the `posekit train densefusion --config`
+//! format, JSON only) over `DenseFusionRun::cpu_tiny` (the variant flag
+//! still chooses the colour stream).
 //! Everything goes under `target/posekit-examples/densefusion/`, with a
 //! Markdown report (`report.md`: pooled and per-object figures) that points
 //! to the plots, and the headline figures in `report.json`
@@ -199,19 +199,21 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     "\n### {run_name} {stage}\n\n{}\n",
                     POOLED_HEADER.replacen("| run |", "| object |", 1)
                 ));
+                // The figures of a variant and stage; the first seed's (the
+                // default run's) go to report.json as they are.
+                let key = format!("{name}.{stage}");
                 for r in &eval.report.objects {
                     let object = r.object_id.map_or(r.name.clone(), |id| catalog.name(id));
                     objects.push_str(&row(&object, r));
                     objects.push('\n');
                     if k == 0 {
-                        headline.pose_row(&format!("{name}.{stage}.{object}"), r);
+                        headline.pose_row(&format!("{key}.{object}"), r);
                     }
                 }
                 if k == 0 {
-                    headline.pose_row(&format!("{name}.{stage}"), &eval.report.all);
+                    headline.pose_row(&key, &eval.report.all);
                 }
-                let key = format!("{name}.{stage}");
-                match by_seed.iter_mut().find(|(k, _)| *k == key) {
+                match by_seed.iter_mut().find(|(seen, _)| *seen == key) {
                     Some((_, rows)) => rows.push(eval.report.all.clone()),
                     None => by_seed.push((key, vec![eval.report.all.clone()])),
                 }
