@@ -48,6 +48,7 @@ use posekit_nn::blocks::{
     ChannelDropout, DenseFusionFeat, DenseFusionFeatConfig, Ppm, PpmConfig, ResizeMode, Rrb,
     RrbConfig, resize,
 };
+use posekit_nn::config::{ConfigError, ensure};
 use posekit_nn::conv::{Conv1d, Conv1dConfig, Conv2d, Conv2dConfig};
 use posekit_nn::losses::quaternion_to_rotation;
 
@@ -120,26 +121,30 @@ impl ColorStreamConfig {
         }
     }
 
-    /// # Panics
+    /// # Errors
     /// On a zero width or a dropout outside `[0, 1)`.
-    pub fn assertions(&self) {
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(
             self.psp_channels > 0
                 && self.in_channels > 0
                 && self.rrb_channels > 0
                 && self.embedding_dim > 0
                 && self.decoder_widths.iter().all(|&w| w > 0),
-            "ColorStream: widths must be positive"
-        );
-        assert!(
+            "widths",
+            "widths must be positive",
+        )?;
+        ensure(
             (0.0..1.0).contains(&self.psp_dropout) && (0.0..1.0).contains(&self.decoder_dropout),
-            "ColorStream: dropout must be in [0, 1)"
-        );
+            "dropout",
+            "dropout must be in [0, 1)",
+        )?;
+        Ok(())
     }
 
     /// Builds the stream (backbone with torchvision's initialisation).
     pub fn init(&self, device: &Device) -> ColorStream {
-        self.assertions();
+        self.validate()
+            .unwrap_or_else(|e| e.panic_in("ColorStream"));
         let backbone = ResNetConfig::new(self.depth)
             .with_replace_stride_with_dilation(self.dilation)
             .with_in_channels(self.in_channels);
@@ -291,32 +296,38 @@ pub struct DenseFusionPoseNetConfig {
 const HEAD_OUTPUTS: [usize; 3] = [4, 3, 1];
 
 impl DenseFusionPoseNetConfig {
-    /// # Panics
+    /// # Errors
     /// On no objects, a zero head width, or embedding widths that differ
     /// between the colour stream and the fusion.
-    pub fn assertions(&self) {
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(
             self.num_objects > 0,
-            "DenseFusionPoseNet: num_objects must be positive"
-        );
-        assert!(
+            "num_objects",
+            "num_objects must be positive",
+        )?;
+        ensure(
             self.head_widths.iter().all(|&w| w > 0),
-            "DenseFusionPoseNet: head widths must be positive"
-        );
-        assert_eq!(
-            self.fusion.emb_channels, self.color.embedding_dim,
-            "DenseFusionPoseNet: fusion.emb_channels must equal color.embedding_dim"
-        );
-        assert!(
+            "head_widths",
+            "head widths must be positive",
+        )?;
+        ensure(
+            self.fusion.emb_channels == self.color.embedding_dim,
+            "fusion.emb_channels",
+            "fusion.emb_channels must equal color.embedding_dim",
+        )?;
+        ensure(
             self.centred_point_scale_m
                 .is_none_or(|s| s.is_finite() && s > 0.0),
-            "DenseFusionPoseNet: centred_point_scale_m must be positive"
-        );
+            "centred_point_scale_m",
+            "centred_point_scale_m must be positive",
+        )?;
+        Ok(())
     }
 
     /// Builds the network.
     pub fn init(&self, device: &Device) -> DenseFusionPoseNet {
-        self.assertions();
+        self.validate()
+            .unwrap_or_else(|e| e.panic_in("DenseFusionPoseNet"));
         let c = |i, o| Conv1dConfig::new(i, o, 1).init(device);
         let [h1, h2, h3] = self.head_widths;
         let fused = self.fusion.out_channels();

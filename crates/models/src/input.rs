@@ -44,13 +44,3 @@ pub fn frame_input(
     let rgb = Tensor::<4>::from_data(TensorData::new(planes, [1, 3, height, width]), device);
     Ok((rgb, crop.intrinsics))
 }
-
-/// A config value out of range, named by its field.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("config {field}: {reason}")]
-pub struct ConfigError {
-    /// The field at fault (`input`, `model.num_classes`, ...).
-    pub field: String,
-    /// What is wrong with it.
-    pub reason: String,
-}

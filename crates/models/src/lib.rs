@@ -59,13 +59,13 @@ pub use densefusion::{
     DenseFusionPoseNetConfig, DensePoseInput, DensePoseModel, PoseNetOutput, PoseRefineNet,
     PoseRefineNetConfig, PoseRefineOutput,
 };
-pub use input::ConfigError;
 pub use keypoint_voting::{
     KeypointBackbone, KeypointVoting, KeypointVotingConfig, KeypointVotingOutput, PyramidSource,
 };
 pub use multitask_vgg::{
     FeaturePool, HeadLayout, MaskInput, MultiTaskVgg, MultiTaskVggConfig, MultiTaskVggOutput,
 };
+pub use posekit_nn::ConfigError;
 pub use rgbd_classifier::{RgbdClassifier, RgbdClassifierConfig, RgbdClassifierOutput};
 pub use rgbd_unet::{BranchFusion, RgbdUnet, RgbdUnetConfig};
 pub use run::{Estimate, RunError, RunFiles};

@@ -21,6 +21,7 @@ use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig, MaxPool2d, MaxP
 use burn::nn::{Linear, LinearConfig, PaddingConfig2d};
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Int, Tensor};
+use posekit_nn::ConfigError;
 use posekit_nn::blocks::{ConvNormAct, ConvNormActConfig};
 use posekit_nn::ops::max_pool2d;
 
@@ -63,38 +64,41 @@ pub struct RgbdClassifierConfig {
 impl RgbdClassifierConfig {
     /// Checks the configuration: classes, widths, input channels and
     /// convolutions per stage positive, an input size of at least 16.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.num_classes == 0 {
-            return Err("RgbdClassifier: num_classes must be positive".into());
+            return Err(ConfigError::new(
+                "num_classes",
+                "num_classes must be positive",
+            ));
         }
         if self.widths.contains(&0) || self.convs_per_stage == 0 {
-            return Err(format!(
-                "RgbdClassifier: widths {:?} and convs_per_stage {} must all be at least 1",
-                self.widths, self.convs_per_stage
+            return Err(ConfigError::new(
+                "widths",
+                format!(
+                    "widths {:?} and convs_per_stage {} must all be at least 1",
+                    self.widths, self.convs_per_stage
+                ),
             ));
         }
         if self.color_channels == 0 || self.depth_channels == 0 {
-            return Err("RgbdClassifier: input channels must be positive".into());
+            return Err(ConfigError::new(
+                "color_channels",
+                "input channels must be positive",
+            ));
         }
         if self.input_size < 16 {
-            return Err("RgbdClassifier: input_size must be at least 16 (four 2× poolings)".into());
+            return Err(ConfigError::new(
+                "input_size",
+                "input_size must be at least 16 (four 2× poolings)",
+            ));
         }
         Ok(())
     }
 
-    /// Checks the configuration ([`Self::check`]).
-    ///
-    /// # Panics
-    /// On a configuration [`Self::check`] rejects.
-    pub fn assertions(&self) {
-        if let Err(e) = self.check() {
-            panic!("{e}");
-        }
-    }
-
     /// Builds the network.
     pub fn init(&self, device: &Device) -> RgbdClassifier {
-        self.assertions();
+        self.validate()
+            .unwrap_or_else(|e| e.panic_in("RgbdClassifier"));
         let branch = |in_channels: usize| {
             let mut c = in_channels;
             self.widths

@@ -34,6 +34,7 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
+use posekit_nn::ConfigError;
 use posekit_nn::blocks::{
     ConvNormAct, ConvNormActConfig, DecoderStage, DecoderStageConfig, Ppm, PpmConfig, ResizeMode,
     Rrb, RrbConfig, Upsampling,
@@ -98,52 +99,57 @@ pub struct RgbdUnetConfig {
 
 impl RgbdUnetConfig {
     /// Checks the configuration: the error names the field.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.num_classes < 2 {
-            return Err(format!(
-                "RgbdUnet: num_classes {} must be at least 2 (background + one class)",
-                self.num_classes
+            return Err(ConfigError::new(
+                "num_classes",
+                format!(
+                    "num_classes {} must be at least 2 (background + one class)",
+                    self.num_classes
+                ),
             ));
         }
         if self.widths.is_empty() || self.widths.len() > 8 {
-            return Err(format!(
-                "RgbdUnet: widths needs 1 to 8 stages, got {}",
-                self.widths.len()
+            return Err(ConfigError::new(
+                "widths",
+                format!("widths needs 1 to 8 stages, got {}", self.widths.len()),
             ));
         }
         if !(self.widths.iter().all(|&w| w > 0) && self.bottleneck_width > 0) {
-            return Err("RgbdUnet: widths and bottleneck_width must be positive".into());
+            return Err(ConfigError::new(
+                "widths",
+                "widths and bottleneck_width must be positive",
+            ));
         }
         if self.color_channels == 0 || (self.depth_branch && self.depth_channels == 0) {
-            return Err("RgbdUnet: input channels must be positive".into());
+            return Err(ConfigError::new(
+                "color_channels",
+                "input channels must be positive",
+            ));
         }
         if self.ppm_bins.contains(&0) {
-            return Err("RgbdUnet: ppm_bins must be positive".into());
+            return Err(ConfigError::new("ppm_bins", "ppm_bins must be positive"));
         }
         if !self.ppm_bins.is_empty() && self.bottleneck_width < self.ppm_bins.len() {
-            return Err(format!(
-                "RgbdUnet: bottleneck_width {} must be at least the number of PPM bins ({})",
-                self.bottleneck_width,
-                self.ppm_bins.len()
+            return Err(ConfigError::new(
+                "bottleneck_width",
+                format!(
+                    "bottleneck_width {} must be at least the number of PPM bins ({})",
+                    self.bottleneck_width,
+                    self.ppm_bins.len()
+                ),
             ));
         }
         if let Upsampling::Transposed { kernel } = self.upsampling
             && kernel != 2
             && kernel != 4
         {
-            return Err(format!(
-                "RgbdUnet: transposed kernel must be 2 or 4, got {kernel}"
+            return Err(ConfigError::new(
+                "upsampling",
+                format!("transposed kernel must be 2 or 4, got {kernel}"),
             ));
         }
         Ok(())
-    }
-
-    /// # Panics
-    /// When [`Self::check`] fails.
-    pub fn assertions(&self) {
-        if let Err(e) = self.check() {
-            panic!("{e}");
-        }
     }
 
     /// Channels of the fused features of stage `i` (colour ‖ depth).
@@ -181,9 +187,9 @@ impl RgbdUnetConfig {
     /// Builds the network.
     ///
     /// # Panics
-    /// When [`Self::check`] fails.
+    /// When [`Self::validate`] fails.
     pub fn init(&self, device: &Device) -> RgbdUnet {
-        self.assertions();
+        self.validate().unwrap_or_else(|e| e.panic_in("RgbdUnet"));
         let n = self.widths.len();
         let last = self.fused_channels(n - 1);
         let bottleneck = self.double_conv(last, self.bottleneck_width, device);
@@ -309,7 +315,7 @@ impl RgbdUnet {
             };
             fused_pool = Some(pooled);
         }
-        let bottom = fused_pool.expect("RgbdUnetConfig::check requires at least one stage");
+        let bottom = fused_pool.expect("RgbdUnetConfig::validate requires at least one stage");
         let mut x = self
             .bottleneck
             .iter()
@@ -425,13 +431,13 @@ mod tests {
 
     #[test]
     fn bad_configs_are_errors_naming_the_field() {
-        let e = |c: RgbdUnetConfig| c.check().unwrap_err();
+        let e = |c: RgbdUnetConfig| c.validate().unwrap_err().to_string();
         assert!(e(RgbdUnetConfig::new(1)).contains("num_classes"));
         assert!(e(tiny().with_widths(vec![])).contains("widths"));
         assert!(e(tiny().with_widths(vec![4, 0])).contains("widths"));
         assert!(e(tiny().with_ppm_bins(vec![1, 0])).contains("ppm_bins"));
         assert!(e(tiny().with_bottleneck_width(2)).contains("PPM bins"));
         assert!(e(tiny().with_upsampling(Upsampling::Transposed { kernel: 3 })).contains("kernel"));
-        assert!(tiny().check().is_ok());
+        assert!(tiny().validate().is_ok());
     }
 }

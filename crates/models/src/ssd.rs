@@ -45,6 +45,7 @@ use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 use posekit_nn::backbones::{SsdVggBase, SsdVggBaseConfig};
+use posekit_nn::config::{ConfigError, ensure};
 use posekit_nn::conv::{Conv2d, Conv2dConfig};
 use posekit_nn::ops::batch_norm_relu;
 use posekit_nn::weights::{TorchLayout, TorchWeights};
@@ -97,29 +98,35 @@ const EXTRAS: [(usize, usize, usize, usize); 4] = [
 impl Ssd300Config {
     /// Checks the configuration.
     ///
-    /// # Panics
+    /// # Errors
     /// On fewer than two classes, a divisor outside 1..=64 or one that
     /// leaves a width of zero, non-positive `image_std`, or default boxes
     /// for other than six maps.
-    pub fn assertions(&self) {
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(
             self.num_classes >= 2,
-            "Ssd300: num_classes counts the background and must be at least 2"
-        );
-        assert!(
+            "num_classes",
+            "num_classes counts the background and must be at least 2",
+        )?;
+        ensure(
             (1..=64).contains(&self.width_divisor),
-            "Ssd300: width_divisor must be in 1..=64"
-        );
-        assert!(
+            "width_divisor",
+            "width_divisor must be in 1..=64",
+        )?;
+        ensure(
             self.image_std.iter().all(|s| s.is_finite() && *s > 0.0),
-            "Ssd300: image_std must be positive"
-        );
-        assert_eq!(
-            self.default_boxes.boxes_per_cell().len(),
-            6,
-            "Ssd300: default boxes must describe six maps"
-        );
-        self.default_boxes.assertions();
+            "image_std",
+            "image_std must be positive",
+        )?;
+        ensure(
+            self.default_boxes.boxes_per_cell().len() == 6,
+            "default_boxes",
+            "default boxes must describe six maps",
+        )?;
+        self.default_boxes
+            .validate()
+            .map_err(|e| e.within("default_boxes"))?;
+        Ok(())
     }
 
     /// Channels of the six prediction maps.
@@ -129,7 +136,7 @@ impl Ssd300Config {
 
     /// Builds the network.
     pub fn init(&self, device: &Device) -> Ssd300 {
-        self.assertions();
+        self.validate().unwrap_or_else(|e| e.panic_in("Ssd300"));
         let d = self.width_divisor;
         let base = SsdVggBaseConfig::new()
             .with_width_divisor(d)

@@ -43,6 +43,7 @@ use crate::densefusion::{
     DenseFusionPoseNetConfig, DensePoseInput, DensePoseModel, PoseNetOutput, PoseRefineNet,
     PoseRefineNetConfig, gather_pixels,
 };
+use posekit_nn::config::{ConfigError, ensure};
 
 /// Where the point-feature CBAM acts.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
@@ -96,23 +97,32 @@ pub struct CbamPoseNetConfig {
 }
 
 impl CbamPoseNetConfig {
-    /// # Panics
-    /// On the widths [`DenseFusionPoseNetConfig::assertions`] rejects, or
+    /// # Errors
+    /// On the widths [`DenseFusionPoseNetConfig::validate`] rejects, or
     /// mask and RGB embeddings of different widths.
-    pub fn assertions(&self) {
-        assert_eq!(
-            self.mask.embedding_dim, self.color.embedding_dim,
-            "CbamPoseNet: mask.embedding_dim must equal color.embedding_dim"
-        );
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        DenseFusionPoseNetConfig::new(self.num_objects)
+            .with_color(self.color.clone())
+            .with_fusion(self.fusion.clone())
+            .with_head_widths(self.head_widths)
+            .validate()?;
+        ensure(
+            self.mask.embedding_dim == self.color.embedding_dim,
+            "mask.embedding_dim",
+            "mask.embedding_dim must equal color.embedding_dim",
+        )?;
+        ensure(
             self.cbam_reduction > 0,
-            "CbamPoseNet: cbam_reduction must be positive"
-        );
+            "cbam_reduction",
+            "cbam_reduction must be positive",
+        )?;
+        Ok(())
     }
 
     /// Builds the network.
     pub fn init(&self, device: &Device) -> CbamPoseNet {
-        self.assertions();
+        self.validate()
+            .unwrap_or_else(|e| e.panic_in("CbamPoseNet"));
         let base = DenseFusionPoseNetConfig::new(self.num_objects)
             .with_color(self.color.clone())
             .with_fusion(self.fusion.clone())

@@ -46,6 +46,7 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
+use posekit_nn::ConfigError;
 use posekit_nn::blocks::conv_norm_act::conv_same;
 use posekit_nn::blocks::{
     ConvNormAct, ConvNormActConfig, CrossLayer, CrossLayerConfig, CrossModal, CrossModalConfig,
@@ -135,31 +136,43 @@ pub struct ThreeStreamSegConfig {
 
 impl ThreeStreamSegConfig {
     /// The configuration's problems, as one message (`Ok` when it builds).
-    pub fn check(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.num_classes < 2 {
-            return Err(format!(
-                "num_classes {} (background + at least one object)",
-                self.num_classes
+            return Err(ConfigError::new(
+                "num_classes",
+                format!(
+                    "num_classes {} (background + at least one object)",
+                    self.num_classes
+                ),
             ));
         }
         if self.widths.is_empty() || self.widths.contains(&0) {
-            return Err(format!(
-                "widths {:?} must be non-empty and positive",
-                self.widths
+            return Err(ConfigError::new(
+                "widths",
+                format!("widths {:?} must be non-empty and positive", self.widths),
             ));
         }
         if self.convs.len() != self.widths.len() || self.convs.contains(&0) {
-            return Err(format!(
-                "convs {:?} needs one positive count per stage ({} stages)",
-                self.convs,
-                self.widths.len()
+            return Err(ConfigError::new(
+                "convs",
+                format!(
+                    "convs {:?} needs one positive count per stage ({} stages)",
+                    self.convs,
+                    self.widths.len()
+                ),
             ));
         }
         if self.color_channels == 0 || self.depth_channels == 0 {
-            return Err("input channels must be positive".into());
+            return Err(ConfigError::new(
+                "color_channels",
+                "input channels must be positive",
+            ));
         }
         if self.head_kernel.is_multiple_of(2) {
-            return Err(format!("head_kernel {} must be odd", self.head_kernel));
+            return Err(ConfigError::new(
+                "head_kernel",
+                format!("head_kernel {} must be odd", self.head_kernel),
+            ));
         }
         Ok(())
     }
@@ -173,11 +186,10 @@ impl ThreeStreamSegConfig {
     /// Builds the network.
     ///
     /// # Panics
-    /// When [`Self::check`] fails.
+    /// When [`Self::validate`] fails.
     pub fn init(&self, device: &Device) -> ThreeStreamSeg {
-        if let Err(e) = self.check() {
-            panic!("ThreeStreamSeg: {e}");
-        }
+        self.validate()
+            .unwrap_or_else(|e| e.panic_in("ThreeStreamSeg"));
         let stages = self.widths.len();
         let encoder = |input: usize, skip_first: bool| -> Vec<ConvBlock> {
             (0..stages)
@@ -530,14 +542,14 @@ mod tests {
 
     #[test]
     fn bad_configs_are_reported() {
-        assert!(tiny().with_convs(vec![1, 1]).check().is_err());
-        assert!(tiny().with_head_kernel(2).check().is_err());
-        assert!(ThreeStreamSegConfig::new(1).check().is_err());
+        assert!(tiny().with_convs(vec![1, 1]).validate().is_err());
+        assert!(tiny().with_head_kernel(2).validate().is_err());
+        assert!(ThreeStreamSegConfig::new(1).validate().is_err());
         assert!(
             tiny()
                 .with_widths(vec![])
                 .with_convs(vec![])
-                .check()
+                .validate()
                 .is_err()
         );
         assert_eq!(tiny().size_multiple(), 8);

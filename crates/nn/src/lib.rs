@@ -21,15 +21,19 @@
 //!   `.pth`) with a report of missing and unused keys.
 //! - [`losses`]: the pose, segmentation, voting and detection losses.
 //!
-//! Each module has a config with validation (`assertions`, exact panic
-//! messages), a `# Shapes` section, and tests with hand-computed values.
+//! Each module has a config with `validate() -> Result<(), ConfigError>`
+//! (the [`config`] convention: `init` panics with the module's name and the
+//! reason), a `# Shapes` section, and tests with hand-computed values.
 #![warn(missing_docs)]
 
 pub mod alloc;
 pub mod backbones;
 pub mod blocks;
+pub mod config;
 pub mod conv;
 pub mod losses;
 pub mod ops;
 pub mod testing;
 pub mod weights;
+
+pub use config::ConfigError;

@@ -106,7 +106,7 @@ pub fn info_multitask_vgg(args: InfoArgs) -> Result<ExitCode, Failure> {
     } = args;
     // One network for every object: no per-class outputs.
     let c: MultiTaskVggRun = settings_or_default(config.as_deref())?;
-    c.model.check().map_err(Message)?;
+    c.model.validate().map_err(|e| Message(e.to_string()))?;
     let net = c.model.init(&burn::tensor::Device::flex());
     print_summary(&net, "multitask-vgg");
     Ok(ExitCode::SUCCESS)
@@ -125,7 +125,7 @@ pub fn info_keypoint_voting(args: InfoArgs) -> Result<ExitCode, Failure> {
     let mut m = c.model.clone();
     m.num_objects = classes;
     m.num_keypoints = c.keypoints.num_keypoints;
-    m.check().map_err(Message)?;
+    m.validate().map_err(|e| Message(e.to_string()))?;
     print_summary(&m.init(&burn::tensor::Device::flex()), "keypoint-voting");
     Ok(ExitCode::SUCCESS)
 }
@@ -142,7 +142,7 @@ pub fn info_center_voting(args: InfoArgs) -> Result<ExitCode, Failure> {
     }
     let mut m = c.model.clone();
     m.num_objects = classes;
-    m.check().map_err(Message)?;
+    m.validate().map_err(|e| Message(e.to_string()))?;
     print_summary(&m.init(&burn::tensor::Device::flex()), "center-voting");
     Ok(ExitCode::SUCCESS)
 }

@@ -96,12 +96,11 @@ impl Default for SynthConfig {
 impl SynthConfig {
     /// Checks every field.
     pub fn validate(&self) -> Result<()> {
-        let bad = |field: &'static str, reason: String| Err(DatasetError::Config { field, reason });
         if self.width == 0 || self.height == 0 || self.width > 8192 || self.height > 8192 {
-            return bad(
-                "image size",
-                format!("{}×{} must be within 1..=8192", self.width, self.height),
-            );
+            return Err(DatasetError::Config {
+                field: "image size",
+                reason: format!("{}×{} must be within 1..=8192", self.width, self.height),
+            });
         }
         self.intrinsics
             .validate()
@@ -112,13 +111,13 @@ impl SynthConfig {
         if self.min_objects_per_frame == 0
             || self.min_objects_per_frame > self.max_objects_per_frame
         {
-            return bad(
-                "objects per frame",
-                format!(
+            return Err(DatasetError::Config {
+                field: "objects per frame",
+                reason: format!(
                     "need 1 ≤ min ({}) ≤ max ({})",
                     self.min_objects_per_frame, self.max_objects_per_frame
                 ),
-            );
+            });
         }
         let (near, far) = self.distance_m;
         if !(near.is_finite()
@@ -126,33 +125,33 @@ impl SynthConfig {
             && raster::NEAR_PLANE_M * 4.0 <= near
             && near <= far)
         {
-            return bad(
-                "distance_m",
-                format!("({near}, {far}) must satisfy 0.2 ≤ near ≤ far"),
-            );
+            return Err(DatasetError::Config {
+                field: "distance_m",
+                reason: format!("({near}, {far}) must satisfy 0.2 ≤ near ≤ far"),
+            });
         }
         if !(self.depth_scale_mm.is_finite() && self.depth_scale_mm > 0.0)
             || far * 1000.0 / self.depth_scale_mm > 60000.0
         {
-            return bad(
-                "depth_scale_mm",
-                format!(
+            return Err(DatasetError::Config {
+                field: "depth_scale_mm",
+                reason: format!(
                     "{} cannot store depths up to {far} m + background in 16 bits",
                     self.depth_scale_mm
                 ),
-            );
+            });
         }
         if !(self.depth_noise_mm.is_finite() && self.depth_noise_mm >= 0.0) {
-            return bad(
-                "depth_noise_mm",
-                format!("{} must be ≥ 0", self.depth_noise_mm),
-            );
+            return Err(DatasetError::Config {
+                field: "depth_noise_mm",
+                reason: format!("{} must be ≥ 0", self.depth_noise_mm),
+            });
         }
         if !(0.0..1.0).contains(&self.depth_hole_fraction) {
-            return bad(
-                "depth_hole_fraction",
-                format!("{} must be in [0, 1)", self.depth_hole_fraction),
-            );
+            return Err(DatasetError::Config {
+                field: "depth_hole_fraction",
+                reason: format!("{} must be in [0, 1)", self.depth_hole_fraction),
+            });
         }
         Ok(())
     }

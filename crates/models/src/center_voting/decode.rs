@@ -88,17 +88,15 @@ impl CenterHostOutput {
     pub fn validate(&self) -> Result<(), DecodeError> {
         let [w, h] = self.size;
         let plane = w * h;
-        let bad = |reason: String| {
-            Err(DecodeError::Shape {
-                what: "centre-voting outputs",
-                reason,
-            })
-        };
+
         if plane == 0 || !self.seg.len().is_multiple_of(plane) || self.seg.len() < 2 * plane {
-            return bad(format!(
-                "{} class logits do not make two or more {w}×{h} planes",
-                self.seg.len()
-            ));
+            return Err(DecodeError::Shape {
+                what: "centre-voting outputs",
+                reason: format!(
+                    "{} class logits do not make two or more {w}×{h} planes",
+                    self.seg.len()
+                ),
+            });
         }
         let blocks = match self.layout {
             CenterHeadLayout::ClassSpecific => self.seg.len() / plane - 1,
@@ -110,9 +108,12 @@ impl CenterHostOutput {
             ("quaternions", self.quaternions.len(), 4),
         ] {
             if len != per * blocks * plane {
-                return bad(format!(
-                    "{len} {what} values; {per} × {blocks} planes of {w}×{h} expected"
-                ));
+                return Err(DecodeError::Shape {
+                    what: "centre-voting outputs",
+                    reason: format!(
+                        "{len} {what} values; {per} × {blocks} planes of {w}×{h} expected"
+                    ),
+                });
             }
         }
         Ok(())

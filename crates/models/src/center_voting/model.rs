@@ -4,6 +4,7 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
+use posekit_nn::ConfigError;
 use posekit_nn::backbones::{EfficientNet, EfficientNetConfig, EfficientNetVariant};
 use posekit_nn::blocks::{
     Activation, BiFpnLayer, BiFpnLayerConfig, ConvNormAct, ConvNormActConfig, ResizeMode, UpBlock,
@@ -168,26 +169,38 @@ pub struct CenterVoting {
 
 impl CenterVotingConfig {
     /// Checks the configuration; the message names the field.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.num_objects == 0 {
-            return Err("num_objects: must be at least 1".into());
+            return Err(ConfigError::new(
+                "num_objects",
+                "num_objects must be at least 1",
+            ));
         }
         if self.bifpn_width == Some(0) || self.decoder_widths.contains(&0) {
-            return Err("widths: must be positive".into());
+            return Err(ConfigError::new("widths", "widths must be positive"));
         }
         if self.bifpn_repeats == Some(0) {
-            return Err("bifpn_repeats: at least one BiFPN layer is needed".into());
+            return Err(ConfigError::new(
+                "bifpn_repeats",
+                "bifpn_repeats needs at least one BiFPN layer",
+            ));
         }
         if self.pad_multiple == 0 || !self.pad_multiple.is_multiple_of(4) {
-            return Err(format!(
-                "pad_multiple: {} must be a positive multiple of 4 (P2's stride)",
-                self.pad_multiple
+            return Err(ConfigError::new(
+                "pad_multiple",
+                format!(
+                    "pad_multiple {} must be a positive multiple of 4 (P2's stride)",
+                    self.pad_multiple
+                ),
             ));
         }
         if !(0.0..1.0).contains(&self.stochastic_depth) {
-            return Err(format!(
-                "stochastic_depth: {} must be in [0, 1)",
-                self.stochastic_depth
+            return Err(ConfigError::new(
+                "stochastic_depth",
+                format!(
+                    "stochastic_depth {} must be in [0, 1)",
+                    self.stochastic_depth
+                ),
             ));
         }
         Ok(())
@@ -217,11 +230,10 @@ impl CenterVotingConfig {
     /// Builds the network.
     ///
     /// # Panics
-    /// On a configuration [`Self::check`] rejects.
+    /// On a configuration [`Self::validate`] rejects.
     pub fn init(&self, device: &Device) -> CenterVoting {
-        if let Err(e) = self.check() {
-            panic!("CenterVotingConfig: {e}");
-        }
+        self.validate()
+            .unwrap_or_else(|e| e.panic_in("CenterVotingConfig"));
         let backbone_cfg =
             EfficientNetConfig::new(self.variant).with_stochastic_depth(self.stochastic_depth);
         let [_, c2, c3, c4, c5] = backbone_cfg.feature_channels();
@@ -430,21 +442,24 @@ mod tests {
         assert_eq!(b0.clone().with_bifpn_width(Some(32)).bifpn(), (32, 3));
         assert!(
             CenterVotingConfig::new(0)
-                .check()
+                .validate()
                 .unwrap_err()
+                .to_string()
                 .contains("num_objects")
         );
         assert!(
             b0.clone()
                 .with_pad_multiple(6)
-                .check()
+                .validate()
                 .unwrap_err()
+                .to_string()
                 .contains("pad_multiple")
         );
         assert!(
             b0.with_bifpn_repeats(Some(0))
-                .check()
+                .validate()
                 .unwrap_err()
+                .to_string()
                 .contains("bifpn_repeats")
         );
     }

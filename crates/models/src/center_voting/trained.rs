@@ -11,8 +11,9 @@ use serde::{Deserialize, Serialize};
 
 use super::decode::{CenterHostOutput, CenterInference, CenterInstance, estimate_instances};
 use super::model::{CenterVoting, CenterVotingConfig};
-use crate::input::{ConfigError, frame_input};
+use crate::input::frame_input;
 use crate::run::{Estimate, RunError, RunFiles};
+use posekit_nn::ConfigError;
 
 /// Input size of the network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -81,8 +82,8 @@ impl Trained {
         let files = RunFiles::open(run)?;
         let task: SavedNetwork = files.read_task("a centre-voting")?;
         task.model
-            .check()
-            .map_err(|reason| files.config_error(reason))?;
+            .validate()
+            .map_err(|e| files.config_error(e.within("model").to_string()))?;
         task.input
             .validate()
             .map_err(|e| files.config_error(e.to_string()))?;

@@ -13,7 +13,8 @@ use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
 use crate::densefusion::DensePoseInput;
-use crate::input::{ConfigError, extend_imagenet_planes};
+use crate::input::extend_imagenet_planes;
+use posekit_nn::ConfigError;
 
 /// How instances become DenseFusion samples.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -108,17 +109,17 @@ impl Default for PoseCropConfig {
 impl PoseCropConfig {
     /// Checks every field.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let bad = |field: &str, reason: String| {
-            Err(ConfigError {
-                field: format!("crop.{field}"),
-                reason,
-            })
-        };
         if self.crop_size < 8 {
-            return bad("crop_size", format!("{} is below 8", self.crop_size));
+            return Err(ConfigError::new(
+                "crop.crop_size",
+                format!("{} is below 8", self.crop_size),
+            ));
         }
         if !(self.context.is_finite() && self.context >= 1.0) {
-            return bad("context", format!("{} must be ≥ 1", self.context));
+            return Err(ConfigError::new(
+                "crop.context",
+                format!("{} must be ≥ 1", self.context),
+            ));
         }
         for (name, v) in [
             ("num_points", self.num_points),
@@ -127,7 +128,10 @@ impl PoseCropConfig {
             ("min_points", self.min_points),
         ] {
             if v == 0 {
-                return bad(name, "must be at least 1".into());
+                return Err(ConfigError::new(
+                    format!("crop.{name}"),
+                    "must be at least 1",
+                ));
             }
         }
         if let Some(a) = &self.adaptive_points {
@@ -136,21 +140,21 @@ impl PoseCropConfig {
                 a.large_box_points.max(a.small_box_points),
             );
             if lo == 0 || !hi.is_multiple_of(lo) {
-                return bad(
-                    "adaptive_points",
+                return Err(ConfigError::new(
+                    "crop.adaptive_points",
                     format!(
                         "point counts {} and {} must be positive and one a multiple of the \
                          other (so that batching repeats every point equally often)",
                         a.large_box_points, a.small_box_points
                     ),
-                );
+                ));
             }
         }
         if !(0.0..=1.0).contains(&self.min_visib_fract) {
-            return bad(
-                "min_visib_fract",
+            return Err(ConfigError::new(
+                "crop.min_visib_fract",
                 format!("{} is outside [0, 1]", self.min_visib_fract),
-            );
+            ));
         }
         Ok(())
     }

@@ -17,8 +17,8 @@ use serde::{Deserialize, Serialize};
 use super::input::{InputSpec, PoseCropConfig, PoseSample, crop_sample, stack_inputs};
 use crate::decode_error::{DecodeError, host_values};
 use crate::densefusion::{DensePoseInput, DensePoseModel, PoseBatch, best_hypotheses};
-use crate::input::ConfigError;
 use crate::run::{Estimate, RunError, RunFiles};
+use posekit_nn::ConfigError;
 
 /// Samples per inference batch.
 pub const INFERENCE_BATCH: usize = 16;

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{ColorStreamConfig, DenseFusion, DenseFusionPoseNetConfig, PoseRefineNetConfig};
 use crate::dense_pose::DensePoseArch;
-use crate::input::ConfigError;
+use posekit_nn::ConfigError;
 
 /// The architecture fields of the estimator's and the refiner's configs
 /// that a run sets (the object count comes from the dataset).

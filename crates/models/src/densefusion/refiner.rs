@@ -10,6 +10,7 @@ use posekit_nn::blocks::{DenseFusionFeatConfig, DenseFusionRefineFeat};
 use posekit_nn::losses::{inverse_transform_points, quaternion_to_rotation};
 
 use super::{HEAD_OUTPUTS, check_objects, class_slice};
+use posekit_nn::config::{ConfigError, ensure};
 
 /// Configuration of [`PoseRefineNet`].
 #[derive(Config, Debug)]
@@ -32,26 +33,31 @@ pub struct PoseRefineNetConfig {
 }
 
 impl PoseRefineNetConfig {
-    /// # Panics
+    /// # Errors
     /// On no objects or a zero head width.
-    pub fn assertions(&self) {
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(
             self.num_objects > 0,
-            "PoseRefineNet: num_objects must be positive"
-        );
-        assert!(
+            "num_objects",
+            "num_objects must be positive",
+        )?;
+        ensure(
             self.head_widths.iter().all(|&w| w > 0),
-            "PoseRefineNet: head widths must be positive"
-        );
-        assert!(
+            "head_widths",
+            "head widths must be positive",
+        )?;
+        ensure(
             self.point_scale_m.is_none_or(|s| s.is_finite() && s > 0.0),
-            "PoseRefineNet: point_scale_m must be positive"
-        );
+            "point_scale_m",
+            "point_scale_m must be positive",
+        )?;
+        Ok(())
     }
 
     /// Builds the refiner.
     pub fn init(&self, device: &Device) -> PoseRefineNet {
-        self.assertions();
+        self.validate()
+            .unwrap_or_else(|e| e.panic_in("PoseRefineNet"));
         let l = |i, o| LinearConfig::new(i, o).init(device);
         let [h1, h2] = self.head_widths;
         let g = self.feat.global_width;

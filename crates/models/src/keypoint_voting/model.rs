@@ -4,6 +4,7 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
+use posekit_nn::ConfigError;
 use posekit_nn::backbones::{ResNet, ResNetConfig, ResNetDepth, ResNetV2, ResNetV2Config};
 use posekit_nn::blocks::{
     Activation, ConvNormAct, ConvNormActConfig, DecoderStage, DecoderStageConfig, ResizeMode,
@@ -219,24 +220,36 @@ pub struct KeypointVoting {
 
 impl KeypointVotingConfig {
     /// Checks the configuration; the message names the field.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.num_objects == 0 {
-            return Err("num_objects: must be at least 1".into());
+            return Err(ConfigError::new(
+                "num_objects",
+                "num_objects must be at least 1",
+            ));
         }
         if self.num_keypoints < 4 {
-            return Err(format!(
-                "num_keypoints: {} is too few for PnP (at least 4)",
-                self.num_keypoints
+            return Err(ConfigError::new(
+                "num_keypoints",
+                format!(
+                    "num_keypoints {} is too few for PnP (at least 4)",
+                    self.num_keypoints
+                ),
             ));
         }
         if self.layers.contains(&0) {
-            return Err(format!("layers: {:?} has an empty stage", self.layers));
+            return Err(ConfigError::new(
+                "layers",
+                format!("layers {:?} has an empty stage", self.layers),
+            ));
         }
         if self.pyramid_width == 0 || self.decoder_width == 0 || self.pvnet_widths.contains(&0) {
-            return Err("widths: must be positive".into());
+            return Err(ConfigError::new("widths", "widths must be positive"));
         }
         if self.level_kernel.is_multiple_of(2) {
-            return Err(format!("level_kernel: {} must be odd", self.level_kernel));
+            return Err(ConfigError::new(
+                "level_kernel",
+                format!("level_kernel {} must be odd", self.level_kernel),
+            ));
         }
         Ok(())
     }
@@ -249,11 +262,10 @@ impl KeypointVotingConfig {
     /// Builds the network.
     ///
     /// # Panics
-    /// On a configuration [`Self::check`] rejects.
+    /// On a configuration [`Self::validate`] rejects.
     pub fn init(&self, device: &Device) -> KeypointVoting {
-        if let Err(e) = self.check() {
-            panic!("KeypointVotingConfig: {e}");
-        }
+        self.validate()
+            .unwrap_or_else(|e| e.panic_in("KeypointVotingConfig"));
         let (design, width) = match self.backbone {
             KeypointBackbone::ResNet50V2Pyramid => {
                 let extra = self.pyramid == PyramidSource::ExtraConvs;
@@ -420,17 +432,22 @@ mod tests {
 
     #[test]
     fn bad_configs_name_their_field() {
-        let e = KeypointVotingConfig::new(0).check().unwrap_err();
+        let e = KeypointVotingConfig::new(0)
+            .validate()
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("num_objects"));
         let e = KeypointVotingConfig::new(2)
             .with_num_keypoints(3)
-            .check()
-            .unwrap_err();
+            .validate()
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("num_keypoints"));
         let e = KeypointVotingConfig::new(2)
             .with_level_kernel(2)
-            .check()
-            .unwrap_err();
+            .validate()
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("level_kernel"));
     }
 }

@@ -13,8 +13,9 @@ use serde::{Deserialize, Serialize};
 use super::decode::{HostOutput, KeypointInference, KeypointPose, NotFound, estimate_poses};
 use super::model::{KeypointVoting, KeypointVotingConfig};
 use crate::decode_error::host_values;
-use crate::input::{ConfigError, frame_input};
+use crate::input::frame_input;
 use crate::run::{Estimate, RunError, RunFiles};
+use posekit_nn::ConfigError;
 
 /// The input size frames are resampled to.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -94,8 +95,8 @@ impl Trained {
         let files = RunFiles::open(run)?;
         let task: SavedNetwork = files.read_task("a keypoint-voting")?;
         task.model
-            .check()
-            .map_err(|reason| files.config_error(reason))?;
+            .validate()
+            .map_err(|e| files.config_error(e.within("model").to_string()))?;
         task.input
             .validate()
             .map_err(|e| files.config_error(e.to_string()))?;

@@ -7,6 +7,7 @@ use burn::tensor::activation::relu;
 use burn::tensor::module::adaptive_avg_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
+use posekit_nn::ConfigError;
 use posekit_nn::backbones::{Vgg, VggConfig, VggDepth};
 use posekit_nn::blocks::{ConvNormAct, ConvNormActConfig, ResizeMode, resize};
 use posekit_nn::ops::max_pool2d;
@@ -109,37 +110,33 @@ pub struct MultiTaskVggConfig {
 impl MultiTaskVggConfig {
     /// Checks the configuration: every width, stride and grid side
     /// positive, the VGG divisor in 1..=64 and leaving every width positive.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if !(self.mask_widths.iter().all(|&w| w > 0)
             && self.fusion_widths.iter().all(|&w| w > 0)
             && self.decoder_widths.iter().all(|&w| w > 0)
             && self.fc_width > 0)
         {
-            return Err("MultiTaskVgg: widths must be positive".into());
+            return Err(ConfigError::new("widths", "widths must be positive"));
         }
         if !self.mask_strides.iter().all(|&s| s > 0) {
-            return Err("MultiTaskVgg: mask_strides must be positive".into());
+            return Err(ConfigError::new(
+                "mask_strides",
+                "mask_strides must be positive",
+            ));
         }
         if !self.pool_grid.iter().all(|&g| g > 0) {
-            return Err("MultiTaskVgg: pool_grid must be positive".into());
+            return Err(ConfigError::new("pool_grid", "pool_grid must be positive"));
         }
         if !(1..=64).contains(&self.vgg_width_divisor) {
-            return Err(format!(
-                "MultiTaskVgg: vgg_width_divisor {} must be in 1..=64",
-                self.vgg_width_divisor
+            return Err(ConfigError::new(
+                "vgg_width_divisor",
+                format!(
+                    "vgg_width_divisor {} must be in 1..=64",
+                    self.vgg_width_divisor
+                ),
             ));
         }
         Ok(())
-    }
-
-    /// Checks the configuration.
-    ///
-    /// # Panics
-    /// When [`Self::check`] fails.
-    pub fn assertions(&self) {
-        if let Err(e) = self.check() {
-            panic!("{e}");
-        }
     }
 
     fn vgg(&self) -> VggConfig {
@@ -167,7 +164,8 @@ impl MultiTaskVggConfig {
 
     /// Builds the network.
     pub fn init(&self, device: &Device) -> MultiTaskVgg {
-        self.assertions();
+        self.validate()
+            .unwrap_or_else(|e| e.panic_in("MultiTaskVgg"));
         let vgg = self.vgg();
         let cna = |cin: usize, cout: usize, k: usize, stride: usize| {
             ConvNormActConfig::new(cin, cout)

@@ -59,8 +59,8 @@ impl Trained {
         let files = RunFiles::open(run)?;
         let task: SavedNetwork = files.read_task("a multitask-vgg")?;
         task.model
-            .check()
-            .map_err(|reason| files.config_error(reason))?;
+            .validate()
+            .map_err(|e| files.config_error(e.within("model").to_string()))?;
         if task.input.width < 32 || task.input.height < 32 {
             return Err(files.config_error(format!(
                 "input {}×{} must be at least 32×32",

@@ -7,6 +7,8 @@
 
 use posekit_geometry::boxes::{BBox, Detection, nms};
 
+use posekit_nn::ConfigError;
+
 use super::{BoxCoder, DefaultBoxes, SsdError};
 
 /// Settings of [`postprocess`]. Defaults are torchvision's (\[EXT\]; the
@@ -32,6 +34,34 @@ impl Default for PostprocessConfig {
             topk_candidates: 400,
             max_detections: 200,
         }
+    }
+}
+
+impl PostprocessConfig {
+    /// Checks the value ranges.
+    ///
+    /// # Errors
+    /// A threshold outside its range or a zero count, naming the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if !(self.score_threshold.is_finite() && (0.0..1.0).contains(&self.score_threshold)) {
+            return Err(ConfigError::new(
+                "score_threshold",
+                format!("{} must be in [0, 1)", self.score_threshold),
+            ));
+        }
+        if !(self.nms_threshold.is_finite() && (0.0..=1.0).contains(&self.nms_threshold)) {
+            return Err(ConfigError::new(
+                "nms_threshold",
+                format!("{} must be in [0, 1]", self.nms_threshold),
+            ));
+        }
+        if self.topk_candidates == 0 || self.max_detections == 0 {
+            return Err(ConfigError::new(
+                "topk_candidates",
+                "topk_candidates and max_detections must be positive",
+            ));
+        }
+        Ok(())
     }
 }
 

@@ -12,6 +12,7 @@ use burn::config::Config;
 use posekit_geometry::boxes::BBox;
 
 use super::SsdError;
+use posekit_nn::config::{ConfigError, ensure};
 
 /// Shapes of the default boxes. [`DefaultBoxConfig::ssd300`] is
 /// torchvision's `ssd300_vgg16`.
@@ -56,34 +57,38 @@ impl DefaultBoxConfig {
 
     /// Checks the configuration.
     ///
-    /// # Panics
+    /// # Errors
     /// On scales that are not one more than the maps, non-positive scales,
     /// ratios or steps, or steps for another number of maps.
-    pub fn assertions(&self) {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let maps = self.aspect_ratios.len();
-        assert_eq!(
-            self.scales.len(),
-            maps + 1,
-            "DefaultBoxConfig: one scale per map plus one is needed"
-        );
-        assert!(
+        ensure(
+            self.scales.len() == maps + 1,
+            "scales",
+            "one scale per map plus one is needed",
+        )?;
+        ensure(
             self.scales.iter().all(|s| s.is_finite() && *s > 0.0),
-            "DefaultBoxConfig: scales must be positive"
-        );
-        assert!(
+            "scales",
+            "scales must be positive",
+        )?;
+        ensure(
             self.aspect_ratios
                 .iter()
                 .flatten()
                 .all(|r| r.is_finite() && *r > 0.0),
-            "DefaultBoxConfig: aspect ratios must be positive"
-        );
+            "aspect_ratios",
+            "aspect ratios must be positive",
+        )?;
         if let Some(steps) = &self.steps {
-            assert_eq!(steps.len(), maps, "DefaultBoxConfig: one step per map");
-            assert!(
+            ensure(steps.len() == maps, "steps", "one step per map")?;
+            ensure(
                 steps.iter().all(|s| s.is_finite() && *s > 0.0),
-                "DefaultBoxConfig: steps must be positive"
-            );
+                "steps",
+                "steps must be positive",
+            )?;
         }
+        Ok(())
     }
 
     /// Relative `(width, height)` of each map's boxes, in output order.
@@ -130,6 +135,9 @@ impl DefaultBoxes {
         image_size: [usize; 2],
         feature_sizes: &[[usize; 2]],
     ) -> Result<Self, SsdError> {
+        config
+            .validate()
+            .map_err(|e| SsdError::Config(e.to_string()))?;
         if feature_sizes.len() != config.aspect_ratios.len() {
             return Err(SsdError::Config(format!(
                 "{} feature maps but default boxes for {}",

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use super::{CbamPoseNetConfig, PointAttentionAt, ThreeStreamPose, ThreeStreamPoseConfig};
 use crate::dense_pose::DensePoseArch;
 use crate::densefusion::{ColorStreamConfig, ColorStreamVariant, PoseRefineNetConfig};
-use crate::input::ConfigError;
+use posekit_nn::ConfigError;
 
 /// The architecture fields of the pose stage that a run sets (the object
 /// count comes from the dataset).
@@ -108,21 +108,29 @@ impl ThreeStreamPoseArch {
     }
 
     /// The config's problems, as one message.
-    pub fn check(&self) -> std::result::Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let e = self.color.embedding_dim;
         if self.mask.embedding_dim != e
             || self.fusion.emb_channels != e
             || self.refiner_feat.emb_channels != e
         {
-            return Err(format!(
-                "embedding widths differ: color {e}, mask {}, fusion {}, refiner {}",
-                self.mask.embedding_dim, self.fusion.emb_channels, self.refiner_feat.emb_channels
+            return Err(ConfigError::new(
+                "mask.embedding_dim",
+                format!(
+                    "embedding widths differ: color {e}, mask {}, fusion {}, refiner {}",
+                    self.mask.embedding_dim,
+                    self.fusion.emb_channels,
+                    self.refiner_feat.emb_channels
+                ),
             ));
         }
         if self.cbam_reduction == 0 || self.cbam_kernel.is_multiple_of(2) {
-            return Err(format!(
-                "cbam_reduction {} must be positive and cbam_kernel {} odd",
-                self.cbam_reduction, self.cbam_kernel
+            return Err(ConfigError::new(
+                "cbam_reduction",
+                format!(
+                    "cbam_reduction {} must be positive and cbam_kernel {} odd",
+                    self.cbam_reduction, self.cbam_kernel
+                ),
             ));
         }
         Ok(())
@@ -131,16 +139,13 @@ impl ThreeStreamPoseArch {
     /// Builds the network for `num_objects` classes.
     ///
     /// # Errors
-    /// When [`Self::check`] fails.
+    /// When [`Self::validate`] fails.
     pub fn init(
         &self,
         num_objects: usize,
         device: &Device,
     ) -> Result<ThreeStreamPose, ConfigError> {
-        self.check().map_err(|reason| ConfigError {
-            field: "model".into(),
-            reason,
-        })?;
+        self.validate().map_err(|e| e.within("model"))?;
         Ok(self.config(num_objects).init(device))
     }
 }

@@ -16,6 +16,7 @@ use burn::tensor::{Device, Tensor};
 
 use super::BackboneFeatures;
 use crate::blocks::{Activation, ConvNormAct, ConvNormActConfig, MbConv, MbConvConfig};
+use crate::config::{ConfigError, ensure};
 
 /// One stage of the B0 table: `(expand, kernel, stride, in, out, blocks)`.
 type StageRow = (usize, usize, usize, usize, usize, usize);
@@ -105,21 +106,25 @@ pub struct StageSpec {
 }
 
 impl EfficientNetConfig {
-    /// # Panics
+    /// # Errors
     /// On zero input channels or classes, or a stochastic depth outside `[0, 1)`.
-    pub fn assertions(&self) {
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(
             self.in_channels > 0,
-            "EfficientNet: in_channels must be positive"
-        );
-        assert!(
+            "in_channels",
+            "in_channels must be positive",
+        )?;
+        ensure(
             self.num_classes != Some(0),
-            "EfficientNet: num_classes must be positive"
-        );
-        assert!(
+            "num_classes",
+            "num_classes must be positive",
+        )?;
+        ensure(
             (0.0..1.0).contains(&self.stochastic_depth),
-            "EfficientNet: stochastic_depth must be in [0, 1)"
-        );
+            "stochastic_depth",
+            "stochastic_depth must be in [0, 1)",
+        )?;
+        Ok(())
     }
 
     /// The seven stages after width and depth scaling.
@@ -162,7 +167,8 @@ impl EfficientNetConfig {
 
     /// Builds the network.
     pub fn init(&self, device: &Device) -> EfficientNet {
-        self.assertions();
+        self.validate()
+            .unwrap_or_else(|e| e.panic_in("EfficientNet"));
         let stages_spec = self.stages();
         let stem = ConvNormActConfig::new(self.in_channels, self.stem_channels())
             .with_stride(2)

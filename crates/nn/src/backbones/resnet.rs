@@ -25,6 +25,7 @@ use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 
 use super::BackboneFeatures;
+use crate::config::{ConfigError, ensure};
 
 /// Depth of a ResNet: block type and blocks per stage.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
@@ -81,14 +82,20 @@ pub struct ResNetConfig {
 impl ResNetConfig {
     /// Checks the configuration.
     ///
-    /// # Panics
+    /// # Errors
     /// On zero input channels or zero classes.
-    pub fn assertions(&self) {
-        assert!(self.in_channels > 0, "ResNet: in_channels must be positive");
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(
+            self.in_channels > 0,
+            "in_channels",
+            "in_channels must be positive",
+        )?;
+        ensure(
             self.num_classes != Some(0),
-            "ResNet: num_classes must be positive"
-        );
+            "num_classes",
+            "num_classes must be positive",
+        )?;
+        Ok(())
     }
 
     /// Channels of `layer1` … `layer4`.
@@ -108,7 +115,7 @@ impl ResNetConfig {
     /// Builds the network with torchvision's initialisation (Kaiming-normal
     /// fan-out convolutions, unit batch-norm scales).
     pub fn init(&self, device: &Device) -> ResNet {
-        self.assertions();
+        self.validate().unwrap_or_else(|e| e.panic_in("ResNet"));
         let conv1 = conv(self.in_channels, 64, 7, 2, 3, 1, device);
         let bn1 = BatchNormConfig::new(64).init(device);
         let mut inplanes = 64;

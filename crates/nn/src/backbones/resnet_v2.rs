@@ -22,6 +22,7 @@ use burn::tensor::{Device, Tensor};
 
 use super::BackboneFeatures;
 use super::resnet::stage_schedule;
+use crate::config::{ConfigError, ensure};
 
 /// Configuration of [`ResNetV2`].
 #[derive(Config, Debug)]
@@ -62,26 +63,30 @@ fn conv(
 }
 
 impl ResNetV2Config {
-    /// # Panics
+    /// # Errors
     /// On an empty stage, zero input channels or zero classes.
-    pub fn assertions(&self) {
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(
             self.layers.iter().all(|&n| n > 0),
-            "ResNetV2: every stage needs at least one block"
-        );
-        assert!(
+            "layers",
+            "every stage needs at least one block",
+        )?;
+        ensure(
             self.in_channels > 0,
-            "ResNetV2: in_channels must be positive"
-        );
-        assert!(
+            "in_channels",
+            "in_channels must be positive",
+        )?;
+        ensure(
             self.num_classes != Some(0),
-            "ResNetV2: num_classes must be positive"
-        );
+            "num_classes",
+            "num_classes must be positive",
+        )?;
+        Ok(())
     }
 
     /// Builds the network.
     pub fn init(&self, device: &Device) -> ResNetV2 {
-        self.assertions();
+        self.validate().unwrap_or_else(|e| e.panic_in("ResNetV2"));
         let mut inplanes = 64;
         let schedule = stage_schedule(self.replace_stride_with_dilation);
         let stages = self

@@ -9,6 +9,7 @@
 //! lists of just the parametrised layers, and loading renumbers the indices
 //! contiguously ([`crate::weights::TorchLayout::contiguous_indices`]).
 
+use crate::config::{ConfigError, ensure};
 use crate::conv::{Conv2d, Conv2dConfig};
 use crate::ops::{batch_norm_relu, max_pool2d};
 use burn::config::Config;
@@ -136,18 +137,25 @@ pub struct VggConfig {
 }
 
 impl VggConfig {
-    /// # Panics
+    /// # Errors
     /// On zero input channels or classes.
-    pub fn assertions(&self) {
-        assert!(self.in_channels > 0, "Vgg: in_channels must be positive");
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(
+            self.in_channels > 0,
+            "in_channels",
+            "in_channels must be positive",
+        )?;
+        ensure(
             self.num_classes != Some(0),
-            "Vgg: num_classes must be positive"
-        );
-        assert!(
+            "num_classes",
+            "num_classes must be positive",
+        )?;
+        ensure(
             (1..=64).contains(&self.width_divisor),
-            "Vgg: width_divisor must be in 1..=64"
-        );
+            "width_divisor",
+            "width_divisor must be in 1..=64",
+        )?;
+        Ok(())
     }
 
     /// Channels of the last block (512 over the divisor).
@@ -157,7 +165,7 @@ impl VggConfig {
 
     /// Builds the network.
     pub fn init(&self, device: &Device) -> Vgg {
-        self.assertions();
+        self.validate().unwrap_or_else(|e| e.panic_in("Vgg"));
         let c5 = self.out_channels();
         let classifier = match self.num_classes {
             Some(n) => vec![

@@ -11,6 +11,7 @@ use burn::tensor::module::adaptive_avg_pool2d;
 use burn::tensor::{Device, Tensor};
 
 use super::conv_norm_act::{Activation, conv_same};
+use crate::config::{ConfigError, ensure};
 
 /// Configuration of [`Cbam`].
 #[derive(Config, Debug)]
@@ -31,20 +32,26 @@ impl CbamConfig {
         (self.channels / self.reduction.max(1)).max(1)
     }
 
-    /// # Panics
+    /// # Errors
     /// On zero channels or reduction, or an even spatial kernel.
-    pub fn assertions(&self) {
-        assert!(self.channels > 0, "Cbam: channels must be positive");
-        assert!(self.reduction > 0, "Cbam: reduction must be positive");
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(self.channels > 0, "channels", "channels must be positive")?;
+        ensure(
+            self.reduction > 0,
+            "reduction",
+            "reduction must be positive",
+        )?;
+        ensure(
             self.spatial_kernel % 2 == 1,
-            "Cbam: spatial_kernel must be odd"
-        );
+            "spatial_kernel",
+            "spatial_kernel must be odd",
+        )?;
+        Ok(())
     }
 
     /// Builds the block.
     pub fn init(&self, device: &Device) -> Cbam {
-        self.assertions();
+        self.validate().unwrap_or_else(|e| e.panic_in("Cbam"));
         let (c, h, k) = (self.channels, self.hidden(), self.spatial_kernel);
         Cbam {
             mlp1: Conv2dConfig::new([c, h], [1, 1]).init(device),
@@ -107,18 +114,20 @@ impl PointCbamConfig {
         (self.channels / self.reduction.max(1)).max(1)
     }
 
-    /// # Panics
+    /// # Errors
     /// On zero channels or reduction.
-    pub fn assertions(&self) {
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(
             self.channels > 0 && self.reduction > 0,
-            "PointCbam: channels and reduction must be positive"
-        );
+            "channels",
+            "channels and reduction must be positive",
+        )?;
+        Ok(())
     }
 
     /// Builds the block.
     pub fn init(&self, device: &Device) -> PointCbam {
-        self.assertions();
+        self.validate().unwrap_or_else(|e| e.panic_in("PointCbam"));
         let (c, h) = (self.channels, self.hidden());
         PointCbam {
             mlp1: Conv1dConfig::new(c, h, 1).init(device),
@@ -182,18 +191,21 @@ pub struct SqueezeExcitationConfig {
 }
 
 impl SqueezeExcitationConfig {
-    /// # Panics
+    /// # Errors
     /// On zero channels.
-    pub fn assertions(&self) {
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(
             self.channels > 0 && self.squeeze_channels > 0,
-            "SqueezeExcitation: channels must be positive"
-        );
+            "channels",
+            "channels must be positive",
+        )?;
+        Ok(())
     }
 
     /// Builds the block.
     pub fn init(&self, device: &Device) -> SqueezeExcitation {
-        self.assertions();
+        self.validate()
+            .unwrap_or_else(|e| e.panic_in("SqueezeExcitation"));
         SqueezeExcitation {
             fc1: Conv2dConfig::new([self.channels, self.squeeze_channels], [1, 1]).init(device),
             fc2: Conv2dConfig::new([self.squeeze_channels, self.channels], [1, 1]).init(device),

@@ -23,6 +23,7 @@ use super::decoder::{ResizeMode, resize};
 use burn::tensor::{Device, Tensor};
 
 use super::conv_norm_act::{Activation, ConvNormAct, ConvNormActConfig};
+use crate::config::{ConfigError, ensure};
 
 /// The ε of fast normalised fusion. \[PAPER\] 1e-4.
 pub const FUSION_EPSILON: f64 = 1e-4;
@@ -37,14 +38,12 @@ pub struct BiFpnLayerConfig {
 }
 
 impl BiFpnLayerConfig {
-    /// # Panics
+    /// # Errors
     /// On zero channels or fewer than two levels.
-    pub fn assertions(&self) {
-        assert!(self.channels > 0, "BiFpnLayer: channels must be positive");
-        assert!(
-            self.levels >= 2,
-            "BiFpnLayer: at least two levels are needed"
-        );
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(self.channels > 0, "channels", "channels must be positive")?;
+        ensure(self.levels >= 2, "levels", "at least two levels are needed")?;
+        Ok(())
     }
 
     fn separable(&self, device: &Device) -> SeparableConv {
@@ -64,7 +63,7 @@ impl BiFpnLayerConfig {
 
     /// Builds the layer.
     pub fn init(&self, device: &Device) -> BiFpnLayer {
-        self.assertions();
+        self.validate().unwrap_or_else(|e| e.panic_in("BiFpnLayer"));
         let n = self.levels;
         let weights = |k: usize| Param::from_tensor(Tensor::ones([k], device));
         BiFpnLayer {

@@ -1,6 +1,7 @@
 //! Convolution → batch norm → activation, the basic unit of every backbone
 //! and head (torchvision `Conv2dNormActivation`).
 
+use crate::config::{ConfigError, ensure};
 use crate::conv::{Conv2d, Conv2dConfig};
 use crate::ops::{batch_norm, batch_norm_relu};
 use burn::config::Config;
@@ -88,35 +89,41 @@ pub struct ConvNormActConfig {
 impl ConvNormActConfig {
     /// Checks the configuration.
     ///
-    /// # Panics
+    /// # Errors
     /// On zero channels, zero kernel/stride/dilation/groups, an even kernel
     /// without explicit padding, or channels not divisible by `groups`.
-    pub fn assertions(&self) {
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(
             self.in_channels > 0 && self.out_channels > 0,
-            "ConvNormAct: channels must be positive"
-        );
-        assert!(
+            "channels",
+            "channels must be positive",
+        )?;
+        ensure(
             self.kernel_size > 0 && self.stride > 0 && self.dilation > 0 && self.groups > 0,
-            "ConvNormAct: kernel_size, stride, dilation and groups must be positive"
-        );
-        assert!(
+            "kernel_size",
+            "kernel_size, stride, dilation and groups must be positive",
+        )?;
+        ensure(
             self.in_channels.is_multiple_of(self.groups)
                 && self.out_channels.is_multiple_of(self.groups),
-            "ConvNormAct: channels ({} → {}) must be divisible by groups ({})",
-            self.in_channels,
-            self.out_channels,
-            self.groups
-        );
-        assert!(
+            "channels",
+            format!(
+                "channels ({} → {}) must be divisible by groups ({})",
+                self.in_channels, self.out_channels, self.groups
+            ),
+        )?;
+        ensure(
             self.padding.is_some() || !self.kernel_size.is_multiple_of(2),
-            "ConvNormAct: an even kernel needs explicit padding"
-        );
+            "padding",
+            "an even kernel needs explicit padding",
+        )?;
+        Ok(())
     }
 
     /// Builds the block.
     pub fn init(&self, device: &Device) -> ConvNormAct {
-        self.assertions();
+        self.validate()
+            .unwrap_or_else(|e| e.panic_in("ConvNormAct"));
         let padding = self
             .padding
             .unwrap_or(self.dilation * (self.kernel_size - 1) / 2);

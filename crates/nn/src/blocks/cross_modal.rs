@@ -29,6 +29,7 @@ use super::decoder::{ResizeMode, resize};
 use burn::tensor::{Device, Tensor};
 
 use super::conv_norm_act::{Activation, conv_same};
+use crate::config::{ConfigError, ensure};
 
 /// Which spatial-attention operator a gate uses.
 #[derive(Config, Debug, Copy, PartialEq)]
@@ -61,20 +62,22 @@ pub struct SpatialGateConfig {
 }
 
 impl SpatialGateConfig {
-    /// # Panics
+    /// # Errors
     /// On an even kernel or a zero hidden width.
-    pub fn assertions(&self) {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let (k, hidden) = match self.kind {
             SpatialGateKind::CbamSam { kernel } => (kernel, 1),
             SpatialGateKind::Literal { hidden, kernel } => (kernel, hidden),
         };
-        assert!(!k.is_multiple_of(2), "SpatialGate: kernel must be odd");
-        assert!(hidden > 0, "SpatialGate: hidden width must be positive");
+        ensure(!k.is_multiple_of(2), "kernel", "kernel must be odd")?;
+        ensure(hidden > 0, "hidden", "hidden width must be positive")?;
+        Ok(())
     }
 
     /// Builds the gate.
     pub fn init(&self, device: &Device) -> SpatialGate {
-        self.assertions();
+        self.validate()
+            .unwrap_or_else(|e| e.panic_in("SpatialGate"));
         match self.kind {
             SpatialGateKind::CbamSam { kernel } => SpatialGate::CbamSam(CbamSamGate {
                 conv: conv_same(2, 1, kernel, device),
@@ -223,15 +226,16 @@ pub struct CrossLayerConfig {
 }
 
 impl CrossLayerConfig {
-    /// # Panics
+    /// # Errors
     /// On a zero ratio.
-    pub fn assertions(&self) {
-        assert!(self.ratio > 0, "CrossLayer: ratio must be positive");
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(self.ratio > 0, "ratio", "ratio must be positive")?;
+        Ok(())
     }
 
     /// Builds the module.
     pub fn init(&self, device: &Device) -> CrossLayer {
-        self.assertions();
+        self.validate().unwrap_or_else(|e| e.panic_in("CrossLayer"));
         CrossLayer {
             gate: self.gate.init(device),
             ratio: self.ratio,

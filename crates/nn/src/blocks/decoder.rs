@@ -11,6 +11,7 @@ use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use super::conv_norm_act::{Activation, ConvNormAct, ConvNormActConfig};
+use crate::config::{ConfigError, ensure};
 
 /// An interpolation mode for [`resize`].
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
@@ -126,26 +127,30 @@ pub struct DecoderStageConfig {
 }
 
 impl DecoderStageConfig {
-    /// # Panics
+    /// # Errors
     /// On zero input/output channels or convolutions, or a transposed kernel
     /// other than 2 or 4.
-    pub fn assertions(&self) {
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(
             self.in_channels > 0 && self.out_channels > 0,
-            "DecoderStage: channels must be positive"
-        );
-        assert!(self.convs > 0, "DecoderStage: convs must be positive");
+            "channels",
+            "channels must be positive",
+        )?;
+        ensure(self.convs > 0, "convs", "convs must be positive")?;
         if let Upsampling::Transposed { kernel } = self.upsampling {
-            assert!(
+            ensure(
                 kernel == 2 || kernel == 4,
-                "DecoderStage: transposed kernel must be 2 or 4, got {kernel}"
-            );
+                "upsampling",
+                format!("transposed kernel must be 2 or 4, got {kernel}"),
+            )?;
         }
+        Ok(())
     }
 
     /// Builds the stage.
     pub fn init(&self, device: &Device) -> DecoderStage {
-        self.assertions();
+        self.validate()
+            .unwrap_or_else(|e| e.panic_in("DecoderStage"));
         let up = match self.upsampling {
             Upsampling::Transposed { kernel } => Some(
                 ConvTranspose2dConfig::new([self.in_channels, self.in_channels], [kernel; 2])

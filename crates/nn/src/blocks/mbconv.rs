@@ -16,6 +16,7 @@ use burn::tensor::{Device, Tensor};
 use super::attention::{SqueezeExcitation, SqueezeExcitationConfig};
 use super::conv_norm_act::{Activation, ConvNormAct, ConvNormActConfig};
 use super::drop_path::StochasticDepth;
+use crate::config::{ConfigError, ensure};
 
 /// Configuration of [`MbConv`].
 #[derive(Config, Debug)]
@@ -53,30 +54,35 @@ impl MbConvConfig {
         self.stride == 1 && self.in_channels == self.out_channels
     }
 
-    /// # Panics
+    /// # Errors
     /// On zero channels or expansion, an even kernel, or a non-positive SE ratio.
-    pub fn assertions(&self) {
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(
             self.in_channels > 0 && self.out_channels > 0,
-            "MbConv: channels must be positive"
-        );
-        assert!(
+            "channels",
+            "channels must be positive",
+        )?;
+        ensure(
             self.expand_ratio > 0,
-            "MbConv: expand_ratio must be positive"
-        );
-        assert!(
+            "expand_ratio",
+            "expand_ratio must be positive",
+        )?;
+        ensure(
             !self.kernel_size.is_multiple_of(2),
-            "MbConv: kernel_size must be odd"
-        );
-        assert!(
+            "kernel_size",
+            "kernel_size must be odd",
+        )?;
+        ensure(
             self.se_ratio > 0.0 && self.se_ratio <= 1.0,
-            "MbConv: se_ratio must be in (0, 1]"
-        );
+            "se_ratio",
+            "se_ratio must be in (0, 1]",
+        )?;
+        Ok(())
     }
 
     /// Builds the block.
     pub fn init(&self, device: &Device) -> MbConv {
-        self.assertions();
+        self.validate().unwrap_or_else(|e| e.panic_in("MbConv"));
         let hidden = self.expanded_channels();
         let expand = (self.expand_ratio != 1).then(|| {
             ConvNormActConfig::new(self.in_channels, hidden)

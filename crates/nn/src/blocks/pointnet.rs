@@ -15,6 +15,7 @@
 //! weights map one to one.
 
 use super::attention::PointCbam;
+use crate::config::{ConfigError, ensure};
 use crate::conv::{Conv1d, Conv1dConfig};
 use burn::config::Config;
 use burn::module::Module;
@@ -51,9 +52,9 @@ impl DenseFusionFeatConfig {
         2 * self.width1 + 2 * self.width2 + self.global_width
     }
 
-    /// # Panics
+    /// # Errors
     /// On any zero width.
-    pub fn assertions(&self) {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let widths = [
             self.point_channels,
             self.emb_channels,
@@ -62,10 +63,12 @@ impl DenseFusionFeatConfig {
             self.global_hidden,
             self.global_width,
         ];
-        assert!(
+        ensure(
             widths.iter().all(|&w| w > 0),
-            "DenseFusionFeat: all widths must be positive"
-        );
+            "widths",
+            "all widths must be positive",
+        )?;
+        Ok(())
     }
 
     /// Builds the block.
@@ -106,7 +109,8 @@ impl DenseFusionFeatConfig {
     /// `conv1, conv2, e_conv1, e_conv2, conv5, conv6` with `global_in`
     /// channels into `conv5`.
     fn layers(&self, global_in: usize, device: &Device) -> [Conv1d; 6] {
-        self.assertions();
+        self.validate()
+            .unwrap_or_else(|e| e.panic_in("DenseFusionFeat"));
         let c = |i, o| Conv1dConfig::new(i, o, 1).init(device);
         [
             c(self.point_channels, self.width1),

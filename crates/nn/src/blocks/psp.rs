@@ -15,6 +15,7 @@ use super::decoder::{ResizeMode, resize};
 use burn::tensor::{Device, Tensor};
 
 use super::conv_norm_act::{ConvNormAct, ConvNormActConfig};
+use crate::config::{ConfigError, ensure};
 
 /// Configuration of [`Ppm`].
 #[derive(Config, Debug)]
@@ -34,26 +35,35 @@ impl PpmConfig {
         self.in_channels / self.bins.len().max(1)
     }
 
-    /// # Panics
+    /// # Errors
     /// On no bins, a zero bin, or fewer input channels than bins.
-    pub fn assertions(&self) {
-        assert!(!self.bins.is_empty(), "Ppm: at least one bin is needed");
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(!self.bins.is_empty(), "bins", "at least one bin is needed")?;
+        ensure(
             self.bins.iter().all(|&b| b > 0),
-            "Ppm: bins must be positive"
-        );
-        assert!(
+            "bins",
+            "bins must be positive",
+        )?;
+        ensure(
             self.in_channels >= self.bins.len(),
-            "Ppm: in_channels ({}) must be at least the number of bins ({})",
-            self.in_channels,
-            self.bins.len()
-        );
-        assert!(self.out_channels > 0, "Ppm: out_channels must be positive");
+            "in_channels",
+            format!(
+                "in_channels ({}) must be at least the number of bins ({})",
+                self.in_channels,
+                self.bins.len()
+            ),
+        )?;
+        ensure(
+            self.out_channels > 0,
+            "out_channels",
+            "out_channels must be positive",
+        )?;
+        Ok(())
     }
 
     /// Builds the module.
     pub fn init(&self, device: &Device) -> Ppm {
-        self.assertions();
+        self.validate().unwrap_or_else(|e| e.panic_in("Ppm"));
         let c = self.branch_channels();
         let stages = self
             .bins

@@ -10,6 +10,7 @@ use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 
 use super::conv_norm_act::{ConvNormAct, ConvNormActConfig, conv_same};
+use crate::config::{ConfigError, ensure};
 
 /// Configuration of [`Rrb`].
 #[derive(Config, Debug)]
@@ -21,18 +22,20 @@ pub struct RrbConfig {
 }
 
 impl RrbConfig {
-    /// # Panics
+    /// # Errors
     /// On zero channels.
-    pub fn assertions(&self) {
-        assert!(
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        ensure(
             self.in_channels > 0 && self.out_channels > 0,
-            "Rrb: channels must be positive"
-        );
+            "channels",
+            "channels must be positive",
+        )?;
+        Ok(())
     }
 
     /// Builds the block.
     pub fn init(&self, device: &Device) -> Rrb {
-        self.assertions();
+        self.validate().unwrap_or_else(|e| e.panic_in("Rrb"));
         Rrb {
             conv1x1: conv_same(self.in_channels, self.out_channels, 1, device),
             conv_bn_relu: ConvNormActConfig::new(self.out_channels, self.out_channels).init(device),

@@ -52,6 +52,7 @@ use image::RgbImage;
 use posekit_data::bop::Instance;
 use posekit_data::image_io::Mask;
 use posekit_geometry::boxes::{BBox, Detection};
+use posekit_models::ConfigError;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, TrainError};
@@ -261,34 +262,32 @@ impl Default for PipelineConfig {
 
 impl PipelineConfig {
     /// Checks the value ranges.
-    pub fn validate(&self) -> Result<()> {
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
         self.stages.validate()?;
-        let bad = |field: &str, reason: String| {
-            Err(TrainError::Config {
-                field: format!("pipeline.{field}"),
-                reason,
-            })
-        };
+
         if !(0.0..=1.0).contains(&self.min_detection_score) {
-            return bad(
-                "min_detection_score",
+            return Err(ConfigError::new(
+                "pipeline.min_detection_score",
                 format!("{} must be in [0, 1]", self.min_detection_score),
-            );
+            ));
         }
         if !(0.0..=1.0).contains(&self.range_quantile) {
-            return bad(
-                "range_quantile",
+            return Err(ConfigError::new(
+                "pipeline.range_quantile",
                 format!("{} must be in [0, 1]", self.range_quantile),
-            );
+            ));
         }
         if self.min_region_pixels == 0 {
-            return bad("min_region_pixels", "must be at least 1".into());
+            return Err(ConfigError::new(
+                "pipeline.min_region_pixels",
+                "must be at least 1",
+            ));
         }
         if !(self.tracker.expand.is_finite() && self.tracker.expand >= 1.0) {
-            return bad(
-                "tracker.expand",
+            return Err(ConfigError::new(
+                "pipeline.tracker.expand",
                 format!("{} must be at least 1", self.tracker.expand),
-            );
+            ));
         }
         Ok(())
     }
@@ -430,24 +429,26 @@ impl Pipeline {
     pub fn new(models: PipelineModels, config: PipelineConfig, device: &Device) -> Result<Self> {
         config.validate()?;
         if let Some(t) = config.target {
-            let bad = |reason: String| {
-                Err(TrainError::Config {
-                    field: "pipeline.target".into(),
-                    reason,
-                })
-            };
             if models.detector.class_of_object(t).is_none() {
-                return bad(format!("the detector does not detect object {t}"));
+                return Err(ConfigError::new(
+                    "pipeline.target",
+                    format!("the detector does not detect object {t}"),
+                )
+                .into());
             }
             if let Some(shown) = models.segmenter.aliases().get(&t)
                 && (models.classifier.is_none()
                     || !config.look_alikes.contains(&t)
                     || !config.look_alikes.contains(shown))
             {
-                return bad(format!(
-                    "the segmentation labels object {t} as object {shown}: \
+                return Err(ConfigError::new(
+                    "pipeline.target",
+                    format!(
+                        "the segmentation labels object {t} as object {shown}: \
                      only the classifier, with both in look_alikes, can find it"
-                ));
+                    ),
+                )
+                .into());
             }
         }
         Ok(Self {

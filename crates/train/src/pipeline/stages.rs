@@ -23,9 +23,10 @@
 //!   frame). A frame without a distance reading (no valid depth in the box)
 //!   keeps the stage.
 
+use posekit_models::ConfigError;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, TrainError};
+use crate::error::Result;
 
 /// A stage of the pipeline.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -68,31 +69,28 @@ impl Default for StageRules {
 
 impl StageRules {
     /// Checks the value ranges.
-    pub fn validate(&self) -> Result<()> {
-        let bad = |field: &str, reason: String| {
-            Err(TrainError::Config {
-                field: format!("stages.{field}"),
-                reason,
-            })
-        };
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
         if !(self.segment_within_m.is_finite()
             && self.track_within_m.is_finite()
             && 0.0 < self.segment_within_m
             && self.segment_within_m < self.track_within_m)
         {
-            return bad(
-                "segment_within_m",
+            return Err(ConfigError::new(
+                "stages.segment_within_m",
                 format!(
                     "need 0 < segment_within_m ({}) < track_within_m ({})",
                     self.segment_within_m, self.track_within_m
                 ),
-            );
+            ));
         }
         if !(self.hysteresis_m.is_finite() && self.hysteresis_m >= 0.0) {
-            return bad("hysteresis_m", format!("{} must be ≥ 0", self.hysteresis_m));
+            return Err(ConfigError::new(
+                "stages.hysteresis_m",
+                format!("{} must be ≥ 0", self.hysteresis_m),
+            ));
         }
         if self.lost_after == 0 {
-            return bad("lost_after", "must be at least 1".into());
+            return Err(ConfigError::new("stages.lost_after", "must be at least 1"));
         }
         Ok(())
     }

@@ -2,10 +2,10 @@ use burn::grad_clipping::GradientClippingConfig;
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::momentum::MomentumConfig;
 use burn::optim::{AdamConfig, ModuleOptimizer, RmsPropConfig, SgdConfig};
+use posekit_models::ConfigError;
 use serde::{Deserialize, Serialize};
 
 use crate::device::DeviceChoice;
-use crate::error::{Result, TrainError};
 
 /// How the learning rate changes over the run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
@@ -68,13 +68,7 @@ impl OptimizerChoice {
     }
 
     /// Checks the constants.
-    fn validate(&self) -> Result<()> {
-        let bad = |reason: String| {
-            Err(TrainError::Config {
-                field: "optimizer".into(),
-                reason,
-            })
-        };
+    fn validate(&self) -> Result<(), ConfigError> {
         match *self {
             OptimizerChoice::Adam => Ok(()),
             OptimizerChoice::RmsProp {
@@ -83,19 +77,31 @@ impl OptimizerChoice {
                 momentum,
             } => {
                 if !(0.0..1.0).contains(&rho) {
-                    return bad(format!("RMSprop rho {rho} must lie in [0, 1)"));
+                    return Err(ConfigError::new(
+                        "optimizer",
+                        format!("RMSprop rho {rho} must lie in [0, 1)"),
+                    ));
                 }
                 if !(epsilon.is_finite() && epsilon > 0.0) {
-                    return bad(format!("RMSprop epsilon {epsilon} must be positive"));
+                    return Err(ConfigError::new(
+                        "optimizer",
+                        format!("RMSprop epsilon {epsilon} must be positive"),
+                    ));
                 }
                 if !(0.0..1.0).contains(&momentum) {
-                    return bad(format!("RMSprop momentum {momentum} must lie in [0, 1)"));
+                    return Err(ConfigError::new(
+                        "optimizer",
+                        format!("RMSprop momentum {momentum} must lie in [0, 1)"),
+                    ));
                 }
                 Ok(())
             }
             OptimizerChoice::Sgd { momentum } => {
                 if !(0.0..1.0).contains(&momentum) {
-                    return bad(format!("SGD momentum {momentum} must lie in [0, 1)"));
+                    return Err(ConfigError::new(
+                        "optimizer",
+                        format!("SGD momentum {momentum} must lie in [0, 1)"),
+                    ));
                 }
                 Ok(())
             }
@@ -198,30 +204,24 @@ impl Default for TrainConfig {
 
 impl TrainConfig {
     /// Checks every field.
-    pub fn validate(&self) -> Result<()> {
-        let bad = |field: &str, reason: String| {
-            Err(TrainError::Config {
-                field: field.to_string(),
-                reason,
-            })
-        };
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.epochs == 0 {
-            return bad("epochs", "must be at least 1".into());
+            return Err(ConfigError::new("epochs", "must be at least 1"));
         }
         if self.batch_size == 0 {
-            return bad("batch_size", "must be at least 1".into());
+            return Err(ConfigError::new("batch_size", "must be at least 1"));
         }
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
-            return bad(
+            return Err(ConfigError::new(
                 "learning_rate",
                 format!("{} must be positive", self.learning_rate),
-            );
+            ));
         }
         if !(0.0..=1.0).contains(&self.min_lr_factor) {
-            return bad(
+            return Err(ConfigError::new(
                 "min_lr_factor",
                 format!("{} must be in [0, 1]", self.min_lr_factor),
-            );
+            ));
         }
         if let LrSchedule::Step {
             every_epochs,
@@ -229,32 +229,41 @@ impl TrainConfig {
         } = self.lr_schedule
             && (every_epochs == 0 || !(gamma.is_finite() && gamma > 0.0))
         {
-            return bad(
+            return Err(ConfigError::new(
                 "lr_schedule",
                 format!("step every {every_epochs} epochs by {gamma}: need ≥ 1 epoch and γ > 0"),
-            );
+            ));
         }
         self.optimizer.validate()?;
         if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
-            return bad("weight_decay", format!("{} must be ≥ 0", self.weight_decay));
+            return Err(ConfigError::new(
+                "weight_decay",
+                format!("{} must be ≥ 0", self.weight_decay),
+            ));
         }
         if let Some(c) = self.grad_clip_norm
             && !(c.is_finite() && c > 0.0)
         {
-            return bad("grad_clip_norm", format!("{c} must be positive"));
+            return Err(ConfigError::new(
+                "grad_clip_norm",
+                format!("{c} must be positive"),
+            ));
         }
         if self.max_nonfinite_in_a_row == 0 {
-            return bad("max_nonfinite_in_a_row", "must be at least 1".into());
+            return Err(ConfigError::new(
+                "max_nonfinite_in_a_row",
+                "must be at least 1",
+            ));
         }
         if !self.extra_devices.is_empty() && self.batch_size <= self.extra_devices.len() {
-            return bad(
+            return Err(ConfigError::new(
                 "batch_size",
                 format!(
                     "{} cannot be split over {} devices",
                     self.batch_size,
                     self.extra_devices.len() + 1
                 ),
-            );
+            ));
         }
         Ok(())
     }

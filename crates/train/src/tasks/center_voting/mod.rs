@@ -288,10 +288,9 @@ impl CenterVotingRun {
         };
         let mut model = self.model.clone();
         model.num_objects = class_ids.len();
-        model.check().map_err(|reason| TrainError::Config {
-            field: "model".into(),
-            reason,
-        })?;
+        model
+            .validate()
+            .map_err(|e| TrainError::from(e.within("model")))?;
         let saved = SavedTask {
             model: model.clone(),
             input: self.input,

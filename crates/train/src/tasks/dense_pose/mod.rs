@@ -46,6 +46,7 @@ use std::path::Path;
 use burn::tensor::{Device, Tensor};
 use posekit_data::bop::{BopDataset, BopResult};
 use posekit_data::image_io::Mask;
+use posekit_models::ConfigError;
 use posekit_models::densefusion::DensePoseModel;
 use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
@@ -113,13 +114,7 @@ pub const DISTANCE_METRIC: &str = "distance_m";
 
 impl DenseFusionSchedule {
     /// Checks every field.
-    pub fn validate(&self) -> Result<()> {
-        let bad = |field: &str, reason: String| {
-            Err(TrainError::Config {
-                field: format!("schedule.{field}"),
-                reason,
-            })
-        };
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
         for (name, v) in [
             ("w", self.w),
             ("w_rate", self.w_rate),
@@ -128,20 +123,23 @@ impl DenseFusionSchedule {
             ("refine_margin_m", self.refine_margin_m),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return bad(name, format!("{v} must be finite and ≥ 0"));
+                return Err(ConfigError::new(
+                    format!("schedule.{name}"),
+                    format!("{v} must be finite and ≥ 0"),
+                ));
             }
         }
         if self.w == 0.0 {
-            return bad(
-                "w",
-                "must be positive (the confidences would grow unbounded)".into(),
-            );
+            return Err(ConfigError::new(
+                "schedule.w",
+                "must be positive (the confidences would grow unbounded)",
+            ));
         }
         if self.refine_iterations == 0 {
-            return bad(
-                "refine_iterations",
-                "must be at least 1 (the refiner phase would have no loss)".into(),
-            );
+            return Err(ConfigError::new(
+                "schedule.refine_iterations",
+                "must be at least 1 (the refiner phase would have no loss)",
+            ));
         }
         Ok(())
     }

@@ -9,6 +9,7 @@ use posekit_data::bop::{BopDataset, Frame};
 use posekit_geometry::points::{FpsStart, farthest_point_sampling};
 use posekit_geometry::{Intrinsics, Pose};
 use posekit_metrics::model::ObjectModel;
+use posekit_models::ConfigError;
 use rand::{RngExt, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
@@ -60,12 +61,12 @@ impl KeypointSettings {
     }
 
     /// Checks the value ranges.
-    pub fn validate(&self) -> Result<()> {
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
         if self.num_keypoints < 4 {
-            return Err(TrainError::Config {
-                field: "keypoints.num_keypoints".into(),
-                reason: format!("{} is too few for PnP (at least 4)", self.num_keypoints),
-            });
+            return Err(ConfigError::new(
+                "keypoints.num_keypoints",
+                format!("{} is too few for PnP (at least 4)", self.num_keypoints),
+            ));
         }
         Ok(())
     }

@@ -299,10 +299,9 @@ impl KeypointVotingRun {
             }
         };
         let model = model_config(&self.model, &train);
-        model.check().map_err(|reason| TrainError::Config {
-            field: "model".into(),
-            reason,
-        })?;
+        model
+            .validate()
+            .map_err(|e| TrainError::from(e.within("model")))?;
         let saved = SavedTask {
             model: model.clone(),
             keypoints: self.keypoints,

@@ -9,6 +9,7 @@ use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 use posekit_data::targets::crop_frame;
 use posekit_geometry::{Pose, Symmetries};
 use posekit_metrics::model::ObjectModel;
+use posekit_models::ConfigError;
 use rand::{RngExt, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
@@ -48,24 +49,18 @@ impl Default for FrameInputConfig {
 
 impl FrameInputConfig {
     /// Checks the value ranges.
-    pub fn validate(&self) -> Result<()> {
-        let bad = |field: &str, reason: String| {
-            Err(TrainError::Config {
-                field: format!("input.{field}"),
-                reason,
-            })
-        };
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
         if self.width < 32 || self.height < 32 {
-            return bad(
-                "width",
+            return Err(ConfigError::new(
+                "input.width",
                 format!("{}×{} must be at least 32×32", self.width, self.height),
-            );
+            ));
         }
         if !(0.0..=1.0).contains(&self.min_visib_fract) {
-            return bad(
-                "min_visib_fract",
+            return Err(ConfigError::new(
+                "input.min_visib_fract",
                 format!("{} must lie in [0, 1]", self.min_visib_fract),
-            );
+            ));
         }
         Ok(())
     }

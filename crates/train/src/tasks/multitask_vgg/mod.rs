@@ -283,10 +283,9 @@ pub fn load_pretrained_vgg(
 }
 
 fn check_model(model: &MultiTaskVggConfig) -> Result<()> {
-    model.check().map_err(|reason| TrainError::Config {
-        field: "model".into(),
-        reason,
-    })
+    model
+        .validate()
+        .map_err(|e| TrainError::from(e.within("model")))
 }
 
 /// The task section of a multi-task run's `config.json`.

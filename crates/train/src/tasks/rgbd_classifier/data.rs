@@ -6,6 +6,7 @@ use posekit_data::bop::{BopDataset, Frame, LookAlike};
 use posekit_data::ply::Mesh;
 use posekit_data::targets::crop_frame;
 use posekit_geometry::points::PointIndex;
+use posekit_models::ConfigError;
 use rand::{RngExt, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
@@ -84,39 +85,36 @@ impl Default for CropConfig {
 
 impl CropConfig {
     /// Checks the value ranges.
-    pub fn validate(&self) -> Result<()> {
-        let bad = |field: &str, reason: String| {
-            Err(TrainError::Config {
-                field: format!("crop.{field}"),
-                reason,
-            })
-        };
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
         if self.crop_size < 16 {
-            return bad(
-                "crop_size",
+            return Err(ConfigError::new(
+                "crop.crop_size",
                 format!("{} must be at least 16", self.crop_size),
-            );
+            ));
         }
         if !(self.context.is_finite() && self.context >= 1.0) {
-            return bad("context", format!("{} must be at least 1", self.context));
+            return Err(ConfigError::new(
+                "crop.context",
+                format!("{} must be at least 1", self.context),
+            ));
         }
         if !(self.depth_unit_m.is_finite() && self.depth_unit_m > 0.0) {
-            return bad(
-                "depth_unit_m",
+            return Err(ConfigError::new(
+                "crop.depth_unit_m",
                 format!("{} must be positive", self.depth_unit_m),
-            );
+            ));
         }
         if !(self.part_distance_m.is_finite() && self.part_distance_m > 0.0) {
-            return bad(
-                "part_distance_m",
+            return Err(ConfigError::new(
+                "crop.part_distance_m",
                 format!("{} must be positive", self.part_distance_m),
-            );
+            ));
         }
         if !(0.0..=1.0).contains(&self.part_min_share) {
-            return bad(
-                "part_min_share",
+            return Err(ConfigError::new(
+                "crop.part_min_share",
                 format!("{} must lie in [0, 1]", self.part_min_share),
-            );
+            ));
         }
         Ok(())
     }

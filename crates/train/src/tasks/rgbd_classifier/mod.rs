@@ -232,15 +232,12 @@ pub struct ClassifierRunResult {
 
 impl ClassifierArch {
     /// Checks the architecture through the network's own
-    /// [`posekit_models::RgbdClassifierConfig::check`] (with one class: the
+    /// [`posekit_models::RgbdClassifierConfig::validate`] (with one class: the
     /// class count comes from the dataset later).
     pub fn validate(&self, crop: &CropConfig) -> Result<()> {
         self.model_config(1, crop)
-            .check()
-            .map_err(|reason| TrainError::Config {
-                field: "model".into(),
-                reason,
-            })
+            .validate()
+            .map_err(|e| TrainError::from(e.within("model")))
     }
 
     /// The network's config for `num_classes` classes and the crops
@@ -343,9 +340,9 @@ impl TrainedClassifier {
         let dir = crate::RunDir::open(run)?;
         let task: SavedTask = dir.read_task("an rgbd-classifier")?;
         let config = task.model.model_config(task.class_ids.len(), &task.crop);
-        config.check().map_err(|reason| TrainError::Checkpoint {
+        config.validate().map_err(|e| TrainError::Checkpoint {
             path: run.join("config.json"),
-            reason,
+            reason: e.within("model").to_string(),
         })?;
         let model = config.init(device);
         Ok(Self {

@@ -9,6 +9,7 @@
 use std::path::Path;
 
 use burn::tensor::{Device, Tensor};
+use posekit_models::ConfigError;
 use posekit_models::{RgbdUnet, RgbdUnetConfig};
 
 use super::common::ClassWeighting;
@@ -35,8 +36,8 @@ impl SegmenterConfig for RgbdUnetConfig {
         c.num_classes = classes;
         c
     }
-    fn check(&self) -> std::result::Result<(), String> {
-        RgbdUnetConfig::check(self)
+    fn validate(&self) -> std::result::Result<(), ConfigError> {
+        RgbdUnetConfig::validate(self)
     }
     fn build(&self, device: &Device) -> RgbdUnet {
         self.init(device)

@@ -6,6 +6,7 @@ use posekit_data::augment::{PhotometricConfig, photometric};
 use posekit_data::bop::{BopDataset, Frame};
 use posekit_data::image_io::RgbImage;
 use posekit_data::targets::{crop_frame, label_map};
+use posekit_models::ConfigError;
 use rand::{RngExt, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
@@ -41,45 +42,39 @@ impl Default for SegInputConfig {
 
 impl SegInputConfig {
     /// Checks the value ranges.
-    pub fn validate(&self) -> Result<()> {
-        let bad = |field: &str, reason: String| {
-            Err(TrainError::Config {
-                field: format!("input.{field}"),
-                reason,
-            })
-        };
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
         if self.width < 8 || self.height < 8 || self.width > 4096 || self.height > 4096 {
-            return bad(
-                "width",
+            return Err(ConfigError::new(
+                "input.width",
                 format!("{}×{} must be within 8..=4096", self.width, self.height),
-            );
+            ));
         }
         if !self.depth_offset_m.is_finite() {
-            return bad(
-                "depth_offset_m",
+            return Err(ConfigError::new(
+                "input.depth_offset_m",
                 format!("{} is not finite", self.depth_offset_m),
-            );
+            ));
         }
         if !(self.depth_scale_m.is_finite() && self.depth_scale_m > 0.0) {
-            return bad(
-                "depth_scale_m",
+            return Err(ConfigError::new(
+                "input.depth_scale_m",
                 format!("{} must be a positive number of metres", self.depth_scale_m),
-            );
+            ));
         }
         Ok(())
     }
 
     /// Checks that the input holds a network whose smallest input side
     /// (2 per pooling stage) is `side` pixels.
-    pub fn fits(&self, side: usize) -> Result<()> {
+    pub fn fits(&self, side: usize) -> std::result::Result<(), ConfigError> {
         if self.width < side || self.height < side {
-            return Err(TrainError::Config {
-                field: "input".into(),
-                reason: format!(
+            return Err(ConfigError::new(
+                "input",
+                format!(
                     "{}×{} is smaller than the network's {side} pixels (2 per pooling stage)",
                     self.width, self.height
                 ),
-            });
+            ));
         }
         Ok(())
     }

@@ -76,8 +76,8 @@ pub trait SegmenterConfig:
     fn num_classes(&self) -> usize;
     /// The same config for `classes` classes.
     fn with_classes(&self, classes: usize) -> Self;
-    /// The config's problems, as one message.
-    fn check(&self) -> std::result::Result<(), String>;
+    /// The config's first problem, naming its field.
+    fn validate(&self) -> std::result::Result<(), posekit_models::ConfigError>;
     /// Builds the network.
     fn build(&self, device: &Device) -> Self::Model;
     /// The name runs of this network are stored under (`config.json`'s
@@ -225,10 +225,9 @@ impl<C: SegmenterConfig> SegmentationRun<C> {
 }
 
 fn check_model<C: SegmenterConfig>(model: &C) -> Result<()> {
-    model.check().map_err(|reason| TrainError::Config {
-        field: "model".into(),
-        reason,
-    })
+    model
+        .validate()
+        .map_err(|e| TrainError::from(e.within("model")))
 }
 
 /// What a run stores in `config.json` besides the training settings.

@@ -12,6 +12,8 @@ use rand::{RngExt, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
 use super::INPUT_SIZE;
+use posekit_models::ConfigError;
+
 use crate::error::{Result, TrainError};
 
 /// How BOP frames become detection samples.
@@ -50,24 +52,18 @@ impl Default for DetectionDataConfig {
 
 impl DetectionDataConfig {
     /// Checks the value ranges.
-    pub fn validate(&self) -> Result<()> {
-        let bad = |field: &str, reason: String| {
-            Err(TrainError::Config {
-                field: format!("data.{field}"),
-                reason,
-            })
-        };
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
         if !(self.min_box_side.is_finite() && self.min_box_side >= 0.0) {
-            return bad(
-                "min_box_side",
+            return Err(ConfigError::new(
+                "data.min_box_side",
                 format!("{} must be a non-negative number", self.min_box_side),
-            );
+            ));
         }
         if !(0.0..1.0).contains(&self.difficult_below) {
-            return bad(
-                "difficult_below",
+            return Err(ConfigError::new(
+                "data.difficult_below",
                 format!("{} must be in [0, 1)", self.difficult_below),
-            );
+            ));
         }
         Ok(())
     }

@@ -34,6 +34,7 @@ use image::RgbImage;
 use posekit_data::bop::BopDataset;
 use posekit_geometry::boxes::Detection;
 use posekit_metrics::DetectionReport;
+use posekit_models::ConfigError;
 use posekit_models::ssd::{
     DefaultBoxConfig, DefaultBoxes, MatchConfig, PostprocessConfig, Ssd300, Ssd300Config,
 };
@@ -89,53 +90,21 @@ pub struct SsdLossSettings {
 
 impl SsdLossSettings {
     /// Checks the value ranges.
-    pub fn validate(&self) -> Result<()> {
-        let bad = |field: &str, reason: String| {
-            Err(TrainError::Config {
-                field: format!("loss.{field}"),
-                reason,
-            })
-        };
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
         if !(self.match_iou > 0.0 && self.match_iou <= 1.0) {
-            return bad("match_iou", format!("{} must be in (0, 1]", self.match_iou));
+            return Err(ConfigError::new(
+                "loss.match_iou",
+                format!("{} must be in (0, 1]", self.match_iou),
+            ));
         }
         if !(self.alpha.is_finite() && self.alpha >= 0.0) {
-            return bad(
-                "alpha",
+            return Err(ConfigError::new(
+                "loss.alpha",
                 format!("{} must be finite and non-negative", self.alpha),
-            );
+            ));
         }
         Ok(())
     }
-}
-
-/// Checks post-processing settings.
-pub fn validate_postprocess(p: &PostprocessConfig) -> Result<()> {
-    let bad = |field: &str, reason: String| {
-        Err(TrainError::Config {
-            field: format!("postprocess.{field}"),
-            reason,
-        })
-    };
-    if !(p.score_threshold.is_finite() && (0.0..1.0).contains(&p.score_threshold)) {
-        return bad(
-            "score_threshold",
-            format!("{} must be in [0, 1)", p.score_threshold),
-        );
-    }
-    if !(p.nms_threshold.is_finite() && (0.0..=1.0).contains(&p.nms_threshold)) {
-        return bad(
-            "nms_threshold",
-            format!("{} must be in [0, 1]", p.nms_threshold),
-        );
-    }
-    if p.topk_candidates == 0 || p.max_detections == 0 {
-        return bad(
-            "topk_candidates",
-            "topk_candidates and max_detections must be positive".into(),
-        );
-    }
-    Ok(())
 }
 
 impl Default for SsdLossSettings {
@@ -354,7 +323,9 @@ impl SsdRun {
     ) -> Result<SsdRunResult> {
         self.data.validate()?;
         self.loss.validate()?;
-        validate_postprocess(&self.postprocess)?;
+        self.postprocess
+            .validate()
+            .map_err(|e| e.within("postprocess"))?;
         let ds = BopDataset::open(data)?;
         let classes = DetectionClasses::for_dataset(&ds, self.data.merge_look_alikes)?;
         let config = self.model.model_config(classes.num_classes())?;
@@ -463,7 +434,9 @@ impl TrainedSsd {
         postprocess: PostprocessConfig,
         device: &Device,
     ) -> Result<Self> {
-        validate_postprocess(&postprocess)?;
+        postprocess
+            .validate()
+            .map_err(|e| e.within("postprocess"))?;
         let k = classes.names.len();
         if let Some((obj, class)) = classes.class_of.iter().find(|(_, c)| !(1..=k).contains(*c)) {
             return Err(TrainError::Config {

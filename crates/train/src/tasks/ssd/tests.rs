@@ -95,7 +95,11 @@ fn out_of_range_settings_are_config_errors() {
         nms_threshold: f64::NAN,
         ..PostprocessConfig::default()
     };
-    let e = validate_postprocess(&post).unwrap_err().to_string();
+    let e = post
+        .validate()
+        .unwrap_err()
+        .within("postprocess")
+        .to_string();
     assert!(e.contains("postprocess.nms_threshold"), "{e}");
     let arch = SsdArch {
         width_divisor: 3,

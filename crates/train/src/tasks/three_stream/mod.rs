@@ -23,6 +23,7 @@ mod eval;
 use std::path::Path;
 
 use burn::tensor::{Device, Tensor};
+use posekit_models::ConfigError;
 use posekit_models::{ThreeStreamPose, ThreeStreamSeg, ThreeStreamSegConfig};
 
 use super::common::ClassWeighting;
@@ -54,8 +55,8 @@ impl SegmenterConfig for ThreeStreamSegConfig {
         c.num_classes = classes;
         c
     }
-    fn check(&self) -> std::result::Result<(), String> {
-        ThreeStreamSegConfig::check(self)
+    fn validate(&self) -> std::result::Result<(), ConfigError> {
+        ThreeStreamSegConfig::validate(self)
     }
     fn build(&self, device: &Device) -> ThreeStreamSeg {
         self.init(device)

@@ -198,9 +198,9 @@ fn adaptive_counts_must_divide_each_other() {
 #[test]
 fn pose_configs_check_their_embedding_widths() {
     let mut arch = ThreeStreamPoseArch::tiny();
-    assert!(arch.check().is_ok());
+    assert!(arch.validate().is_ok());
     arch.mask.embedding_dim = 8;
-    let e = arch.check().unwrap_err();
+    let e = arch.validate().unwrap_err().to_string();
     assert!(e.contains("embedding widths differ"), "{e}");
     // The runs round-trip through JSON with every field.
     let run = ThreeStreamPoseRun::cpu_tiny();
