@@ -61,7 +61,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let trained = TrainedClassifier::load(&run_dir, &device)?;
     let crops = trained.crops(&data, "test")?;
     let report = trained.evaluate(&crops, &device)?;
-    let names = class_names(&data, &trained.class_ids)?;
+    let names = class_names(&data, &trained.net.class_ids)?;
     println!(
         "\nRGB-D classifier: {} training crops ({} hidden-handle mug views labelled cup), {} validation crops; data {:.0}s, training {:.0}s, total {:.0}s\n",
         result.train_samples,

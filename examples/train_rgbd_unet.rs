@@ -154,8 +154,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         let per_frame_ms = 1e3 * t2.elapsed().as_secs_f64() / files.len().max(1) as f64;
         let scene = ds.scene("test", 0)?;
         // Object ids → the run's classes, for the palette.
-        let classes =
-            SegDataset::new(trained.class_ids.clone())?.with_aliases(trained.aliases.clone())?;
+        let classes = SegDataset::new(trained.net.class_ids.clone())?
+            .with_aliases(trained.net.aliases.clone())?;
         for (im, file) in scene.image_ids().into_iter().zip(&files).take(PICTURES) {
             let frame = scene.load_frame(im)?;
             let (_, _, pred_ids) = read_labels(file)?;

@@ -38,8 +38,8 @@ use std::time::Instant;
 use posekit_data::synth::{SplitSpec, SynthConfig, SyntheticGenerator, write_splits};
 use posekit_geometry::Intrinsics;
 use posekit_metrics::HeadlineReport;
+use posekit_models::ssd::tiling::{TiledCheck, TilingConfig, check_tiled};
 use posekit_train::Output;
-use posekit_train::tasks::ssd::tiling::{TiledCheck, TilingConfig, check_tiled};
 use posekit_train::tasks::ssd::{SsdRun, TrainedSsd};
 
 const TRAIN: [SplitSpec<'static>; 1] = [SplitSpec {
@@ -118,7 +118,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         train_s,
     )?;
     writeln!(md, "| class | AP@0.5 |\n|---|---:|")?;
-    for (name, ap) in trained.classes.names.iter().zip(&report.per_class) {
+    for (name, ap) in trained.detector.classes.names.iter().zip(&report.per_class) {
         let ap = ap.map_or("—".to_string(), |v| format!("{:.3}", v));
         writeln!(md, "| {name} | {ap} |")?;
     }
@@ -145,8 +145,14 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut check = TiledCheck::default();
     for im in 0..4 {
         let frame = big.render_frame(0, im);
-        let objects = trained.classes.frame_objects(&frame, min_area);
-        check.add(&check_tiled(&trained, &frame.rgb, &objects, &tiling, 0.3)?);
+        let objects = trained.detector.classes.frame_objects(&frame, min_area);
+        check.add(&check_tiled(
+            &trained.detector,
+            &frame.rgb,
+            &objects,
+            &tiling,
+            0.3,
+        )?);
     }
     let tiled_s = t2.elapsed().as_secs_f64();
     writeln!(
@@ -176,7 +182,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         .set("tiled.found", check.found_tiled as f64)
         .set("tiled.recall", 100.0 * check.recall())
         .set("tiled.seam_duplicates", check.duplicates as f64);
-    for (name, ap) in trained.classes.names.iter().zip(&report.per_class) {
+    for (name, ap) in trained.detector.classes.names.iter().zip(&report.per_class) {
         headline.set(format!("{name}.ap_50"), ap.unwrap_or(f64::NAN));
     }
     headline.write(&root.join("report.json"))?;

@@ -45,13 +45,10 @@ use posekit_metrics::HeadlineReport;
 use posekit_metrics::ObjectModel;
 use posekit_metrics::auc::{accuracy_below, ycb_auc};
 use posekit_metrics::pose_errors::{add_m, add_s_m};
-use posekit_train::pipeline::annotate::{AnnotationSources, write_annotated};
-use posekit_train::pipeline::{
-    FrameResult, Pipeline, PipelineConfig, PipelineModels, PipelineStage,
-};
-use posekit_train::tasks::dense_pose::RgbdView;
-use posekit_train::tasks::ssd::tiling::TrackerConfig;
-use posekit_train::tasks::ssd::visible_box;
+use posekit_models::dense_pose::RgbdView;
+use posekit_models::ssd::tiling::TrackerConfig;
+use posekit_pipeline::annotate::{AnnotationSources, write_annotated};
+use posekit_pipeline::{FrameResult, Pipeline, PipelineConfig, PipelineModels, PipelineStage};
 
 /// Frames of the approach.
 const FRAMES: usize = 50;
@@ -228,7 +225,7 @@ fn score(
         unreachable!("the target is part of the scene");
     };
     let gt = &frame.instances[index];
-    let gt_box = visible_box(frame, index);
+    let gt_box = frame.visible_box(index);
     let target_visible = gt_box.is_some_and(|(_, px)| px >= 100);
     let mut s = Scored {
         true_m,

@@ -26,6 +26,7 @@
 //! - [`three_stream_seg`]: the hybrid network's three-stream RGB-D
 //!   segmentation (RGB, depth and fused streams with cross-modal and
 //!   cross-layer modules, max-unpooling decoders; the three-stream paper).
+//! - [`segmentation`]: running either segmentation network on a frame.
 //! - [`three_stream_pose`]: the hybrid network's pose stage, RGB, mask and
 //!   point features recalibrated by CBAM, DenseFusion's heads and refiner
 //!   (the three-stream paper).
@@ -48,6 +49,7 @@ pub mod multitask_vgg;
 pub mod rgbd_classifier;
 pub mod rgbd_unet;
 pub mod run;
+pub mod segmentation;
 pub mod ssd;
 pub mod three_stream_pose;
 pub mod three_stream_seg;

@@ -80,6 +80,10 @@ pub enum RunError {
     /// The network's outputs could not be decoded.
     #[error(transparent)]
     Decode(#[from] DecodeError),
+    /// Settings out of range (the caller's, or a run's that parse but do
+    /// not fit the network).
+    #[error(transparent)]
+    Config(#[from] posekit_nn::ConfigError),
 }
 
 /// The files of one run directory, for reading.

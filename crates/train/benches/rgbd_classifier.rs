@@ -15,7 +15,8 @@ use burn::nn::loss::CrossEntropyLossConfig;
 use burn::optim::AdamConfig;
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 use criterion::{Criterion, criterion_group};
-use posekit_train::tasks::rgbd_classifier::{RgbdClassifierRun, depth_channels};
+use posekit_models::rgbd_classifier::depth_channels;
+use posekit_train::tasks::rgbd_classifier::RgbdClassifierRun;
 
 #[path = "common/train_step.rs"]
 mod train_step;

@@ -15,10 +15,9 @@ use burn::optim::AdamConfig;
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 use criterion::{Criterion, criterion_group};
 use image::RgbImage;
-use posekit_models::ssd::PostprocessConfig;
+use posekit_models::ssd::tiling::{TilingConfig, detect_tiled};
+use posekit_models::ssd::{DetectionClasses, PostprocessConfig, SsdArch, Trained};
 use posekit_nn::losses::MultiboxLossConfig;
-use posekit_train::tasks::ssd::tiling::{TilingConfig, detect_tiled};
-use posekit_train::tasks::ssd::{DetectionClasses, DetectionDataConfig, SsdArch, TrainedSsd};
 use std::collections::BTreeMap;
 
 #[path = "common/train_step.rs"]
@@ -53,10 +52,10 @@ fn classes() -> DetectionClasses {
 fn bench_config(c: &mut Criterion, name: &str, arch: &SsdArch) {
     let device = Device::flex();
     let config = arch.model_config(CLASSES + 1).unwrap();
-    let det = TrainedSsd::new(
+    let det = Trained::new(
         config.init(&device),
         classes(),
-        DetectionDataConfig::default(),
+        false,
         PostprocessConfig::default(),
         &device,
     )

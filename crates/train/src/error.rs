@@ -105,6 +105,7 @@ impl From<posekit_models::run::RunError> for TrainError {
             RunError::Checkpoint { path, reason } => TrainError::Checkpoint { path, reason },
             RunError::Data(e) => TrainError::Data(e),
             RunError::Decode(e) => TrainError::Decode(e),
+            RunError::Config(e) => e.into(),
         }
     }
 }

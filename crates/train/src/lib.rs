@@ -11,9 +11,6 @@
 //! - [`DeviceChoice`] picks `flex`, `ndarray`, `wgpu` or `cuda` at run time.
 //! - [`tasks`] holds each network's batching, loss and validation metrics.
 //! - [`plot`] draws line plots (loss curves, accuracy-vs-threshold curves).
-//! - [`pipeline`] runs the UAV vision system on a stream of RGB-D frames:
-//!   detect, track, or segment, classify and estimate the pose, chosen by
-//!   the measured distance with hysteresis.
 #![warn(missing_docs)]
 
 #[cfg(feature = "dashboard")]
@@ -23,7 +20,6 @@ pub mod error;
 pub mod evaluate;
 pub mod files;
 pub mod history;
-pub mod pipeline;
 pub mod plot;
 pub mod progress;
 pub mod run_dir;

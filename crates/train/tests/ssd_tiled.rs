@@ -14,8 +14,8 @@ use std::path::Path;
 
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 use posekit_geometry::Intrinsics;
+use posekit_models::ssd::tiling::{TiledCheck, TilingConfig, check_tiled};
 use posekit_train::tasks::ssd::TrainedSsd;
-use posekit_train::tasks::ssd::tiling::{TiledCheck, TilingConfig, check_tiled};
 
 #[test]
 fn tiled_detection_matches_detection_alone_without_seam_duplicates() {
@@ -43,10 +43,10 @@ fn tiled_detection_matches_detection_alone_without_seam_duplicates() {
     let mut check = TiledCheck::default();
     for im in 0..4 {
         let frame = generator.render_frame(0, im);
-        let objects = trained.classes.frame_objects(&frame, min_area);
+        let objects = trained.detector.classes.frame_objects(&frame, min_area);
         check.add(
             &check_tiled(
-                &trained,
+                &trained.detector,
                 &frame.rgb,
                 &objects,
                 &TilingConfig::default(),

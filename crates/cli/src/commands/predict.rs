@@ -1,12 +1,12 @@
 //! `posekit predict MODEL`.
 
+use posekit_models::ssd::tiling::TilingConfig;
 use posekit_train::tasks::center_voting::TrainedCenterVoting;
 use posekit_train::tasks::densefusion::TrainedDenseFusion;
 use posekit_train::tasks::keypoint_voting::TrainedKeypointVoting;
 use posekit_train::tasks::multitask_vgg::TrainedMultiTaskVgg;
 use posekit_train::tasks::rgbd_classifier::write_predictions_csv;
 use posekit_train::tasks::rgbd_unet::TrainedRgbdUnet;
-use posekit_train::tasks::ssd::tiling::TilingConfig;
 use posekit_train::tasks::ssd::{TrainedSsd, write_detections_json};
 use posekit_train::tasks::three_stream::{
     ThreeStreamSystem, TrainedThreeStreamPose, TrainedThreeStreamSeg,
@@ -164,7 +164,7 @@ pub fn predict_rgbd_classifier(args: PredictArgs) -> Result<ExitCode, Failure> {
     } = args;
     let (trained, crops, device) = classifier_on_split(&run, &data, &split, &device)?;
     let predictions = trained.predict(&crops, &device)?;
-    write_predictions_csv(&out, &crops, &predictions, &trained.class_ids)?;
+    write_predictions_csv(&out, &crops, &predictions, &trained.net.class_ids)?;
     println!(
         "{} predictions written to {}",
         predictions.len(),

@@ -27,7 +27,7 @@ pub fn eval_classifier(args: EvalClassifierArgs) -> Result<ExitCode, Failure> {
     } = args;
     let (trained, crops, device) = classifier_on_split(&run, &data, &split, &device)?;
     let report = trained.evaluate(&crops, &device)?;
-    let names = class_names(&data, &trained.class_ids)?;
+    let names = class_names(&data, &trained.net.class_ids)?;
     print!("{}", report.to_markdown(&names));
     if crops.relabelled > 0 {
         println!(

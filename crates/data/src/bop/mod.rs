@@ -22,6 +22,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Point3, Unit, Vector3};
+use posekit_geometry::boxes::BBox;
 use posekit_geometry::symmetry::ContinuousSymmetry as GeometrySymmetry;
 use posekit_geometry::{DepthScale, Intrinsics, LengthUnit, Pose, Symmetries};
 pub use results::{BopResult, parse_results_csv, read_results_csv, write_results_csv};
@@ -553,6 +554,56 @@ impl Frame {
     /// Image height.
     pub fn height(&self) -> usize {
         self.depth.height
+    }
+
+    /// Checks that the colour image has the depth image's size (a frame
+    /// loaded from a dataset always has; one built by hand may not).
+    ///
+    /// # Errors
+    /// The two sizes, as a `frame` error.
+    pub fn check_sizes(&self) -> Result<()> {
+        let (w, h) = (self.width(), self.height());
+        if self.rgb.width() as usize != w || self.rgb.height() as usize != h {
+            return Err(DatasetError::Config {
+                field: "frame",
+                reason: format!(
+                    "scene {} image {}: colour {}×{} and depth {w}×{h} differ",
+                    self.scene_id,
+                    self.im_id,
+                    self.rgb.width(),
+                    self.rgb.height()
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// The visible box of instance `index` (`[x, y, x + w, y + h]` from
+    /// BOP's `bbox_visib`, computed from its masks when the frame has no
+    /// `scene_gt_info` entry) and its visible pixel count; `None` for an
+    /// instance that is not visible or has no masks.
+    pub fn visible_box(&self, index: usize) -> Option<(BBox, u64)> {
+        let inst = self.instances.get(index)?;
+        let info = match &inst.info {
+            Some(info) => info.clone(),
+            None => {
+                let full = inst.mask.as_ref().or(inst.mask_visib.as_ref())?;
+                let visib = inst.mask_visib.as_ref()?;
+                GtInfo::from_masks(full, visib, &self.depth.data)
+            }
+        };
+        let [x, y, w, h] = info.bbox_visib;
+        (w > 0 && h > 0).then(|| {
+            (
+                BBox {
+                    x1: x as f64,
+                    y1: y as f64,
+                    x2: (x + w) as f64,
+                    y2: (y + h) as f64,
+                },
+                info.px_count_visib,
+            )
+        })
     }
 }
 

@@ -307,32 +307,44 @@ fn centred_points_make_the_hypotheses_follow_a_shift_of_the_cloud() {
     let (image, points, choose) = inputs(2, 16, 16, 5, &d);
     let shift = Tensor::<1>::from_floats([0.2, -0.1, 0.4], &d).reshape([1, 1, 3]);
     let obj = object_indices(&[1, 0], &d);
-    for (scale, invariant) in [(Some(0.05), true), (None, false)] {
-        let net = tiny(scale);
-        let a = net.forward(image.clone(), points.clone(), choose.clone(), obj.clone());
-        let b = net.forward(
-            image.clone(),
-            points.clone() + shift.clone(),
-            choose.clone(),
-            obj.clone(),
-        );
-        let diff = floats((a.translation_offset - b.translation_offset).abs().max());
-        if invariant {
-            assert!(diff[0] < 1e-5, "offsets moved by {diff:?}");
-            a.rotation_quat.into_data().assert_approx_eq::<f32>(
-                &b.rotation_quat.into_data(),
-                Tolerance::rel_abs(1e-5, 1e-6),
+    // The largest change of the offsets when the cloud moves, over `nets`
+    // randomly initialised networks.
+    let moved = |scale: Option<f64>, nets: usize| {
+        let mut largest = 0f32;
+        for _ in 0..nets {
+            let net = tiny(scale);
+            let a = net.forward(image.clone(), points.clone(), choose.clone(), obj.clone());
+            let b = net.forward(
+                image.clone(),
+                points.clone() + shift.clone(),
+                choose.clone(),
+                obj.clone(),
             );
-            a.confidence
-                .into_data()
-                .assert_approx_eq::<f32>(&b.confidence.into_data(), Tolerance::rel_abs(1e-5, 1e-6));
-        } else {
-            assert!(
-                diff[0] > 1e-4,
-                "raw points: the offsets should change, {diff:?}"
-            );
+            let diff = floats((a.translation_offset - b.translation_offset).abs().max());
+            if scale.is_some() {
+                a.rotation_quat.into_data().assert_approx_eq::<f32>(
+                    &b.rotation_quat.into_data(),
+                    Tolerance::rel_abs(1e-5, 1e-6),
+                );
+                a.confidence.into_data().assert_approx_eq::<f32>(
+                    &b.confidence.into_data(),
+                    Tolerance::rel_abs(1e-5, 1e-6),
+                );
+            }
+            largest = largest.max(diff[0]);
         }
-    }
+        largest
+    };
+    let diff = moved(Some(0.05), 1);
+    assert!(diff < 1e-5, "offsets moved by {diff:?}");
+    // A tiny random network can leave every point feature in a dead ReLU
+    // (a few per cent of initialisations), and then raw points change
+    // nothing either: one of five networks shows the change.
+    let diff = moved(None, 5);
+    assert!(
+        diff > 1e-4,
+        "raw points: the offsets should change, {diff:?}"
+    );
 }
 
 #[test]

@@ -3,10 +3,11 @@ use std::path::Path;
 use burn::nn::loss::CrossEntropyLossConfig;
 use burn::tensor::Device;
 use posekit_models::RgbdClassifier;
+use posekit_models::rgbd_classifier::ClassPrediction;
 use serde::Serialize;
 
 use super::data::{ClassifierDataset, make_batch};
-use crate::error::{Result, TrainError};
+use crate::error::Result;
 use crate::trainer::host_values;
 
 /// Accuracy figures of a classifier on a dataset.
@@ -62,51 +63,18 @@ impl ClassifierReport {
     }
 }
 
-/// One crop's prediction.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct ClassPrediction {
-    /// Predicted class.
-    pub class: usize,
-    /// Its softmax probability.
-    pub probability: f64,
-}
-
 /// The predicted class of every crop of `data`, in order (batches of 64).
 pub fn predict(
     model: &RgbdClassifier,
     data: &ClassifierDataset,
     device: &Device,
 ) -> Result<Vec<ClassPrediction>> {
-    let mut out = Vec::with_capacity(data.samples.len());
-    let all: Vec<usize> = (0..data.samples.len()).collect();
-    for chunk in all.chunks(64) {
-        let batch = make_batch(data, chunk, None, device);
-        let probs =
-            burn::tensor::activation::softmax(model.forward(batch.color, batch.depth).logits, 1);
-        let k = probs.dims()[1];
-        let values: Vec<f32> = host_values(probs.into_data(), "class probabilities")?;
-        for row in values.chunks(k) {
-            let (class, &p) = row
-                .iter()
-                .enumerate()
-                .max_by(|a, b| a.1.total_cmp(b.1))
-                .ok_or_else(|| TrainError::Tensor {
-                    what: "class probabilities",
-                    reason: "no classes".into(),
-                })?;
-            if !p.is_finite() {
-                return Err(TrainError::Tensor {
-                    what: "class probabilities",
-                    reason: format!("non-finite probability {p}"),
-                });
-            }
-            out.push(ClassPrediction {
-                class,
-                probability: p as f64,
-            });
-        }
-    }
-    Ok(out)
+    Ok(posekit_models::rgbd_classifier::predict(
+        model,
+        &data.samples,
+        data.crop_size,
+        device,
+    )?)
 }
 
 /// Writes predictions as CSV: `scene_id,im_id,instance,obj_id,label_obj_id,

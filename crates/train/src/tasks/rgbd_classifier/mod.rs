@@ -5,7 +5,7 @@
 //! and enlarged by `context`, resampled to `crop_size`. The paper crops "the
 //! target regions" from the segmentation; here the visible ground-truth mask
 //! plays the segmentation's part and (with `mask_background`) everything
-//! outside it is blanked: zero colour, and depth [`DEPTH_FAR`] ("far
+//! outside it is blanked: zero colour, and depth [`DEPTH_FAR`](posekit_models::rgbd_classifier::DEPTH_FAR) ("far
 //! behind"), so the depth branch sees the silhouette; with `show_occluders`
 //! what lies in front of the object (an occluder) keeps its depth, so a
 //! notch an occluder cuts is not read as a gap. Colour is scaled to about unit
@@ -40,10 +40,11 @@ use crate::tasks::common::has_split;
 use crate::trainer::{Stage, TrainTask};
 use data::look_alike_pairs;
 pub use data::{
-    ClassifierAugment, ClassifierBatch, ClassifierDataset, ClassifierSample, CropConfig, DEPTH_FAR,
-    ViewLabels, crop_instance, depth_channels, epoch_draws, make_batch,
+    ClassifierAugment, ClassifierBatch, ClassifierDataset, ViewLabels, epoch_draws, make_batch,
 };
-pub use eval::{ClassPrediction, ClassifierReport, evaluate, predict, write_predictions_csv};
+pub use eval::{ClassifierReport, evaluate, predict, write_predictions_csv};
+/// The settings of a run that running the network needs too.
+pub use posekit_models::rgbd_classifier::{ClassPrediction, ClassifierArch, CropConfig};
 
 /// The classifier's [`TrainTask`].
 #[derive(Debug, Clone)]
@@ -122,31 +123,6 @@ impl TrainTask for RgbdClassifierTask {
 
     fn selection_metric(&self) -> Option<(&str, bool)> {
         (!self.valid.samples.is_empty()).then_some(("accuracy", true))
-    }
-}
-
-/// The architecture fields of [`posekit_models::RgbdClassifierConfig`]
-/// that a run sets (the class count comes from the dataset, the input size
-/// from [`CropConfig::crop_size`]).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ClassifierArch {
-    /// Widths of the four stages of each branch. \[VAGUE\]; spec: 32/64/128/256.
-    pub widths: [usize; 4],
-    /// Batch norm after each convolution (\[EXT\], see the model's config).
-    pub batch_norm: bool,
-    /// 3×3 convolutions per stage (\[VAGUE\]; spec: 1; see the model's
-    /// config). Runs saved before the field read as 1.
-    pub convs_per_stage: usize,
-}
-
-impl Default for ClassifierArch {
-    fn default() -> Self {
-        Self {
-            widths: [32, 64, 128, 256],
-            batch_norm: true,
-            convs_per_stage: 1,
-        }
     }
 }
 
@@ -230,32 +206,6 @@ pub struct ClassifierRunResult {
     pub train_relabelled: usize,
 }
 
-impl ClassifierArch {
-    /// Checks the architecture through the network's own
-    /// [`posekit_models::RgbdClassifierConfig::validate`] (with one class: the
-    /// class count comes from the dataset later).
-    pub fn validate(&self, crop: &CropConfig) -> Result<()> {
-        self.model_config(1, crop)
-            .validate()
-            .map_err(|e| TrainError::from(e.within("model")))
-    }
-
-    /// The network's config for `num_classes` classes and the crops
-    /// `crop` makes (their size and depth channels).
-    pub fn model_config(
-        &self,
-        num_classes: usize,
-        crop: &CropConfig,
-    ) -> posekit_models::RgbdClassifierConfig {
-        posekit_models::RgbdClassifierConfig::new(num_classes)
-            .with_widths(self.widths)
-            .with_batch_norm(self.batch_norm)
-            .with_convs_per_stage(self.convs_per_stage)
-            .with_input_size(crop.crop_size)
-            .with_depth_channels(depth_channels(crop))
-    }
-}
-
 impl RgbdClassifierRun {
     /// Trains on the BOP dataset at `data` into `run` (see
     /// [`crate::Trainer::fit`] for `resume`).
@@ -322,33 +272,21 @@ impl RgbdClassifierRun {
     }
 }
 
-/// A trained classifier loaded from a run directory.
+/// A trained classifier loaded from a run directory
+/// ([`posekit_models::rgbd_classifier::Trained`]), with the split-level
+/// evaluation of training.
 #[derive(Debug)]
 pub struct TrainedClassifier {
-    /// The network (best checkpoint, or the latest without validation).
-    pub model: RgbdClassifier,
-    /// Object id of each class.
-    pub class_ids: Vec<u32>,
-    /// Cropping the run trained with.
-    pub crop: CropConfig,
+    /// The network, its classes and cropping.
+    pub net: posekit_models::rgbd_classifier::Trained,
 }
 
 impl TrainedClassifier {
     /// Loads the best checkpoint of `run` (falling back to the latest) onto
     /// `device`.
     pub fn load(run: &Path, device: &Device) -> Result<Self> {
-        let dir = crate::RunDir::open(run)?;
-        let task: SavedTask = dir.read_task("an rgbd-classifier")?;
-        let config = task.model.model_config(task.class_ids.len(), &task.crop);
-        config.validate().map_err(|e| TrainError::Checkpoint {
-            path: run.join("config.json"),
-            reason: e.within("model").to_string(),
-        })?;
-        let model = config.init(device);
         Ok(Self {
-            model: dir.load_best_model(model)?,
-            class_ids: task.class_ids,
-            crop: task.crop,
+            net: posekit_models::rgbd_classifier::Trained::load(run, device)?,
         })
     }
 
@@ -356,12 +294,13 @@ impl TrainedClassifier {
     /// crop settings).
     pub fn crops(&self, data: &Path, split: &str) -> Result<ClassifierDataset> {
         let class_of: BTreeMap<u32, usize> = self
+            .net
             .class_ids
             .iter()
             .enumerate()
             .map(|(i, &o)| (o, i))
             .collect();
-        ClassifierDataset::from_bop_classes(data, split, &class_of, &self.crop)
+        ClassifierDataset::from_bop_classes(data, split, &class_of, &self.net.crop)
     }
 
     /// Accuracy on a BOP split.
@@ -380,12 +319,12 @@ impl TrainedClassifier {
         crops: &ClassifierDataset,
         device: &Device,
     ) -> Result<Vec<ClassPrediction>> {
-        predict(&self.model, crops, device)
+        predict(&self.net.model, crops, device)
     }
 
     /// Accuracy on crops (from [`Self::crops`]).
     pub fn evaluate(&self, crops: &ClassifierDataset, device: &Device) -> Result<ClassifierReport> {
-        evaluate(&self.model, crops, self.class_ids.len(), device)
+        evaluate(&self.net.model, crops, self.net.class_ids.len(), device)
     }
 }
 

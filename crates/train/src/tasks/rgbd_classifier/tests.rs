@@ -1,8 +1,9 @@
 use posekit_data::bop::Frame;
 use posekit_geometry::Intrinsics;
 
-use super::data::surface_normals;
 use super::*;
+use posekit_models::rgbd_classifier::input::surface_normals;
+use posekit_models::rgbd_classifier::{ClassifierSample, DEPTH_FAR, crop_instance};
 
 #[test]
 fn normals_of_a_tilted_plane_are_its_unit_normal_facing_the_camera() {

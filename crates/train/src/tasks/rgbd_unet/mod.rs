@@ -8,44 +8,15 @@
 
 use std::path::Path;
 
-use burn::tensor::{Device, Tensor};
-use posekit_models::ConfigError;
+use burn::tensor::Device;
 use posekit_models::{RgbdUnet, RgbdUnetConfig};
 
 use super::common::ClassWeighting;
 use super::segmentation::{
-    RgbdSegmenter, SegAugment, SegInputConfig, SegmentationRun, SegmentationTask, SegmenterConfig,
-    TrainedSegmenter,
+    SegAugment, SegInputConfig, SegmentationRun, SegmentationTask, TrainedSegmenter,
 };
 use crate::error::Result;
 use crate::trainer::{LrSchedule, TrainConfig};
-
-impl RgbdSegmenter for RgbdUnet {
-    fn logits(&self, rgb: Tensor<4>, depth: Tensor<4>) -> Tensor<4> {
-        self.forward(rgb, depth)
-    }
-}
-
-impl SegmenterConfig for RgbdUnetConfig {
-    type Model = RgbdUnet;
-    fn num_classes(&self) -> usize {
-        self.num_classes
-    }
-    fn with_classes(&self, classes: usize) -> Self {
-        let mut c = self.clone();
-        c.num_classes = classes;
-        c
-    }
-    fn validate(&self) -> std::result::Result<(), ConfigError> {
-        RgbdUnetConfig::validate(self)
-    }
-    fn build(&self, device: &Device) -> RgbdUnet {
-        self.init(device)
-    }
-    fn kind() -> &'static str {
-        "an rgbd-unet"
-    }
-}
 
 /// The training task of [`RgbdUnet`].
 pub type RgbdUnetTask = SegmentationTask<RgbdUnet>;

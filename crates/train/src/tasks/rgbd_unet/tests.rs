@@ -1,5 +1,6 @@
 use std::collections::BTreeMap;
 
+use burn::tensor::Tensor;
 use posekit_data::bop::BopDataset;
 use posekit_data::image_io::read_labels;
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
@@ -246,7 +247,7 @@ fn a_tiny_run_trains_saves_and_writes_label_images() {
             if c == 0 {
                 0
             } else {
-                trained.class_ids[usize::from(c) - 1] as u8
+                trained.net.class_ids[usize::from(c) - 1] as u8
             }
         })
         .collect();

@@ -6,94 +6,12 @@ use posekit_data::augment::{PhotometricConfig, photometric};
 use posekit_data::bop::{BopDataset, Frame};
 use posekit_data::image_io::RgbImage;
 use posekit_data::targets::{crop_frame, label_map};
-use posekit_models::ConfigError;
+use posekit_models::segmentation::SegInputConfig;
 use rand::{RngExt, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, TrainError};
 use crate::tasks::common::{IMAGENET_MEAN, IMAGENET_STD};
-
-/// How frames become network inputs.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SegInputConfig {
-    /// Width the frame is resampled to. \[VAGUE\] in the paper.
-    pub width: usize,
-    /// Height the frame is resampled to.
-    pub height: usize,
-    /// Depth offset, metres: the network sees `(z − offset) / scale`.
-    /// \[VAGUE\]; posekit: 1 m, the middle of the range the segmentation
-    /// stage runs at (within about 1 m of the target, background behind).
-    pub depth_offset_m: f64,
-    /// Depth scale, metres.
-    pub depth_scale_m: f64,
-}
-
-impl Default for SegInputConfig {
-    fn default() -> Self {
-        Self {
-            width: 320,
-            height: 240,
-            depth_offset_m: 1.0,
-            depth_scale_m: 0.5,
-        }
-    }
-}
-
-impl SegInputConfig {
-    /// Checks the value ranges.
-    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
-        if self.width < 8 || self.height < 8 || self.width > 4096 || self.height > 4096 {
-            return Err(ConfigError::new(
-                "input.width",
-                format!("{}×{} must be within 8..=4096", self.width, self.height),
-            ));
-        }
-        if !self.depth_offset_m.is_finite() {
-            return Err(ConfigError::new(
-                "input.depth_offset_m",
-                format!("{} is not finite", self.depth_offset_m),
-            ));
-        }
-        if !(self.depth_scale_m.is_finite() && self.depth_scale_m > 0.0) {
-            return Err(ConfigError::new(
-                "input.depth_scale_m",
-                format!("{} must be a positive number of metres", self.depth_scale_m),
-            ));
-        }
-        Ok(())
-    }
-
-    /// Checks that the input holds a network whose smallest input side
-    /// (2 per pooling stage) is `side` pixels.
-    pub fn fits(&self, side: usize) -> std::result::Result<(), ConfigError> {
-        if self.width < side || self.height < side {
-            return Err(ConfigError::new(
-                "input",
-                format!(
-                    "{}×{} is smaller than the network's {side} pixels (2 per pooling stage)",
-                    self.width, self.height
-                ),
-            ));
-        }
-        Ok(())
-    }
-
-    /// The network's depth channel of a raw depth map: `(z − offset) /
-    /// scale`, 0 where there is no depth.
-    pub fn encode_depth(&self, raw: &[u16], metres_per_unit: f64) -> Vec<f32> {
-        raw.iter()
-            .map(|&d| {
-                if d == 0 {
-                    0.0
-                } else {
-                    ((f64::from(d) * metres_per_unit - self.depth_offset_m) / self.depth_scale_m)
-                        as f32
-                }
-            })
-            .collect()
-    }
-}
 
 /// One frame at the input size.
 #[derive(Debug, Clone)]
@@ -186,19 +104,8 @@ impl SegDataset {
         input: &SegInputConfig,
         keep_full: bool,
     ) -> Result<()> {
+        frame.check_sizes()?;
         let (w, h) = (frame.width(), frame.height());
-        if frame.rgb.width() as usize != w || frame.rgb.height() as usize != h {
-            return Err(TrainError::Config {
-                field: "frame".into(),
-                reason: format!(
-                    "scene {} image {}: colour {}×{} and depth {w}×{h} differ",
-                    frame.scene_id,
-                    frame.im_id,
-                    frame.rgb.width(),
-                    frame.rgb.height()
-                ),
-            });
-        }
         let crop = crop_frame(
             frame,
             [0.0, 0.0, w as f64, h as f64],

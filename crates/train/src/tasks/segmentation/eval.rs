@@ -5,14 +5,13 @@ use burn::tensor::Device;
 use posekit_data::bop::BopDataset;
 use posekit_metrics::confusion::{ConfusionMatrix, SegmentationReport};
 use posekit_metrics::mask_similarity::{MaskSimilarity, MaskSimilarityMean, mask_similarity};
-use posekit_nn::blocks::{ResizeMode, resize};
+use posekit_models::segmentation::class_map;
 use rand::{SeedableRng, rngs::StdRng};
 
 use super::RgbdSegmenter;
 use super::data::{SegDataset, SegFrame, make_batch};
 use crate::error::{Result, TrainError};
 use crate::tasks::common::class_names;
-use crate::trainer::host_values;
 
 const EVAL_BATCH: usize = 4;
 
@@ -42,9 +41,7 @@ pub fn predict_frames<M: RgbdSegmenter>(
         for (k, &i) in chunk.iter().enumerate() {
             let [fw, fh] = data.frames[i].full_size;
             let one = logits.clone().slice([k..k + 1, 0..c, 0..h, 0..w]);
-            let full = resize(one, [fh, fw], ResizeMode::Bilinear);
-            let arg: Vec<i64> = host_values(full.argmax(1).into_data(), "class maps")?;
-            out.push(arg.into_iter().map(|v| v as u8).collect());
+            out.push(class_map(one, [fw, fh])?);
         }
     }
     Ok(out)

@@ -31,7 +31,6 @@ mod loss;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 use posekit_data::bop::{BopDataset, Frame};
 use posekit_data::image_io::write_labels;
@@ -44,7 +43,7 @@ use super::common::{ClassWeighting, class_weights};
 use crate::error::{Result, TrainError};
 use crate::tasks::common::has_split;
 use crate::trainer::{Stage, TrainConfig, TrainTask};
-pub use data::{SegAugment, SegBatch, SegDataset, SegFrame, SegInputConfig, make_batch};
+pub use data::{SegAugment, SegBatch, SegDataset, SegFrame, make_batch};
 
 pub(crate) use eval::report_names;
 use eval::{confusion_over, frame_similarity};
@@ -54,40 +53,7 @@ pub use loss::segmentation_loss;
 /// The validation metric that selects the best checkpoint: mIoU (fraction).
 pub const MIOU_METRIC: &str = "miou";
 
-/// A network that segments RGB-D frames: ImageNet-normalised colour and
-/// one depth channel in, per-pixel class logits out. Every function and
-/// type of this module works with any of them: the two-branch U-Net
-/// (the UAV-system paper) and the three-stream CM/CL network (the three-stream paper).
-pub trait RgbdSegmenter: Module {
-    /// # Shapes
-    /// - rgb `[B, 3, H, W]`, depth `[B, 1, H, W]`
-    /// - output `[B, C, H, W]`
-    fn logits(&self, rgb: Tensor<4>, depth: Tensor<4>) -> Tensor<4>;
-}
-
-/// The config of an [`RgbdSegmenter`] as a run stores it: its class count
-/// is set from the run's objects.
-pub trait SegmenterConfig:
-    Clone + std::fmt::Debug + Serialize + serde::de::DeserializeOwned + Send + Sync + 'static
-{
-    /// The network it builds.
-    type Model: RgbdSegmenter;
-    /// Classes, background included (0: not set yet).
-    fn num_classes(&self) -> usize;
-    /// The same config for `classes` classes.
-    fn with_classes(&self, classes: usize) -> Self;
-    /// The config's first problem, naming its field.
-    fn validate(&self) -> std::result::Result<(), posekit_models::ConfigError>;
-    /// Builds the network.
-    fn build(&self, device: &Device) -> Self::Model;
-    /// The name runs of this network are stored under (`config.json`'s
-    /// task kind, in error messages).
-    fn kind() -> &'static str;
-    /// The smallest input side the network takes (default 1).
-    fn min_input_side(&self) -> usize {
-        1
-    }
-}
+pub use posekit_models::segmentation::{RgbdSegmenter, SegInputConfig, SegmenterConfig};
 
 /// The training task of a segmentation network `M`.
 #[derive(Debug)]
@@ -198,7 +164,7 @@ pub struct SegmentationRun<C> {
     /// Segment look-alikes (the dataset catalogue's pairs of objects with
     /// the same texture and different geometry, such as the mug and the
     /// cup) as one class, named after both; the RGB-D classifier tells
-    /// them apart ([`crate::pipeline`]). \[PAPER\] the system corrects
+    /// them apart (the UAV system of `posekit-pipeline`). \[PAPER\] the system corrects
     /// the class of such objects with the classifier; whether the
     /// segmentation kept them apart is \[VAGUE\]; default off.
     pub merge_look_alikes: bool,
@@ -342,50 +308,20 @@ impl<C: SegmenterConfig> SegmentationRun<C> {
     }
 }
 
-/// A trained segmentation network with its run's settings.
+/// A trained segmentation network ([`posekit_models::segmentation::Trained`])
+/// with the split-level evaluation and prediction of training.
 #[derive(Debug)]
 pub struct TrainedSegmenter<M> {
-    /// The network (best checkpoint, or the latest without validation).
-    pub model: M,
-    /// Object id of each class `k ≥ 1` (at `k − 1`).
-    pub class_ids: Vec<u32>,
-    /// Objects that share another's class (merged look-alikes): they are
-    /// segmented, and written, as that object.
-    pub aliases: BTreeMap<u32, u32>,
-    /// Input settings of the run.
-    pub input: SegInputConfig,
+    /// The network, its objects and input size.
+    pub net: posekit_models::segmentation::Trained<M>,
 }
 
 impl<M: RgbdSegmenter> TrainedSegmenter<M> {
     /// Loads the best checkpoint of `run` (falling back to the latest) onto
     /// `device`; `C` is the network's config type (the run's kind).
     pub fn load_as<C: SegmenterConfig<Model = M>>(run: &Path, device: &Device) -> Result<Self> {
-        let dir = crate::RunDir::open(run)?;
-        let task: SavedTask<C> = dir.read_task(C::kind())?;
-        check_model(&task.model)?;
-        if task.model.num_classes() != task.class_ids.len() + 1 {
-            return Err(TrainError::Checkpoint {
-                path: run.join("config.json"),
-                reason: format!(
-                    "{} classes for {} objects + background",
-                    task.model.num_classes(),
-                    task.class_ids.len()
-                ),
-            });
-        }
-        task.input
-            .validate()
-            .and_then(|()| task.input.fits(task.model.min_input_side()))
-            .map_err(|e| TrainError::Checkpoint {
-                path: run.join("config.json"),
-                reason: e.to_string(),
-            })?;
-        let model = task.model.build(device);
         Ok(Self {
-            model: dir.load_best_model(model)?,
-            class_ids: task.class_ids,
-            aliases: task.aliases,
-            input: task.input,
+            net: posekit_models::segmentation::Trained::load_as::<C>(run, device)?,
         })
     }
 
@@ -394,9 +330,9 @@ impl<M: RgbdSegmenter> TrainedSegmenter<M> {
         SegDataset::from_bop_merged(
             data,
             split,
-            &self.class_ids,
-            &self.aliases,
-            &self.input,
+            &self.net.class_ids,
+            &self.net.aliases,
+            &self.net.input,
             true,
         )
     }
@@ -404,12 +340,7 @@ impl<M: RgbdSegmenter> TrainedSegmenter<M> {
     /// The class map of one frame at its own size (0 = background, `k` =
     /// object `class_ids[k − 1]`).
     pub fn segment(&self, frame: &Frame, device: &Device) -> Result<Vec<u8>> {
-        let mut one =
-            SegDataset::new(self.class_ids.clone())?.with_aliases(self.aliases.clone())?;
-        one.push_frame(frame, &self.input, false)?;
-        Ok(predict_frames(&self.model, &one, &[0], device)?
-            .pop()
-            .unwrap_or_default())
+        Ok(self.net.segment(frame, device)?)
     }
 
     /// mIoU / mPA on the frames of `data`, rows named after the objects of
@@ -421,9 +352,9 @@ impl<M: RgbdSegmenter> TrainedSegmenter<M> {
         device: &Device,
     ) -> Result<(SegmentationReport, Option<MaskSimilarity>)> {
         evaluate_with_similarity(
-            &self.model,
+            &self.net.model,
             data,
-            &report_names(root, &self.class_ids, &self.aliases)?,
+            &report_names(root, &self.net.class_ids, &self.net.aliases)?,
             device,
         )
     }
@@ -441,6 +372,7 @@ impl<M: RgbdSegmenter> TrainedSegmenter<M> {
         device: &Device,
     ) -> Result<SplitSegmentation> {
         let ids: Vec<u8> = self
+            .net
             .class_ids
             .iter()
             .map(|&id| u8::try_from(id))
@@ -449,14 +381,14 @@ impl<M: RgbdSegmenter> TrainedSegmenter<M> {
                 field: "objects".into(),
                 reason: format!(
                     "object ids {:?} do not fit an 8-bit label image",
-                    self.class_ids
+                    self.net.class_ids
                 ),
             })?;
         let data = self.frames(root, split)?;
-        let names = report_names(root, &self.class_ids, &self.aliases)?;
+        let names = report_names(root, &self.net.class_ids, &self.net.aliases)?;
         let mut files = Vec::with_capacity(data.frames.len());
         let mut similarity = MaskSimilarityMean::default();
-        let cm = confusion_over(&self.model, &data, device, |f, pred| {
+        let cm = confusion_over(&self.net.model, &data, device, |f, pred| {
             similarity.push(&frame_similarity(f, pred)?);
             let labels: Vec<u8> = pred
                 .iter()

@@ -1,18 +1,15 @@
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use burn::tensor::{Device, Int, Tensor, TensorData};
-use image::RgbImage;
-use image::imageops::{FilterType, resize};
-use posekit_data::bop::{BopDataset, Frame, GtInfo};
+use posekit_data::bop::{BopDataset, Frame};
 use posekit_geometry::boxes::{BBox, TileGrid};
 use posekit_metrics::GroundTruthBox;
 use posekit_models::ssd::{BoxCoder, DefaultBoxes, MatchConfig, match_priors};
 use rand::{RngExt, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
-use super::INPUT_SIZE;
 use posekit_models::ConfigError;
+use posekit_models::ssd::{DetectionClasses, INPUT_SIZE, image_tensor, input_rgb};
 
 use crate::error::{Result, TrainError};
 
@@ -69,66 +66,6 @@ impl DetectionDataConfig {
     }
 }
 
-/// Detection classes: class `k ≥ 1` is `names[k - 1]` and covers the object
-/// ids that map to it (0 is the background).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DetectionClasses {
-    /// Object id → class (1-based).
-    pub class_of: BTreeMap<u32, usize>,
-    /// Display name of each class.
-    pub names: Vec<String>,
-}
-
-impl DetectionClasses {
-    /// One class per object of the dataset, look-alikes merged into their
-    /// twin's class when `merge_look_alikes` (named `twin/object`).
-    pub fn for_dataset(ds: &BopDataset, merge_look_alikes: bool) -> Result<Self> {
-        let catalog = ds.catalog()?.unwrap_or_default();
-        let merged: BTreeMap<u32, u32> = if merge_look_alikes {
-            catalog
-                .look_alikes
-                .iter()
-                .map(|l| (l.object, l.twin))
-                .collect()
-        } else {
-            BTreeMap::new()
-        };
-        let mut class_of = BTreeMap::new();
-        let mut names: Vec<String> = Vec::new();
-        for &id in ds.models_info().keys() {
-            if merged.contains_key(&id) {
-                continue;
-            }
-            names.push(catalog.name(id));
-            class_of.insert(id, names.len());
-        }
-        for (&object, &twin) in &merged {
-            if let Some(&k) = class_of.get(&twin) {
-                class_of.insert(object, k);
-                names[k - 1] = format!("{}/{}", names[k - 1], catalog.name(object));
-            }
-        }
-        Ok(Self { class_of, names })
-    }
-
-    /// Classes including the background.
-    pub fn num_classes(&self) -> usize {
-        self.names.len() + 1
-    }
-
-    /// The visible boxes (frame pixels) and classes of `frame`'s instances
-    /// of these classes whose box covers at least `min_area` pixels².
-    pub fn frame_objects(&self, frame: &Frame, min_area: f64) -> Vec<(BBox, usize)> {
-        (0..frame.instances.len())
-            .filter_map(|i| {
-                let class = *self.class_of.get(&frame.instances[i].obj_id)?;
-                let (b, _) = visible_box(frame, i)?;
-                (b.area() >= min_area).then_some((b, class))
-            })
-            .collect()
-    }
-}
-
 /// One frame (at its own scale, or resized to 300×300), with its targets.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DetectionSample {
@@ -150,43 +87,6 @@ pub struct DetectionSample {
 pub struct DetectionDataset {
     /// The samples.
     pub samples: Vec<DetectionSample>,
-}
-
-/// The visible box of instance `index` of `frame` (`[x, y, x + w, y + h]`
-/// from BOP's `bbox_visib`) and its visible pixel count.
-pub fn visible_box(frame: &Frame, index: usize) -> Option<(BBox, u64)> {
-    let inst = &frame.instances[index];
-    let info = match &inst.info {
-        Some(info) => info.clone(),
-        None => {
-            let full = inst.mask.as_ref().or(inst.mask_visib.as_ref())?;
-            let visib = inst.mask_visib.as_ref()?;
-            GtInfo::from_masks(full, visib, &frame.depth.data)
-        }
-    };
-    let [x, y, w, h] = info.bbox_visib;
-    (w > 0 && h > 0).then(|| {
-        (
-            BBox {
-                x1: x as f64,
-                y1: y as f64,
-                x2: (x + w) as f64,
-                y2: (y + h) as f64,
-            },
-            info.px_count_visib,
-        )
-    })
-}
-
-/// `image` resized to the detector's input (bilinear; unchanged when it is
-/// already that size) as `S × S × 3` bytes.
-pub fn input_rgb(image: &RgbImage) -> Vec<u8> {
-    let s = INPUT_SIZE as u32;
-    if image.width() == s && image.height() == s {
-        image.as_raw().clone()
-    } else {
-        resize(image, s, s, FilterType::Triangle).into_raw()
-    }
 }
 
 /// One 300×300 window of a sample: its pixels and targets.
@@ -224,7 +124,7 @@ impl DetectionSample {
         let targets = (0..frame.instances.len())
             .filter_map(|i| {
                 let class_id = *classes.class_of.get(&frame.instances[i].obj_id)?;
-                let (b, visible) = visible_box(frame, i)?;
+                let (b, visible) = frame.visible_box(i)?;
                 (visible >= config.min_visible_pixels).then_some(GroundTruthBox {
                     bbox: b.scale(sx, sy),
                     class_id,
@@ -306,7 +206,7 @@ impl DetectionSample {
             self.height,
             INPUT_SIZE,
             INPUT_SIZE,
-            super::tiling::DEFAULT_MIN_OVERLAP,
+            posekit_models::ssd::tiling::DEFAULT_MIN_OVERLAP,
         ) {
             Ok(grid) => grid.tiles().iter().map(|t| (t.x0, t.y0)).collect(),
             // Sizes are at least 300 by construction.
@@ -315,7 +215,7 @@ impl DetectionSample {
     }
 
     /// The evaluation windows: the tiles of a grid with at least
-    /// [`super::tiling::DEFAULT_MIN_OVERLAP`] px overlap (one window for a 300×300
+    /// [`posekit_models::ssd::tiling::DEFAULT_MIN_OVERLAP`] px overlap (one window for a 300×300
     /// sample).
     pub fn tiles(&self, config: &DetectionDataConfig) -> Vec<DetectionWindow> {
         self.tile_corners()
@@ -402,36 +302,6 @@ pub struct SsdBatch {
     pub offsets: Tensor<3>,
     /// Class of each prior `[B, P]`, 0 = background.
     pub labels: Tensor<2, Int>,
-}
-
-/// Windows as `[B, 3, 300, 300]` values in `[0, 1]`, mirrored and
-/// colour-jittered by `jitter[i] = (flip, gain, contrast)` when given.
-pub(super) fn image_tensor(
-    windows: &[&[u8]],
-    jitter: Option<&[(bool, f32, f32)]>,
-    device: &Device,
-) -> Tensor<4> {
-    let s = INPUT_SIZE;
-    let mut out = Vec::with_capacity(windows.len() * 3 * s * s);
-    for (i, rgb) in windows.iter().enumerate() {
-        let (flip, gain, contrast) = jitter.map_or((false, 1.0, 1.0), |j| j[i]);
-        let mean = if contrast != 1.0 {
-            rgb.iter().map(|&v| v as f32).sum::<f32>() / (rgb.len() as f32 * 255.0)
-        } else {
-            0.0
-        };
-        for c in 0..3 {
-            for y in 0..s {
-                for x in 0..s {
-                    let sx = if flip { s - 1 - x } else { x };
-                    let v = rgb[(y * s + sx) * 3 + c] as f32 / 255.0;
-                    let v = ((v - mean) * contrast + mean) * gain;
-                    out.push(v.clamp(0.0, 1.0));
-                }
-            }
-        }
-    }
-    Tensor::from_data(TensorData::new(out, [windows.len(), 3, s, s]), device)
 }
 
 /// Builds a training batch: one random window per sample (the whole

@@ -1,61 +1,11 @@
-use burn::tensor::{Device, Tensor};
-use posekit_geometry::boxes::Detection;
+use burn::tensor::Device;
 use posekit_metrics::{DetectionEvaluator, DetectionReport};
-use posekit_models::ssd::{
-    BoxCoder, DefaultBoxConfig, DefaultBoxes, PostprocessConfig, Ssd300, postprocess,
-};
+use posekit_models::ssd::{DefaultBoxes, PostprocessConfig, Ssd300};
 
-use super::INPUT_SIZE;
-use super::data::{
-    DetectionDataConfig, DetectionDataset, DetectionSample, DetectionWindow, image_tensor,
-};
+use posekit_models::ssd::{detect_batch, image_tensor};
+
+use super::data::{DetectionDataConfig, DetectionDataset, DetectionSample, DetectionWindow};
 use crate::error::{Result, TrainError};
-use crate::trainer::host_values;
-
-/// The default boxes of a 300×300 input for the box shapes `boxes`.
-pub fn ssd300_priors(boxes: &DefaultBoxConfig) -> Result<DefaultBoxes> {
-    DefaultBoxes::generate(
-        boxes,
-        [INPUT_SIZE, INPUT_SIZE],
-        &DefaultBoxes::ssd300_feature_sizes(),
-    )
-    .map_err(|e| TrainError::Config {
-        field: "model.default_boxes".into(),
-        reason: e.to_string(),
-    })
-}
-
-/// Detections of a batch of 300×300 images `[B, 3, 300, 300]` in `[0, 1]`,
-/// in input pixels.
-pub fn detect_batch(
-    model: &Ssd300,
-    images: Tensor<4>,
-    priors: &DefaultBoxes,
-    post: &PostprocessConfig,
-) -> Result<Vec<Vec<Detection>>> {
-    let b = images.dims()[0];
-    let out = model.forward(images);
-    let c = model.num_classes;
-    let reg: Vec<f32> = host_values(out.bbox_regression.into_data(), "SSD box offsets")?;
-    let cls: Vec<f32> = host_values(out.cls_logits.into_data(), "SSD class logits")?;
-    let p = priors.len();
-    (0..b)
-        .map(|i| {
-            postprocess(
-                &reg[i * p * 4..(i + 1) * p * 4],
-                &cls[i * p * c..(i + 1) * p * c],
-                c,
-                priors,
-                &BoxCoder::default(),
-                post,
-            )
-            .map_err(|e| TrainError::Config {
-                field: "model".into(),
-                reason: e.to_string(),
-            })
-        })
-        .collect()
-}
 
 /// AP at IoU 0.5 of `model` on the evaluation windows of `data`
 /// ([`DetectionSample::tiles`]), in batches of `batch_size`.

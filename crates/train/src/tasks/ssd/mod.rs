@@ -1,6 +1,6 @@
-//! Training and running the SSD300 detector ([`posekit_models::Ssd300`],
-//! the UAV-system paper), with tiled detection of large frames and the crop
-//! tracker ([`tiling`]).
+//! Training and evaluating the SSD300 detector ([`posekit_models::Ssd300`],
+//! the UAV-system paper); running it, tiled detection of large frames and
+//! the crop tracker are [`posekit_models::ssd`]'s.
 //!
 //! Samples are 300×300 windows of BOP frames at their own scale, as the
 //! UAV system detects 300×300 tiles of its frames: a frame of exactly that
@@ -24,19 +24,17 @@
 
 mod data;
 mod eval;
-pub mod tiling;
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use burn::tensor::{Device, Tensor};
-use image::RgbImage;
 use posekit_data::bop::BopDataset;
-use posekit_geometry::boxes::Detection;
 use posekit_metrics::DetectionReport;
 use posekit_models::ConfigError;
+use posekit_models::ssd::tiling::TilingConfig;
 use posekit_models::ssd::{
-    DefaultBoxConfig, DefaultBoxes, MatchConfig, PostprocessConfig, Ssd300, Ssd300Config,
+    DefaultBoxes, MatchConfig, PostprocessConfig, Ssd300, Trained as Detector, ssd300_priors,
 };
 use posekit_nn::losses::MultiboxLossConfig;
 use rand::rngs::StdRng;
@@ -45,15 +43,13 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Result, TrainError};
 use crate::tasks::common::has_split;
 use crate::trainer::{Stage, TrainTask};
-use data::image_tensor;
 pub use data::{
-    DetectionAugment, DetectionClasses, DetectionDataConfig, DetectionDataset, DetectionSample,
-    DetectionWindow, SsdBatch, input_rgb, make_batch, visible_box,
+    DetectionAugment, DetectionDataConfig, DetectionDataset, DetectionSample, DetectionWindow,
+    SsdBatch, make_batch,
 };
-pub use eval::{detect_batch, evaluate_detections, ssd300_priors};
-
-/// SSD300's input side, pixels.
-pub const INPUT_SIZE: usize = 300;
+pub use eval::evaluate_detections;
+/// The settings of a run that running the network needs too.
+pub use posekit_models::ssd::{DetectionClasses, SsdArch};
 
 /// SSD300's [`TrainTask`].
 #[derive(Debug, Clone)]
@@ -201,44 +197,6 @@ impl TrainTask for SsdTask {
 
     fn selection_metric(&self) -> Option<(&str, bool)> {
         (!self.valid.samples.is_empty()).then_some((MAP_METRIC, true))
-    }
-}
-
-/// The architecture fields of [`Ssd300Config`] a run sets (the classes come
-/// from the dataset).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SsdArch {
-    /// Width divisor of the whole network. \[EXT\]: 1 = SSD300.
-    pub width_divisor: usize,
-    /// Batch norm after every convolution. \[EXT\]: off in SSD300.
-    pub batch_norm: bool,
-}
-
-impl Default for SsdArch {
-    fn default() -> Self {
-        Self {
-            width_divisor: 1,
-            batch_norm: false,
-        }
-    }
-}
-
-impl SsdArch {
-    /// The network's config for `num_classes` (background included).
-    pub fn model_config(&self, num_classes: usize) -> Result<Ssd300Config> {
-        if !(1..=64).contains(&self.width_divisor) || 64 % self.width_divisor != 0 {
-            return Err(TrainError::Config {
-                field: "model.width_divisor".into(),
-                reason: format!(
-                    "{} must divide 64 (1, 2, 4, 8, 16, 32 or 64)",
-                    self.width_divisor
-                ),
-            });
-        }
-        Ok(Ssd300Config::new(num_classes)
-            .with_width_divisor(self.width_divisor)
-            .with_batch_norm(self.batch_norm))
     }
 }
 
@@ -393,31 +351,33 @@ pub struct SsdRunResult {
     pub valid_samples: usize,
 }
 
-/// A trained SSD300 loaded from a run directory.
+/// A trained SSD300 loaded from a run directory: the detector
+/// ([`posekit_models::ssd::Trained`]) and how the run made its samples
+/// (for evaluating it on a BOP split as it trained).
 #[derive(Debug)]
 pub struct TrainedSsd {
-    /// The network (best checkpoint, or the latest without validation).
-    pub model: Ssd300,
-    /// Its classes.
-    pub classes: DetectionClasses,
-    /// Post-processing.
-    pub postprocess: PostprocessConfig,
+    /// The network, its classes and post-processing.
+    pub detector: Detector,
     /// How the run made its samples.
     pub data: DetectionDataConfig,
-    /// Default boxes.
-    pub priors: DefaultBoxes,
-    device: Device,
+}
+
+/// The part of the task section that evaluation adds to the detector's.
+#[derive(Debug, Clone, Deserialize)]
+struct SavedData {
+    data: DetectionDataConfig,
 }
 
 impl TrainedSsd {
     /// Loads the best checkpoint of `run` (falling back to the latest) onto
     /// `device`.
     pub fn load(run: &Path, device: &Device) -> Result<Self> {
-        let dir = crate::RunDir::open(run)?;
-        let task: SavedTask = dir.read_task("an ssd300")?;
-        let config = task.model.model_config(task.classes.num_classes())?;
-        let model = dir.load_best_model(config.init(device))?;
-        Self::new(model, task.classes, task.data, task.postprocess, device)
+        let detector = Detector::load(run, device)?;
+        let saved: SavedData = crate::RunDir::open(run)?.read_task("an ssd300")?;
+        Ok(Self {
+            detector,
+            data: saved.data,
+        })
     }
 
     /// A detector from a network built or loaded elsewhere (for example a
@@ -434,107 +394,62 @@ impl TrainedSsd {
         postprocess: PostprocessConfig,
         device: &Device,
     ) -> Result<Self> {
-        postprocess
-            .validate()
-            .map_err(|e| e.within("postprocess"))?;
-        let k = classes.names.len();
-        if let Some((obj, class)) = classes.class_of.iter().find(|(_, c)| !(1..=k).contains(*c)) {
-            return Err(TrainError::Config {
-                field: "classes".into(),
-                reason: format!("object {obj} maps to class {class}, outside 1..={k}"),
-            });
-        }
-        if let Some(empty) = (1..=k).find(|c| !classes.class_of.values().any(|v| v == c)) {
-            return Err(TrainError::Config {
-                field: "classes".into(),
-                reason: format!("class {empty} ({}) has no object", classes.names[empty - 1]),
-            });
-        }
-        if classes.num_classes() != model.num_classes {
-            return Err(TrainError::Config {
-                field: "classes".into(),
-                reason: format!(
-                    "{} classes and the background, but the network has {} outputs",
-                    classes.names.len(),
-                    model.num_classes
-                ),
-            });
-        }
-        let boxes = DefaultBoxConfig::ssd300();
-        let heads: Vec<usize> = model
-            .head
-            .regression
-            .iter()
-            .map(|conv| conv.weight.dims()[0] / 4)
-            .collect();
-        if heads != boxes.boxes_per_cell() {
-            return Err(TrainError::Config {
-                field: "model".into(),
-                reason: format!(
-                    "the network predicts {heads:?} boxes per cell; SSD300's default boxes are {:?}",
-                    boxes.boxes_per_cell()
-                ),
-            });
-        }
-        let priors = ssd300_priors(&boxes)?;
-        Ok(Self {
-            model,
-            classes,
-            postprocess,
-            data,
-            priors,
-            device: device.clone(),
-        })
+        let detector = Detector::new(model, classes, data.resize_frames, postprocess, device)?;
+        Ok(Self { detector, data })
     }
 
     /// The frames of a BOP split as this run makes them.
     pub fn samples(&self, data: &Path, split: &str) -> Result<DetectionDataset> {
-        DetectionDataset::from_bop(data, split, &self.classes, &self.data)
+        DetectionDataset::from_bop(data, split, &self.detector.classes, &self.data)
     }
 
     /// AP at IoU 0.5 on a BOP split.
     pub fn evaluate_split(&self, data: &Path, split: &str) -> Result<DetectionReport> {
+        let d = &self.detector;
         evaluate_detections(
-            &self.model,
+            &d.model,
             &self.samples(data, split)?,
             &self.data,
-            &self.priors,
-            &self.postprocess,
+            &d.priors,
+            &d.postprocess,
             EVAL_BATCH,
-            &self.device,
+            d.device(),
         )
     }
-}
 
-impl tiling::Detector for TrainedSsd {
-    /// Each image resized to 300×300, detected in one batch, boxes mapped
-    /// back to the image's pixels.
-    fn detect(&self, images: &[RgbImage]) -> Result<Vec<Vec<Detection>>> {
-        if images.is_empty() {
-            return Ok(Vec::new());
+    /// Detections of every frame of a BOP split.
+    pub fn predict_split(
+        &self,
+        data: &Path,
+        split: &str,
+        tiling: &TilingConfig,
+    ) -> Result<Vec<FrameDetection>> {
+        let ds = BopDataset::open(data)?;
+        let classes = &self.detector.classes;
+        let ids = classes.object_ids();
+        let mut out = Vec::new();
+        for scene_id in ds.scene_ids(split)? {
+            let scene = ds.scene(split, scene_id)?;
+            for im in scene.image_ids() {
+                let frame = scene.load_frame(im)?;
+                for d in self.detector.detect_frame(&frame.rgb, tiling)? {
+                    // Classes come from the network's own outputs (1 …).
+                    let k = d.class_id.wrapping_sub(1);
+                    let Some(&category_id) = ids.get(k) else {
+                        continue;
+                    };
+                    out.push(FrameDetection {
+                        scene_id,
+                        image_id: im,
+                        category_id,
+                        category: classes.names[k].clone(),
+                        bbox: [d.bbox.x1, d.bbox.y1, d.bbox.width(), d.bbox.height()],
+                        score: d.score,
+                    });
+                }
+            }
         }
-        let rgb: Vec<Vec<u8>> = images.iter().map(input_rgb).collect();
-        let refs: Vec<&[u8]> = rgb.iter().map(Vec::as_slice).collect();
-        let dets = detect_batch(
-            &self.model,
-            image_tensor(&refs, None, &self.device),
-            &self.priors,
-            &self.postprocess,
-        )?;
-        Ok(images
-            .iter()
-            .zip(dets)
-            .map(|(im, d)| {
-                let sx = im.width() as f64 / INPUT_SIZE as f64;
-                let sy = im.height() as f64 / INPUT_SIZE as f64;
-                d.into_iter()
-                    .map(|d| Detection {
-                        bbox: d.bbox.scale(sx, sy),
-                        ..d
-                    })
-                    .collect()
-            })
-            .collect())
+        Ok(out)
     }
 }
 
@@ -554,71 +469,6 @@ pub struct FrameDetection {
     pub bbox: [f64; 4],
     /// Confidence.
     pub score: f64,
-}
-
-impl TrainedSsd {
-    /// Detections of a frame of any size in its pixels: tile by tile
-    /// ([`tiling::detect_tiled`]) when it is larger than 300×300 (and the
-    /// run did not resize frames), else resized to 300×300.
-    pub fn detect_frame(
-        &self,
-        image: &RgbImage,
-        tiling: &tiling::TilingConfig,
-    ) -> Result<Vec<Detection>> {
-        let s = INPUT_SIZE as u32;
-        if !self.data.resize_frames && image.width() >= s && image.height() >= s {
-            Ok(tiling::detect_tiled(self, image, tiling)?.detections)
-        } else {
-            use tiling::Detector;
-            Ok(self
-                .detect(std::slice::from_ref(image))?
-                .pop()
-                .unwrap_or_default())
-        }
-    }
-
-    /// Object id of each class (the lowest that maps to it).
-    pub fn class_object_ids(&self) -> Vec<u32> {
-        let mut ids = vec![u32::MAX; self.classes.names.len()];
-        for (&obj, &k) in &self.classes.class_of {
-            ids[k - 1] = ids[k - 1].min(obj);
-        }
-        ids
-    }
-
-    /// Detections of every frame of a BOP split.
-    pub fn predict_split(
-        &self,
-        data: &Path,
-        split: &str,
-        tiling: &tiling::TilingConfig,
-    ) -> Result<Vec<FrameDetection>> {
-        let ds = BopDataset::open(data)?;
-        let ids = self.class_object_ids();
-        let mut out = Vec::new();
-        for scene_id in ds.scene_ids(split)? {
-            let scene = ds.scene(split, scene_id)?;
-            for im in scene.image_ids() {
-                let frame = scene.load_frame(im)?;
-                for d in self.detect_frame(&frame.rgb, tiling)? {
-                    // Classes come from the network's own outputs (1 …).
-                    let k = d.class_id.wrapping_sub(1);
-                    let Some(&category_id) = ids.get(k) else {
-                        continue;
-                    };
-                    out.push(FrameDetection {
-                        scene_id,
-                        image_id: im,
-                        category_id,
-                        category: self.classes.names[k].clone(),
-                        bbox: [d.bbox.x1, d.bbox.y1, d.bbox.width(), d.bbox.height()],
-                        score: d.score,
-                    });
-                }
-            }
-        }
-        Ok(out)
-    }
 }
 
 /// Writes detections as a JSON array (atomically).

@@ -2,6 +2,8 @@ use posekit_geometry::boxes::BBox;
 use posekit_metrics::GroundTruthBox;
 use rand::SeedableRng;
 
+use posekit_models::ssd::{Ssd300Config, ssd300_priors};
+
 use super::*;
 use crate::trainer::host_values;
 

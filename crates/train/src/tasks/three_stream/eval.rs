@@ -101,7 +101,7 @@ impl ThreeStreamSystem {
             .iter()
             .map(|&c| match usize::from(c) {
                 0 => 0,
-                k => self.segmenter.class_ids[k - 1],
+                k => self.segmenter.net.class_ids[k - 1],
             })
             .collect();
         let regions: Vec<_> = label_regions(&ids, w, h, self.config.min_region_pixels)

@@ -22,8 +22,7 @@ mod eval;
 
 use std::path::Path;
 
-use burn::tensor::{Device, Tensor};
-use posekit_models::ConfigError;
+use burn::tensor::Device;
 use posekit_models::{ThreeStreamPose, ThreeStreamSeg, ThreeStreamSegConfig};
 
 use super::common::ClassWeighting;
@@ -31,43 +30,11 @@ pub use super::dense_pose::AdaptivePoints;
 use super::dense_pose::{
     DenseFusionSchedule, DensePoseRun, PoseAugment, PoseCropConfig, TrainedDensePose,
 };
-use super::segmentation::{
-    RgbdSegmenter, SegAugment, SegInputConfig, SegmentationRun, SegmenterConfig, TrainedSegmenter,
-};
+use super::segmentation::{SegAugment, SegInputConfig, SegmentationRun, TrainedSegmenter};
 use crate::error::Result;
 use crate::trainer::{LrSchedule, TrainConfig};
 pub use eval::{FoundObject, FrameResult, SplitPoses, SystemConfig, ThreeStreamSystem};
 pub use posekit_models::three_stream_pose::ThreeStreamPoseArch;
-
-impl RgbdSegmenter for ThreeStreamSeg {
-    fn logits(&self, rgb: Tensor<4>, depth: Tensor<4>) -> Tensor<4> {
-        self.forward(rgb, depth)
-    }
-}
-
-impl SegmenterConfig for ThreeStreamSegConfig {
-    type Model = ThreeStreamSeg;
-    fn num_classes(&self) -> usize {
-        self.num_classes
-    }
-    fn with_classes(&self, classes: usize) -> Self {
-        let mut c = self.clone();
-        c.num_classes = classes;
-        c
-    }
-    fn validate(&self) -> std::result::Result<(), ConfigError> {
-        ThreeStreamSegConfig::validate(self)
-    }
-    fn build(&self, device: &Device) -> ThreeStreamSeg {
-        self.init(device)
-    }
-    fn kind() -> &'static str {
-        "a three-stream-seg"
-    }
-    fn min_input_side(&self) -> usize {
-        self.size_multiple()
-    }
-}
 
 /// The segmentation stage's run (`posekit train three-stream-seg`).
 pub type ThreeStreamSegRun = SegmentationRun<ThreeStreamSegConfig>;

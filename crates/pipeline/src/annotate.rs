@@ -11,7 +11,7 @@ use plotters::prelude::*;
 use posekit_geometry::Intrinsics;
 
 use super::FrameResult;
-use crate::error::{Result, TrainError};
+use crate::error::{PipelineError, Result};
 
 /// Colour of object `obj_id` in the pictures.
 fn object_color(obj_id: u32) -> [u8; 3] {
@@ -48,8 +48,8 @@ pub fn write_annotated(
     intrinsics: &Intrinsics,
     sources: &AnnotationSources,
 ) -> Result<()> {
-    crate::plot::register_font();
-    let err = |e: &dyn std::fmt::Display| TrainError::Plot {
+    crate::font::register_font();
+    let err = |e: &dyn std::fmt::Display| PipelineError::Picture {
         path: path.to_path_buf(),
         reason: e.to_string(),
     };

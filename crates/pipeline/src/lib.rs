@@ -1,6 +1,8 @@
-//! The UAV vision system (the UAV-system paper): one stateful
-//! pipeline that runs the stage the measured distance calls for on every
-//! RGB-D frame.
+//! # posekit-pipeline
+//!
+//! The UAV vision system of "Vision-based UAV system for object pose
+//! estimation" (see `docs/papers.md`): one stateful pipeline that runs the
+//! stage the measured distance calls for on every RGB-D frame.
 //!
 //! - **Detect** (beyond `track_within_m`, \[PAPER\] 3 m): the detector over
 //!   the whole frame, tile by tile ([`detect_tiled`]).
@@ -20,9 +22,9 @@
 //!
 //! Each stage is a trait ([`FrameDetector`], [`Segmenter`],
 //! [`LookAlikeClassifier`], [`PoseEstimator`]) that posekit's trained
-//! networks implement ([`TrainedSsd`], [`TrainedRgbdUnet`],
-//! [`TrainedClassifier`], [`TrainedDenseFusion`]), so a stage can be
-//! swapped for another model, or for an oracle in a test.
+//! networks implement (`posekit_models`' SSD300, two-branch U-Net, RGB-D
+//! classifier and DenseFusion `Trained` runs), so a stage can be swapped
+//! for another model, or for an oracle in a test.
 //!
 //! **Which object is the target.** \[VAGUE\] in the paper ("how a target is
 //! chosen among several detections"). With [`PipelineConfig::target`] set,
@@ -39,6 +41,8 @@
 //! fills little of its box.
 
 pub mod annotate;
+pub mod error;
+mod font;
 pub mod stages;
 #[cfg(test)]
 mod tests;
@@ -49,23 +53,28 @@ use std::time::Instant;
 
 use burn::tensor::Device;
 use image::RgbImage;
-use posekit_data::bop::Instance;
 use posekit_data::image_io::Mask;
 use posekit_geometry::boxes::{BBox, Detection};
-use posekit_models::ConfigError;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, TrainError};
-use crate::tasks::dense_pose::{NoPose, PoseEstimate, RgbdView};
-use crate::tasks::densefusion::TrainedDenseFusion;
-use crate::tasks::rgbd_classifier::{
-    ClassifierDataset, TrainedClassifier, crop_instance, predict as predict_classes,
-};
-use crate::tasks::rgbd_unet::TrainedRgbdUnet;
-use crate::tasks::ssd::TrainedSsd;
-use crate::tasks::ssd::tiling::{
+use posekit_models::ConfigError;
+use posekit_models::dense_pose::{NoPose, PoseEstimate, RgbdView};
+use posekit_models::densefusion::DenseFusionArch;
+use posekit_models::ssd::tiling::{
     CropTracker, Detector, TilingConfig, TrackState, TrackerConfig, detect_tiled,
 };
+use posekit_models::{DenseFusion, RgbdUnet};
+
+pub use error::{PipelineError, Result};
+
+/// A trained SSD300 run.
+pub type TrainedSsd = posekit_models::ssd::Trained;
+/// A trained two-branch U-Net run.
+pub type TrainedRgbdUnet = posekit_models::segmentation::Trained<RgbdUnet>;
+/// A trained RGB-D classifier run.
+pub type TrainedClassifier = posekit_models::rgbd_classifier::Trained;
+/// A trained DenseFusion run.
+pub type TrainedDenseFusion = posekit_models::dense_pose::Trained<DenseFusion>;
 
 pub use stages::{
     PipelineStage, StageMachine, StageObservation, StageRules, StageSwitch, SwitchReason,
@@ -128,7 +137,7 @@ pub trait PoseEstimator {
 
 impl FrameDetector for TrainedSsd {
     fn detect_frame(&self, image: &RgbImage, tiling: &TilingConfig) -> Result<Vec<Detection>> {
-        TrainedSsd::detect_frame(self, image, tiling)
+        Ok(TrainedSsd::detect_frame(self, image, tiling)?)
     }
 
     fn class_of_object(&self, obj_id: u32) -> Option<usize> {
@@ -138,14 +147,7 @@ impl FrameDetector for TrainedSsd {
 
 impl Segmenter for TrainedRgbdUnet {
     fn segment(&self, view: &RgbdView<'_>, device: &Device) -> Result<Vec<u32>> {
-        let classes = TrainedRgbdUnet::segment(self, &view.frame(Vec::new()), device)?;
-        Ok(classes
-            .into_iter()
-            .map(|k| match usize::from(k) {
-                0 => 0,
-                k => self.class_ids.get(k - 1).copied().unwrap_or(0),
-            })
-            .collect())
+        Ok(self.object_map(&view.frame(Vec::new()), device)?)
     }
 
     fn aliases(&self) -> BTreeMap<u32, u32> {
@@ -164,34 +166,7 @@ impl LookAlikeClassifier for TrainedClassifier {
         masks: &[&Mask],
         device: &Device,
     ) -> Result<Vec<Option<(u32, f64)>>> {
-        let instances = masks
-            .iter()
-            .map(|m| Instance::of_mask(0, (*m).clone()))
-            .collect();
-        let frame = view.frame(instances);
-        let mut crops = ClassifierDataset {
-            samples: Vec::new(),
-            crop_size: self.crop.crop_size,
-            relabelled: 0,
-        };
-        let mut slots = Vec::new();
-        for k in 0..masks.len() {
-            if let Some(sample) = crop_instance(&frame, k, 0, &self.crop)? {
-                crops.samples.push(sample);
-                slots.push(k);
-            }
-        }
-        let mut out = vec![None; masks.len()];
-        if crops.samples.is_empty() {
-            return Ok(out);
-        }
-        for (k, p) in slots
-            .into_iter()
-            .zip(predict_classes(&self.model, &crops, device)?)
-        {
-            out[k] = self.class_ids.get(p.class).map(|&id| (id, p.probability));
-        }
-        Ok(out)
+        Ok(self.classify_masks(&view.frame(Vec::new()), masks, device)?)
     }
 }
 
@@ -206,7 +181,7 @@ impl PoseEstimator for TrainedDenseFusion {
         queries: &[(&Mask, u32)],
         device: &Device,
     ) -> Result<Vec<std::result::Result<PoseEstimate, NoPose>>> {
-        self.estimate_batch(view, queries, device)
+        Ok(self.estimate_masks(view, queries, device)?)
     }
 }
 
@@ -330,7 +305,9 @@ impl PipelineModels {
                 Some(p) => Some(Box::new(TrainedClassifier::load(p, device)?)),
                 None => None,
             },
-            pose: Box::new(TrainedDenseFusion::load(pose, device)?),
+            pose: Box::new(TrainedDenseFusion::load_as::<DenseFusionArch>(
+                pose, device,
+            )?),
         })
     }
 }
@@ -491,24 +468,25 @@ impl Pipeline {
         let start = Instant::now();
         let (w, h) = (view.rgb.width() as usize, view.rgb.height() as usize);
         if (view.depth.width, view.depth.height) != (w, h) {
-            return Err(TrainError::Config {
-                field: "depth".into(),
-                reason: format!(
+            return Err(ConfigError::new(
+                "depth",
+                format!(
                     "{}×{} does not match the {w}×{h} colour image",
                     view.depth.width, view.depth.height
                 ),
-            });
+            )
+            .into());
         }
-        view.intrinsics.validate().map_err(|e| TrainError::Config {
-            field: "intrinsics".into(),
-            reason: e.to_string(),
-        })?;
+        view.intrinsics
+            .validate()
+            .map_err(|e| ConfigError::new("intrinsics", e.to_string()))?;
         let scale = view.depth_scale.metres_per_unit;
         if !(scale.is_finite() && scale > 0.0) {
-            return Err(TrainError::Config {
-                field: "depth_scale".into(),
-                reason: format!("{scale} metres per depth unit must be finite and positive"),
-            });
+            return Err(ConfigError::new(
+                "depth_scale",
+                format!("{scale} metres per depth unit must be finite and positive"),
+            )
+            .into());
         }
         let stage = self.machine.stage();
         let mut out = FrameResult {
@@ -646,8 +624,8 @@ impl Pipeline {
         let t = Instant::now();
         let labels = self.models.segmenter.segment(view, &self.device)?;
         if labels.len() != w * h {
-            return Err(TrainError::Tensor {
-                what: "segmentation",
+            return Err(PipelineError::Stage {
+                stage: "segmentation",
                 reason: format!("{} labels for a {w}×{h} frame", labels.len()),
             });
         }

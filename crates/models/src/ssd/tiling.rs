@@ -29,7 +29,11 @@ use image::imageops::crop_imm;
 use posekit_geometry::boxes::{BBox, Detection, Tile, TileGrid, TileMerge, merge_tile_detections};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, TrainError};
+use posekit_nn::ConfigError;
+
+use crate::run::RunError;
+
+type Result<T> = std::result::Result<T, RunError>;
 
 /// Anything that detects boxes in images (an SSD, or a test's oracle).
 pub trait Detector {
@@ -73,11 +77,8 @@ pub struct TiledDetections {
     pub tiles: Vec<Tile>,
 }
 
-fn config_err(field: &str, reason: String) -> TrainError {
-    TrainError::Config {
-        field: field.into(),
-        reason,
-    }
+fn config_err(field: &str, reason: String) -> RunError {
+    RunError::Config(ConfigError::new(field, reason))
 }
 
 /// Detects `frame` tile by tile (one batch) and merges the boxes.

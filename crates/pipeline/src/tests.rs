@@ -10,7 +10,26 @@ use posekit_data::image_io::DepthImage;
 use posekit_geometry::{DepthScale, Intrinsics, Pose};
 
 use super::*;
-use crate::tasks::ssd::tiling::tests::{coded_frame, origin};
+
+/// A frame whose pixel (x, y) stores x and y, so a crop knows where it
+/// came from.
+fn coded_frame(w: u32, h: u32) -> RgbImage {
+    RgbImage::from_fn(w, h, |x, y| {
+        image::Rgb([
+            (x % 256) as u8,
+            (y % 256) as u8,
+            ((x / 256) * 16 + y / 256) as u8,
+        ])
+    })
+}
+
+/// Where in the frame an image of [`coded_frame`] starts.
+fn origin(im: &RgbImage) -> (f64, f64) {
+    let p = im.get_pixel(0, 0).0;
+    let x = (p[2] / 16) as u32 * 256 + p[0] as u32;
+    let y = (p[2] % 16) as u32 * 256 + p[1] as u32;
+    (x as f64, y as f64)
+}
 
 const W: usize = 640;
 const H: usize = 480;
@@ -54,7 +73,10 @@ fn class_of(obj: u32) -> Option<usize> {
 
 impl Detector for World {
     /// Every object whose box shows at least half in the image.
-    fn detect(&self, images: &[RgbImage]) -> Result<Vec<Vec<Detection>>> {
+    fn detect(
+        &self,
+        images: &[RgbImage],
+    ) -> std::result::Result<Vec<Vec<Detection>>, posekit_models::RunError> {
         Ok(images
             .iter()
             .map(|im| {
