@@ -332,33 +332,10 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
         Command::Synth(args) => commands::data::synth(args),
         Command::Doctor(args) => commands::data::doctor(args),
         Command::Convert(args) => commands::data::convert(args),
-        Command::Train(args) => commands::train::train(args),
-        Command::Predict(args) => match args.model {
-            Model::CenterVoting => commands::predict::predict_center_voting(args),
-            Model::KeypointVoting => commands::predict::predict_keypoint_voting(args),
-            Model::RgbdUnet | Model::ThreeStreamSeg => {
-                commands::predict::predict_segmentation(args)
-            }
-            Model::MultitaskVgg => commands::predict::predict_multitask_vgg(args),
-            Model::Ssd300 => commands::predict::predict_ssd300(args),
-            Model::Densefusion => commands::predict::predict_densefusion(args),
-            Model::ThreeStreamPose => commands::predict::predict_three_stream_pose(args),
-            Model::RgbdClassifier => commands::predict::predict_rgbd_classifier(args),
-        },
+        Command::Train(args) => (args.model.commands().train)(args),
+        Command::Predict(args) => (args.model.commands().predict)(args),
         Command::EvalClassifier(args) => commands::report::eval_classifier(args),
         Command::Eval(args) => commands::report::eval(args),
-        Command::Info(args) => match args.model {
-            Model::RgbdClassifier => commands::report::info_rgbd_classifier(args),
-            Model::Densefusion | Model::ThreeStreamPose => {
-                commands::report::info_dense_pose_run(args)
-            }
-            Model::MultitaskVgg => commands::report::info_multitask_vgg(args),
-            Model::KeypointVoting => commands::report::info_keypoint_voting(args),
-            Model::CenterVoting => commands::report::info_center_voting(args),
-            Model::RgbdUnet | Model::ThreeStreamSeg => {
-                commands::report::info_segmentation_run(args)
-            }
-            Model::Ssd300 => commands::report::info_ssd300(args),
-        },
+        Command::Info(args) => (args.model.commands().info)(args),
     }
 }

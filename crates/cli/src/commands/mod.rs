@@ -1,6 +1,7 @@
 //! The commands, one module per group, and what they share.
 
 pub mod data;
+pub mod network;
 pub mod predict;
 pub mod report;
 pub mod train;

@@ -1,21 +1,17 @@
 //! `posekit eval-classifier`, `eval` and `info MODEL`.
 
-use posekit_models::{RgbdUnetConfig, ThreeStreamSegConfig};
 use posekit_train::tasks::center_voting::CenterVotingRun;
 use posekit_train::tasks::common::class_names;
-use posekit_train::tasks::densefusion::DenseFusionArch;
 use posekit_train::tasks::keypoint_voting::KeypointVotingRun;
 use posekit_train::tasks::multitask_vgg::MultiTaskVggRun;
 use posekit_train::tasks::rgbd_classifier::RgbdClassifierRun;
 use posekit_train::tasks::ssd::SsdRun;
-use posekit_train::tasks::three_stream::ThreeStreamPoseArch;
 use std::process::ExitCode;
 
 use super::{
-    Failure, Message, classifier_on_split, fail, info_dense_pose, info_segmenter, print_summary,
-    settings_or_default, write_file,
+    Failure, Message, classifier_on_split, fail, print_summary, settings_or_default, write_file,
 };
-use crate::{EvalArgs, EvalClassifierArgs, InfoArgs, Model};
+use crate::{EvalArgs, EvalClassifierArgs, InfoArgs};
 
 pub fn eval_classifier(args: EvalClassifierArgs) -> Result<ExitCode, Failure> {
     let EvalClassifierArgs {
@@ -85,19 +81,6 @@ pub fn info_rgbd_classifier(args: InfoArgs) -> Result<ExitCode, Failure> {
     Ok(ExitCode::SUCCESS)
 }
 
-pub fn info_dense_pose_run(args: InfoArgs) -> Result<ExitCode, Failure> {
-    let InfoArgs {
-        model,
-        config,
-        classes,
-    } = args;
-    let config = config.as_deref();
-    match model {
-        Model::Densefusion => info_dense_pose::<DenseFusionArch>("densefusion", config, classes),
-        _ => info_dense_pose::<ThreeStreamPoseArch>("three-stream-pose", config, classes),
-    }
-}
-
 pub fn info_multitask_vgg(args: InfoArgs) -> Result<ExitCode, Failure> {
     let InfoArgs {
         model: _,
@@ -145,19 +128,6 @@ pub fn info_center_voting(args: InfoArgs) -> Result<ExitCode, Failure> {
     m.validate().map_err(|e| Message(e.to_string()))?;
     print_summary(&m.init(&burn::tensor::Device::flex()), "center-voting");
     Ok(ExitCode::SUCCESS)
-}
-
-pub fn info_segmentation_run(args: InfoArgs) -> Result<ExitCode, Failure> {
-    let InfoArgs {
-        model,
-        config,
-        classes,
-    } = args;
-    let config = config.as_deref();
-    match model {
-        Model::RgbdUnet => info_segmenter::<RgbdUnetConfig>("rgbd-unet", config, classes),
-        _ => info_segmenter::<ThreeStreamSegConfig>("three-stream-seg", config, classes),
-    }
 }
 
 pub fn info_ssd300(args: InfoArgs) -> Result<ExitCode, Failure> {

@@ -4,25 +4,22 @@
 use std::path::Path;
 use std::process::ExitCode;
 
-use posekit_models::{RgbdUnetConfig, ThreeStreamSegConfig};
 use posekit_train::tasks::center_voting::{CenterVotingRun, CenterVotingRunResult};
 use posekit_train::tasks::dense_pose::{DensePoseArch, DensePoseRun, DensePoseRunResult};
-use posekit_train::tasks::densefusion::DenseFusionArch;
 use posekit_train::tasks::keypoint_voting::{KeypointVotingRun, KeypointVotingRunResult};
 use posekit_train::tasks::multitask_vgg::{MultiTaskVggRun, MultiTaskVggRunResult};
 use posekit_train::tasks::rgbd_classifier::{ClassifierRunResult, RgbdClassifierRun};
 use posekit_train::tasks::segmentation::{SegmentationRun, SegmentationRunResult, SegmenterConfig};
 use posekit_train::tasks::ssd::{SsdRun, SsdRunResult};
-use posekit_train::tasks::three_stream::ThreeStreamPoseArch;
 use posekit_train::{Output, TrainConfig, TrainState};
 
 use super::{
     Failure, output_of, override_splits, override_training, run_summary, settings_or_default,
 };
-use crate::{Model, TrainArgs};
+use crate::TrainArgs;
 
 /// A network's run as `posekit train` handles it.
-trait CliRun: serde::Serialize + serde::de::DeserializeOwned + Default {
+pub(crate) trait CliRun: serde::Serialize + serde::de::DeserializeOwned + Default {
     /// What training returns.
     type Outcome;
     /// The training settings and the training and validation splits, for
@@ -188,7 +185,7 @@ where
 }
 
 /// Trains run type `R` as `args` ask.
-fn train_run<R: CliRun>(args: TrainArgs) -> Result<ExitCode, Failure> {
+pub(crate) fn train_run<R: CliRun>(args: TrainArgs) -> Result<ExitCode, Failure> {
     let mut run: R = settings_or_default(args.config.as_deref())?;
     let (train, train_split, valid_split) = run.settings();
     override_training(train, args.device.as_deref(), args.epochs, args.seed)?;
@@ -196,19 +193,4 @@ fn train_run<R: CliRun>(args: TrainArgs) -> Result<ExitCode, Failure> {
     let outcome = run.fit(&args.data, &args.out, args.resume, output_of(args.plain))?;
     println!("{}", R::summary(&outcome, &args.out));
     Ok(ExitCode::SUCCESS)
-}
-
-/// `posekit train MODEL`.
-pub fn train(args: TrainArgs) -> Result<ExitCode, Failure> {
-    match args.model {
-        Model::RgbdClassifier => train_run::<RgbdClassifierRun>(args),
-        Model::Densefusion => train_run::<DensePoseRun<DenseFusionArch>>(args),
-        Model::ThreeStreamPose => train_run::<DensePoseRun<ThreeStreamPoseArch>>(args),
-        Model::Ssd300 => train_run::<SsdRun>(args),
-        Model::MultitaskVgg => train_run::<MultiTaskVggRun>(args),
-        Model::RgbdUnet => train_run::<SegmentationRun<RgbdUnetConfig>>(args),
-        Model::ThreeStreamSeg => train_run::<SegmentationRun<ThreeStreamSegConfig>>(args),
-        Model::KeypointVoting => train_run::<KeypointVotingRun>(args),
-        Model::CenterVoting => train_run::<CenterVotingRun>(args),
-    }
 }

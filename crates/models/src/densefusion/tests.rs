@@ -1,4 +1,5 @@
 use super::*;
+use crate::densefusion::{PoseBatch, PoseRefineNetConfig};
 use burn::module::Param;
 use burn::nn::Linear;
 use burn::tensor::Tolerance;

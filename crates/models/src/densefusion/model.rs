@@ -1,41 +1,4 @@
-//! The RGB-D pose network of the UAV vision system
-//! (the UAV-system paper): DenseFusion (Wang et al., CVPR 2019,
-//! <https://arxiv.org/abs/1901.04780>; reference `lib/network.py` and
-//! `lib/pspnet.py` at
-//! <https://github.com/j96w/DenseFusion/blob/cb3de3f/lib/network.py>) with
-//! the paper's stronger colour stream.
-//!
-//! - [`ColorStream`]: a dilated ResNet-18 (output stride 8) with a pyramid
-//!   pooling module; in the paper's variant the outputs of `layer2`, `layer3`,
-//!   `layer4` and the PPM each pass a refinement residual block and are
-//!   concatenated ("the features from different scales are then fused",
-//!   \[PAPER\]); three upsampling stages decode a per-pixel colour embedding
-//!   at the crop's resolution. [`ColorStreamVariant::PlainDenseFusion`] is
-//!   DenseFusion's own stream (PPM only), the paper's baseline.
-//! - [`DenseFusionPoseNet`]: the embeddings of `N` chosen pixels, fused per
-//!   point with their 3D points ([`DenseFusionFeat`], 1408 channels), three
-//!   1×1 heads per object class (quaternion, translation offset,
-//!   confidence), the object's slice gathered for the whole batch.
-//! - [`PoseRefineNet`]: DenseFusion's iterative refiner, one pose correction
-//!   per sample from the cloud expressed in the current estimate's frame and
-//!   the detached embeddings; [`PoseRefineNet::refine`] runs the iterations.
-//! - [`best_hypotheses`]: the pose of the most confident point (decoding
-//!   outside `forward`).
-//!
-//! Conventions (docs/conventions.md): quaternions `[w, x, y, z]`, points and
-//! translations in metres in the camera frame, a pose maps object to camera
-//! coordinates (`p_cam = R p_obj + t`).
-//!
-//! **NOTE:**
-//! - The backbone is torchvision's ResNet-18 with batch norm (so its
-//!   ImageNet weights load); DenseFusion's PSPNet ResNet-18 has no batch norm.
-//! - The PPM is PSPNet's own form ([`Ppm`]: branches of `in/4` channels with
-//!   batch norm, a 3×3 fusion); DenseFusion's branches keep 512 channels and
-//!   fuse with a 1×1 convolution.
-//! - The last upsampling stage resizes to the input's exact size, so crops
-//!   need not be multiples of 8 (DenseFusion upsamples ×2 three times).
-//! - The global point feature is a mean over the points, not
-//!   `AvgPool1d(num_points)`: any point count works.
+//! DenseFusion: its configs, modules and `forward`.
 
 use burn::config::Config;
 use burn::module::Module;
@@ -51,6 +14,8 @@ use posekit_nn::blocks::{
 use posekit_nn::config::{ConfigError, ensure};
 use posekit_nn::conv::{Conv1d, Conv1dConfig, Conv2d, Conv2dConfig};
 use posekit_nn::losses::quaternion_to_rotation;
+
+use super::refiner::PoseRefineNet;
 
 /// Which colour stream [`ColorStream`] builds.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
@@ -293,7 +258,7 @@ pub struct DenseFusionPoseNetConfig {
 }
 
 /// Outputs of the quaternion, translation and confidence heads per class.
-const HEAD_OUTPUTS: [usize; 3] = [4, 3, 1];
+pub(super) const HEAD_OUTPUTS: [usize; 3] = [4, 3, 1];
 
 impl DenseFusionPoseNetConfig {
     /// # Errors
@@ -410,7 +375,7 @@ pub struct PoseNetOutput {
 }
 
 /// Picks class `obj[b]`'s `per` channels from `[B, per·K, N]`: `[B, per, N]`.
-fn class_slice(x: Tensor<3>, obj: &Tensor<1, Int>, per: usize) -> Tensor<3> {
+pub(super) fn class_slice(x: Tensor<3>, obj: &Tensor<1, Int>, per: usize) -> Tensor<3> {
     let [b, pk, n] = x.dims();
     let k = pk / per;
     let idx = obj.clone().reshape([b, 1, 1, 1]).expand([b, 1, per, n]);
@@ -420,7 +385,7 @@ fn class_slice(x: Tensor<3>, obj: &Tensor<1, Int>, per: usize) -> Tensor<3> {
 }
 
 /// Checks the object indices' batch size.
-fn check_objects(net: &str, obj: &Tensor<1, Int>, b: usize) {
+pub(super) fn check_objects(net: &str, obj: &Tensor<1, Int>, b: usize) {
     assert_eq!(
         obj.dims()[0],
         b,
@@ -653,10 +618,6 @@ pub fn object_indices(obj: &[usize], device: &Device) -> Tensor<1, Int> {
     )
 }
 
-mod arch;
-mod refiner;
-pub use arch::DenseFusionArch;
-pub use refiner::{PoseBatch, PoseRefineNet, PoseRefineNetConfig, PoseRefineOutput};
-
 #[cfg(test)]
+#[path = "tests.rs"]
 mod tests;
