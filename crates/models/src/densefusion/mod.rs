@@ -38,6 +38,7 @@
 //!   `AvgPool1d(num_points)`: any point count works.
 
 mod arch;
+mod heads;
 mod model;
 mod refiner;
 

@@ -15,6 +15,7 @@ use posekit_nn::config::{ConfigError, ensure};
 use posekit_nn::conv::{Conv1d, Conv1dConfig, Conv2d, Conv2dConfig};
 use posekit_nn::losses::quaternion_to_rotation;
 
+use super::heads::{HEAD_OUTPUTS, check_objects, class_slice};
 use super::refiner::PoseRefineNet;
 
 /// Which colour stream [`ColorStream`] builds.
@@ -257,9 +258,6 @@ pub struct DenseFusionPoseNetConfig {
     pub centred_point_scale_m: Option<f64>,
 }
 
-/// Outputs of the quaternion, translation and confidence heads per class.
-pub(super) const HEAD_OUTPUTS: [usize; 3] = [4, 3, 1];
-
 impl DenseFusionPoseNetConfig {
     /// # Errors
     /// On no objects, a zero head width, or embedding widths that differ
@@ -372,25 +370,6 @@ pub struct PoseNetOutput {
     /// The colour embeddings of the chosen pixels, `[B, E, N]` (the
     /// refiner's input, detached there).
     pub color_embedding: Tensor<3>,
-}
-
-/// Picks class `obj[b]`'s `per` channels from `[B, per·K, N]`: `[B, per, N]`.
-pub(super) fn class_slice(x: Tensor<3>, obj: &Tensor<1, Int>, per: usize) -> Tensor<3> {
-    let [b, pk, n] = x.dims();
-    let k = pk / per;
-    let idx = obj.clone().reshape([b, 1, 1, 1]).expand([b, 1, per, n]);
-    x.reshape([b, k, per, n])
-        .gather(1, idx)
-        .reshape([b, per, n])
-}
-
-/// Checks the object indices' batch size.
-pub(super) fn check_objects(net: &str, obj: &Tensor<1, Int>, b: usize) {
-    assert_eq!(
-        obj.dims()[0],
-        b,
-        "{net}: one object index per sample is needed"
-    );
 }
 
 impl DenseFusionPoseNet {

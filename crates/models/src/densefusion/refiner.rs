@@ -9,7 +9,7 @@ use burn::tensor::{Device, Int, Tensor};
 use posekit_nn::blocks::{DenseFusionFeatConfig, DenseFusionRefineFeat};
 use posekit_nn::losses::{inverse_transform_points, quaternion_to_rotation};
 
-use super::model::{HEAD_OUTPUTS, check_objects, class_slice};
+use super::heads::{HEAD_OUTPUTS, check_objects, class_slice};
 use posekit_nn::config::{ConfigError, ensure};
 
 /// Configuration of [`PoseRefineNet`].
