@@ -254,6 +254,27 @@ struct SavedNetwork<C> {
 }
 
 /// A trained segmentation network with its run's objects and input size.
+///
+/// ```no_run
+/// use std::path::Path;
+///
+/// use burn::tensor::Device;
+/// use posekit_data::bop::BopDataset;
+/// use posekit_models::RgbdUnet;
+/// use posekit_models::segmentation::Trained;
+///
+/// # fn main() -> Result<(), Box<dyn std::error::Error>> {
+/// let device = Device::flex();
+/// let frame = BopDataset::open("data")?.scene("test", 0)?.load_frame(0)?;
+/// // A run of `posekit train rgbd-unet --out runs/unet` (a three-stream-seg
+/// // run loads with `Trained::<ThreeStreamSeg>::load_as::<ThreeStreamSegConfig>`).
+/// let trained = Trained::<RgbdUnet>::load(Path::new("runs/unet"), &device)?;
+/// let objects = trained.object_map(&frame, &device)?;
+/// let shown = objects.iter().filter(|&&id| id != 0).count();
+/// println!("{shown} of {} pixels show an object", objects.len());
+/// # Ok(())
+/// # }
+/// ```
 #[derive(Debug)]
 pub struct Trained<M> {
     /// The network (best checkpoint, or the latest without validation).

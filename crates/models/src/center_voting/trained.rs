@@ -59,6 +59,25 @@ struct SavedNetwork {
 
 /// A trained centre-voting network with what its run knows: the classes'
 /// objects, the input size and the voting settings.
+///
+/// ```no_run
+/// use std::path::Path;
+///
+/// use burn::tensor::Device;
+/// use posekit_data::bop::BopDataset;
+/// use posekit_models::center_voting::Trained;
+///
+/// # fn main() -> Result<(), Box<dyn std::error::Error>> {
+/// let device = Device::flex();
+/// let frame = BopDataset::open("data")?.scene("test", 0)?.load_frame(0)?;
+/// // A run of `posekit train center-voting --out runs/cv`.
+/// let trained = Trained::load(Path::new("runs/cv"), &device)?;
+/// for e in trained.estimate(&frame, &device)? {
+///     println!("object {}: {:?} (score {:.2})", e.obj_id, e.pose, e.score);
+/// }
+/// # Ok(())
+/// # }
+/// ```
 #[derive(Debug)]
 pub struct Trained {
     /// The network (best checkpoint, or the latest without validation).

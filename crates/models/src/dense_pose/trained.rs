@@ -329,6 +329,30 @@ struct SavedSchedule {
 
 /// A trained network on DenseFusion's scheme (DenseFusion, the three-stream
 /// CBAM pose network) with what its run knows.
+///
+/// ```no_run
+/// use std::path::Path;
+///
+/// use burn::tensor::Device;
+/// use posekit_data::bop::BopDataset;
+/// use posekit_models::DenseFusion;
+/// use posekit_models::dense_pose::Trained;
+/// use posekit_models::densefusion::DenseFusionArch;
+///
+/// # fn main() -> Result<(), Box<dyn std::error::Error>> {
+/// let device = Device::flex();
+/// let frame = BopDataset::open("data")?.scene("test", 0)?.load_frame(0)?;
+/// // A run of `posekit train densefusion --out runs/df` (a three-stream-pose
+/// // run loads the same way, as `Trained::<ThreeStreamPose>` with
+/// // `ThreeStreamPoseArch`); the frame's instance masks say where the
+/// // objects are.
+/// let trained = Trained::<DenseFusion>::load_as::<DenseFusionArch>(Path::new("runs/df"), &device)?;
+/// for e in trained.estimate(&frame, &device)? {
+///     println!("object {}: {:?} (confidence {:.2})", e.obj_id, e.pose, e.score);
+/// }
+/// # Ok(())
+/// # }
+/// ```
 #[derive(Debug)]
 pub struct Trained<M> {
     /// The network (best checkpoint, or the latest without validation).

@@ -38,6 +38,26 @@ struct SavedNetwork {
 
 /// A trained multi-task VGG16 network with its run's objects and input
 /// size.
+///
+/// ```no_run
+/// use std::path::Path;
+///
+/// use burn::tensor::Device;
+/// use posekit_data::bop::BopDataset;
+/// use posekit_models::multitask_vgg::Trained;
+///
+/// # fn main() -> Result<(), Box<dyn std::error::Error>> {
+/// let device = Device::flex();
+/// let frame = BopDataset::open("data")?.scene("test", 0)?.load_frame(0)?;
+/// // A run of `posekit train multitask-vgg --out runs/mt`; the frame's
+/// // instance masks (here the dataset's) say where the objects are.
+/// let trained = Trained::load(Path::new("runs/mt"), &device)?;
+/// for e in trained.estimate(&frame, &device)? {
+///     println!("object {}: {:?}", e.obj_id, e.pose);
+/// }
+/// # Ok(())
+/// # }
+/// ```
 #[derive(Debug)]
 pub struct Trained {
     /// The network (best checkpoint, or the latest without validation).

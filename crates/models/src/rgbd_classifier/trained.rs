@@ -152,6 +152,27 @@ struct SavedNetwork {
 }
 
 /// A trained RGB-D classifier with its run's classes and cropping.
+///
+/// ```no_run
+/// use std::path::Path;
+///
+/// use burn::tensor::Device;
+/// use posekit_data::bop::BopDataset;
+/// use posekit_models::rgbd_classifier::Trained;
+///
+/// # fn main() -> Result<(), Box<dyn std::error::Error>> {
+/// let device = Device::flex();
+/// let frame = BopDataset::open("data")?.scene("test", 0)?.load_frame(0)?;
+/// // A run of `posekit train rgbd-classifier --out runs/cls`; the masks
+/// // (here the dataset's) come from a segmentation.
+/// let trained = Trained::load(Path::new("runs/cls"), &device)?;
+/// let masks: Vec<_> = frame.instances.iter().filter_map(|i| i.mask_visib.as_ref()).collect();
+/// for (mask, found) in masks.iter().zip(trained.classify_masks(&frame, &masks, &device)?) {
+///     println!("{} pixels: {found:?}", mask.count());
+/// }
+/// # Ok(())
+/// # }
+/// ```
 #[derive(Debug)]
 pub struct Trained {
     /// The network (best checkpoint, or the latest without validation).

@@ -172,6 +172,27 @@ struct SavedInput {
 }
 
 /// A trained SSD300 with its run's classes and post-processing.
+///
+/// ```no_run
+/// use std::path::Path;
+///
+/// use burn::tensor::Device;
+/// use posekit_data::bop::BopDataset;
+/// use posekit_models::ssd::Trained;
+/// use posekit_models::ssd::tiling::TilingConfig;
+///
+/// # fn main() -> Result<(), Box<dyn std::error::Error>> {
+/// let device = Device::flex();
+/// let frame = BopDataset::open("data")?.scene("test", 0)?.load_frame(0)?;
+/// // A run of `posekit train ssd300 --out runs/ssd`.
+/// let trained = Trained::load(Path::new("runs/ssd"), &device)?;
+/// let ids = trained.classes.object_ids();
+/// for d in trained.detect_frame(&frame.rgb, &TilingConfig::default())? {
+///     println!("object {} at {:?} ({:.2})", ids[d.class_id - 1], d.bbox, d.score);
+/// }
+/// # Ok(())
+/// # }
+/// ```
 #[derive(Debug)]
 pub struct Trained {
     /// The network (best checkpoint, or the latest without validation).
