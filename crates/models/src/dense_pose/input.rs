@@ -12,7 +12,7 @@ use posekit_geometry::Pose;
 use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
-use crate::densefusion::DensePoseInput;
+use super::network::DensePoseInput;
 use crate::input::extend_imagenet_planes;
 use posekit_nn::ConfigError;
 

@@ -14,9 +14,11 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
+use super::estimator::best_hypotheses;
 use super::input::{InputSpec, PoseCropConfig, PoseSample, crop_sample, stack_inputs};
+use super::network::{DensePoseInput, DensePoseModel};
+use super::refiner::PoseBatch;
 use crate::decode_error::{DecodeError, host_values};
-use crate::densefusion::{DensePoseInput, DensePoseModel, PoseBatch, best_hypotheses};
 use crate::run::{Estimate, RunError, RunFiles};
 use posekit_nn::ConfigError;
 

@@ -38,14 +38,17 @@
 //!   `AvgPool1d(num_points)`: any point count works.
 
 mod arch;
-mod heads;
 mod model;
-mod refiner;
 
-pub use arch::DenseFusionArch;
-pub use model::{
-    BestHypotheses, ColorStream, ColorStreamConfig, ColorStreamVariant, DenseFusion,
-    DenseFusionPoseNet, DenseFusionPoseNetConfig, DensePoseInput, DensePoseModel, PoseNetOutput,
-    PspUpsample, best_hypotheses, gather_pixels, object_indices,
+/// The parts DenseFusion shares with the three-stream pose network.
+pub use crate::dense_pose::{
+    BestHypotheses, ColorStream, ColorStreamConfig, ColorStreamVariant, DenseFusionPoseNet,
+    DenseFusionPoseNetConfig, DensePoseInput, DensePoseModel, PoseBatch, PoseNetOutput,
+    PoseRefineNet, PoseRefineNetConfig, PoseRefineOutput, PspUpsample, best_hypotheses,
+    gather_pixels, object_indices,
 };
-pub use refiner::{PoseBatch, PoseRefineNet, PoseRefineNetConfig, PoseRefineOutput};
+pub use arch::DenseFusionArch;
+pub use model::DenseFusion;
+
+#[cfg(test)]
+mod tests;

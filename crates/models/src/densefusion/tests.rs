@@ -1,10 +1,17 @@
-use super::*;
-use crate::densefusion::{PoseBatch, PoseRefineNetConfig};
+//! DenseFusion's parts (its colour stream, estimator and refiner, which
+//! the three-stream pose network shares) and the pair as one module.
+
 use burn::module::Param;
 use burn::nn::Linear;
 use burn::tensor::Tolerance;
 use posekit_nn::testing::test_device;
 use posekit_nn::weights::parameter_count;
+
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use posekit_nn::blocks::DenseFusionFeatConfig;
+use posekit_nn::conv::Conv1d;
+
+use super::*;
 
 fn floats<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().convert::<f32>().try_into_vec().unwrap()

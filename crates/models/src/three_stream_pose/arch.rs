@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{CbamPoseNetConfig, PointAttentionAt, ThreeStreamPose, ThreeStreamPoseConfig};
 use crate::dense_pose::DensePoseArch;
-use crate::densefusion::{ColorStreamConfig, ColorStreamVariant, PoseRefineNetConfig};
+use crate::dense_pose::{ColorStreamConfig, ColorStreamVariant, PoseRefineNetConfig};
 use posekit_nn::ConfigError;
 
 /// The architecture fields of the pose stage that a run sets (the object

@@ -1,10 +1,10 @@
 //! The CBAM pose stage of the hybrid three-stream network (the
 //! three-stream paper): per object, the RGB crop goes through
-//! a PSPNet-ResNet-18 ([`ColorStream`](crate::densefusion::ColorStream)), the object's mask crop through a
+//! a PSPNet-ResNet-18 ([`ColorStream`](crate::dense_pose::ColorStream)), the object's mask crop through a
 //! second, one-channel PSPNet, the point cloud through DenseFusion's
 //! PointNet; CBAM recalibrates the three feature sets, they are fused per
 //! point, and DenseFusion's heads regress a quaternion, a translation offset
-//! and a confidence per point. DenseFusion's refiner ([`PoseRefineNet`](crate::densefusion::PoseRefineNet))
+//! and a confidence per point. DenseFusion's refiner ([`PoseRefineNet`](crate::dense_pose::PoseRefineNet))
 //! corrects the chosen pose.
 //!
 //! ```text

@@ -7,7 +7,7 @@ use burn::tensor::{Device, Tensor};
 use posekit_nn::blocks::{Cbam, CbamConfig, DenseFusionFeatConfig, PointCbam, PointCbamConfig};
 use posekit_nn::conv::{Conv1d, Conv1dConfig};
 
-use crate::densefusion::{
+use crate::dense_pose::{
     ColorStream, ColorStreamConfig, ColorStreamVariant, DenseFusionPoseNet,
     DenseFusionPoseNetConfig, DensePoseInput, DensePoseModel, PoseNetOutput, PoseRefineNet,
     PoseRefineNetConfig, gather_pixels,
