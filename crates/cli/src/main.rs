@@ -90,10 +90,31 @@ struct SynthArgs {
     /// Seed of the scenes [default: 0, or the config file's].
     #[arg(long)]
     seed: Option<u64>,
-    /// Every generator setting from a JSON or TOML file (flags override it;
-    /// image size, intrinsics, distances, noise: see datasets-spec/).
+    /// Every generator setting from a JSON or TOML file, over the preset's
+    /// (flags override it; image size, intrinsics, distances, noise, the
+    /// placement's ranges: see datasets-spec/synthetic.md).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// The data regime.
+    #[arg(long, value_enum, default_value = "classic")]
+    preset: SynthPreset,
+    /// The linemod preset's target object (box, cylinder, cone, torus,
+    /// l_bracket, mug, cup).
+    #[arg(long, required_if_eq("preset", "linemod"))]
+    object: Option<String>,
+}
+
+/// The data regimes of `posekit synth --preset`.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum SynthPreset {
+    /// 2–4 instances a frame drawn with replacement from the objects, any
+    /// rotation, 0.45–0.9 m away.
+    Classic,
+    /// LINEMOD's: one target object (`--object`) in every frame, seen from
+    /// the upper hemisphere within 45° of upright, spanning 10–30 % of the
+    /// image width, with up to three other objects as distractors at its
+    /// depth or behind it.
+    Linemod,
 }
 
 /// The arguments of `posekit doctor`.

@@ -288,3 +288,77 @@ fn train_takes_its_splits_from_flags_and_a_missing_validation_split_means_none()
         );
     }
 }
+
+#[test]
+fn synth_linemod_preset_writes_one_target_per_frame_that_the_doctor_passes() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("lm");
+    let out = ok(&[
+        "synth",
+        "--preset",
+        "linemod",
+        "--object",
+        "l_bracket",
+        "--out",
+        s(&data),
+        "--scenes",
+        "2",
+        "--frames-per-scene",
+        "5",
+    ]);
+    assert!(out.contains("2 scenes, 10 frames"), "{out}");
+    let report = ok(&["doctor", "--data", s(&data)]);
+    assert!(report.contains("PASSED"), "{report}");
+    // The target (object 5, l_bracket) is the first instance of every frame.
+    let gt = std::fs::read_to_string(data.join("train/000000/scene_gt.json")).unwrap();
+    let gt: serde_json::Value = serde_json::from_str(&gt).unwrap();
+    let frames = gt.as_object().unwrap();
+    assert_eq!(frames.len(), 5);
+    for instances in frames.values() {
+        assert_eq!(instances[0]["obj_id"], 5, "{instances}");
+    }
+    // A config file changes the preset's ranges; the preset needs its target.
+    let cfg = dir.path().join("lm.toml");
+    std::fs::write(
+        &cfg,
+        "[placement]\nkind = \"linemod\"\ndistractors = [0, 0]\n",
+    )
+    .unwrap();
+    let alone = dir.path().join("alone");
+    ok(&[
+        "synth",
+        "--preset",
+        "linemod",
+        "--object",
+        "mug",
+        "--config",
+        s(&cfg),
+        "--out",
+        s(&alone),
+        "--scenes",
+        "1",
+        "--frames-per-scene",
+        "3",
+    ]);
+    let gt = std::fs::read_to_string(alone.join("train/000000/scene_gt.json")).unwrap();
+    let gt: serde_json::Value = serde_json::from_str(&gt).unwrap();
+    for instances in gt.as_object().unwrap().values() {
+        let instances = instances.as_array().unwrap();
+        assert_eq!(instances.len(), 1, "{instances:?}");
+        assert_eq!(instances[0]["obj_id"], 6);
+    }
+    let usage = posekit(&["synth", "--preset", "linemod", "--out", s(&alone)]);
+    assert_eq!(usage.status.code(), Some(2));
+    fails_with(
+        &[
+            "synth",
+            "--preset",
+            "linemod",
+            "--object",
+            "teapot",
+            "--out",
+            s(&dir.path().join("x")),
+        ],
+        "teapot",
+    );
+}

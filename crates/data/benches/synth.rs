@@ -1,7 +1,10 @@
 //! Criterion benchmarks of the synthetic generator: one 640×480 frame with
 //! three objects of about 10k triangles each (mug at detail 40: 9092
 //! triangles; cylinder at 58: 10092; torus at 100: 10000), rendered only,
-//! and rendered + written as BOP (PNG encoding of RGB, depth and 6 masks).
+//! and rendered + written as BOP (PNG encoding of RGB, depth and 6 masks);
+//! and one frame of each placement preset with the built-in objects at
+//! their default detail (`classic`: 2–4 instances; `linemod` around the
+//! L-bracket: the target and 0–3 distractors).
 //!
 //! Run with `cargo bench -p posekit-data --bench synth`; figures in
 //! docs/benchmarks.md.
@@ -53,5 +56,24 @@ fn bench_synth(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_synth);
+fn bench_presets(c: &mut Criterion) {
+    let mut group = c.benchmark_group("synth_640x480_presets");
+    group.sample_size(20);
+    for (name, config) in [
+        ("classic", SynthConfig::default()),
+        ("linemod", SynthConfig::linemod("l_bracket")),
+    ] {
+        let g = SyntheticGenerator::new(config).expect("generator");
+        let mut frame = 0u32;
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                frame = frame.wrapping_add(1);
+                black_box(g.render_frame(0, frame))
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_synth, bench_presets);
 criterion_main!(benches);

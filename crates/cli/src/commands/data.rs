@@ -4,8 +4,8 @@ use posekit_data::synth::meshes::BuiltinObject;
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 use std::process::ExitCode;
 
-use super::{Failure, Message, fail, settings_or_default, write_file};
-use crate::{ConvertArgs, DoctorArgs, SourceFormat, SynthArgs};
+use super::{Failure, Message, fail, settings_over, write_file};
+use crate::{ConvertArgs, DoctorArgs, SourceFormat, SynthArgs, SynthPreset};
 
 pub fn synth(args: SynthArgs) -> Result<ExitCode, Failure> {
     let SynthArgs {
@@ -16,8 +16,15 @@ pub fn synth(args: SynthArgs) -> Result<ExitCode, Failure> {
         objects,
         seed,
         config,
+        preset,
+        object,
     } = args;
-    let mut c: SynthConfig = settings_or_default(config.as_deref())?;
+    let base = match preset {
+        SynthPreset::Classic => SynthConfig::default(),
+        // clap requires --object with this preset.
+        SynthPreset::Linemod => SynthConfig::linemod(object.as_deref().unwrap_or_default()),
+    };
+    let mut c: SynthConfig = settings_over(base, config.as_deref())?;
     if let Some(s) = scenes {
         c.scenes = s;
     }

@@ -79,21 +79,25 @@ fn fail<T>(msg: impl Into<String>) -> Result<T, Failure> {
     Err(Box::new(Message(msg.into())))
 }
 
-/// The settings in `path` (see [`read_settings`]), or the defaults.
+/// The settings in `path` (see [`settings_over`]), or the defaults.
 fn settings_or_default<T>(path: Option<&Path>) -> Result<T, Failure>
 where
     T: serde::de::DeserializeOwned + serde::Serialize + Default,
 {
-    path.map_or_else(|| Ok(T::default()), read_settings)
+    settings_over(T::default(), path)
 }
 
-/// Reads a JSON or TOML settings file (by extension; JSON otherwise) that
-/// names only what it changes: the rest keeps its defaults, and a key the
-/// settings do not have is an error naming it.
-fn read_settings<T>(path: &Path) -> Result<T, Failure>
+/// `base` with the JSON or TOML settings file at `path` (by extension;
+/// JSON otherwise) merged over it: the file names only what it changes,
+/// the rest keeps `base`'s values, and a key the settings do not have is
+/// an error naming it.
+fn settings_over<T>(base: T, path: Option<&Path>) -> Result<T, Failure>
 where
-    T: serde::de::DeserializeOwned + serde::Serialize + Default,
+    T: serde::de::DeserializeOwned + serde::Serialize,
 {
+    let Some(path) = path else {
+        return Ok(base);
+    };
     let text =
         std::fs::read_to_string(path).map_err(|e| Message(format!("{}: {e}", path.display())))?;
     let is_toml = path
@@ -105,7 +109,7 @@ where
     } else {
         serde_json::from_str(&text).map_err(|e| Message(format!("{}: {e}", path.display())))?
     };
-    posekit_train::settings::from_partial(value)
+    posekit_train::settings::merged_over(&base, value)
         .map_err(|e| Box::new(Message(format!("{}: {e}", path.display()))) as Failure)
 }
 

@@ -10,6 +10,7 @@
 //! visib_fract). Optional Gaussian depth noise and depth holes.
 
 pub mod meshes;
+pub mod placement;
 pub mod raster;
 
 use std::path::Path;
@@ -29,6 +30,7 @@ use crate::error::{DatasetError, Result};
 use crate::image_io::{DepthImage, Mask, RgbImage};
 use crate::ply::Mesh;
 use meshes::{BuiltinObject, ProceduralObject, Symmetry};
+pub use placement::{LinemodPlacement, Placement};
 use raster::{Light, RenderBuffers, draw};
 
 /// Settings of the generator. Defaults give LINEMOD-like 640×480 frames.
@@ -64,6 +66,10 @@ pub struct SynthConfig {
     pub depth_hole_fraction: f64,
     /// Seed.
     pub seed: u64,
+    /// How each frame's objects are chosen and posed ([`Placement`]):
+    /// `classic` (the default: `min..=max` instances with replacement, any
+    /// rotation, depths in `distance_m`) or `linemod`.
+    pub placement: Placement,
 }
 
 impl Default for SynthConfig {
@@ -89,11 +95,25 @@ impl Default for SynthConfig {
             depth_noise_mm: 0.0,
             depth_hole_fraction: 0.0,
             seed: 0,
+            placement: Placement::Classic,
         }
     }
 }
 
 impl SynthConfig {
+    /// The `linemod` preset: LINEMOD's regime ([`LinemodPlacement`]'s
+    /// defaults) around `target` (an object's name), with the other
+    /// built-in objects as distractors, at LINEMOD's 640×480 and camera.
+    pub fn linemod(target: &str) -> Self {
+        Self {
+            placement: Placement::Linemod(LinemodPlacement {
+                target: target.into(),
+                ..LinemodPlacement::default()
+            }),
+            ..Self::default()
+        }
+    }
+
     /// Checks every field.
     pub fn validate(&self) -> Result<()> {
         if self.width == 0 || self.height == 0 || self.width > 8192 || self.height > 8192 {
@@ -153,6 +173,9 @@ impl SynthConfig {
                 reason: format!("{} must be in [0, 1)", self.depth_hole_fraction),
             });
         }
+        if let Placement::Linemod(p) = &self.placement {
+            p.validate()?;
+        }
         Ok(())
     }
 }
@@ -163,6 +186,22 @@ pub struct SyntheticGenerator {
     config: SynthConfig,
     objects: Vec<ProceduralObject>,
     look_alikes: Vec<LookAlike>,
+    /// The `linemod` placement's target: its index and diameter, metres.
+    target: Option<(usize, f64)>,
+}
+
+/// A light from a random direction in front of the camera with a random
+/// ambient share.
+fn random_light(rng: &mut StdRng) -> Light {
+    Light {
+        direction: Vector3::new(
+            rng.random_range(-0.6..0.6),
+            rng.random_range(-0.6..0.6),
+            -1.0,
+        )
+        .normalize(),
+        ambient: rng.random_range(0.25..0.45),
+    }
 }
 
 /// splitmix64: decorrelates (seed, scene, frame) into a per-frame seed.
@@ -219,10 +258,37 @@ impl SyntheticGenerator {
                 });
             }
         }
+        let target = match &config.placement {
+            Placement::Classic => None,
+            Placement::Linemod(p) => {
+                let index = objects
+                    .iter()
+                    .position(|o| o.name == p.target)
+                    .ok_or_else(|| DatasetError::Config {
+                        field: "placement.target",
+                        reason: format!(
+                            "`{}` is none of the objects ({})",
+                            p.target,
+                            objects
+                                .iter()
+                                .map(|o| o.name.as_str())
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ),
+                    })?;
+                let d =
+                    diameter(&objects[index].mesh.positions).map_err(|e| DatasetError::Config {
+                        field: "placement.target",
+                        reason: e.to_string(),
+                    })?;
+                Some((index, d))
+            }
+        };
         Ok(Self {
             config,
             objects,
             look_alikes: Vec::new(),
+            target,
         })
     }
 
@@ -325,17 +391,20 @@ impl SyntheticGenerator {
         let mut rng = StdRng::seed_from_u64(mix(mix(mix(c.seed) ^ scene as u64) ^ frame as u64));
         let k = c.intrinsics;
         let (w, h) = (c.width, c.height);
+        if let (Placement::Linemod(p), Some(target)) = (&c.placement, self.target) {
+            let placed = p.place(target, self.objects.len(), (w, h), &k, &mut rng);
+            let farthest = placed
+                .iter()
+                .map(|(_, pose)| pose.translation.z)
+                .fold(0.0, f64::max);
+            let mut buffers = RenderBuffers::new(w, h);
+            background(&mut buffers, &k, farthest, &mut rng);
+            let light = random_light(&mut rng);
+            return self.draw_frame(scene, frame, buffers, &light, &placed, &mut rng);
+        }
         let mut buffers = RenderBuffers::new(w, h);
         background(&mut buffers, &k, c.distance_m.1, &mut rng);
-        let light = Light {
-            direction: Vector3::new(
-                rng.random_range(-0.6..0.6),
-                rng.random_range(-0.6..0.6),
-                -1.0,
-            )
-            .normalize(),
-            ambient: rng.random_range(0.25..0.45),
-        };
+        let light = random_light(&mut rng);
         let count = rng.random_range(c.min_objects_per_frame..=c.max_objects_per_frame);
         let mut placed: Vec<(usize, Pose)> = Vec::with_capacity(count);
         // Farthest first is not needed (z-buffer), but drawing order fixes ids.
