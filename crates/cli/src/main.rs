@@ -115,6 +115,13 @@ enum SynthPreset {
     /// image width, with up to three other objects as distractors at its
     /// depth or behind it.
     Linemod,
+    /// Occlusion-LINEMOD's: 3–6 different objects crowded around one point
+    /// of the image so that they hide one another, 0.6–1 m away, seen as
+    /// in linemod.
+    Occlusion,
+    /// YCB-Video's: 3–6 different objects standing upright on a table the
+    /// camera looks down on (35–60°, 0.7–1.1 m), with YCB-Video's camera.
+    Ycbv,
 }
 
 /// The arguments of `posekit doctor`.

@@ -347,6 +347,22 @@ fn synth_linemod_preset_writes_one_target_per_frame_that_the_doctor_passes() {
         assert_eq!(instances.len(), 1, "{instances:?}");
         assert_eq!(instances[0]["obj_id"], 6);
     }
+    for preset in ["occlusion", "ycbv"] {
+        let data = dir.path().join(preset);
+        ok(&[
+            "synth",
+            "--preset",
+            preset,
+            "--out",
+            s(&data),
+            "--scenes",
+            "1",
+            "--frames-per-scene",
+            "3",
+        ]);
+        let report = ok(&["doctor", "--data", s(&data)]);
+        assert!(report.contains("PASSED"), "{preset}: {report}");
+    }
     let usage = posekit(&["synth", "--preset", "linemod", "--out", s(&alone)]);
     assert_eq!(usage.status.code(), Some(2));
     fails_with(

@@ -4,7 +4,8 @@
 //! and rendered + written as BOP (PNG encoding of RGB, depth and 6 masks);
 //! and one frame of each placement preset with the built-in objects at
 //! their default detail (`classic`: 2–4 instances; `linemod` around the
-//! L-bracket: the target and 0–3 distractors).
+//! L-bracket: the target and 0–3 distractors; `occlusion` and `ycbv`: 3–6
+//! objects).
 //!
 //! Run with `cargo bench -p posekit-data --bench synth`; figures in
 //! docs/benchmarks.md.
@@ -62,6 +63,8 @@ fn bench_presets(c: &mut Criterion) {
     for (name, config) in [
         ("classic", SynthConfig::default()),
         ("linemod", SynthConfig::linemod("l_bracket")),
+        ("occlusion", SynthConfig::occlusion()),
+        ("ycbv", SynthConfig::ycbv()),
     ] {
         let g = SyntheticGenerator::new(config).expect("generator");
         let mut frame = 0u32;

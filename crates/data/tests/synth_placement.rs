@@ -185,3 +185,110 @@ fn bad_linemod_settings_are_errors_naming_the_field() {
         assert!(err.contains(field), "{err}");
     }
 }
+
+#[test]
+fn occlusion_frames_crowd_distinct_objects_that_hide_one_another() {
+    let config = SynthConfig {
+        detail: 12,
+        seed: 5,
+        ..SynthConfig::occlusion()
+    };
+    let Placement::Occlusion(p) = config.placement.clone() else {
+        unreachable!("the occlusion preset")
+    };
+    let generator = SyntheticGenerator::new(config).unwrap();
+    let (mut occluded, mut all) = (0, 0);
+    for frame in 0..30 {
+        let f = generator.render_frame(0, frame);
+        let mut ids: Vec<u32> = f.instances.iter().map(|i| i.obj_id).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        assert_eq!(ids.len(), f.instances.len(), "frame {frame}: {ids:?}");
+        assert!((p.objects.0..=p.objects.1).contains(&f.instances.len()));
+        for inst in &f.instances {
+            let full = inst.mask.as_ref().unwrap().count();
+            let visible = inst.mask_visib.as_ref().unwrap().count();
+            all += 1;
+            if (visible as f64) < 0.9 * full as f64 {
+                occluded += 1;
+            }
+        }
+    }
+    // Crowded: a good share of the instances lose a tenth of themselves to
+    // another object.
+    assert!(occluded * 4 > all, "{occluded} of {all} instances occluded");
+}
+
+#[test]
+fn ycbv_objects_stand_upright_on_the_table_the_background_shows() {
+    let config = SynthConfig {
+        detail: 12,
+        seed: 6,
+        ..SynthConfig::ycbv()
+    };
+    let k = config.intrinsics;
+    let generator = SyntheticGenerator::new(config).unwrap();
+    for frame in 0..20 {
+        let f = generator.render_frame(0, frame);
+        let mut ids: Vec<u32> = f.instances.iter().map(|i| i.obj_id).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        assert_eq!(ids.len(), f.instances.len(), "frame {frame}");
+        assert!(f.instances.len() >= 3, "frame {frame}");
+        // Every object's +z is the table's normal, pointing up in the image.
+        let up = f.instances[0].pose.rotation * Vector3::z();
+        assert!(up.y < 0.0 && up.z < 0.0, "{up:?}");
+        // The bottoms of their boxes lie on one plane.
+        let mut offsets = Vec::new();
+        for inst in &f.instances {
+            assert!((inst.pose.rotation * Vector3::z() - up).norm() < 1e-9);
+            let s = &generator.objects()[inst.obj_id as usize - 1].mesh.positions;
+            let lowest = s.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
+            let bottom =
+                inst.pose.rotation * Vector3::new(0.0, 0.0, lowest) + inst.pose.translation;
+            offsets.push(up.dot(&bottom));
+        }
+        let c = offsets[0];
+        assert!(offsets.iter().all(|o| (o - c).abs() < 1e-9), "{offsets:?}");
+        // The background is that plane: its pixels back-project onto it.
+        let shown: Vec<bool> = (0..f.width() * f.height())
+            .map(|i| {
+                f.instances
+                    .iter()
+                    .any(|inst| inst.mask.as_ref().unwrap().data[i])
+            })
+            .collect();
+        let m = f.depth_scale.metres_per_unit;
+        let mut checked = 0;
+        for i in (0..shown.len()).step_by(997).filter(|&i| !shown[i]) {
+            let z = f.depth.data[i] as f64 * m;
+            let (x, y) = ((i % f.width()) as f64, (i / f.width()) as f64);
+            let p = k.back_project(&nalgebra::Point2::new(x, y), z);
+            assert!((up.dot(&p.coords) - c).abs() < 2e-3, "pixel {i}");
+            checked += 1;
+        }
+        assert!(checked > 50);
+    }
+}
+
+#[test]
+fn written_occlusion_and_ycbv_datasets_pass_the_doctor() {
+    for config in [SynthConfig::occlusion(), SynthConfig::ycbv()] {
+        let dir = tempfile::tempdir().unwrap();
+        let config = SynthConfig {
+            scenes: 1,
+            frames_per_scene: 5,
+            seed: 7,
+            ..config
+        };
+        SyntheticGenerator::new(config)
+            .unwrap()
+            .write_bop(dir.path(), "train")
+            .unwrap();
+        let report = doctor(dir.path(), &DoctorConfig::default()).unwrap();
+        assert!(report.passed(), "{}", report.to_markdown());
+        for (obj, median) in &report.pose_consistency_by_object_m {
+            assert!(*median < 1e-3, "object {obj}: {median} m");
+        }
+    }
+}

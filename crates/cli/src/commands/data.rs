@@ -23,6 +23,8 @@ pub fn synth(args: SynthArgs) -> Result<ExitCode, Failure> {
         SynthPreset::Classic => SynthConfig::default(),
         // clap requires --object with this preset.
         SynthPreset::Linemod => SynthConfig::linemod(object.as_deref().unwrap_or_default()),
+        SynthPreset::Occlusion => SynthConfig::occlusion(),
+        SynthPreset::Ycbv => SynthConfig::ycbv(),
     };
     let mut c: SynthConfig = settings_over(base, config.as_deref())?;
     if let Some(s) = scenes {

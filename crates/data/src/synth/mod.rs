@@ -30,7 +30,8 @@ use crate::error::{DatasetError, Result};
 use crate::image_io::{DepthImage, Mask, RgbImage};
 use crate::ply::Mesh;
 use meshes::{BuiltinObject, ProceduralObject, Symmetry};
-pub use placement::{LinemodPlacement, Placement};
+use placement::{Backdrop, ObjectShape};
+pub use placement::{LinemodPlacement, OcclusionPlacement, Placement, YcbvPlacement};
 use raster::{Light, RenderBuffers, draw};
 
 /// Settings of the generator. Defaults give LINEMOD-like 640×480 frames.
@@ -114,6 +115,33 @@ impl SynthConfig {
         }
     }
 
+    /// The `occlusion` preset: Occlusion-LINEMOD's regime
+    /// ([`OcclusionPlacement`]'s defaults) over every built-in object, at
+    /// LINEMOD's 640×480 and camera.
+    pub fn occlusion() -> Self {
+        Self {
+            placement: Placement::Occlusion(OcclusionPlacement::default()),
+            ..Self::default()
+        }
+    }
+
+    /// The `ycbv` preset: YCB-Video's regime ([`YcbvPlacement`]'s
+    /// defaults) over every built-in object, at 640×480 with YCB-Video's
+    /// camera (fx 1066.778, fy 1067.487, cx 312.9869, cy 241.3109).
+    pub fn ycbv() -> Self {
+        Self {
+            intrinsics: Intrinsics {
+                fx: 1066.778,
+                fy: 1067.487,
+                cx: 312.9869,
+                cy: 241.3109,
+                skew: 0.0,
+            },
+            placement: Placement::Ycbv(YcbvPlacement::default()),
+            ..Self::default()
+        }
+    }
+
     /// Checks every field.
     pub fn validate(&self) -> Result<()> {
         if self.width == 0 || self.height == 0 || self.width > 8192 || self.height > 8192 {
@@ -173,10 +201,7 @@ impl SynthConfig {
                 reason: format!("{} must be in [0, 1)", self.depth_hole_fraction),
             });
         }
-        if let Placement::Linemod(p) = &self.placement {
-            p.validate()?;
-        }
-        Ok(())
+        self.placement.validate()
     }
 }
 
@@ -186,8 +211,10 @@ pub struct SyntheticGenerator {
     config: SynthConfig,
     objects: Vec<ProceduralObject>,
     look_alikes: Vec<LookAlike>,
-    /// The `linemod` placement's target: its index and diameter, metres.
-    target: Option<(usize, f64)>,
+    /// The `linemod` placement's target.
+    target: Option<usize>,
+    /// What placing needs of each object.
+    shapes: Vec<ObjectShape>,
 }
 
 /// A light from a random direction in front of the camera with a random
@@ -259,9 +286,8 @@ impl SyntheticGenerator {
             }
         }
         let target = match &config.placement {
-            Placement::Classic => None,
-            Placement::Linemod(p) => {
-                let index = objects
+            Placement::Linemod(p) => Some(
+                objects
                     .iter()
                     .position(|o| o.name == p.target)
                     .ok_or_else(|| DatasetError::Config {
@@ -275,20 +301,36 @@ impl SyntheticGenerator {
                                 .collect::<Vec<_>>()
                                 .join(", ")
                         ),
-                    })?;
-                let d =
-                    diameter(&objects[index].mesh.positions).map_err(|e| DatasetError::Config {
-                        field: "placement.target",
-                        reason: e.to_string(),
-                    })?;
-                Some((index, d))
-            }
+                    })?,
+            ),
+            _ => None,
+        };
+        let shapes = match config.placement {
+            // `classic` needs no shapes (and big user meshes would pay for
+            // their diameters).
+            Placement::Classic => Vec::new(),
+            _ => objects
+                .iter()
+                .map(|o| {
+                    let bad = |e: posekit_geometry::GeometryError| DatasetError::Config {
+                        field: "objects",
+                        reason: format!("{}: {e}", o.name),
+                    };
+                    let bb = Aabb::from_points(&o.mesh.positions).map_err(bad)?;
+                    Ok(ObjectShape {
+                        diameter_m: diameter(&o.mesh.positions).map_err(bad)?,
+                        min: bb.min.coords,
+                        max: bb.max.coords,
+                    })
+                })
+                .collect::<Result<_>>()?,
         };
         Ok(Self {
             config,
             objects,
             look_alikes: Vec::new(),
             target,
+            shapes,
         })
     }
 
@@ -391,14 +433,15 @@ impl SyntheticGenerator {
         let mut rng = StdRng::seed_from_u64(mix(mix(mix(c.seed) ^ scene as u64) ^ frame as u64));
         let k = c.intrinsics;
         let (w, h) = (c.width, c.height);
-        if let (Placement::Linemod(p), Some(target)) = (&c.placement, self.target) {
-            let placed = p.place(target, self.objects.len(), (w, h), &k, &mut rng);
-            let farthest = placed
-                .iter()
-                .map(|(_, pose)| pose.translation.z)
-                .fold(0.0, f64::max);
+        if let Some((placed, backdrop)) =
+            c.placement
+                .place(self.target, &self.shapes, (w, h), &k, &mut rng)
+        {
             let mut buffers = RenderBuffers::new(w, h);
-            background(&mut buffers, &k, farthest, &mut rng);
+            match backdrop {
+                Backdrop::Behind(farthest) => background(&mut buffers, &k, farthest, &mut rng),
+                Backdrop::Plane(plane) => background_plane(&mut buffers, &k, plane, &mut rng),
+            }
             let light = random_light(&mut rng);
             return self.draw_frame(scene, frame, buffers, &light, &placed, &mut rng);
         }
@@ -698,6 +741,18 @@ pub fn write_splits(
 fn background<R: Rng>(buffers: &mut RenderBuffers, k: &Intrinsics, far_m: f64, rng: &mut R) {
     let (a, b) = (rng.random_range(-0.25..0.25), rng.random_range(-0.25..0.25));
     let d = far_m + rng.random_range(0.3..0.8);
+    background_plane(buffers, k, [a, b, d], rng);
+}
+
+/// Draws the plane `a·X + b·Y + Z = d` (camera frame, metres) behind
+/// everything, with a random two-colour pattern; a ray that misses it (above
+/// a table's horizon) reads as far away.
+fn background_plane<R: Rng>(
+    buffers: &mut RenderBuffers,
+    k: &Intrinsics,
+    [a, b, d]: [f64; 3],
+    rng: &mut R,
+) {
     let base: [f32; 3] = [
         rng.random_range(0.1..0.9),
         rng.random_range(0.1..0.9),
@@ -713,7 +768,8 @@ fn background<R: Rng>(buffers: &mut RenderBuffers, k: &Intrinsics, far_m: f64, r
         for x in 0..buffers.width {
             let n = k.normalize(&Point2::new(x as f64, y as f64));
             // Plane a·X + b·Y + Z = d: along the ray (n.x, n.y, 1)·Z.
-            let z = d / (a * n.x + b * n.y + 1.0);
+            let facing = a * n.x + b * n.y + 1.0;
+            let z = if facing > 1e-3 { d / facing } else { 1e3 };
             let p = Point3::new(n.x * z, n.y * z, z);
             let t = (0.5 + 0.5 * ((p.x * freq).sin() * (p.y * freq * 0.7).cos())) as f32;
             let i = y * buffers.width + x;
