@@ -139,8 +139,32 @@ pub struct DoctorReport {
     pub summary: BTreeMap<Check, Counts>,
     /// Median over instances of the pose-consistency medians, per object, metres.
     pub pose_consistency_by_object_m: BTreeMap<u32, f64>,
+    /// How big and how visible each object's instances are.
+    #[serde(default)]
+    pub instances_by_object: BTreeMap<u32, InstanceStats>,
     /// Every finding, in frame order.
     pub findings: Vec<Finding>,
+    /// Each object's (size, visible fraction) samples, summarised by
+    /// [`finish`].
+    #[serde(skip)]
+    samples: BTreeMap<u32, Vec<(f64, f64)>>,
+}
+
+/// How big and how visible one object's instances are: the data regime a
+/// dataset trains in.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct InstanceStats {
+    /// Instances with a silhouette.
+    pub instances: usize,
+    /// The larger side of the full silhouette's box, pixels: the 10th
+    /// percentile, the median and the 90th.
+    pub size_px: [f64; 3],
+    /// The visible share of the silhouette: the 10th percentile, the
+    /// median and the 90th.
+    pub visible_fraction: [f64; 3],
+    /// Share of the instances with less than 90 % of the silhouette
+    /// visible.
+    pub occluded_share: f64,
 }
 
 impl DoctorReport {
@@ -180,6 +204,19 @@ impl DoctorReport {
                 c.warn,
                 c.fail
             );
+        }
+        if !self.instances_by_object.is_empty() {
+            s.push_str("\n| object | instances | size, px (p10 / median / p90) | visible (p10 / median / p90) | under 90 % visible |\n|---|---:|---:|---:|---:|\n");
+            for (obj, st) in &self.instances_by_object {
+                let [a, b, c] = st.size_px;
+                let [d, e, f] = st.visible_fraction;
+                let _ = writeln!(
+                    s,
+                    "| {obj} | {} | {a:.0} / {b:.0} / {c:.0} | {d:.2} / {e:.2} / {f:.2} | {:.0} % |",
+                    st.instances,
+                    st.occluded_share * 100.0
+                );
+            }
         }
         if !self.pose_consistency_by_object_m.is_empty() {
             s.push_str("\n| object | pose consistency, median (mm) |\n|---|---:|\n");
@@ -287,6 +324,22 @@ pub fn check_frame(
 ) {
     let (w, h) = (frame.width(), frame.height());
     let (scene_id, im_id) = (frame.scene_id, frame.im_id);
+    for inst in &frame.instances {
+        let sample = match (&inst.info, &inst.mask, &inst.mask_visib) {
+            (Some(info), _, _) if info.px_count_all > 0 => Some((
+                info.bbox_obj[2].max(info.bbox_obj[3]) as f64,
+                info.visib_fract,
+            )),
+            (_, Some(full), visib) => full.bbox_xywh().map(|[_, _, bw, bh]| {
+                let shown = visib.as_ref().map_or(full.count(), |m| m.count());
+                (bw.max(bh) as f64, shown as f64 / full.count().max(1) as f64)
+            }),
+            _ => None,
+        };
+        if let Some(sample) = sample {
+            report.samples.entry(inst.obj_id).or_default().push(sample);
+        }
+    }
     let frame_finding = |check, status, value, message: String| Finding {
         check,
         status,
@@ -527,8 +580,17 @@ fn new_report(dataset: &Path, format: &str) -> DoctorReport {
         instances: 0,
         summary: BTreeMap::new(),
         pose_consistency_by_object_m: BTreeMap::new(),
+        instances_by_object: BTreeMap::new(),
         findings: Vec::new(),
+        samples: BTreeMap::new(),
     }
+}
+
+/// The 10th percentile, median and 90th of `v` (sorted here).
+fn deciles(v: &mut [f64]) -> [f64; 3] {
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    [at(0.1), at(0.5), at(0.9)]
 }
 
 fn finish(mut report: DoctorReport) -> DoctorReport {
@@ -547,6 +609,21 @@ fn finish(mut report: DoctorReport) -> DoctorReport {
         .map(|(k, mut v)| {
             v.sort_by(f64::total_cmp);
             (k, v[v.len() / 2])
+        })
+        .collect();
+    report.instances_by_object = std::mem::take(&mut report.samples)
+        .into_iter()
+        .filter(|(_, v)| !v.is_empty())
+        .map(|(obj, v)| {
+            let (mut size, mut visible): (Vec<f64>, Vec<f64>) = v.into_iter().unzip();
+            let occluded = visible.iter().filter(|&&f| f < 0.9).count();
+            let stats = InstanceStats {
+                instances: size.len(),
+                size_px: deciles(&mut size),
+                occluded_share: occluded as f64 / visible.len() as f64,
+                visible_fraction: deciles(&mut visible),
+            };
+            (obj, stats)
         })
         .collect();
     report

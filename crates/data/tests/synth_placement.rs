@@ -136,6 +136,18 @@ fn a_written_linemod_dataset_passes_the_doctor() {
     for (obj, median) in &report.pose_consistency_by_object_m {
         assert!(*median < 1e-3, "object {obj}: {median} m");
     }
+    // The target (object 5) is in every frame, 10–30 % of 640 px across
+    // (its box's larger side is at most its diameter's projection), and
+    // hardly hidden.
+    let target = report.instances_by_object[&5];
+    assert_eq!(target.instances, 10);
+    let [lo, median, hi] = target.size_px;
+    assert!(
+        30.0 < lo && lo <= median && median <= hi && hi < 0.3 * 640.0,
+        "{target:?}"
+    );
+    assert!(target.visible_fraction[1] > 0.9, "{target:?}");
+    assert!(report.to_markdown().contains("under 90 % visible"));
 }
 
 #[test]
@@ -290,5 +302,19 @@ fn written_occlusion_and_ycbv_datasets_pass_the_doctor() {
         for (obj, median) in &report.pose_consistency_by_object_m {
             assert!(*median < 1e-3, "object {obj}: {median} m");
         }
+        // Several objects a frame, each at most once.
+        let instances: usize = report
+            .instances_by_object
+            .values()
+            .map(|s| s.instances)
+            .sum();
+        assert_eq!(instances, report.instances);
+        assert!(instances >= 15, "{instances} instances in 5 frames");
+        assert!(
+            report
+                .instances_by_object
+                .values()
+                .all(|s| s.instances <= 5)
+        );
     }
 }
