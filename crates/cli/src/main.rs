@@ -99,9 +99,16 @@ struct SynthArgs {
     #[arg(long, value_enum, default_value = "classic")]
     preset: SynthPreset,
     /// The linemod preset's target object (box, cylinder, cone, torus,
-    /// l_bracket, mug, cup).
+    /// l_bracket, mug, cup; with `--models`, a mesh's file stem such as
+    /// obj_000001).
     #[arg(long, required_if_eq("preset", "linemod"))]
     object: Option<String>,
+    /// Render your own objects instead of the built-in ones: a BOP models
+    /// folder (or a dataset root with one) of obj_NNNNNN.ply meshes in
+    /// millimetres with vertex colours; symmetries from its
+    /// models_info.json.
+    #[arg(long, value_name = "DIR", conflicts_with = "objects")]
+    models: Option<PathBuf>,
 }
 
 /// The data regimes of `posekit synth --preset`.

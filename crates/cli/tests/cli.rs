@@ -363,6 +363,35 @@ fn synth_linemod_preset_writes_one_target_per_frame_that_the_doctor_passes() {
         let report = ok(&["doctor", "--data", s(&data)]);
         assert!(report.contains("PASSED"), "{preset}: {report}");
     }
+    // The first dataset's meshes as one's own objects.
+    let own = dir.path().join("own");
+    ok(&[
+        "synth",
+        "--models",
+        s(&data),
+        "--preset",
+        "linemod",
+        "--object",
+        "obj_000002",
+        "--out",
+        s(&own),
+        "--scenes",
+        "1",
+        "--frames-per-scene",
+        "3",
+    ]);
+    let report = ok(&["doctor", "--data", s(&own)]);
+    assert!(report.contains("PASSED"), "{report}");
+    fails_with(
+        &[
+            "synth",
+            "--models",
+            s(&dir.path().join("nowhere")),
+            "--out",
+            s(&dir.path().join("y")),
+        ],
+        "nowhere",
+    );
     let usage = posekit(&["synth", "--preset", "linemod", "--out", s(&alone)]);
     assert_eq!(usage.status.code(), Some(2));
     fails_with(

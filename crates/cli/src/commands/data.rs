@@ -1,6 +1,7 @@
 //! `posekit synth`, `doctor` and `convert`.
 
 use posekit_data::synth::meshes::BuiltinObject;
+use posekit_data::synth::user::load_bop_models;
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 use std::process::ExitCode;
 
@@ -18,6 +19,7 @@ pub fn synth(args: SynthArgs) -> Result<ExitCode, Failure> {
         config,
         preset,
         object,
+        models,
     } = args;
     let base = match preset {
         SynthPreset::Classic => SynthConfig::default(),
@@ -52,7 +54,11 @@ pub fn synth(args: SynthArgs) -> Result<ExitCode, Failure> {
             })
             .collect::<Result<_, _>>()?;
     }
-    let summary = SyntheticGenerator::new(c)?.write_bop(&out, &split)?;
+    let generator = match models {
+        Some(dir) => SyntheticGenerator::with_objects(c, load_bop_models(&dir)?)?,
+        None => SyntheticGenerator::new(c)?,
+    };
+    let summary = generator.write_bop(&out, &split)?;
     println!(
         "wrote {}/{split}: {} scenes, {} frames, {} instances",
         out.display(),

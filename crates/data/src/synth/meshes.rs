@@ -82,6 +82,14 @@ pub enum Symmetry {
         /// A point on the axis, metres.
         offset_m: Point3<f64>,
     },
+    /// A user model's symmetries as its `models_info.json` states them
+    /// (BOP's fields, millimetres), written back unchanged.
+    Bop {
+        /// `symmetries_discrete`: row-major 4×4 matrices, mm.
+        discrete: Vec<Vec<f64>>,
+        /// `symmetries_continuous`.
+        continuous: Vec<crate::bop::ContinuousSymmetry>,
+    },
 }
 
 /// The built-in shapes.

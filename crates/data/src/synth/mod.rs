@@ -12,6 +12,7 @@
 pub mod meshes;
 pub mod placement;
 pub mod raster;
+pub mod user;
 
 use std::path::Path;
 
@@ -399,6 +400,10 @@ impl SyntheticGenerator {
                         .collect(),
                     Vec::new(),
                 ),
+                Symmetry::Bop {
+                    discrete,
+                    continuous,
+                } => (discrete.clone(), continuous.clone()),
                 Symmetry::Continuous { axis, offset_m } => (
                     Vec::new(),
                     vec![ContinuousSymmetry {
