@@ -84,7 +84,9 @@ struct SynthArgs {
     #[arg(long)]
     frames_per_scene: Option<usize>,
     /// Objects to draw from, comma-separated (box, cylinder, cone, torus,
-    /// l_bracket, mug, cup) [default: all, or the config file's].
+    /// l_bracket, mug, cup; and drill, camera, duck, kettle, which no
+    /// rotation maps onto themselves) [default: the first seven, or the
+    /// config file's].
     #[arg(long, value_delimiter = ',')]
     objects: Option<Vec<String>>,
     /// Seed of the scenes [default: 0, or the config file's].
@@ -99,7 +101,8 @@ struct SynthArgs {
     #[arg(long, value_enum, default_value = "classic")]
     preset: SynthPreset,
     /// The linemod preset's target object (box, cylinder, cone, torus,
-    /// l_bracket, mug, cup; with `--models`, a mesh's file stem such as
+    /// l_bracket, mug, cup, drill, camera, duck, kettle; with `--models`, a
+    /// mesh's file stem such as
     /// obj_000001).
     #[arg(long, required_if_eq("preset", "linemod"))]
     object: Option<String>,

@@ -42,13 +42,13 @@ pub fn synth(args: SynthArgs) -> Result<ExitCode, Failure> {
         c.objects = names
             .iter()
             .map(|n| {
-                BuiltinObject::ALL
+                BuiltinObject::EVERY
                     .into_iter()
                     .find(|o| o.name() == n.trim())
                     .ok_or_else(|| {
                         Message(format!(
                             "--objects: unknown object `{n}`; known: {}",
-                            BuiltinObject::ALL.map(|o| o.name()).join(", ")
+                            BuiltinObject::EVERY.map(|o| o.name()).join(", ")
                         ))
                     })
             })

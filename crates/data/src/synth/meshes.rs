@@ -35,6 +35,16 @@ pub enum Texture {
         /// The two colours.
         colors: [[f32; 3]; 2],
     },
+    /// A colour for every point: each of the three object axes drives
+    /// one colour channel (`channels[c]` is the axis of channel `c`),
+    /// `0.5 + 0.5·tanh(coordinate / scale_m)`. No rotation but the identity
+    /// leaves it unchanged.
+    Axes {
+        /// Length over which a channel goes from dark to bright, metres.
+        scale_m: f64,
+        /// The object axis (0 = x, 1 = y, 2 = z) of each colour channel.
+        channels: [usize; 3],
+    },
     /// Smooth value noise between two colours.
     Marble {
         /// Feature size, metres.
@@ -55,6 +65,9 @@ impl Texture {
             Texture::Checker { cell_m, colors } => {
                 let s = (p.x / cell_m).floor() + (p.y / cell_m).floor() + (p.z / cell_m).floor();
                 colors[s.rem_euclid(2.0) as usize]
+            }
+            Texture::Axes { scale_m, channels } => {
+                channels.map(|a| (0.5 + 0.5 * (p.coords[a.min(2)] / scale_m).tanh()) as f32)
             }
             Texture::Marble { scale_m, colors } => {
                 let v = p.coords / scale_m;
@@ -114,6 +127,19 @@ pub enum BuiltinObject {
     /// The mug without its handle, same texture: the checker makes it
     /// asymmetric too.
     Cup,
+    /// A power drill: a body, a handle below its back half and a chuck at
+    /// the front, coloured by position ([`Texture::Axes`]): no symmetry in
+    /// shape or texture.
+    Drill,
+    /// A camera: a body, a lens off-centre on its front and a viewfinder
+    /// on top at the other side; coloured by position: no symmetry.
+    Camera,
+    /// A duck: a round body, a head above its front and a beak; coloured
+    /// by position: no symmetry.
+    Duck,
+    /// A kettle: a body, a spout on one side and a handle on the other;
+    /// coloured by position: no symmetry.
+    Kettle,
 }
 
 impl BuiltinObject {
@@ -128,6 +154,31 @@ impl BuiltinObject {
         BuiltinObject::Cup,
     ];
 
+    /// The objects no rotation maps onto themselves in shape or texture,
+    /// whose poses a network can learn without ambiguity (object ids 8–11
+    /// after [`Self::ALL`] in [`Self::EVERY`]).
+    pub const ASYMMETRIC: [BuiltinObject; 4] = [
+        BuiltinObject::Drill,
+        BuiltinObject::Camera,
+        BuiltinObject::Duck,
+        BuiltinObject::Kettle,
+    ];
+
+    /// Every object, the default seven first.
+    pub const EVERY: [BuiltinObject; 11] = [
+        BuiltinObject::Box,
+        BuiltinObject::Cylinder,
+        BuiltinObject::Cone,
+        BuiltinObject::Torus,
+        BuiltinObject::LBracket,
+        BuiltinObject::Mug,
+        BuiltinObject::Cup,
+        BuiltinObject::Drill,
+        BuiltinObject::Camera,
+        BuiltinObject::Duck,
+        BuiltinObject::Kettle,
+    ];
+
     /// Lower-case name.
     pub fn name(self) -> &'static str {
         match self {
@@ -138,6 +189,10 @@ impl BuiltinObject {
             BuiltinObject::LBracket => "l_bracket",
             BuiltinObject::Mug => "mug",
             BuiltinObject::Cup => "cup",
+            BuiltinObject::Drill => "drill",
+            BuiltinObject::Camera => "camera",
+            BuiltinObject::Duck => "duck",
+            BuiltinObject::Kettle => "kettle",
         }
     }
 
@@ -266,6 +321,86 @@ impl BuiltinObject {
                 }
                 (m.finish(), mug_texture, Symmetry::None)
             }
+            BuiltinObject::Drill => {
+                let mut m = MeshBuilder::default();
+                let s = n / 4;
+                m.cuboid(
+                    Point3::new(-0.06, -0.025, 0.0),
+                    Vector3::new(0.14, 0.05, 0.05),
+                    s,
+                    false,
+                );
+                m.cuboid(
+                    Point3::new(-0.045, -0.02, -0.09),
+                    Vector3::new(0.035, 0.04, 0.09),
+                    s,
+                    false,
+                );
+                m.part(along_x(), Vector3::new(0.08, 0.0, 0.025), |m| {
+                    m.lathe(&[(0.0, 0.0), (0.012, 0.0), (0.01, 0.04), (0.0, 0.04)], n, 2);
+                });
+                (m.finish(), axes_texture(0.05, [0, 1, 2]), Symmetry::None)
+            }
+            BuiltinObject::Camera => {
+                let mut m = MeshBuilder::default();
+                m.cuboid(
+                    Point3::new(-0.055, -0.02, -0.035),
+                    Vector3::new(0.11, 0.04, 0.07),
+                    n / 4,
+                    false,
+                );
+                m.cuboid(
+                    Point3::new(-0.045, -0.015, 0.035),
+                    Vector3::new(0.03, 0.03, 0.015),
+                    n / 8,
+                    false,
+                );
+                m.part(along_y(), Vector3::new(0.02, 0.02, -0.005), |m| {
+                    m.lathe(&[(0.0, 0.0), (0.022, 0.0), (0.02, 0.03), (0.0, 0.03)], n, 2);
+                });
+                (m.finish(), axes_texture(0.04, [2, 0, 1]), Symmetry::None)
+            }
+            BuiltinObject::Duck => {
+                let mut m = MeshBuilder::default();
+                let ellipse = |rx: f64, rz: f64, rings: usize| -> Vec<(f64, f64)> {
+                    (0..=rings)
+                        .map(|i| {
+                            let a = -PI / 2.0 + PI * i as f64 / rings as f64;
+                            (rx * a.cos(), rz * a.sin())
+                        })
+                        .collect()
+                };
+                m.lathe(&ellipse(0.045, 0.03, n / 2), n, 1);
+                m.part(Rotation3::identity(), Vector3::new(0.03, 0.0, 0.04), |m| {
+                    m.lathe(&ellipse(0.02, 0.02, n / 2), n, 1);
+                });
+                m.part(along_x(), Vector3::new(0.045, 0.0, 0.04), |m| {
+                    m.lathe(&[(0.0, 0.0), (0.009, 0.0), (0.0, 0.025)], n / 2, 2);
+                });
+                (m.finish(), axes_texture(0.04, [1, 2, 0]), Symmetry::None)
+            }
+            BuiltinObject::Kettle => {
+                let mut m = MeshBuilder::default();
+                m.lathe(
+                    &[(0.0, -0.04), (0.045, -0.04), (0.04, 0.04), (0.0, 0.04)],
+                    n,
+                    n / 4,
+                );
+                let spout = Rotation3::from_axis_angle(&Vector3::y_axis(), PI / 4.0);
+                m.part(spout, Vector3::new(0.035, 0.0, 0.0), |m| {
+                    m.lathe(
+                        &[(0.0, 0.0), (0.011, 0.0), (0.005, 0.06), (0.0, 0.06)],
+                        n / 2,
+                        2,
+                    );
+                });
+                let handle = Rotation3::from_axis_angle(&Vector3::x_axis(), PI / 2.0)
+                    * Rotation3::from_axis_angle(&Vector3::z_axis(), 0.25 * PI);
+                m.part(handle, Vector3::new(-0.055, 0.0, 0.0), |m| {
+                    m.torus(0.025, 0.006, n, n / 3, 1.5 * PI);
+                });
+                (m.finish(), axes_texture(0.05, [0, 2, 1]), Symmetry::None)
+            }
         };
         ProceduralObject {
             name: self.name().to_string(),
@@ -274,6 +409,20 @@ impl BuiltinObject {
             symmetry,
         }
     }
+}
+
+/// Turns a part built along z to point along +x.
+fn along_x() -> Rotation3<f64> {
+    Rotation3::from_axis_angle(&Vector3::y_axis(), PI / 2.0)
+}
+
+/// Turns a part built along z to point along +y.
+fn along_y() -> Rotation3<f64> {
+    Rotation3::from_axis_angle(&Vector3::x_axis(), -PI / 2.0)
+}
+
+fn axes_texture(scale_m: f64, channels: [usize; 3]) -> Texture {
+    Texture::Axes { scale_m, channels }
 }
 
 fn z_axis_symmetry() -> Symmetry {
@@ -359,6 +508,21 @@ impl MeshBuilder {
     /// An axis-aligned box from `min` with `size`, each face an `s × s`
     /// grid; `axis_colors` paints x faces red, y faces green, z faces blue
     /// (otherwise white).
+    /// Builds a part with `build` at the origin, then turns it by
+    /// `rotation` and moves it by `offset`.
+    fn part(
+        &mut self,
+        rotation: Rotation3<f64>,
+        offset: Vector3<f64>,
+        build: impl FnOnce(&mut Self),
+    ) {
+        let start = self.positions.len();
+        build(self);
+        for p in &mut self.positions[start..] {
+            *p = rotation * *p + offset;
+        }
+    }
+
     fn cuboid(&mut self, min: Point3<f64>, size: Vector3<f64>, s: usize, axis_colors: bool) {
         let s = s.max(1);
         let color = |axis: usize| {
