@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use posekit_data::bop::{BopDataset, BopResult, ModelInfo, read_results_csv};
-use posekit_geometry::LengthUnit;
+use posekit_geometry::{LengthUnit, Symmetries};
 use posekit_metrics::PoseMetricsConfig;
 use posekit_metrics::model::ObjectModel;
 use posekit_metrics::pose_eval::{InstanceErrors, PoseEvaluator};
@@ -44,6 +44,26 @@ pub fn model_info(ds: &BopDataset, obj_id: u32) -> Result<&ModelInfo> {
                 ds.root().join("models/models_info.json").display()
             ),
         })
+}
+
+/// The symmetries (metres) `models_info.json` declares for each of
+/// `obj_ids`; an entry that is missing or malformed is an error naming the
+/// file.
+pub fn object_symmetries(ds: &BopDataset, obj_ids: &[u32]) -> Result<Vec<Symmetries>> {
+    obj_ids
+        .iter()
+        .map(|&id| {
+            model_info(ds, id)?
+                .symmetries()
+                .map_err(|reason| TrainError::Config {
+                    field: "objects".into(),
+                    reason: format!(
+                        "{}: object {id}: {reason}",
+                        ds.root().join("models/models_info.json").display()
+                    ),
+                })
+        })
+        .collect()
 }
 
 /// The evaluation model of object `obj_id` of a BOP dataset: its mesh

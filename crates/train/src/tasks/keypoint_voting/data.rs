@@ -7,14 +7,14 @@ use nalgebra::{Point2, Point3};
 use posekit_data::augment::{PhotometricConfig, photometric};
 use posekit_data::bop::{BopDataset, Frame};
 use posekit_geometry::points::{FpsStart, farthest_point_sampling};
-use posekit_geometry::{Intrinsics, Pose};
+use posekit_geometry::{Intrinsics, Pose, Symmetries};
 use posekit_metrics::model::ObjectModel;
 use posekit_models::ConfigError;
 use rand::{RngExt, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, TrainError};
-use crate::evaluate::load_object_model;
+use crate::evaluate::{load_object_model, object_symmetries};
 use crate::tasks::common::extend_imagenet_planes;
 pub use posekit_models::keypoint_voting::KeypointInputConfig;
 
@@ -27,6 +27,16 @@ pub struct KeypointSettings {
     /// Add the bounding-box centre as a last keypoint. \[VAGUE\]; the
     /// paper's `k × 2 × m` with 8 keypoints: off.
     pub include_centre: bool,
+    /// Project a symmetric object's keypoints from its canonical pose
+    /// (among the poses its declared symmetries make equivalent, the one
+    /// whose rotation is closest to the camera's:
+    /// [`posekit_geometry::Symmetries::canonical_pose`]), not from the
+    /// annotated one. \[EXT\]: on. Two views that look the same then get
+    /// the same keypoint targets, so the network can learn them; the pose
+    /// PnP recovers is one of the equivalent ones, which ADD-S scores as
+    /// the annotated one. Off is the paper's (the keypoints of a box seen
+    /// turned by 180° land elsewhere, and the network learns their mean).
+    pub canonical_symmetric: bool,
 }
 
 impl Default for KeypointSettings {
@@ -34,6 +44,7 @@ impl Default for KeypointSettings {
         Self {
             num_keypoints: 8,
             include_centre: false,
+            canonical_symmetric: true,
         }
     }
 }
@@ -114,6 +125,9 @@ pub struct KeypointDataset {
     /// Evaluation model of each class's object (empty for a set made
     /// without a dataset).
     pub models: Vec<ObjectModel>,
+    /// The symmetries the keypoint targets are canonical under (one per
+    /// class; empty: the annotated poses are used as they are).
+    pub symmetries: Vec<Symmetries>,
 }
 
 /// Instances smaller than this many visible pixels at the input scale are
@@ -147,11 +161,17 @@ impl KeypointDataset {
             .iter()
             .map(|m| settings.keypoints(m.points_m()))
             .collect::<Result<Vec<_>>>()?;
+        let symmetries = if settings.canonical_symmetric {
+            object_symmetries(&ds, class_ids)?
+        } else {
+            Vec::new()
+        };
         let mut out = Self {
             samples: Vec::new(),
             class_ids: class_ids.to_vec(),
             keypoints,
             models,
+            symmetries,
         };
         for scene_id in ds.scene_ids(split)? {
             let scene = ds.scene(split, scene_id)?;
@@ -171,13 +191,17 @@ impl KeypointDataset {
     /// Resamples `frame` to the input size and adds it.
     pub fn push_frame(&mut self, frame: &Frame, input: &KeypointInputConfig) -> Result<()> {
         let keypoints = &self.keypoints;
+        let symmetries = &self.symmetries;
         let r = crate::tasks::common::resample_frame(
             frame,
             &self.class_ids,
             [input.width, input.height],
             MIN_INSTANCE_PIXELS,
             |class, inst, k| {
-                let cam = inst.pose.transform_points(&keypoints[class]);
+                let target = symmetries
+                    .get(class)
+                    .map_or(inst.pose, |s| s.canonical_pose(&inst.pose));
+                let cam = target.transform_points(&keypoints[class]);
                 (cam.iter().all(|p| p.z > 0.0)).then(|| {
                     let kps: Vec<Point2<f64>> =
                         cam.iter().map(|p| k.project_unchecked(p)).collect();

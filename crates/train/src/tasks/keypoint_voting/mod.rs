@@ -296,6 +296,7 @@ impl KeypointVotingRun {
                 class_ids: class_ids.clone(),
                 keypoints: train.keypoints.clone(),
                 models: Vec::new(),
+                symmetries: Vec::new(),
             }
         };
         let model = model_config(&self.model, &train);

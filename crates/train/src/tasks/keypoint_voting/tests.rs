@@ -60,6 +60,7 @@ fn keypoints_are_farthest_point_samples_and_the_centre_is_optional() {
     let with_centre = KeypointSettings {
         num_keypoints: 5,
         include_centre: true,
+        ..KeypointSettings::default()
     };
     let k = with_centre.keypoints(&pts).unwrap();
     assert_eq!(k.len(), 5);
@@ -97,10 +98,12 @@ fn samples_hold_each_instance_and_its_projected_keypoints() {
             .unwrap();
         assert_eq!(gt.obj_id, inst.obj_id);
         // Keypoints: projected at the frame's scale, then halved (pixel
-        // centres: (u + 0.5)·0.5 − 0.5).
+        // centres: (u + 0.5)·0.5 − 0.5), from the canonical pose of a
+        // symmetric object (the annotated one for the others).
         let class = usize::from(inst.class) - 1;
+        let target = data.symmetries[class].canonical_pose(&gt.pose);
         let full = posekit_data::targets::project_keypoints(
-            &gt.pose,
+            &target,
             &data.keypoints[class],
             &frame.intrinsics,
         )
@@ -384,4 +387,68 @@ fn the_loss_sums_its_weighted_terms_and_the_ablation_drops_voting() {
     assert!((cfg.lambda_pv(2) - 1.21e-3).abs() < 1e-12);
     assert!(cfg.lambda_pv(24) < 1e-2);
     assert_eq!(cfg.lambda_pv(30), 1e-2);
+}
+
+#[test]
+fn views_a_symmetry_makes_equivalent_get_the_same_keypoint_targets() {
+    use nalgebra::{Point2, Rotation3, Unit, Vector3};
+    use posekit_data::synth::meshes::BuiltinObject;
+    use posekit_geometry::Pose;
+
+    // The box (half turns about its axes) and the cylinder (any turn about
+    // z), each seen at a pose and at the pose turned by a symmetry.
+    let generator = SyntheticGenerator::new(SynthConfig {
+        objects: vec![BuiltinObject::Box, BuiltinObject::Cylinder],
+        detail: 16,
+        ..SynthConfig::default()
+    })
+    .unwrap();
+    let info = generator.models_info().unwrap();
+    let settings = KeypointSettings::default();
+    let keypoints: Vec<Vec<Point3<f64>>> = generator
+        .objects()
+        .iter()
+        .map(|o| settings.keypoints(&o.mesh.positions).unwrap())
+        .collect();
+    let symmetries = [1, 2].map(|id| info[&id].symmetries().unwrap()).to_vec();
+    let targets = |pose: Pose, index: usize, canonical: bool| -> Vec<Point2<f64>> {
+        let mut data = KeypointDataset {
+            samples: Vec::new(),
+            class_ids: vec![1, 2],
+            keypoints: keypoints.clone(),
+            models: Vec::new(),
+            symmetries: if canonical {
+                symmetries.clone()
+            } else {
+                Vec::new()
+            },
+        };
+        let frame = generator.render_placed(0, 0, &[(index, pose)]).unwrap();
+        data.push_frame(&frame, &input()).unwrap();
+        data.samples[0].instances[0].keypoints.clone()
+    };
+    let view = Rotation3::from_axis_angle(&Unit::new_normalize(Vector3::new(1.0, 0.4, 0.2)), 0.9);
+    let at = |r: Rotation3<f64>| Pose::new(r, Vector3::new(0.0, 0.0, 0.4));
+    let turn = |axis: Vector3<f64>, angle: f64| {
+        Rotation3::from_axis_angle(&Unit::new_normalize(axis), angle)
+    };
+    for (index, symmetry) in [
+        (0, turn(Vector3::x(), std::f64::consts::PI)),
+        (0, turn(Vector3::z(), std::f64::consts::PI)),
+        (1, turn(Vector3::z(), 1.3)),
+    ] {
+        let (a, b) = (at(view), at(view * symmetry));
+        let (ka, kb) = (targets(a, index, true), targets(b, index, true));
+        for (p, q) in ka.iter().zip(&kb) {
+            assert!((p - q).norm() < 1e-6, "object {index}: {p} vs {q}");
+        }
+        // The annotated poses put the same keypoints elsewhere.
+        let (ra, rb) = (targets(a, index, false), targets(b, index, false));
+        let moved = ra
+            .iter()
+            .zip(&rb)
+            .map(|(p, q)| (p - q).norm())
+            .fold(0.0, f64::max);
+        assert!(moved > 1.0, "object {index}: {moved} px");
+    }
 }

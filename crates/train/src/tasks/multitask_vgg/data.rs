@@ -7,14 +7,14 @@ use posekit_data::bop::{BopDataset, Frame};
 use posekit_data::image_io::{Mask, RgbImage};
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 use posekit_data::targets::crop_frame;
-use posekit_geometry::{Pose, Symmetries};
+use posekit_geometry::Pose;
 use posekit_metrics::model::ObjectModel;
 use posekit_models::ConfigError;
 use rand::{RngExt, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, TrainError, io_err};
-use crate::evaluate::{load_object_model, model_info};
+use crate::evaluate::{load_object_model, object_symmetries};
 use crate::tasks::common::extend_imagenet_planes;
 
 /// How frames and instances become samples.
@@ -228,20 +228,7 @@ impl MultiTaskDataset {
             .iter()
             .map(|&id| load_object_model(&ds, id))
             .collect::<Result<Vec<_>>>()?;
-        let symmetries = class_ids
-            .iter()
-            .map(|&id| {
-                model_info(&ds, id)?
-                    .symmetries()
-                    .map_err(|reason| TrainError::Config {
-                        field: "objects".into(),
-                        reason: format!(
-                            "{}: object {id}: {reason}",
-                            ds.root().join("models/models_info.json").display()
-                        ),
-                    })
-            })
-            .collect::<Result<Vec<Symmetries>>>()?;
+        let symmetries = object_symmetries(&ds, class_ids)?;
         let class_of: BTreeMap<u32, usize> =
             class_ids.iter().enumerate().map(|(i, &o)| (o, i)).collect();
         let mut out = Self {
