@@ -108,7 +108,8 @@ struct SynthArgs {
     object: Option<String>,
     /// Render your own objects instead of the built-in ones: a BOP models
     /// folder (or a dataset root with one) of obj_NNNNNN.ply meshes in
-    /// millimetres with vertex colours; symmetries from its
+    /// millimetres with vertex colours or a texture image (TextureFile and
+    /// per-vertex texture_u/texture_v); symmetries from its
     /// models_info.json.
     #[arg(long, value_name = "DIR", conflicts_with = "objects")]
     models: Option<PathBuf>,

@@ -26,6 +26,13 @@ pub struct Mesh {
     pub colors: Option<Vec<[u8; 3]>>,
     /// Triangles as vertex indices; polygons are split into fans.
     pub faces: Vec<[u32; 3]>,
+    /// Per-vertex texture coordinates `[u, v]` (`texture_u`/`texture_v`,
+    /// `s`/`t` or `u`/`v`), if the file has them; `v` grows upwards in the
+    /// image, as OpenGL's and BOP's.
+    pub uvs: Option<Vec<[f64; 2]>>,
+    /// The texture image the header names (`comment TextureFile NAME`),
+    /// relative to the file's folder.
+    pub texture_file: Option<String>,
 }
 
 impl Mesh {
@@ -169,7 +176,7 @@ pub fn read_ply(path: &Path) -> Result<Mesh> {
 /// Parses PLY bytes; `path` only names the source in errors.
 pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh> {
     let err = |reason: String| DatasetError::format(path, reason);
-    let (format, elements, body) = parse_header(bytes).map_err(err)?;
+    let (format, elements, body, texture_file) = parse_header(bytes).map_err(err)?;
     let mut reader = match format {
         Format::Ascii => Body::Ascii(
             std::str::from_utf8(body)
@@ -182,7 +189,10 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh> {
             little_endian,
         },
     };
-    let mut mesh = Mesh::default();
+    let mut mesh = Mesh {
+        texture_file,
+        ..Mesh::default()
+    };
     let mut vertex_count = None;
     for element in &elements {
         match element.name.as_str() {
@@ -216,7 +226,11 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh> {
     Ok(mesh)
 }
 
-fn parse_header(bytes: &[u8]) -> std::result::Result<(Format, Vec<Element>, &[u8]), String> {
+/// What a PLY header says: the body's format, its elements, the body and
+/// the texture image it names.
+type Header<'a> = (Format, Vec<Element>, &'a [u8], Option<String>);
+
+fn parse_header(bytes: &[u8]) -> std::result::Result<Header<'_>, String> {
     const END: &[u8] = b"end_header";
     let end = bytes
         .windows(END.len())
@@ -235,6 +249,7 @@ fn parse_header(bytes: &[u8]) -> std::result::Result<(Format, Vec<Element>, &[u8
     }
     let mut format = None;
     let mut elements: Vec<Element> = Vec::new();
+    let mut texture_file = None;
     for (lineno, line) in lines.enumerate() {
         let mut words = line.split_whitespace();
         match words.next() {
@@ -249,6 +264,9 @@ fn parse_header(bytes: &[u8]) -> std::result::Result<(Format, Vec<Element>, &[u8
                     },
                     (other, _) => return Err(format!("unknown format {other:?}")),
                 })
+            }
+            Some("comment") if line.split_whitespace().nth(1) == Some("TextureFile") => {
+                texture_file = Some(words.skip(1).collect::<Vec<_>>().join(" "));
             }
             Some("comment") | Some("obj_info") => {}
             Some("element") => {
@@ -297,7 +315,7 @@ fn parse_header(bytes: &[u8]) -> std::result::Result<(Format, Vec<Element>, &[u8
         }
     }
     let format = format.ok_or("no format line")?;
-    Ok((format, elements, &bytes[body_start..]))
+    Ok((format, elements, &bytes[body_start..], texture_file))
 }
 
 enum Body<'a> {
@@ -410,6 +428,13 @@ fn read_vertices(
         (Some(a), Some(b), Some(c)) => Some([a, b, c]),
         _ => None,
     };
+    let uv_idx = match (
+        find("texture_u").or(find("s")).or(find("u")),
+        find("texture_v").or(find("t")).or(find("v")),
+    ) {
+        (Some(a), Some(b)) => Some([a, b]),
+        _ => None,
+    };
     let color_is_float = color_idx
         .map(|idx| {
             idx.iter().any(
@@ -420,6 +445,7 @@ fn read_vertices(
     mesh.positions.reserve(element.count);
     let mut normals = normal_idx.map(|_| Vec::with_capacity(element.count));
     let mut colors = color_idx.map(|_| Vec::with_capacity(element.count));
+    let mut uvs = uv_idx.map(|_| Vec::with_capacity(element.count));
     let mut values = vec![0.0; element.properties.len()];
     for _ in 0..element.count {
         for (slot, p) in values.iter_mut().zip(&element.properties) {
@@ -439,6 +465,9 @@ fn read_vertices(
         if let (Some(idx), Some(ns)) = (normal_idx, normals.as_mut()) {
             ns.push(Vector3::new(values[idx[0]], values[idx[1]], values[idx[2]]));
         }
+        if let (Some(idx), Some(us)) = (uv_idx, uvs.as_mut()) {
+            us.push([values[idx[0]], values[idx[1]]]);
+        }
         if let (Some(idx), Some(cs)) = (color_idx, colors.as_mut()) {
             let to_u8 = |v: f64| {
                 let v = if color_is_float { v * 255.0 } else { v };
@@ -453,6 +482,7 @@ fn read_vertices(
     }
     mesh.normals = normals;
     mesh.colors = colors;
+    mesh.uvs = uvs;
     Ok(())
 }
 
@@ -624,6 +654,8 @@ mod tests {
             normals: Some(vec![Vector3::new(0.0, 0.0, 1.0); 4]),
             colors: Some(vec![[255, 0, 0], [0, 255, 0], [0, 0, 255], [10, 20, 30]]),
             faces: vec![[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]],
+            uvs: None,
+            texture_file: None,
         }
     }
 

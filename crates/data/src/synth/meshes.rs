@@ -406,6 +406,7 @@ impl BuiltinObject {
             name: self.name().to_string(),
             mesh,
             texture,
+            image: None,
             symmetry,
         }
     }
@@ -442,8 +443,36 @@ pub struct ProceduralObject {
     pub mesh: Mesh,
     /// Procedural texture, multiplied with the vertex colours.
     pub texture: Texture,
+    /// A texture image sampled at the mesh's per-vertex texture
+    /// coordinates (`mesh.uvs`), used instead of `texture` (a user mesh
+    /// as BOP ships it with a texture).
+    pub image: Option<std::sync::Arc<crate::image_io::RgbImage>>,
     /// Declared symmetry.
     pub symmetry: Symmetry,
+}
+
+/// The colour of `image` at texture coordinates `[u, v]` (`v` upwards,
+/// wrapping outside `[0, 1]`), bilinear, RGB in `[0, 1]`.
+pub fn sample_texture(image: &crate::image_io::RgbImage, [u, v]: [f64; 2]) -> [f32; 3] {
+    let (w, h) = (image.width() as f64, image.height() as f64);
+    let x = u.rem_euclid(1.0) * w - 0.5;
+    let y = (1.0 - v.rem_euclid(1.0)) * h - 0.5;
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
+    let at = |xi: f64, yi: f64| {
+        let xi = (xi.max(0.0) as u32).min(image.width() - 1);
+        let yi = (yi.max(0.0) as u32).min(image.height() - 1);
+        image.get_pixel(xi, yi).0.map(|c| f32::from(c) / 255.0)
+    };
+    let (a, b, c, d) = (
+        at(x0, y0),
+        at(x0 + 1.0, y0),
+        at(x0, y0 + 1.0),
+        at(x0 + 1.0, y0 + 1.0),
+    );
+    [0, 1, 2].map(|i| {
+        (a[i] * (1.0 - fx) + b[i] * fx) * (1.0 - fy) + (c[i] * (1.0 - fx) + d[i] * fx) * fy
+    })
 }
 
 impl ProceduralObject {
@@ -462,6 +491,7 @@ impl ProceduralObject {
             name: name.to_string(),
             mesh: m,
             texture: Texture::Solid([1.0, 1.0, 1.0]),
+            image: None,
             symmetry: Symmetry::None,
         }
     }
@@ -481,6 +511,8 @@ impl MeshBuilder {
             normals: None,
             colors: Some(self.colors),
             faces: self.faces,
+            uvs: None,
+            texture_file: None,
         }
     }
 

@@ -111,6 +111,11 @@ pub fn draw(
         let vc = |i: usize| colors.map_or(white, |c| c[i]);
         let (v0, v1, v2) = (vc(i0), vc(i1), vc(i2));
         let (iz0, iz1, iz2) = (1.0 / c0.z, 1.0 / c1.z, 1.0 / c2.z);
+        let textured = object
+            .image
+            .as_deref()
+            .zip(mesh.uvs.as_deref())
+            .map(|(image, uvs)| (image, [uvs[i0], uvs[i1], uvs[i2]]));
         for y in y_min..=y_max {
             let py = y as f64;
             for x in x_min..=x_max {
@@ -131,7 +136,13 @@ pub fn draw(
                 }
                 let (q0, q1, q2) = (b0 * iz0 * z, b1 * iz1 * z, b2 * iz2 * z);
                 let obj = Point3::from(p0.coords * q0 + p1.coords * q1 + p2.coords * q2);
-                let tex = object.texture.color_at(&obj);
+                let tex = match textured {
+                    Some((image, [t0, t1, t2])) => super::meshes::sample_texture(
+                        image,
+                        [0, 1].map(|a| t0[a] * q0 + t1[a] * q1 + t2[a] * q2),
+                    ),
+                    None => object.texture.color_at(&obj),
+                };
                 let mut rgb = [0.0f32; 3];
                 for c in 0..3 {
                     let vert =

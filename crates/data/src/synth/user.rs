@@ -1,6 +1,7 @@
 //! Users' own objects for the generator: the meshes of a BOP `models/`
-//! folder, as BOP ships them (PLY in millimetres with vertex colours), with
-//! the symmetries their `models_info.json` declares.
+//! folder, as BOP ships them (PLY in millimetres, with vertex colours or a
+//! texture image and per-vertex texture coordinates), with the symmetries
+//! their `models_info.json` declares.
 
 use std::path::{Path, PathBuf};
 
@@ -9,6 +10,7 @@ use posekit_geometry::LengthUnit;
 use super::meshes::{ProceduralObject, Symmetry};
 use crate::bop::read_models_info;
 use crate::error::{DatasetError, Result, read_bytes};
+use crate::image_io::read_rgb;
 use crate::ply::parse_ply;
 
 /// The objects of the BOP models folder `dir` (or of `dir/models` when
@@ -20,9 +22,10 @@ use crate::ply::parse_ply;
 ///
 /// # Errors
 /// A folder without meshes; a mesh that cannot be read, has no faces or a
-/// non-finite vertex, or whose size says it is not in millimetres; a mesh
-/// with a texture image (`comment TextureFile`: not rendered, bake it into
-/// vertex colours); a `models_info.json` that cannot be read or whose
+/// non-finite vertex, or whose size says it is not in millimetres; a
+/// texture image (`comment TextureFile NAME`, beside the mesh) that is
+/// missing, or without per-vertex texture coordinates, or per-face ones
+/// (`texcoord`); a `models_info.json` that cannot be read or whose
 /// diameter disagrees with the mesh.
 pub fn load_bop_models(dir: &Path) -> Result<Vec<ProceduralObject>> {
     let dir = if dir.join("models").is_dir() {
@@ -60,17 +63,35 @@ pub fn load_bop_models(dir: &Path) -> Result<Vec<ProceduralObject>> {
             let bad = |reason: String| DatasetError::format(&path, reason);
             let bytes = read_bytes(&path)?;
             let header = String::from_utf8_lossy(&bytes[..bytes.len().min(4096)]);
-            if let Some(line) = header
-                .lines()
-                .find(|l| l.starts_with("comment TextureFile"))
-            {
-                return Err(bad(format!(
-                    "`{line}`: textured meshes are not rendered; bake the texture into \
-                     vertex colours (for example with MeshLab's texture-to-vertex-colour \
-                     filter)"
-                )));
+            let header = header.split("end_header").next().unwrap_or_default();
+            if header.contains("property list") && header.contains(" texcoord") {
+                return Err(bad(
+                    "per-face texture coordinates (texcoord) are not rendered: give each \
+                     vertex its texture_u and texture_v (MeshLab: convert wedge to vertex \
+                     texture coordinates)"
+                        .into(),
+                ));
             }
             let mesh = parse_ply(&bytes, &path)?;
+            let image = match &mesh.texture_file {
+                None => None,
+                Some(name) => {
+                    if mesh.uvs.is_none() {
+                        return Err(bad(format!(
+                            "names the texture {name} but its vertices have no texture_u and \
+                             texture_v"
+                        )));
+                    }
+                    let file = path.parent().unwrap_or(Path::new(".")).join(name);
+                    if !file.is_file() {
+                        return Err(bad(format!(
+                            "its texture {} is missing: put it beside the mesh",
+                            file.display()
+                        )));
+                    }
+                    Some(std::sync::Arc::new(read_rgb(&file)?))
+                }
+            };
             if mesh.faces.is_empty() {
                 return Err(bad(
                     "no faces: the generator renders triangle meshes, not point clouds".into(),
@@ -95,6 +116,14 @@ pub fn load_bop_models(dir: &Path) -> Result<Vec<ProceduralObject>> {
                 .unwrap_or("object")
                 .to_string();
             let mut object = ProceduralObject::from_mesh(&name, &mesh, LengthUnit::Millimetre);
+            if image.is_some() {
+                // The texture carries the colour: white vertices under it
+                // unless the file gives them their own.
+                if mesh.colors.is_none() {
+                    object.mesh.colors = Some(vec![[255; 3]; mesh.positions.len()]);
+                }
+                object.image = image;
+            }
             if let Some(entry) = info.as_ref().and_then(|i| i.get(&id)) {
                 if (entry.diameter - diameter_mm).abs() > 0.1 * diameter_mm {
                     return Err(DatasetError::format(
