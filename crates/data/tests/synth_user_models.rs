@@ -13,12 +13,20 @@ use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 /// cylinder (PLY, mm, vertex colours; `models_info.json` with the box's
 /// and the cylinder's symmetries).
 fn models_dataset(dir: &Path) {
-    let config = SynthConfig {
-        objects: vec![
+    dataset_of(
+        dir,
+        vec![
             BuiltinObject::Box,
             BuiltinObject::LBracket,
             BuiltinObject::Cylinder,
         ],
+    );
+}
+
+/// A one-frame BOP dataset of `objects`, for its `models/`.
+fn dataset_of(dir: &Path, objects: Vec<BuiltinObject>) {
+    let config = SynthConfig {
+        objects,
         detail: 12,
         scenes: 1,
         frames_per_scene: 1,
@@ -247,17 +255,7 @@ fn a_textured_mesh_is_drawn_with_its_image_and_joins_two_coloured_ones() {
     // and a textured tetrahedron whose texture is red on the left, blue on
     // the right.
     let src = dir.path().join("src");
-    let config = SynthConfig {
-        objects: vec![BuiltinObject::Box, BuiltinObject::LBracket],
-        detail: 12,
-        scenes: 1,
-        frames_per_scene: 1,
-        ..SynthConfig::default()
-    };
-    SyntheticGenerator::new(config)
-        .unwrap()
-        .write_bop(&src, "train")
-        .unwrap();
+    dataset_of(&src, vec![BuiltinObject::Box, BuiltinObject::LBracket]);
     let models = src.join("models");
     std::fs::remove_file(models.join("models_info.json")).unwrap();
     textured_ply(
