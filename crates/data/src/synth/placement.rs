@@ -335,7 +335,12 @@ impl OcclusionPlacement {
     /// The first field out of range, named.
     pub fn validate(&self) -> Result<()> {
         check_count("placement.objects", self.objects, 1)?;
-        check_range("placement.spread", (self.spread, self.spread), 1.0)?;
+        if !(self.spread > 0.0 && self.spread <= 1.0) {
+            return Err(DatasetError::Config {
+                field: "placement.spread",
+                reason: format!("{} must be in (0, 1]", self.spread),
+            });
+        }
         check_range("placement.distance_m", self.distance_m, 100.0)?;
         check_view(self.elevation_deg, self.in_plane_deg)
     }
@@ -377,7 +382,8 @@ impl OcclusionPlacement {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct YcbvPlacement {
-    /// Fewest and most objects in a frame (distinct).
+    /// Fewest and most objects in a frame (distinct; fewer when 50 tries
+    /// find no free spot on the table for one).
     pub objects: (usize, usize),
     /// How far the camera looks down on the table, degrees from the
     /// horizontal (at most 80).
