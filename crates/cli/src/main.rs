@@ -290,6 +290,11 @@ struct EvalArgs {
     /// Also plot accuracy vs. threshold (ADD-S and ADD(-S), 0–10 cm) as PNG.
     #[arg(long)]
     plot: Option<PathBuf>,
+    /// Exit 0 even when no estimate matched a ground-truth instance (by
+    /// default that exits with status 3: an empty results file, or ids of
+    /// another dataset, would otherwise read as a real 0 % result).
+    #[arg(long)]
+    allow_unmatched: bool,
 }
 
 /// The arguments of `posekit info`.

@@ -157,9 +157,53 @@ fn eval_scores_ground_truth_as_perfect_and_writes_a_plot() {
     assert_eq!(report["all"]["deg_cm"], 100.0);
     assert!(std::fs::metadata(&plot).unwrap().len() > 1000);
 
-    // An empty results file: every instance is a miss, not an error.
+    assert!(
+        table.contains("matched a ground-truth instance, 0 matched none")
+            && table.contains("ground truth: 0 of"),
+        "{table}"
+    );
+
+    // The same rows with the columns in another order, named by a header
+    // (and a byte-order mark): the same figures.
+    let text = std::fs::read_to_string(&results).unwrap();
+    let mut shuffled = String::from("\u{feff}time,R,obj_id,t,scene_id,score,im_id\n");
+    for line in text.lines().skip(1) {
+        let c: Vec<&str> = line.split(',').collect();
+        shuffled.push_str(&format!(
+            "{},{},{},{},{},{},{}\n",
+            c[6], c[4], c[2], c[5], c[0], c[3], c[1]
+        ));
+    }
+    std::fs::write(&results, shuffled).unwrap();
+    let again = eval(&[]);
+    assert_eq!(again, table);
+
+    // An empty results file: every instance is a miss, and nothing
+    // matched, which is status 3 unless --allow-unmatched says it is meant.
     std::fs::write(&results, "scene_id,im_id,obj_id,score,R,t,time\n").unwrap();
-    eval(&[]);
+    let args = [
+        "eval",
+        "--data",
+        s(&data),
+        "--split",
+        "test",
+        "--results",
+        s(&results),
+    ];
+    let out = posekit(&args);
+    assert_eq!(out.status.code(), Some(3));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.lines().filter(|l| l.starts_with("error:")).count() == 1
+            && err.contains("no estimate matched")
+            && err.contains("--allow-unmatched"),
+        "{err}"
+    );
+    let table = eval(&["--allow-unmatched"]);
+    assert!(
+        table.contains("0 matched a ground-truth instance"),
+        "{table}"
+    );
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(report["all"]["add_s_below_threshold"], 0.0);

@@ -204,3 +204,34 @@ fn bad_bop_files_are_typed_errors_naming_the_file() {
         Err(DatasetError::Io { .. })
     ));
 }
+
+#[test]
+fn results_columns_are_read_by_their_header_names() {
+    use posekit_data::bop::parse_results_csv;
+    let path = std::path::Path::new("results.csv");
+    let row = "1,2,3,0.5,1 0 0 0 1 0 0 0 1,10 20 300,-1";
+    let plain = parse_results_csv(
+        &format!("scene_id,im_id,obj_id,score,R,t,time\n{row}\n"),
+        path,
+    )
+    .unwrap();
+    let bare = parse_results_csv(&format!("{row}\n"), path).unwrap();
+    let named = parse_results_csv(
+        "\u{feff}Score,OBJ_ID,t,time,im_id,R,scene_id\n0.5,3,10 20 300,-1,2,1 0 0 0 1 0 0 0 1,1\n",
+        path,
+    )
+    .unwrap();
+    assert_eq!(plain, bare);
+    assert_eq!(plain, named);
+    assert_eq!(
+        (plain[0].scene_id, plain[0].im_id, plain[0].obj_id),
+        (1, 2, 3)
+    );
+    let err = parse_results_csv("scene_id,im_id,obj_id,score,R,t,duration\n", path)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("results.csv") && err.contains("\"time\""),
+        "{err}"
+    );
+}

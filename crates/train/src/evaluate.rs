@@ -28,8 +28,15 @@ pub struct Evaluation {
     pub report: PoseReport,
     /// Per object id: the errors of each ground-truth instance.
     pub errors: BTreeMap<u32, Vec<InstanceErrors>>,
-    /// Estimates that matched no ground-truth instance (extra detections).
+    /// Estimates that matched no ground-truth instance (extra detections,
+    /// or ids of another scene, image or object).
     pub unmatched_estimates: usize,
+    /// Estimates that matched a ground-truth instance.
+    pub matched_estimates: usize,
+    /// Ground-truth instances of the split.
+    pub instances: usize,
+    /// Of those, the ones no estimate matched (scored as failures).
+    pub missed_instances: usize,
 }
 
 /// The `models_info.json` entry of object `obj_id`; an object missing from
@@ -105,6 +112,7 @@ pub fn evaluate_results(
     let mut evaluator = PoseEvaluator::new(config);
     let mut errors: BTreeMap<u32, Vec<InstanceErrors>> = BTreeMap::new();
     let mut matched = 0usize;
+    let mut missed = 0usize;
     let scenes = ds.scene_ids(split)?;
     if scenes.is_empty() {
         return Err(TrainError::EmptyData {
@@ -159,6 +167,7 @@ pub fn evaluate_results(
                     }
                 }
                 for e in best {
+                    missed += usize::from(e.is_none());
                     let e = e.unwrap_or(InstanceErrors::MISSED);
                     evaluator
                         .update_errors(obj_id, e)
@@ -181,10 +190,14 @@ pub fn evaluate_results(
         field: "results".into(),
         reason: e.to_string(),
     })?;
+    let instances = errors.values().map(Vec::len).sum();
     Ok(Evaluation {
         report,
         errors,
         unmatched_estimates: estimates.len() - matched,
+        matched_estimates: matched,
+        instances,
+        missed_instances: missed,
     })
 }
 

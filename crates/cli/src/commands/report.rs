@@ -39,6 +39,10 @@ pub fn eval_classifier(args: EvalClassifierArgs) -> Result<ExitCode, Failure> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// `posekit eval`'s exit status when no estimate matched (documented in
+/// its `--help`).
+pub const NOTHING_MATCHED: u8 = 3;
+
 pub fn eval(args: EvalArgs) -> Result<ExitCode, Failure> {
     let EvalArgs {
         data,
@@ -46,21 +50,29 @@ pub fn eval(args: EvalArgs) -> Result<ExitCode, Failure> {
         results,
         json,
         plot,
+        allow_unmatched,
     } = args;
     let eval =
         posekit_train::evaluate::evaluate_results(&data, &split, &results, Default::default())?;
     println!("{}", eval.report.to_markdown());
-    if eval.unmatched_estimates > 0 {
-        println!(
-            "{} estimates matched no ground-truth instance",
-            eval.unmatched_estimates
-        );
-    }
+    println!(
+        "estimates: {} matched a ground-truth instance, {} matched none; ground truth: {} of {} instances missed",
+        eval.matched_estimates, eval.unmatched_estimates, eval.missed_instances, eval.instances
+    );
     if let Some(p) = json {
         write_file(&p, &eval.report.to_json())?;
     }
     if let Some(p) = plot {
         eval.plot(&p)?;
+    }
+    if eval.matched_estimates == 0 && !allow_unmatched {
+        eprintln!(
+            "error: {}: no estimate matched a ground-truth instance of split {split} \
+             (an empty file, or scene, image or object ids of another dataset?); \
+             --allow-unmatched accepts it",
+            results.display()
+        );
+        return Ok(ExitCode::from(NOTHING_MATCHED));
     }
     Ok(ExitCode::SUCCESS)
 }

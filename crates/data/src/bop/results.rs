@@ -31,18 +31,48 @@ pub fn read_results_csv(path: &Path) -> Result<Vec<BopResult>> {
 }
 
 /// Parses BOP results CSV text; `path` names the source in errors.
+///
+/// A first line that names the columns (`scene_id,im_id,obj_id,score,R,t,
+/// time` in any order; a byte-order mark and the names' case are ignored)
+/// sets which column is which; without one the columns are in BOP's order.
 pub fn parse_results_csv(text: &str, path: &Path) -> Result<Vec<BopResult>> {
+    const NAMES: [&str; 7] = ["scene_id", "im_id", "obj_id", "score", "r", "t", "time"];
+    let mut order: [usize; 7] = [0, 1, 2, 3, 4, 5, 6];
     let mut out = Vec::new();
     for (lineno, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || (lineno == 0 && line.starts_with("scene_id")) {
+        let line = line.trim().trim_start_matches('\u{feff}');
+        let err = |r: String| DatasetError::format(path, format!("line {}: {r}", lineno + 1));
+        let names: Vec<String> = if lineno == 0 {
+            line.split(',').map(|n| n.trim().to_lowercase()).collect()
+        } else {
+            Vec::new()
+        };
+        // A first line that names any of the columns is the header.
+        if names.iter().any(|n| NAMES.contains(&n.as_str())) {
+            for (slot, name) in NAMES.iter().enumerate() {
+                order[slot] = names.iter().position(|n| n == name).ok_or_else(|| {
+                    err(format!(
+                        "the header {line:?} has no column {name:?} (BOP's columns: \
+                         scene_id,im_id,obj_id,score,R,t,time)"
+                    ))
+                })?;
+            }
+            if names.len() != 7 {
+                return Err(err(format!(
+                    "the header names {} columns; BOP results have 7",
+                    names.len()
+                )));
+            }
             continue;
         }
-        let err = |r: String| DatasetError::format(path, format!("line {}: {r}", lineno + 1));
-        let cols: Vec<&str> = line.split(',').collect();
-        if cols.len() != 7 {
-            return Err(err(format!("expected 7 columns, got {}", cols.len())));
+        if line.is_empty() {
+            continue;
         }
+        let raw: Vec<&str> = line.split(',').collect();
+        if raw.len() != 7 {
+            return Err(err(format!("expected 7 columns, got {}", raw.len())));
+        }
+        let cols: Vec<&str> = order.iter().map(|&i| raw[i]).collect();
         let int = |s: &str, what: &str| {
             s.trim()
                 .parse::<u32>()
