@@ -5,7 +5,9 @@
 //! (1 for failures, 2 for usage mistakes).
 
 mod commands;
+mod out;
 
+use crate::out::warn_line;
 use commands::Failure;
 
 use std::path::PathBuf;
@@ -365,7 +367,7 @@ fn main() -> ExitCode {
     match posekit_nn::ops::with_conv_kernels(kernels, || run(cli.command)) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e}");
+            warn_line!("error: {e}");
             ExitCode::FAILURE
         }
     }

@@ -451,3 +451,26 @@ fn synth_linemod_preset_writes_one_target_per_frame_that_the_doctor_passes() {
         "teapot",
     );
 }
+
+#[test]
+fn a_closed_output_ends_the_command_quietly() {
+    use std::process::{Command, Stdio};
+    // The reading end of the pipe is closed before the command writes:
+    // every write fails with a broken pipe, as under `posekit … | head`.
+    for args in [
+        vec!["info", "ssd300", "--classes", "90"],
+        vec!["info", "densefusion", "--classes", "3"],
+    ] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_posekit"))
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {err}");
+    }
+}

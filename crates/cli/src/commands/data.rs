@@ -6,6 +6,7 @@ use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 use std::process::ExitCode;
 
 use super::{Failure, Message, fail, settings_over, write_file};
+use crate::out::say;
 use crate::{ConvertArgs, DoctorArgs, SourceFormat, SynthArgs, SynthPreset};
 
 pub fn synth(args: SynthArgs) -> Result<ExitCode, Failure> {
@@ -59,7 +60,7 @@ pub fn synth(args: SynthArgs) -> Result<ExitCode, Failure> {
         None => SyntheticGenerator::new(c)?,
     };
     let summary = generator.write_bop(&out, &split)?;
-    println!(
+    say!(
         "wrote {}/{split}: {} scenes, {} frames, {} instances",
         out.display(),
         summary.scenes,
@@ -75,7 +76,7 @@ pub fn doctor(args: DoctorArgs) -> Result<ExitCode, Failure> {
         .or(dir)
         .ok_or_else(|| Message("--data: the dataset root is missing".into()))?;
     let report = posekit_data::doctor::doctor(&dir, &Default::default())?;
-    println!("{}", report.to_markdown());
+    say!("{}", report.to_markdown());
     if let Some(p) = json {
         write_file(&p, &report.to_json())?;
     }
@@ -114,7 +115,7 @@ pub fn convert(args: ConvertArgs) -> Result<ExitCode, Failure> {
                 frames.push((s, i, src.join("data").join(scene).join(im)));
             }
             posekit_data::ycbv::convert_to_bop(&src.join("models"), &frames, &out, &split)?;
-            println!(
+            say!(
                 "converted {} YCB-Video frames to {}/{split}",
                 frames.len(),
                 out.display()
@@ -129,7 +130,7 @@ pub fn convert(args: ConvertArgs) -> Result<ExitCode, Failure> {
                     .collect(),
             };
             posekit_data::linemod::convert_to_bop(&src, &ids, &source_split, &out, &split)?;
-            println!(
+            say!(
                 "converted LINEMOD objects {ids:?} to {}/{split}",
                 out.display()
             );

@@ -6,6 +6,7 @@ pub mod predict;
 pub mod report;
 pub mod train;
 
+use crate::out::say;
 use posekit_train::tasks::dense_pose::{DensePoseArch, DensePoseRun};
 use posekit_train::tasks::rgbd_classifier::{ClassifierDataset, TrainedClassifier};
 use posekit_train::tasks::segmentation::{SegmentationRun, SegmenterConfig};
@@ -203,19 +204,19 @@ fn output_of(plain: bool) -> posekit_train::Output {
 fn print_summary<M: burn::module::Module>(net: &M, name: &str) {
     use burn::store::ModuleSnapshot;
     let tensors = net.collect(None, None, false);
-    println!("| tensor | shape | parameters |\n|---|---|---|");
+    say!("| tensor | shape | parameters |\n|---|---|---|");
     let total = posekit_nn::weights::parameter_count(net);
     for t in &tensors {
         let n: usize = t.shape.iter().product();
         let buffer = t.name.ends_with("running_mean") || t.name.ends_with("running_var");
-        println!(
+        say!(
             "| {}{} | {:?} | {n} |",
             t.name,
             if buffer { " (buffer)" } else { "" },
             t.shape.as_slice()
         );
     }
-    println!(
+    say!(
         "\n{name}: {total} trainable parameters ({:.2} M)",
         total as f64 / 1e6
     );

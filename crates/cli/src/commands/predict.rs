@@ -17,6 +17,7 @@ use burn::tensor::Device;
 use posekit_data::bop::BopResult;
 
 use super::{Failure, classifier_on_split, parse_device};
+use crate::out::{say, say_part};
 use crate::{Model, PoseStage, PredictArgs};
 
 /// Runs `predict` (a trained pose network over `args`' split) and writes its
@@ -28,7 +29,7 @@ fn write_pose_rows(
     let device = parse_device(&args.device)?;
     let rows = predict(&args, &device)?;
     posekit_data::bop::write_results_csv(&rows, &args.out)?;
-    println!(
+    say!(
         "{} pose estimates written to {}",
         rows.len(),
         args.out.display()
@@ -71,9 +72,9 @@ pub fn predict_segmentation(args: PredictArgs) -> Result<ExitCode, Failure> {
         _ => TrainedThreeStreamSeg::load(&run, &device)?
             .predict_split(&data, &split, &out, &device)?,
     };
-    print!("{}", pred.report.to_markdown());
+    say_part!("{}", pred.report.to_markdown());
     if let (Model::ThreeStreamSeg, Some(m)) = (model, pred.similarity) {
-        println!(
+        say!(
             "label images against the visible masks (mean of {} frames): aHash {:.2}, \
                  dHash {:.2}, pHash {:.2}, one-channel histogram {:.2} %, three-channel \
                  histogram {:.2} %",
@@ -85,7 +86,7 @@ pub fn predict_segmentation(args: PredictArgs) -> Result<ExitCode, Failure> {
             m.hist_rgb_pct
         );
     }
-    println!(
+    say!(
         "{} label images written to {}",
         pred.files.len(),
         out.display()
@@ -114,7 +115,7 @@ pub fn predict_ssd300(args: PredictArgs) -> Result<ExitCode, Failure> {
     let trained = TrainedSsd::load(&run, &device)?;
     let dets = trained.predict_split(&data, &split, &TilingConfig::default())?;
     write_detections_json(&out, &dets)?;
-    println!("{} detections written to {}", dets.len(), out.display());
+    say!("{} detections written to {}", dets.len(), out.display());
     Ok(ExitCode::SUCCESS)
 }
 
@@ -138,7 +139,7 @@ pub fn predict_three_stream_pose(args: PredictArgs) -> Result<ExitCode, Failure>
                     config: Default::default(),
                 };
                 let p = system.predict_split(&a.data, &a.split, device)?;
-                println!(
+                say!(
                     "{} frames: segmentation {:.0} ms, pose {:.0} ms per frame",
                     p.frames,
                     1e3 * p.segmentation_s / p.frames as f64,
@@ -165,7 +166,7 @@ pub fn predict_rgbd_classifier(args: PredictArgs) -> Result<ExitCode, Failure> {
     let (trained, crops, device) = classifier_on_split(&run, &data, &split, &device)?;
     let predictions = trained.predict(&crops, &device)?;
     write_predictions_csv(&out, &crops, &predictions, &trained.net.class_ids)?;
-    println!(
+    say!(
         "{} predictions written to {}",
         predictions.len(),
         out.display()

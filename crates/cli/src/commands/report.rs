@@ -11,6 +11,7 @@ use std::process::ExitCode;
 use super::{
     Failure, Message, classifier_on_split, fail, print_summary, settings_or_default, write_file,
 };
+use crate::out::{say, say_part, warn_line};
 use crate::{EvalArgs, EvalClassifierArgs, InfoArgs};
 
 pub fn eval_classifier(args: EvalClassifierArgs) -> Result<ExitCode, Failure> {
@@ -24,9 +25,9 @@ pub fn eval_classifier(args: EvalClassifierArgs) -> Result<ExitCode, Failure> {
     let (trained, crops, device) = classifier_on_split(&run, &data, &split, &device)?;
     let report = trained.evaluate(&crops, &device)?;
     let names = class_names(&data, &trained.net.class_ids)?;
-    print!("{}", report.to_markdown(&names));
+    say_part!("{}", report.to_markdown(&names));
     if crops.relabelled > 0 {
-        println!(
+        say!(
             "{} of {} crops show only the part two objects share (a mug seen from the side that hides its handle looks like the cup): they are labelled as the object they look like",
             crops.relabelled,
             crops.samples.len()
@@ -54,10 +55,13 @@ pub fn eval(args: EvalArgs) -> Result<ExitCode, Failure> {
     } = args;
     let eval =
         posekit_train::evaluate::evaluate_results(&data, &split, &results, Default::default())?;
-    println!("{}", eval.report.to_markdown());
-    println!(
+    say!("{}", eval.report.to_markdown());
+    say!(
         "estimates: {} matched a ground-truth instance, {} matched none; ground truth: {} of {} instances missed",
-        eval.matched_estimates, eval.unmatched_estimates, eval.missed_instances, eval.instances
+        eval.matched_estimates,
+        eval.unmatched_estimates,
+        eval.missed_instances,
+        eval.instances
     );
     if let Some(p) = json {
         write_file(&p, &eval.report.to_json())?;
@@ -66,7 +70,7 @@ pub fn eval(args: EvalArgs) -> Result<ExitCode, Failure> {
         eval.plot(&p)?;
     }
     if eval.matched_estimates == 0 && !allow_unmatched {
-        eprintln!(
+        warn_line!(
             "error: {}: no estimate matched a ground-truth instance of split {split} \
              (an empty file, or scene, image or object ids of another dataset?); \
              --allow-unmatched accepts it",

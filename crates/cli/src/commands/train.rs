@@ -17,6 +17,7 @@ use super::{
     Failure, output_of, override_splits, override_training, run_summary, settings_or_default,
 };
 use crate::TrainArgs;
+use crate::out::say;
 
 /// A network's run as `posekit train` handles it.
 pub(crate) trait CliRun: serde::Serialize + serde::de::DeserializeOwned + Default {
@@ -191,6 +192,6 @@ pub(crate) fn train_run<R: CliRun>(args: TrainArgs) -> Result<ExitCode, Failure>
     override_training(train, args.device.as_deref(), args.epochs, args.seed)?;
     override_splits(train_split, valid_split, args.train_split, args.val_split);
     let outcome = run.fit(&args.data, &args.out, args.resume, output_of(args.plain))?;
-    println!("{}", R::summary(&outcome, &args.out));
+    say!("{}", R::summary(&outcome, &args.out));
     Ok(ExitCode::SUCCESS)
 }
