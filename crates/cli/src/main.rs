@@ -115,6 +115,10 @@ struct SynthArgs {
     /// models_info.json.
     #[arg(long, value_name = "DIR", conflicts_with = "objects")]
     models: Option<PathBuf>,
+    /// Replace the split when it already holds files (without it, synth
+    /// refuses: a new run's frames beside an old run's would mix).
+    #[arg(long)]
+    overwrite: bool,
 }
 
 /// The data regimes of `posekit synth --preset`.

@@ -474,3 +474,51 @@ fn a_closed_output_ends_the_command_quietly() {
         assert_eq!(out.status.code(), Some(0), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn synth_keeps_a_split_unless_told_to_replace_it_and_stays_inside_the_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("d");
+    synth(&data, "train", "1", "3", "1", &[]);
+    let rgb = data.join("train/000000/rgb");
+    assert_eq!(std::fs::read_dir(&rgb).unwrap().count(), 3);
+    // Again into the same split: refused, the first run's files kept.
+    let again = [
+        "synth",
+        "--out",
+        s(&data),
+        "--split",
+        "train",
+        "--scenes",
+        "1",
+        "--frames-per-scene",
+        "1",
+    ];
+    fails_with(&again, "--overwrite");
+    assert_eq!(std::fs::read_dir(&rgb).unwrap().count(), 3);
+    // Replaced: only the new run's frame is left.
+    let mut replace = again.to_vec();
+    replace.push("--overwrite");
+    ok(&replace);
+    assert_eq!(std::fs::read_dir(&rgb).unwrap().count(), 1);
+    // A split is one folder inside the dataset; a dataset has frames.
+    for split in ["../outside", "a/b", ".."] {
+        fails_with(
+            &["synth", "--out", s(&data), "--split", split],
+            "not a folder name",
+        );
+    }
+    assert!(!dir.path().join("outside").exists());
+    fails_with(
+        &[
+            "synth",
+            "--out",
+            s(&data),
+            "--split",
+            "val",
+            "--scenes",
+            "0",
+        ],
+        "at least one",
+    );
+}

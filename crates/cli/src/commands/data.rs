@@ -2,7 +2,7 @@
 
 use posekit_data::synth::meshes::BuiltinObject;
 use posekit_data::synth::user::load_bop_models;
-use posekit_data::synth::{SynthConfig, SyntheticGenerator};
+use posekit_data::synth::{SynthConfig, SyntheticGenerator, check_split_name};
 use std::process::ExitCode;
 
 use super::{Failure, Message, fail, settings_over, write_file};
@@ -21,6 +21,7 @@ pub fn synth(args: SynthArgs) -> Result<ExitCode, Failure> {
         preset,
         object,
         models,
+        overwrite,
     } = args;
     let base = match preset {
         SynthPreset::Classic => SynthConfig::default(),
@@ -59,6 +60,19 @@ pub fn synth(args: SynthArgs) -> Result<ExitCode, Failure> {
         Some(dir) => SyntheticGenerator::with_objects(c, load_bop_models(&dir)?)?,
         None => SyntheticGenerator::new(c)?,
     };
+    check_split_name(&split)?;
+    let target = out.join(&split);
+    let holds_files = std::fs::read_dir(&target).is_ok_and(|mut d| d.next().is_some());
+    if holds_files {
+        if !overwrite {
+            return fail(format!(
+                "{}: the split already holds files; --overwrite replaces it",
+                target.display()
+            ));
+        }
+        std::fs::remove_dir_all(&target)
+            .map_err(|e| Message(format!("{}: {e}", target.display())))?;
+    }
     let summary = generator.write_bop(&out, &split)?;
     say!(
         "wrote {}/{split}: {} scenes, {} frames, {} instances",

@@ -218,6 +218,29 @@ pub struct SyntheticGenerator {
     shapes: Vec<ObjectShape>,
 }
 
+/// Checks that `split` names one folder inside a dataset (not empty, no
+/// path separator, not `.` or `..`), so that writing it stays inside.
+///
+/// # Errors
+/// Any other name, as a `split` error.
+pub fn check_split_name(split: &str) -> Result<()> {
+    let plain = !split.is_empty()
+        && split != "."
+        && split != ".."
+        && !split.contains(['/', '\\'])
+        && split.chars().all(|c| !c.is_control());
+    if plain {
+        Ok(())
+    } else {
+        Err(DatasetError::Config {
+            field: "split",
+            reason: format!(
+                "{split:?} is not a folder name: a split is one folder inside the dataset"
+            ),
+        })
+    }
+}
+
 /// A light from a random direction in front of the camera with a random
 /// ambient share.
 fn random_light(rng: &mut StdRng) -> Light {
@@ -643,6 +666,16 @@ impl SyntheticGenerator {
     /// Writes the whole dataset as BOP under `root`: models (mm) and
     /// `models_info.json`, then `split/SCENE/…` for every scene.
     pub fn write_bop(&self, root: &Path, split: &str) -> Result<SynthSummary> {
+        check_split_name(split)?;
+        if self.config.scenes == 0 || self.config.frames_per_scene == 0 {
+            return Err(DatasetError::Config {
+                field: "scenes",
+                reason: format!(
+                    "{} scenes of {} frames: at least one of each is needed",
+                    self.config.scenes, self.config.frames_per_scene
+                ),
+            });
+        }
         let writer = BopWriter::new(root);
         writer.write_models_info(&self.models_info()?)?;
         writer.write_catalog(&self.catalog())?;
