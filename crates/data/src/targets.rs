@@ -34,6 +34,16 @@ pub struct Crop {
     pub intrinsics: Intrinsics,
 }
 
+/// The whole of `frame` resampled to `out_width × out_height`
+/// ([`crop_frame`] of the full image).
+///
+/// # Errors
+/// As [`crop_frame`].
+pub fn resize_frame(frame: &Frame, out_width: usize, out_height: usize) -> Result<Crop> {
+    let window = [0.0, 0.0, frame.width() as f64, frame.height() as f64];
+    crop_frame(frame, window, out_width, out_height)
+}
+
 /// Crops `window = [x0, y0, width, height]` and resamples it to
 /// `out_width × out_height`: the crop starts at source pixel `(x0, y0)` (a
 /// pixel index, may be fractional or negative) and spans `width × height`

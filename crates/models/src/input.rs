@@ -4,7 +4,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use posekit_data::DatasetError;
 use posekit_data::bop::Frame;
 use posekit_data::image_io::RgbImage;
-use posekit_data::targets::crop_frame;
+use posekit_data::targets::resize_frame;
 use posekit_geometry::Intrinsics;
 
 /// ImageNet means of the colour input's normalisation (R, G, B).
@@ -25,7 +25,7 @@ pub fn extend_imagenet_planes(out: &mut Vec<f32>, image: &RgbImage) {
 }
 
 /// The whole of `frame` resampled to `width × height` as the RGB networks
-/// train on it (colour bilinear, [`crop_frame`]) as a `[1, 3, H, W]`
+/// train on it (colour bilinear, [`resize_frame`]) as a `[1, 3, H, W]`
 /// ImageNet-normalised tensor, with the intrinsics of the resampled image
 /// (poses estimated with them are in the frame's camera).
 ///
@@ -37,8 +37,7 @@ pub fn frame_input(
     height: usize,
     device: &Device,
 ) -> Result<(Tensor<4>, Intrinsics), DatasetError> {
-    let window = [0.0, 0.0, frame.width() as f64, frame.height() as f64];
-    let crop = crop_frame(frame, window, width, height)?;
+    let crop = resize_frame(frame, width, height)?;
     let mut planes = Vec::with_capacity(3 * width * height);
     extend_imagenet_planes(&mut planes, &crop.rgb);
     let rgb = Tensor::<4>::from_data(TensorData::new(planes, [1, 3, height, width]), device);

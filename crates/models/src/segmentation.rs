@@ -16,7 +16,7 @@ use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 use posekit_data::DatasetError;
 use posekit_data::bop::Frame;
-use posekit_data::targets::crop_frame;
+use posekit_data::targets::{Crop, resize_frame};
 use posekit_nn::ConfigError;
 use posekit_nn::blocks::{ResizeMode, resize};
 use serde::{Deserialize, Serialize};
@@ -182,6 +182,19 @@ impl SegInputConfig {
         Ok(())
     }
 
+    /// `frame` resampled to the input size (colour bilinear, depth and
+    /// masks nearest) and its depth channel ([`Self::encode_depth`]).
+    ///
+    /// # Errors
+    /// A colour image of another size than the depth image, or one that
+    /// cannot be resampled.
+    pub fn resample(&self, frame: &Frame) -> Result<(Crop, Vec<f32>), DatasetError> {
+        frame.check_sizes()?;
+        let crop = resize_frame(frame, self.width, self.height)?;
+        let depth = self.encode_depth(&crop.depth.data, frame.depth_scale.metres_per_unit);
+        Ok((crop, depth))
+    }
+
     /// The network's depth channel of a raw depth map: `(z − offset) /
     /// scale`, 0 where there is no depth.
     pub fn encode_depth(&self, raw: &[u16], metres_per_unit: f64) -> Vec<f32> {
@@ -210,18 +223,10 @@ pub fn frame_input(
     input: &SegInputConfig,
     device: &Device,
 ) -> Result<(Tensor<4>, Tensor<4>), DatasetError> {
-    frame.check_sizes()?;
-    let (w, h) = (frame.width(), frame.height());
-    let crop = crop_frame(
-        frame,
-        [0.0, 0.0, w as f64, h as f64],
-        input.width,
-        input.height,
-    )?;
+    let (crop, depth) = input.resample(frame)?;
     let (iw, ih) = (input.width, input.height);
     let mut rgb = Vec::with_capacity(3 * iw * ih);
     extend_imagenet_planes(&mut rgb, &crop.rgb);
-    let depth = input.encode_depth(&crop.depth.data, frame.depth_scale.metres_per_unit);
     Ok((
         Tensor::from_data(TensorData::new(rgb, [1, 3, ih, iw]), device),
         Tensor::from_data(TensorData::new(depth, [1, 1, ih, iw]), device),

@@ -166,7 +166,7 @@ impl LookAlikeClassifier for TrainedClassifier {
         masks: &[&Mask],
         device: &Device,
     ) -> Result<Vec<Option<(u32, f64)>>> {
-        Ok(self.classify_masks(&view.frame(Vec::new()), masks, device)?)
+        Ok(self.classify_masks(view, masks, device)?)
     }
 }
 

@@ -23,6 +23,7 @@ use posekit_geometry::{Intrinsics, Pose};
 use rand::{RngExt, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
+use super::scene::gaussian;
 use crate::error::{DatasetError, Result};
 
 /// How a frame's objects are chosen and posed.
@@ -484,10 +485,4 @@ impl YcbvPlacement {
         }
         (placed, Backdrop::Plane([0.0, b, d]))
     }
-}
-
-fn gaussian(rng: &mut StdRng) -> f64 {
-    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
-    let u2: f64 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }

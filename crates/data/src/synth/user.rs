@@ -9,9 +9,9 @@ use posekit_geometry::LengthUnit;
 
 use super::meshes::{ProceduralObject, Symmetry};
 use crate::bop::read_models_info;
-use crate::error::{DatasetError, Result, read_bytes};
+use crate::error::{DatasetError, Result};
 use crate::image_io::read_rgb;
-use crate::ply::parse_ply;
+use crate::ply::read_ply;
 
 /// The objects of the BOP models folder `dir` (or of `dir/models` when
 /// `dir` is a dataset root): every `obj_NNNNNN.ply`, in id order, named by
@@ -24,8 +24,8 @@ use crate::ply::parse_ply;
 /// A folder without meshes; a mesh that cannot be read, has no faces or a
 /// non-finite vertex, or whose size says it is not in millimetres; a
 /// texture image (`comment TextureFile NAME`, beside the mesh) that is
-/// missing, or without per-vertex texture coordinates, or per-face ones
-/// (`texcoord`); a `models_info.json` that cannot be read or whose
+/// missing, or without per-vertex texture coordinates (per-face
+/// `texcoord` ones are not read); a `models_info.json` that cannot be read or whose
 /// diameter disagrees with the mesh.
 pub fn load_bop_models(dir: &Path) -> Result<Vec<ProceduralObject>> {
     let dir = if dir.join("models").is_dir() {
@@ -61,25 +61,15 @@ pub fn load_bop_models(dir: &Path) -> Result<Vec<ProceduralObject>> {
         .into_iter()
         .map(|(id, path)| {
             let bad = |reason: String| DatasetError::format(&path, reason);
-            let bytes = read_bytes(&path)?;
-            let header = String::from_utf8_lossy(&bytes[..bytes.len().min(4096)]);
-            let header = header.split("end_header").next().unwrap_or_default();
-            if header.contains("property list") && header.contains(" texcoord") {
-                return Err(bad(
-                    "per-face texture coordinates (texcoord) are not rendered: give each \
-                     vertex its texture_u and texture_v (MeshLab: convert wedge to vertex \
-                     texture coordinates)"
-                        .into(),
-                ));
-            }
-            let mesh = parse_ply(&bytes, &path)?;
+            let mesh = read_ply(&path)?;
             let image = match &mesh.texture_file {
                 None => None,
                 Some(name) => {
                     if mesh.uvs.is_none() {
                         return Err(bad(format!(
                             "names the texture {name} but its vertices have no texture_u and \
-                             texture_v"
+                             texture_v (per-face texcoord is not rendered: MeshLab converts \
+                             wedge to vertex texture coordinates)"
                         )));
                     }
                     let file = path.parent().unwrap_or(Path::new(".")).join(name);

@@ -7,7 +7,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use posekit_data::DatasetError;
 use posekit_data::bop::{Frame, Instance};
 use posekit_data::image_io::{DepthImage, Mask, RgbImage};
-use posekit_data::targets::crop_frame;
+use posekit_data::targets::resize_frame;
 use posekit_geometry::{DepthScale, Intrinsics, Pose};
 use serde::Deserialize;
 
@@ -189,7 +189,7 @@ pub fn pose_of_mask(
         instances: vec![Instance::of_mask(0, mask.clone())],
     };
     let (iw, ih) = (input.width, input.height);
-    let crop = crop_frame(&frame, [0.0, 0.0, w as f64, h as f64], iw, ih)?;
+    let crop = resize_frame(&frame, iw, ih)?;
     let Some(mask) = crop
         .masks
         .into_iter()

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use burn::tensor::{Device, Tensor, TensorData};
-use posekit_data::bop::{Frame, Instance};
+use posekit_data::bop::Instance;
 use posekit_data::image_io::Mask;
 use posekit_nn::ConfigError;
 use serde::{Deserialize, Serialize};
@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 use super::input::{ClassifierSample, CropConfig, crop_instance, depth_channels};
 use super::model::{RgbdClassifier, RgbdClassifierConfig};
 use crate::decode_error::{DecodeError, host_values};
+use crate::dense_pose::RgbdView;
 use crate::run::{RunError, RunFiles};
 
 /// The architecture fields of [`RgbdClassifierConfig`] that a run sets
@@ -167,7 +168,8 @@ struct SavedNetwork {
 /// // (here the dataset's) come from a segmentation.
 /// let trained = Trained::load(Path::new("runs/cls"), &device)?;
 /// let masks: Vec<_> = frame.instances.iter().filter_map(|i| i.mask_visib.as_ref()).collect();
-/// for (mask, found) in masks.iter().zip(trained.classify_masks(&frame, &masks, &device)?) {
+/// let view = posekit_models::dense_pose::RgbdView::of(&frame);
+/// for (mask, found) in masks.iter().zip(trained.classify_masks(&view, &masks, &device)?) {
 ///     println!("{} pixels: {found:?}", mask.count());
 /// }
 /// # Ok(())
@@ -217,23 +219,23 @@ impl Trained {
         predict(&self.model, crops, self.crop.crop_size, device)
     }
 
-    /// The object shown under each mask of `frame` (whose instances are
-    /// ignored) and its probability, or `None` where a region is too small
-    /// or too occluded to crop.
+    /// The object shown under each mask of `view` and its probability, or
+    /// `None` where a region is too small or too occluded to crop.
     ///
     /// # Errors
-    /// A mask of another size than the frame; outputs that cannot be read.
+    /// A mask of another size than the view; outputs that cannot be read.
     pub fn classify_masks(
         &self,
-        frame: &Frame,
+        view: &RgbdView<'_>,
         masks: &[&Mask],
         device: &Device,
     ) -> Result<Vec<Option<(u32, f64)>>, RunError> {
-        let mut frame = frame.clone();
-        frame.instances = masks
-            .iter()
-            .map(|m| Instance::of_mask(0, (*m).clone()))
-            .collect();
+        let frame = view.frame(
+            masks
+                .iter()
+                .map(|m| Instance::of_mask(0, (*m).clone()))
+                .collect(),
+        );
         let mut crops = Vec::new();
         let mut slots = Vec::new();
         for k in 0..masks.len() {

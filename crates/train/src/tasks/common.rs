@@ -123,12 +123,7 @@ pub(crate) fn resample_frame<T>(
         &posekit_geometry::Intrinsics,
     ) -> Option<T>,
 ) -> crate::Result<ResampledFrame<T>> {
-    let crop = posekit_data::targets::crop_frame(
-        frame,
-        [0.0, 0.0, frame.width() as f64, frame.height() as f64],
-        width,
-        height,
-    )?;
+    let crop = posekit_data::targets::resize_frame(frame, width, height)?;
     let mut instance_map = vec![0u8; width * height];
     let mut kept = Vec::new();
     for (inst, mask) in frame.instances.iter().zip(&crop.masks) {

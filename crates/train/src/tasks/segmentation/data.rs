@@ -5,7 +5,7 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use posekit_data::augment::{PhotometricConfig, photometric};
 use posekit_data::bop::{BopDataset, Frame};
 use posekit_data::image_io::RgbImage;
-use posekit_data::targets::{crop_frame, label_map};
+use posekit_data::targets::label_map;
 use posekit_models::segmentation::SegInputConfig;
 use rand::{RngExt, rngs::StdRng};
 use serde::{Deserialize, Serialize};
@@ -104,14 +104,8 @@ impl SegDataset {
         input: &SegInputConfig,
         keep_full: bool,
     ) -> Result<()> {
-        frame.check_sizes()?;
+        let (crop, depth) = input.resample(frame)?;
         let (w, h) = (frame.width(), frame.height());
-        let crop = crop_frame(
-            frame,
-            [0.0, 0.0, w as f64, h as f64],
-            input.width,
-            input.height,
-        )?;
         let mut labels = vec![0u8; input.width * input.height];
         for (inst, mask) in frame.instances.iter().zip(&crop.masks) {
             let c = self.class_of(inst.obj_id);
@@ -121,7 +115,6 @@ impl SegDataset {
                 }
             }
         }
-        let depth = input.encode_depth(&crop.depth.data, frame.depth_scale.metres_per_unit);
         let full_labels = keep_full.then(|| label_map(frame, |id| self.class_of(id)));
         self.frames.push(SegFrame {
             rgb: crop.rgb,
