@@ -74,6 +74,8 @@ fn declared_symmetries_leave_the_picture_unchanged() {
         (BuiltinObject::Box, half_turns.to_vec()),
         (BuiltinObject::Cylinder, vec![segment]),
         (BuiltinObject::Cone, vec![segment]),
+        (BuiltinObject::Torus, half_turns.to_vec()),
+        (BuiltinObject::Cup, vec![half_turns[2]]),
     ] {
         let g = generator(object);
         for r in views() {
@@ -90,8 +92,8 @@ fn declared_symmetries_leave_the_picture_unchanged() {
     }
 }
 
-#[test]
-fn no_candidate_rotation_leaves_an_asymmetric_object_unchanged() {
+/// Turns about the axes and diagonals by a quarter, a third and a half.
+fn candidates() -> Vec<Rotation3<f64>> {
     let mut candidates: Vec<Rotation3<f64>> = Vec::new();
     for axis in [
         Vector3::x(),
@@ -104,29 +106,105 @@ fn no_candidate_rotation_leaves_an_asymmetric_object_unchanged() {
             candidates.push(turn(axis, angle));
         }
     }
-    for object in BuiltinObject::ASYMMETRIC {
-        let g = generator(object);
-        let declared = &g.models_info().unwrap()[&1];
+    candidates
+}
+
+/// Whether the object's declared symmetries include `s`, or (for a
+/// continuous one) its axis is `s`'s.
+fn declares(g: &SyntheticGenerator, s: &Rotation3<f64>) -> bool {
+    let info = &g.models_info().unwrap()[&1];
+    let discrete = info.symmetries_discrete.iter().any(|m| {
+        let r = Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_fn(|i, j| m[4 * i + j]));
+        r.angle_to(s) < 1e-6
+    });
+    let continuous = info.symmetries_continuous.iter().any(|c| {
+        let axis = Vector3::from(c.axis).normalize();
+        s.axis().is_some_and(|a| a.dot(&axis).abs() > 1.0 - 1e-9)
+    });
+    discrete || continuous
+}
+
+/// Which views must show a turn that is not a symmetry.
+#[derive(Clone, Copy, PartialEq)]
+enum Shown {
+    /// At least one: the object is not symmetric under the turn, though a
+    /// view may hide what tells the two apart (a mug's handle behind it).
+    InSomeView,
+    /// Every one: no view is ambiguous.
+    InEveryView,
+}
+
+/// Every candidate turn that the object does not declare changes its
+/// picture clearly (its silhouette or its colours) in the views `shown`
+/// asks for.
+fn assert_only_declared_turns_leave_it_unchanged(object: BuiltinObject, shown: Shown) {
+    let g = generator(object);
+    let references: Vec<_> = views()
+        .into_iter()
+        .map(|r| (r, render(&g, &r, &Rotation3::identity())))
+        .collect();
+    for s in candidates().iter().filter(|s| !declares(&g, s)) {
+        let changes: Vec<(f64, f64)> = references
+            .iter()
+            .map(|(r, reference)| difference(reference, &render(&g, r, s)))
+            .collect();
+        // Either the silhouette or the colours change clearly.
+        let clear = |&(colour, iou): &(f64, f64)| colour > 12.0 || iou < 0.9;
+        let ok = match shown {
+            Shown::InSomeView => changes.iter().any(clear),
+            Shown::InEveryView => changes.iter().all(clear),
+        };
         assert!(
-            declared.symmetries_discrete.is_empty() && declared.symmetries_continuous.is_empty(),
+            ok,
+            "{}: a turn of {:.0}° about {:?} changes (colour, IoU) by {changes:.3?}",
+            object.name(),
+            s.angle().to_degrees(),
+            s.axis().map(|a| a.into_inner())
+        );
+    }
+}
+
+#[test]
+fn no_candidate_rotation_leaves_an_asymmetric_object_unchanged() {
+    for object in BuiltinObject::ASYMMETRIC {
+        let info = &generator(object).models_info().unwrap()[&1];
+        assert!(
+            info.symmetries_discrete.is_empty() && info.symmetries_continuous.is_empty(),
             "{}",
             object.name()
         );
-        for r in views() {
-            let reference = render(&g, &r, &Rotation3::identity());
-            for s in &candidates {
-                let (colour, iou) = difference(&reference, &render(&g, &r, s));
-                // Either the silhouette or the colours change clearly.
-                assert!(
-                    colour > 12.0 || iou < 0.9,
-                    "{}: a turn of {:.0}° about {:?} changes colour by {colour:.1} and \
-                     leaves IoU {iou:.3}",
-                    object.name(),
-                    s.angle().to_degrees(),
-                    s.axis().map(|a| a.into_inner())
-                );
-            }
-        }
+        assert_only_declared_turns_leave_it_unchanged(object, Shown::InEveryView);
+    }
+}
+
+#[test]
+fn the_default_objects_declare_every_candidate_turn_that_leaves_them_unchanged() {
+    for object in BuiltinObject::ALL {
+        assert_only_declared_turns_leave_it_unchanged(object, Shown::InSomeView);
+    }
+}
+
+#[test]
+fn the_l_brackets_arm_swap_keeps_its_outline_but_not_its_marble() {
+    // The bracket's arms are both 8 cm long, so the half turn about the
+    // diagonal through its inner corner edge swaps them: the same solid.
+    // The marble texture is what tells the arms apart.
+    let g = generator(BuiltinObject::LBracket);
+    let axis = Unit::new_normalize(Vector3::new(1.0, 0.0, 1.0));
+    let turn = Rotation3::from_axis_angle(&axis, PI);
+    let corner = Vector3::new(-0.04, 0.0, -0.01);
+    let swap = Pose::new(turn, corner - turn * corner);
+    for r in views() {
+        let at = |s: &Pose| {
+            let pose = Pose::new(r, Vector3::new(0.0, 0.0, 0.35)).compose(s);
+            g.render_placed(0, 0, &[(0, pose)]).unwrap()
+        };
+        let (colour, iou) = difference(&at(&Pose::identity()), &at(&swap));
+        assert!(iou > 0.97, "the swap changes the outline: IoU {iou:.3}");
+        assert!(
+            colour > 12.0,
+            "the marble hides the swap: colour {colour:.1}"
+        );
     }
 }
 

@@ -60,10 +60,11 @@ impl Texture {
         match *self {
             Texture::Solid(c) => c,
             Texture::StripesZ { period_m, colors } => {
-                colors[((p.z / period_m).floor().rem_euclid(2.0)) as usize]
+                colors[(cell_index(p.z / period_m).rem_euclid(2.0)) as usize]
             }
             Texture::Checker { cell_m, colors } => {
-                let s = (p.x / cell_m).floor() + (p.y / cell_m).floor() + (p.z / cell_m).floor();
+                let s =
+                    cell_index(p.x / cell_m) + cell_index(p.y / cell_m) + cell_index(p.z / cell_m);
                 colors[s.rem_euclid(2.0) as usize]
             }
             Texture::Axes { scale_m, channels } => {
@@ -78,6 +79,14 @@ impl Texture {
             }
         }
     }
+}
+
+/// The cell a coordinate (in cells) falls in. A face that lies on a cell
+/// boundary (the cup's base and rim are whole cells from its centre) reads
+/// as the cell above it, one colour, instead of whichever side the
+/// rounding of each pixel's interpolated position lands on.
+fn cell_index(a: f64) -> f64 {
+    (a + 1e-9).floor()
 }
 
 /// Declared symmetry of an object (what `models_info.json` lists).
@@ -117,15 +126,17 @@ pub enum BuiltinObject {
     Cylinder,
     /// r = 4 cm, h = 9 cm cone, one colour: continuous symmetry about z.
     Cone,
-    /// R = 4 cm, r = 1.2 cm torus with a checker texture: no symmetry.
+    /// R = 4 cm, r = 1.2 cm torus with a 3-D checker texture: discrete
+    /// symmetry (180° about x, y and z; a half turn keeps the checker's
+    /// parity).
     Torus,
     /// An L-shaped bracket with marbled texture: no symmetry.
     LBracket,
     /// A mug (cylinder shell with a handle), checker texture shared with
     /// `Cup`: no symmetry.
     Mug,
-    /// The mug without its handle, same texture: the checker makes it
-    /// asymmetric too.
+    /// The mug without its handle, same texture: discrete symmetry (180°
+    /// about z; the checker breaks every other turn about its axis).
     Cup,
     /// A power drill: a body, a handle below its back half and a chuck at
     /// the front, coloured by position ([`Texture::Axes`]): no symmetry in
@@ -207,9 +218,11 @@ impl BuiltinObject {
 
     /// Builds the object with about `detail` segments around curved parts
     /// (triangle counts grow with `detail²`: the mug has about 3.3k at 24
-    /// and 9–10k at 40).
+    /// and 9–10k at 40). `detail` is rounded up to an even count, at least
+    /// 8, so that the declared half turns map the tessellated surface onto
+    /// itself.
     pub fn build(self, detail: usize) -> ProceduralObject {
-        let n = detail.max(8);
+        let n = detail.max(8).div_ceil(2) * 2;
         let mug_texture = Texture::Checker {
             cell_m: 0.015,
             colors: [[0.85, 0.15, 0.1], [0.95, 0.9, 0.8]],
@@ -223,14 +236,10 @@ impl BuiltinObject {
                     n / 4,
                     true,
                 );
-                let half_turns = [Vector3::x_axis(), Vector3::y_axis(), Vector3::z_axis()]
-                    .into_iter()
-                    .map(|a| Pose::new(Rotation3::from_axis_angle(&a, PI), Vector3::zeros()))
-                    .collect();
                 (
                     m.finish(),
                     Texture::Solid([1.0, 1.0, 1.0]),
-                    Symmetry::Discrete(half_turns),
+                    half_turns(&[Vector3::x_axis(), Vector3::y_axis(), Vector3::z_axis()]),
                 )
             }
             BuiltinObject::Cylinder => {
@@ -267,7 +276,7 @@ impl BuiltinObject {
                         cell_m: 0.012,
                         colors: [[0.6, 0.2, 0.7], [0.9, 0.9, 0.9]],
                     },
-                    Symmetry::None,
+                    half_turns(&[Vector3::x_axis(), Vector3::y_axis(), Vector3::z_axis()]),
                 )
             }
             BuiltinObject::LBracket => {
@@ -319,7 +328,11 @@ impl BuiltinObject {
                         *p = place * *p + Vector3::new(0.05, 0.0, 0.0);
                     }
                 }
-                (m.finish(), mug_texture, Symmetry::None)
+                let symmetry = match self {
+                    BuiltinObject::Cup => half_turns(&[Vector3::z_axis()]),
+                    _ => Symmetry::None,
+                };
+                (m.finish(), mug_texture, symmetry)
             }
             BuiltinObject::Drill => {
                 let mut m = MeshBuilder::default();
@@ -424,6 +437,15 @@ fn along_y() -> Rotation3<f64> {
 
 fn axes_texture(scale_m: f64, channels: [usize; 3]) -> Texture {
     Texture::Axes { scale_m, channels }
+}
+
+/// The half turns about `axes` through the origin.
+fn half_turns(axes: &[nalgebra::Unit<Vector3<f64>>]) -> Symmetry {
+    Symmetry::Discrete(
+        axes.iter()
+            .map(|a| Pose::new(Rotation3::from_axis_angle(a, PI), Vector3::zeros()))
+            .collect(),
+    )
 }
 
 fn z_axis_symmetry() -> Symmetry {
