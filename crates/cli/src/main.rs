@@ -153,6 +153,11 @@ struct DoctorArgs {
     /// Also write the report as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Exit 0 when nothing failed but some checks could not run on every
+    /// item (by default that exits with status 3: a dataset without masks
+    /// or meshes was not checked, which is not a pass).
+    #[arg(long)]
+    allow_incomplete: bool,
 }
 
 /// The arguments of `posekit convert`.

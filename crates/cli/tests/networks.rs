@@ -71,6 +71,19 @@ fn ran_in(case: &Case, dir: tempfile::TempDir) -> Ran {
             .map(|&a| if a == "{config}" { s(&config) } else { a }),
     );
     let info = ok(&args);
+    // The run's own config.json is a settings file too: `info` reads the
+    // same network from it as from the settings the run was trained with.
+    let info_with = |settings: &Path| {
+        let mut args = vec!["info", case.model, "--config", s(settings)];
+        args.extend(case.info.iter().take_while(|&&a| a != "--config"));
+        ok(&args)
+    };
+    assert_eq!(
+        info_with(&run.join("config.json")),
+        info_with(&config),
+        "{}: info --config RUN/config.json",
+        case.model
+    );
     for want in case.info_has {
         assert!(
             info.contains(want),

@@ -108,10 +108,16 @@ pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>> {
     })
 }
 
-/// Reads a UTF-8 text file, naming it in the error.
+/// Reads a UTF-8 text file, naming it in the error; a byte-order mark is
+/// skipped.
 pub(crate) fn read_text(path: &Path) -> Result<String> {
     let bytes = read_bytes(path)?;
-    String::from_utf8(bytes).map_err(|e| DatasetError::format(path, format!("not UTF-8 text: {e}")))
+    let text = String::from_utf8(bytes)
+        .map_err(|e| DatasetError::format(path, format!("not UTF-8 text: {e}")))?;
+    Ok(match text.strip_prefix('\u{feff}') {
+        Some(rest) => rest.to_string(),
+        None => text,
+    })
 }
 
 /// Writes a file atomically (temporary file in the same folder, then

@@ -85,57 +85,71 @@ pub fn line_plot(path: &Path, spec: &PlotSpec<'_>, series: &[Series]) -> Result<
     if y1 - y0 < 1e-12 {
         y1 = y0 + y0.abs().max(1e-3);
     }
-    let root = BitMapBackend::new(path, (800, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(&e))?;
-    let mut builder = ChartBuilder::on(&root);
-    builder
-        .caption(spec.title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70);
-    macro_rules! draw {
-        ($chart:expr) => {{
-            let mut chart = $chart;
-            chart
-                .configure_mesh()
-                .x_desc(spec.x_label)
-                .y_desc(spec.y_label)
-                .label_style(("sans-serif", 14))
-                .draw()
-                .map_err(|e| err(&e))?;
-            for (i, (s, pts)) in series.iter().zip(&finite).enumerate() {
-                let color = PALETTE[i % PALETTE.len()];
+    // Drawn in memory and saved by `image`, so that a path that cannot be
+    // written gets the file system's own error.
+    let (width, height) = (800u32, 500u32);
+    let mut pixels = vec![0u8; (width * height * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, (width, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(&e))?;
+        let mut builder = ChartBuilder::on(&root);
+        builder
+            .caption(spec.title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70);
+        macro_rules! draw {
+            ($chart:expr) => {{
+                let mut chart = $chart;
                 chart
-                    .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))
-                    .map_err(|e| err(&e))?
-                    .label(s.name.clone())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
-                    });
-            }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 14))
-                .draw()
+                    .configure_mesh()
+                    .x_desc(spec.x_label)
+                    .y_desc(spec.y_label)
+                    .label_style(("sans-serif", 14))
+                    .draw()
+                    .map_err(|e| err(&e))?;
+                for (i, (s, pts)) in series.iter().zip(&finite).enumerate() {
+                    let color = PALETTE[i % PALETTE.len()];
+                    chart
+                        .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))
+                        .map_err(|e| err(&e))?
+                        .label(s.name.clone())
+                        .legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+                        });
+                }
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .label_font(("sans-serif", 14))
+                    .draw()
+                    .map_err(|e| err(&e))?;
+            }};
+        }
+        if spec.log_y {
+            let c = builder
+                .build_cartesian_2d(x0..x1, (y0 * 0.9..y1 * 1.1).log_scale())
                 .map_err(|e| err(&e))?;
-        }};
+            draw!(c);
+        } else {
+            let pad = (y1 - y0) * 0.05;
+            let c = builder
+                .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))
+                .map_err(|e| err(&e))?;
+            draw!(c);
+        }
+        root.present().map_err(|e| err(&e))?;
     }
-    if spec.log_y {
-        let c = builder
-            .build_cartesian_2d(x0..x1, (y0 * 0.9..y1 * 1.1).log_scale())
-            .map_err(|e| err(&e))?;
-        draw!(c);
-    } else {
-        let pad = (y1 - y0) * 0.05;
-        let c = builder
-            .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))
-            .map_err(|e| err(&e))?;
-        draw!(c);
-    }
-    root.present().map_err(|e| err(&e))?;
-    Ok(())
+    let image = image::RgbImage::from_raw(width, height, pixels)
+        .ok_or_else(|| err(&"the drawing has the wrong size"))?;
+    image.save(path).map_err(|e| match e {
+        image::ImageError::IoError(source) => TrainError::Io {
+            path: path.to_path_buf(),
+            source,
+        },
+        other => err(&other),
+    })
 }
 
 #[cfg(test)]

@@ -8,6 +8,12 @@
 use std::io::{IsTerminal, Write};
 use std::time::{Duration, Instant};
 
+/// Writes one line to standard error; a closed standard error drops it
+/// (where `eprintln!` would panic).
+pub(crate) fn note(line: std::fmt::Arguments<'_>) {
+    let _ = writeln!(std::io::stderr().lock(), "{line}");
+}
+
 /// Prints training progress.
 #[derive(Debug)]
 pub struct Progress {

@@ -31,9 +31,16 @@ pub fn merged_over<T: Serialize + DeserializeOwned>(base: &T, partial: Value) ->
         reason: format!("the defaults do not serialise: {e}"),
     })?;
     merge(&mut base, partial, "")?;
-    serde_json::from_value(base).map_err(|e| TrainError::Config {
-        field: "settings".into(),
-        reason: e.to_string(),
+    serde_path_to_error::deserialize(base).map_err(|e| {
+        let field = e.path().to_string();
+        TrainError::Config {
+            field: if field == "." {
+                "settings".into()
+            } else {
+                field
+            },
+            reason: e.into_inner().to_string(),
+        }
     })
 }
 
@@ -136,9 +143,14 @@ mod tests {
             e.contains("inner.c") && e.contains("known here: a, b"),
             "{e}"
         );
+        // A value of the wrong type names its key.
         let e = from_partial::<Outer>(serde_json::json!({"name": 5}))
             .unwrap_err()
             .to_string();
-        assert!(e.contains("invalid type"), "{e}");
+        assert!(e.starts_with("config name: invalid type"), "{e}");
+        let e = from_partial::<Outer>(serde_json::json!({"inner": {"b": "x"}}))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("config inner.b: invalid type"), "{e}");
     }
 }

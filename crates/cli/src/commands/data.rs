@@ -1,12 +1,13 @@
 //! `posekit synth`, `doctor` and `convert`.
 
+use posekit_data::doctor::Verdict;
 use posekit_data::synth::meshes::BuiltinObject;
 use posekit_data::synth::user::load_bop_models;
 use posekit_data::synth::{SynthConfig, SyntheticGenerator, check_split_name};
 use std::process::ExitCode;
 
-use super::{Failure, Message, fail, settings_over, write_file};
-use crate::out::say;
+use super::{Failure, Message, NOT_A_RESULT, fail, settings_over, write_file};
+use crate::out::{say, warn_line};
 use crate::{ConvertArgs, DoctorArgs, SourceFormat, SynthArgs, SynthPreset};
 
 pub fn synth(args: SynthArgs) -> Result<ExitCode, Failure> {
@@ -23,6 +24,9 @@ pub fn synth(args: SynthArgs) -> Result<ExitCode, Failure> {
         models,
         overwrite,
     } = args;
+    if object.is_some() && !matches!(preset, SynthPreset::Linemod) {
+        return fail("--object: only --preset linemod has a target object");
+    }
     let base = match preset {
         SynthPreset::Classic => SynthConfig::default(),
         // clap requires --object with this preset.
@@ -56,6 +60,19 @@ pub fn synth(args: SynthArgs) -> Result<ExitCode, Failure> {
             })
             .collect::<Result<_, _>>()?;
     }
+    if let (Some(target), None) = (&object, &models)
+        && !c.objects.iter().any(|o| o.name() == target)
+    {
+        return fail(format!(
+            "--object: `{target}` is not among the objects drawn ({}); name it in --objects \
+             too, or pick one of those",
+            c.objects
+                .iter()
+                .map(|o| o.name())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
     let generator = match models {
         Some(dir) => SyntheticGenerator::with_objects(c, load_bop_models(&dir)?)?,
         None => SyntheticGenerator::new(c)?,
@@ -85,7 +102,12 @@ pub fn synth(args: SynthArgs) -> Result<ExitCode, Failure> {
 }
 
 pub fn doctor(args: DoctorArgs) -> Result<ExitCode, Failure> {
-    let DoctorArgs { data, dir, json } = args;
+    let DoctorArgs {
+        data,
+        dir,
+        json,
+        allow_incomplete,
+    } = args;
     let dir = data
         .or(dir)
         .ok_or_else(|| Message("--data: the dataset root is missing".into()))?;
@@ -94,10 +116,18 @@ pub fn doctor(args: DoctorArgs) -> Result<ExitCode, Failure> {
     if let Some(p) = json {
         write_file(&p, &report.to_json())?;
     }
-    Ok(if report.passed() {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::FAILURE
+    Ok(match report.verdict {
+        Verdict::Passed => ExitCode::SUCCESS,
+        Verdict::Incomplete if allow_incomplete => ExitCode::SUCCESS,
+        Verdict::Incomplete => {
+            warn_line!(
+                "error: {}: some checks could not run on every item (listed under \"Not checked\"); \
+                 --allow-incomplete accepts it",
+                dir.display()
+            );
+            ExitCode::from(NOT_A_RESULT)
+        }
+        Verdict::Failed => ExitCode::FAILURE,
     })
 }
 

@@ -6,7 +6,7 @@ pub mod predict;
 pub mod report;
 pub mod train;
 
-use crate::out::say;
+use crate::out::{say, warn_line};
 use posekit_train::tasks::dense_pose::{DensePoseArch, DensePoseRun};
 use posekit_train::tasks::rgbd_classifier::{ClassifierDataset, TrainedClassifier};
 use posekit_train::tasks::segmentation::{SegmentationRun, SegmenterConfig};
@@ -49,6 +49,12 @@ fn parse_device(device: &str) -> Result<burn::tensor::Device, Failure> {
 }
 
 pub(crate) type Failure = Box<dyn std::error::Error>;
+
+/// The exit status of a command that ran but whose outcome is not a usable
+/// result (documented in each command's `--help`): `eval` when no estimate
+/// matched a ground-truth instance, `doctor` when some checks could not
+/// run.
+pub const NOT_A_RESULT: u8 = 3;
 
 /// The classifier of run directory `run` on device `device` (as the user
 /// spelled it), with the crops of BOP split `split` of `data`.
@@ -101,17 +107,60 @@ where
     };
     let text =
         std::fs::read_to_string(path).map_err(|e| Message(format!("{}: {e}", path.display())))?;
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let is_toml = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("toml"));
     let value: serde_json::Value = if is_toml {
-        toml::from_str(&text)
-            .map_err(|e| Message(format!("{}: {}", path.display(), e.message())))?
+        toml::from_str(text).map_err(|e| Message(format!("{}: {}", path.display(), e.message())))?
     } else {
-        serde_json::from_str(&text).map_err(|e| Message(format!("{}: {e}", path.display())))?
+        serde_json::from_str(text).map_err(|e| Message(format!("{}: {e}", path.display())))?
     };
+    let value = run_settings(&base, value, path)?;
     posekit_train::settings::merged_over(&base, value)
         .map_err(|e| Box::new(Message(format!("{}: {e}", path.display()))) as Failure)
+}
+
+/// A run's saved `config.json` (`{"task": …, "train": …}`) as the settings
+/// it was trained with: the task section with the training settings as its
+/// `train`. What the run derived from its data (the object ids of its
+/// classes, say) is not a setting; it is dropped, with a note, and the new
+/// run derives it again. Any other file is returned as it is.
+fn run_settings<T: serde::Serialize>(
+    base: &T,
+    value: serde_json::Value,
+    path: &Path,
+) -> Result<serde_json::Value, Failure> {
+    let base = serde_json::to_value(base)?;
+    let (Some(known), serde_json::Value::Object(file)) = (base.as_object(), &value) else {
+        return Ok(value);
+    };
+    let saved_run = file.len() == 2
+        && !known.contains_key("task")
+        && file.get("task").is_some_and(|t| t.is_object())
+        && file.get("train").is_some_and(|t| t.is_object());
+    if !saved_run {
+        return Ok(value);
+    }
+    let mut settings = file["task"].as_object().cloned().unwrap_or_default();
+    let derived: Vec<String> = settings
+        .keys()
+        .filter(|k| !known.contains_key(*k))
+        .cloned()
+        .collect();
+    for k in &derived {
+        settings.remove(k);
+    }
+    if !derived.is_empty() {
+        warn_line!(
+            "note: {} is a run's saved configuration; what it derived from its data ({}) is \
+             derived again",
+            path.display(),
+            derived.join(", ")
+        );
+    }
+    settings.insert("train".into(), file["train"].clone());
+    Ok(serde_json::Value::Object(settings))
 }
 
 fn write_file(path: &Path, text: &str) -> Result<(), Failure> {

@@ -9,7 +9,8 @@ use posekit_train::tasks::ssd::SsdRun;
 use std::process::ExitCode;
 
 use super::{
-    Failure, Message, classifier_on_split, fail, print_summary, settings_or_default, write_file,
+    Failure, Message, NOT_A_RESULT, classifier_on_split, fail, print_summary, settings_or_default,
+    write_file,
 };
 use crate::out::{say, say_part, warn_line};
 use crate::{EvalArgs, EvalClassifierArgs, InfoArgs};
@@ -39,10 +40,6 @@ pub fn eval_classifier(args: EvalClassifierArgs) -> Result<ExitCode, Failure> {
     }
     Ok(ExitCode::SUCCESS)
 }
-
-/// `posekit eval`'s exit status when no estimate matched (documented in
-/// its `--help`).
-pub const NOTHING_MATCHED: u8 = 3;
 
 pub fn eval(args: EvalArgs) -> Result<ExitCode, Failure> {
     let EvalArgs {
@@ -76,7 +73,7 @@ pub fn eval(args: EvalArgs) -> Result<ExitCode, Failure> {
              --allow-unmatched accepts it",
             results.display()
         );
-        return Ok(ExitCode::from(NOTHING_MATCHED));
+        return Ok(ExitCode::from(NOT_A_RESULT));
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -14,10 +14,10 @@ use posekit_train::tasks::ssd::{SsdRun, SsdRunResult};
 use posekit_train::{Output, TrainConfig, TrainState};
 
 use super::{
-    Failure, output_of, override_splits, override_training, run_summary, settings_or_default,
+    Failure, fail, output_of, override_splits, override_training, run_summary, settings_or_default,
 };
 use crate::TrainArgs;
-use crate::out::say;
+use crate::out::{say, warn_line};
 
 /// A network's run as `posekit train` handles it.
 pub(crate) trait CliRun: serde::Serialize + serde::de::DeserializeOwned + Default {
@@ -185,12 +185,41 @@ where
     }
 }
 
+/// The training split must be in `data`; a validation split that is not
+/// means training without validation, which the command says, naming the
+/// flag and the setting that choose it.
+fn check_splits(data: &Path, train: &str, valid: &str) -> Result<(), Failure> {
+    let splits = posekit_data::bop::BopDataset::open(data)?.splits()?;
+    let have = |s: &str| splits.iter().any(|x| x == s);
+    let listed = if splits.is_empty() {
+        "none".to_string()
+    } else {
+        splits.join(", ")
+    };
+    if !have(train) {
+        return fail(format!(
+            "--train-split: {} has no split `{train}` (its splits: {listed}); the flag or the \
+             config's `train_split` names it",
+            data.display()
+        ));
+    }
+    if !have(valid) {
+        warn_line!(
+            "note: {} has no split `{valid}` (--val-split, or the config's `valid_split`): \
+             training without validation; the latest checkpoint is also the best",
+            data.display()
+        );
+    }
+    Ok(())
+}
+
 /// Trains run type `R` as `args` ask.
 pub(crate) fn train_run<R: CliRun>(args: TrainArgs) -> Result<ExitCode, Failure> {
     let mut run: R = settings_or_default(args.config.as_deref())?;
     let (train, train_split, valid_split) = run.settings();
     override_training(train, args.device.as_deref(), args.epochs, args.seed)?;
     override_splits(train_split, valid_split, args.train_split, args.val_split);
+    check_splits(&args.data, train_split, valid_split)?;
     let outcome = run.fit(&args.data, &args.out, args.resume, output_of(args.plain))?;
     say!("{}", R::summary(&outcome, &args.out));
     Ok(ExitCode::SUCCESS)

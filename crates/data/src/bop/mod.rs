@@ -274,9 +274,12 @@ impl GtInfo {
     }
 }
 
+/// Reads a JSON file; a UTF-8 byte-order mark (as some Windows tools
+/// write) is skipped.
 fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     let bytes = read_bytes(path)?;
-    serde_json::from_slice(&bytes)
+    let text = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(&bytes);
+    serde_json::from_slice(text)
         .map_err(|e| DatasetError::format(path, format!("invalid JSON: {e}")))
 }
 
@@ -425,8 +428,23 @@ impl BopDataset {
         Ok(out)
     }
 
-    /// Scene ids of a split (numeric sub-folders).
+    /// Scene ids of a split (numeric sub-folders). A split that is not
+    /// there is an error that lists the splits that are.
     pub fn scene_ids(&self, split: &str) -> Result<Vec<u32>> {
+        if !self.root.join(split).is_dir() {
+            let splits = self.splits().unwrap_or_default();
+            return Err(DatasetError::missing(
+                &self.root,
+                format!(
+                    "split folder `{split}` (its splits: {})",
+                    if splits.is_empty() {
+                        "none".to_string()
+                    } else {
+                        splits.join(", ")
+                    }
+                ),
+            ));
+        }
         let mut ids: Vec<u32> = list_dir(&self.root.join(split))?
             .into_iter()
             .filter(|(_, is_dir)| *is_dir)
@@ -475,7 +493,8 @@ fn list_dir(dir: &Path) -> Result<Vec<(String, bool)>> {
     let mut out = Vec::new();
     for entry in std::fs::read_dir(dir).map_err(io)? {
         let entry = entry.map_err(io)?;
-        let is_dir = entry.file_type().map_err(io)?.is_dir();
+        // A link to a folder counts as one (datasets assembled from links).
+        let is_dir = entry.path().is_dir();
         out.push((entry.file_name().to_string_lossy().into_owned(), is_dir));
     }
     Ok(out)
@@ -617,11 +636,15 @@ impl BopScene {
             .collect()
     }
 
-    fn image_path(&self, folder: &str, im_id: u32) -> Option<PathBuf> {
-        ["png", "jpg", "tif"]
-            .iter()
-            .map(|ext| self.dir.join(folder).join(format!("{im_id:06}.{ext}")))
-            .find(|p| p.exists())
+    /// The image `im_id` of `folder` (`rgb`), with whichever extension the
+    /// dataset uses: PNG, JPEG or TIFF, in lower or upper case.
+    pub(crate) fn image_path(&self, folder: &str, im_id: u32) -> Option<PathBuf> {
+        [
+            "png", "jpg", "jpeg", "tif", "tiff", "PNG", "JPG", "JPEG", "TIF", "TIFF",
+        ]
+        .iter()
+        .map(|ext| self.dir.join(folder).join(format!("{im_id:06}.{ext}")))
+        .find(|p| p.exists())
     }
 
     /// Loads a frame with its masks (where present). Fails on missing or
@@ -640,7 +663,10 @@ impl BopScene {
             .depth()
             .map_err(|r| DatasetError::format(&cam_path, format!("image {im_id}: {r}")))?;
         let rgb_path = self.image_path("rgb", im_id).ok_or_else(|| {
-            DatasetError::missing(self.dir.join("rgb"), format!("{im_id:06}.png or .jpg"))
+            DatasetError::missing(
+                self.dir.join("rgb"),
+                format!("{im_id:06}.png (or .jpg, .tif)"),
+            )
         })?;
         let rgb = read_rgb(&rgb_path)?;
         let depth_path = self.dir.join("depth").join(format!("{im_id:06}.png"));

@@ -3,6 +3,15 @@
 //! axes, pose conventions or broken annotations show up before training.
 //!
 //! Checks (see `datasets-spec/doctor.md` for thresholds and what each catches):
+//! - `frames`: the dataset has frames to check at all;
+//! - `files`: every file the dataset names can be read (scene JSON files,
+//!   images, masks, meshes): an unreadable one is a failure that names it,
+//!   and the doctor goes on with the rest;
+//! - `coverage`: the files agree with each other: every image of
+//!   `scene_gt.json` has its `scene_camera.json` entry, its colour and depth
+//!   images, a mask per instance where the scene has mask folders, and a
+//!   `scene_gt_info.json` entry with one record per instance;
+//! - `model_diameter`: `models_info.json`'s diameter agrees with the mesh;
 //! - `depth_scale`: the median valid depth of a frame is plausible;
 //! - `intrinsics`: principal point inside the image, focal lengths plausible;
 //! - `translation_units`: the translation is consistent with the object size
@@ -15,19 +24,26 @@
 //!   ground-truth pose. A loader with a wrong unit, axis or pose convention
 //!   is off by centimetres; correct real data (YCB-Video) sits around 2 mm,
 //!   the built-in synthetic data below 1 mm.
+//!
+//! An item a check needs an input for that the dataset lacks (an instance
+//! without a mask, an object without a readable mesh, a frame that does not
+//! load) is counted as not checked, with the reason. The verdict is
+//! [`Verdict::Failed`] when a check failed, [`Verdict::Incomplete`] when
+//! none failed but some could not run on every item, and
+//! [`Verdict::Passed`] only when every check ran on everything it applies
+//! to and none failed.
+
+mod checks;
+mod walk;
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use nalgebra::{Point2, Point3};
-use posekit_geometry::points::PointIndex;
-use rand::{SeedableRng, rngs::StdRng};
 use serde::{Deserialize, Serialize};
 
-use crate::bop::{BopDataset, Frame};
-use crate::error::{DatasetError, Result};
-use crate::ycbv::{YcbFrame, YcbSpec, read_points_xyz};
+pub use checks::{DoctorModel, check_frame, pose_consistency_median};
+pub use walk::{doctor, doctor_bop, doctor_ycbv, ycbv_frame_prefixes};
 
 /// Thresholds of the doctor.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -43,8 +59,16 @@ pub struct DoctorConfig {
     pub max_zero_depth_share: f64,
     /// Surface sampling of mesh models, metres between samples.
     pub surface_spacing_m: f64,
-    /// Check at most this many frames (spread evenly); `None` = all.
+    /// Check at most this many frames (spread evenly); `None` = all. The
+    /// `coverage` check still sees every frame.
     pub max_frames: Option<usize>,
+    /// Stop after this many unreadable files (`files` failures); the frames
+    /// after them are counted as not checked.
+    pub max_errors: usize,
+    /// `model_diameter` warns when `models_info.json`'s diameter and the
+    /// mesh's differ by more than this share of the mesh's, and fails
+    /// above five times it.
+    pub diameter_tolerance: f64,
 }
 
 impl Default for DoctorConfig {
@@ -56,6 +80,8 @@ impl Default for DoctorConfig {
             max_zero_depth_share: 0.5,
             surface_spacing_m: 0.001,
             max_frames: None,
+            max_errors: 100,
+            diameter_tolerance: 0.02,
         }
     }
 }
@@ -64,6 +90,15 @@ impl Default for DoctorConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Check {
+    /// The dataset has frames to check.
+    Frames,
+    /// Every file the dataset names reads.
+    Files,
+    /// The files agree with each other (cameras, images, masks,
+    /// `scene_gt_info.json` against `scene_gt.json`).
+    Coverage,
+    /// `models_info.json`'s diameter agrees with the mesh.
+    ModelDiameter,
     /// Median frame depth plausible.
     DepthScale,
     /// Intrinsics plausible.
@@ -80,7 +115,26 @@ pub enum Check {
     PoseConsistency,
 }
 
-/// Outcome of one check.
+impl Check {
+    /// The check's name, as the report and the JSON write it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Check::Frames => "frames",
+            Check::Files => "files",
+            Check::Coverage => "coverage",
+            Check::ModelDiameter => "model_diameter",
+            Check::DepthScale => "depth_scale",
+            Check::Intrinsics => "intrinsics",
+            Check::TranslationUnits => "translation_units",
+            Check::EmptyMask => "empty_mask",
+            Check::DegenerateBox => "degenerate_box",
+            Check::ZeroDepth => "zero_depth",
+            Check::PoseConsistency => "pose_consistency",
+        }
+    }
+}
+
+/// Outcome of one check on one item.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Status {
@@ -90,6 +144,9 @@ pub enum Status {
     Warn,
     /// Wrong.
     Fail,
+    /// Could not be checked: an input the check needs is missing (the
+    /// finding's message says which).
+    Unchecked,
 }
 
 /// One check on one frame or instance.
@@ -99,22 +156,26 @@ pub struct Finding {
     pub check: Check,
     /// Its outcome.
     pub status: Status,
-    /// Scene id.
-    pub scene_id: u32,
-    /// Image id.
-    pub im_id: u32,
+    /// The split (`None` for dataset-wide and object findings).
+    #[serde(default)]
+    pub split: Option<String>,
+    /// Scene id (`None` for dataset-wide and object findings).
+    pub scene_id: Option<u32>,
+    /// Image id (`None` for dataset-, object- and scene-wide findings).
+    pub im_id: Option<u32>,
     /// Instance index within the frame (`None` for frame checks).
     pub instance: Option<usize>,
     /// Object id (`None` for frame checks).
     pub obj_id: Option<u32>,
     /// The measured value (metres, shares or pixels as the message says).
     pub value: Option<f64>,
-    /// What was found.
+    /// What was found; for [`Status::Unchecked`], why it could not be
+    /// checked.
     pub message: String,
 }
 
-/// Pass/warn/fail counts of one check.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+/// What one check found, counted.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Counts {
     /// Passed.
     pub pass: usize,
@@ -122,6 +183,32 @@ pub struct Counts {
     pub warn: usize,
     /// Failed.
     pub fail: usize,
+    /// Could not be checked.
+    #[serde(default)]
+    pub unchecked: usize,
+    /// Why not, with the number of items for each reason.
+    #[serde(default)]
+    pub unchecked_why: BTreeMap<String, usize>,
+}
+
+impl Counts {
+    /// Items the check ran on (passed, warned or failed).
+    pub fn checked(&self) -> usize {
+        self.pass + self.warn + self.fail
+    }
+}
+
+/// The doctor's conclusion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// Every check ran on every item it applies to, and none failed
+    /// (warnings may remain).
+    Passed,
+    /// No check failed, but some could not run on every item.
+    Incomplete,
+    /// A check failed.
+    Failed,
 }
 
 /// The doctor's report.
@@ -131,21 +218,26 @@ pub struct DoctorReport {
     pub dataset: String,
     /// The format detected.
     pub format: String,
-    /// Frames checked.
+    /// The conclusion (see [`Verdict`]).
+    pub verdict: Verdict,
+    /// Frames the dataset's ground truth names (checked or not).
     pub frames: usize,
-    /// Instances checked.
+    /// Annotated instances of those frames (checked or not).
     pub instances: usize,
     /// Counts per check.
     pub summary: BTreeMap<Check, Counts>,
+    /// Why the doctor stopped before the end, if it did.
+    #[serde(default)]
+    pub stopped_early: Option<String>,
     /// Median over instances of the pose-consistency medians, per object, metres.
     pub pose_consistency_by_object_m: BTreeMap<u32, f64>,
     /// How big and how visible each object's instances are.
     #[serde(default)]
     pub instances_by_object: BTreeMap<u32, InstanceStats>,
-    /// Every finding, in frame order.
+    /// Every finding, in the order the doctor made them.
     pub findings: Vec<Finding>,
     /// Each object's (size, visible fraction) samples, summarised by
-    /// [`finish`].
+    /// [`DoctorReport::finish`].
     #[serde(skip)]
     samples: BTreeMap<u32, Vec<(f64, f64)>>,
 }
@@ -167,10 +259,42 @@ pub struct InstanceStats {
     pub occluded_share: f64,
 }
 
+/// How many findings of one check and status the Markdown report lists.
+const LISTED: usize = 20;
+
 impl DoctorReport {
-    /// Whether no check failed.
+    pub(crate) fn new(dataset: &Path, format: &str) -> Self {
+        Self {
+            dataset: dataset.display().to_string(),
+            format: format.into(),
+            verdict: Verdict::Failed,
+            frames: 0,
+            instances: 0,
+            summary: BTreeMap::new(),
+            stopped_early: None,
+            pose_consistency_by_object_m: BTreeMap::new(),
+            instances_by_object: BTreeMap::new(),
+            findings: Vec::new(),
+            samples: BTreeMap::new(),
+        }
+    }
+
+    /// Whether every check ran on everything it applies to and none failed
+    /// ([`Verdict::Passed`]).
     pub fn passed(&self) -> bool {
-        self.summary.values().all(|c| c.fail == 0)
+        self.verdict == Verdict::Passed
+    }
+
+    /// The conclusion from the counts: failed when a check failed or the
+    /// doctor stopped early, incomplete when an item could not be checked.
+    fn conclude(&self) -> Verdict {
+        if self.stopped_early.is_some() || self.summary.values().any(|c| c.fail > 0) {
+            Verdict::Failed
+        } else if self.summary.values().any(|c| c.unchecked > 0) {
+            Verdict::Incomplete
+        } else {
+            Verdict::Passed
+        }
     }
 
     /// Findings of one check with one status.
@@ -180,29 +304,49 @@ impl DoctorReport {
             .filter(move |f| f.check == check && f.status == status)
     }
 
+    /// The counts of one check (zero when it found nothing to check).
+    pub fn counts(&self, check: Check) -> Counts {
+        self.summary.get(&check).cloned().unwrap_or_default()
+    }
+
     /// Pretty JSON.
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
     }
 
-    /// A Markdown summary with the failures listed (at most 20 per check).
+    /// A Markdown summary: the verdict, the counts per check, why items
+    /// could not be checked, and the failures and warnings (at most 20 of
+    /// each per check).
     pub fn to_markdown(&self) -> String {
+        let warnings: usize = self.summary.values().map(|c| c.warn).sum();
+        let verdict = match self.verdict {
+            Verdict::Passed if warnings > 0 => format!("PASSED, {warnings} warnings"),
+            Verdict::Passed => "PASSED".to_string(),
+            Verdict::Incomplete => {
+                "INCOMPLETE: some checks could not run (below); nothing failed".to_string()
+            }
+            Verdict::Failed => "FAILED".to_string(),
+        };
         let mut s = format!(
-            "# Dataset doctor: {} ({})\n\n{} frames, {} instances — **{}**\n\n| check | pass | warn | fail |\n|---|---:|---:|---:|\n",
-            self.dataset,
-            self.format,
-            self.frames,
-            self.instances,
-            if self.passed() { "PASSED" } else { "FAILED" }
+            "# Dataset doctor: {} ({})\n\n{} frames, {} instances — **{verdict}**\n",
+            self.dataset, self.format, self.frames, self.instances,
+        );
+        if let Some(why) = &self.stopped_early {
+            let _ = writeln!(s, "\nStopped early: {why}.");
+        }
+        s.push_str(
+            "\n| check | checked | pass | warn | fail | not checked |\n|---|---:|---:|---:|---:|---:|\n",
         );
         for (check, c) in &self.summary {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} |",
-                check_name(*check),
+                "| {} | {} | {} | {} | {} | {} |",
+                check.name(),
+                c.checked(),
                 c.pass,
                 c.warn,
-                c.fail
+                c.fail,
+                c.unchecked
             );
         }
         if !self.instances_by_object.is_empty() {
@@ -224,366 +368,110 @@ impl DoctorReport {
                 let _ = writeln!(s, "| {obj} | {:.2} |", m * 1000.0);
             }
         }
-        for (check, _) in self.summary.iter().filter(|(_, c)| c.fail > 0) {
-            let _ = writeln!(s, "\n## {} failures\n", check_name(*check));
-            for f in self.findings_of(*check, Status::Fail).take(20) {
-                let inst = f
-                    .instance
-                    .map(|i| format!(", instance {i} (obj {})", f.obj_id.unwrap_or(0)))
-                    .unwrap_or_default();
-                let _ = writeln!(
-                    s,
-                    "- scene {}, image {}{inst}: {}",
-                    f.scene_id, f.im_id, f.message
-                );
+        let unchecked: Vec<_> = self
+            .summary
+            .iter()
+            .filter(|(_, c)| c.unchecked > 0)
+            .collect();
+        if !unchecked.is_empty() {
+            s.push_str("\n## Not checked\n\n");
+            for (check, c) in unchecked {
+                for (why, n) in &c.unchecked_why {
+                    let _ = writeln!(s, "- {}, {n} not checked: {why}", check.name());
+                }
+            }
+        }
+        for (status, title) in [(Status::Fail, "failures"), (Status::Warn, "warnings")] {
+            for check in self.summary.keys() {
+                let mut listed = self.findings_of(*check, status).peekable();
+                if listed.peek().is_none() {
+                    continue;
+                }
+                let _ = writeln!(s, "\n## {} {title}\n", check.name());
+                for f in listed.take(LISTED) {
+                    let _ = writeln!(s, "- {}{}", where_(f), f.message);
+                }
             }
         }
         s
     }
 
-    fn add(&mut self, f: Finding) {
+    pub(crate) fn add(&mut self, f: Finding) {
         let c = self.summary.entry(f.check).or_default();
         match f.status {
             Status::Pass => c.pass += 1,
             Status::Warn => c.warn += 1,
             Status::Fail => c.fail += 1,
+            Status::Unchecked => {
+                c.unchecked += 1;
+                *c.unchecked_why.entry(f.message.clone()).or_default() += 1;
+            }
         }
         self.findings.push(f);
     }
-}
 
-fn check_name(c: Check) -> &'static str {
-    match c {
-        Check::DepthScale => "depth_scale",
-        Check::Intrinsics => "intrinsics",
-        Check::TranslationUnits => "translation_units",
-        Check::EmptyMask => "empty_mask",
-        Check::DegenerateBox => "degenerate_box",
-        Check::ZeroDepth => "zero_depth",
-        Check::PoseConsistency => "pose_consistency",
-    }
-}
-
-/// Evaluation points of one object (object frame, metres) with their index.
-pub struct DoctorModel {
-    index: PointIndex,
-    diameter_m: f64,
-}
-
-impl DoctorModel {
-    /// From model points in metres.
-    pub fn new(
-        points_m: &[Point3<f64>],
-    ) -> std::result::Result<Self, posekit_geometry::GeometryError> {
-        Ok(Self {
-            index: PointIndex::new(points_m)?,
-            diameter_m: posekit_geometry::points::diameter(points_m)?,
-        })
-    }
-}
-
-/// The median distance (metres) between the back-projected depth under
-/// `mask` and the model moved by `pose`, with the number of depth points;
-/// `None` when no pixel has depth.
-pub fn pose_consistency_median(
-    frame: &Frame,
-    mask: &crate::image_io::Mask,
-    pose: &posekit_geometry::Pose,
-    model: &DoctorModel,
-) -> Option<(f64, usize)> {
-    let to_object = pose.inverse();
-    let (w, scale) = (frame.width(), frame.depth_scale.metres_per_unit);
-    let mut d: Vec<f64> = mask
-        .data
-        .iter()
-        .enumerate()
-        .filter(|(i, m)| **m && frame.depth.data[*i] > 0)
-        .map(|(i, _)| {
-            let z = frame.depth.data[i] as f64 * scale;
-            let p = frame
-                .intrinsics
-                .back_project(&Point2::new((i % w) as f64, (i / w) as f64), z);
-            model.index.nearest(&to_object.transform_point(&p)).1
-        })
-        .collect();
-    if d.is_empty() {
-        return None;
-    }
-    let n = d.len();
-    let mid = n / 2;
-    d.select_nth_unstable_by(mid, f64::total_cmp);
-    Some((d[mid], n))
-}
-
-/// Runs every check on one frame.
-pub fn check_frame(
-    frame: &Frame,
-    models: &BTreeMap<u32, DoctorModel>,
-    config: &DoctorConfig,
-    report: &mut DoctorReport,
-) {
-    let (w, h) = (frame.width(), frame.height());
-    let (scene_id, im_id) = (frame.scene_id, frame.im_id);
-    for inst in &frame.instances {
-        let sample = match (&inst.info, &inst.mask, &inst.mask_visib) {
-            (Some(info), _, _) if info.px_count_all > 0 => Some((
-                info.bbox_obj[2].max(info.bbox_obj[3]) as f64,
-                info.visib_fract,
-            )),
-            (_, Some(full), visib) => full.bbox_xywh().map(|[_, _, bw, bh]| {
-                let shown = visib.as_ref().map_or(full.count(), |m| m.count());
-                (bw.max(bh) as f64, shown as f64 / full.count().max(1) as f64)
-            }),
-            _ => None,
-        };
-        if let Some(sample) = sample {
-            report.samples.entry(inst.obj_id).or_default().push(sample);
-        }
-    }
-    let frame_finding = |check, status, value, message: String| Finding {
-        check,
-        status,
-        scene_id,
-        im_id,
-        instance: None,
-        obj_id: None,
-        value,
-        message,
-    };
-
-    // depth_scale
-    let mut depths: Vec<f64> = frame
-        .depth
-        .data
-        .iter()
-        .filter(|&&v| v > 0)
-        .map(|&v| v as f64 * frame.depth_scale.metres_per_unit)
-        .collect();
-    if depths.is_empty() {
-        report.add(frame_finding(
-            Check::DepthScale,
-            Status::Fail,
-            None,
-            "no pixel has depth".into(),
-        ));
-    } else {
-        let mid = depths.len() / 2;
-        depths.select_nth_unstable_by(mid, f64::total_cmp);
-        let median = depths[mid];
-        let (lo, hi) = config.depth_range_m;
-        let ok = (lo..=hi).contains(&median);
-        report.add(frame_finding(
-            Check::DepthScale,
-            if ok { Status::Pass } else { Status::Fail },
-            Some(median),
-            if ok {
-                format!("median depth {median:.3} m")
-            } else {
-                format!("median depth {median:.3} m is outside {lo}–{hi} m: wrong depth scale ({} m per unit)?", frame.depth_scale.metres_per_unit)
-            },
-        ));
+    /// Unreadable files so far.
+    pub(crate) fn file_errors(&self) -> usize {
+        self.summary.get(&Check::Files).map_or(0, |c| c.fail)
     }
 
-    // intrinsics
-    let k = &frame.intrinsics;
-    let inside = k.principal_point_inside(w, h);
-    let focal_ok = [k.fx, k.fy]
-        .iter()
-        .all(|f| (0.1 * w as f64..=20.0 * w as f64).contains(f));
-    report.add(frame_finding(
-        Check::Intrinsics,
-        if inside && focal_ok {
-            Status::Pass
-        } else {
-            Status::Fail
-        },
-        None,
-        format!(
-            "fx {:.1}, fy {:.1}, principal point ({:.1}, {:.1}) in a {w}×{h} image{}",
-            k.fx,
-            k.fy,
-            k.cx,
-            k.cy,
-            if !inside {
-                ": principal point outside the image"
-            } else if !focal_ok {
-                ": implausible focal length"
-            } else {
-                ""
+    /// Summarises the per-object figures and concludes.
+    pub(crate) fn finish(mut self) -> Self {
+        let mut per_object: BTreeMap<u32, Vec<f64>> = BTreeMap::new();
+        for f in self.findings.iter().filter(|f| {
+            f.check == Check::PoseConsistency && matches!(f.status, Status::Pass | Status::Fail)
+        }) {
+            if let (Some(obj), Some(v)) = (f.obj_id, f.value) {
+                per_object.entry(obj).or_default().push(v);
             }
-        ),
-    ));
-
-    for (g, inst) in frame.instances.iter().enumerate() {
-        let finding = |check, status, value, message: String| Finding {
-            check,
-            status,
-            scene_id,
-            im_id,
-            instance: Some(g),
-            obj_id: Some(inst.obj_id),
-            value,
-            message,
-        };
-        report.instances += 1;
-        let model = models.get(&inst.obj_id);
-        // translation_units
-        let t = inst.pose.translation;
-        if let Some(m) = model {
-            let (dist, diam) = (t.norm(), m.diameter_m);
-            let (status, msg) = if t.z <= 0.0 {
-                (
-                    Status::Fail,
-                    format!("object centre at z = {:.4} m is behind the camera", t.z),
-                )
-            } else if dist > 50.0 {
-                (
-                    Status::Fail,
-                    format!(
-                        "object at {dist:.1} m with a {:.0} mm diameter: millimetres read as metres?",
-                        diam * 1000.0
-                    ),
-                )
-            } else if dist < 0.5 * diam {
-                (
-                    Status::Fail,
-                    format!(
-                        "object at {:.4} m, closer than half its {:.4} m diameter: metres read as millimetres?",
-                        dist, diam
-                    ),
-                )
-            } else {
-                (
-                    Status::Pass,
-                    format!("object at {dist:.3} m, diameter {:.1} mm", diam * 1000.0),
-                )
-            };
-            report.add(finding(Check::TranslationUnits, status, Some(dist), msg));
         }
-        // empty_mask and degenerate_box
-        let visible = inst.mask_visib.as_ref().or(inst.mask.as_ref());
-        if let Some(mask) = visible {
-            let n = mask.count();
-            let expected = inst.info.as_ref().map(|i| i.px_count_visib);
-            let (status, msg) = match (n, expected) {
-                (0, Some(e)) if e > 0 => (
-                    Status::Fail,
-                    format!("mask is empty but scene_gt_info says {e} visible pixels"),
-                ),
-                (0, _) => (
-                    Status::Warn,
-                    "mask is empty (fully occluded or outside the image)".to_string(),
-                ),
-                (n, Some(e)) if n as u64 != e && inst.mask_visib.is_some() => (
-                    Status::Fail,
-                    format!("mask has {n} pixels, scene_gt_info says {e}"),
-                ),
-                (n, _) => (Status::Pass, format!("{n} visible pixels")),
-            };
-            report.add(finding(Check::EmptyMask, status, Some(n as f64), msg));
-        }
-        if let Some(info) = &inst.info {
-            let bad = |b: &[i64; 4], px: u64| {
-                px > 0
-                    && (b[2] <= 0
-                        || b[3] <= 0
-                        || b[0] < 0
-                        || b[1] < 0
-                        || b[0] + b[2] > w as i64
-                        || b[1] + b[3] > h as i64)
-            };
-            let (status, msg) = if bad(&info.bbox_visib, info.px_count_visib) {
-                (
-                    Status::Fail,
-                    format!(
-                        "bbox_visib {:?} is degenerate or outside the {w}×{h} image",
-                        info.bbox_visib
-                    ),
-                )
-            } else if info.px_count_all > 0 && (info.bbox_obj[2] <= 0 || info.bbox_obj[3] <= 0) {
-                (
-                    Status::Fail,
-                    format!("bbox_obj {:?} is degenerate", info.bbox_obj),
-                )
-            } else {
-                (Status::Pass, format!("bbox_visib {:?}", info.bbox_visib))
-            };
-            report.add(finding(Check::DegenerateBox, status, None, msg));
-        }
-        // zero_depth and pose_consistency
-        let Some(mask) = visible else { continue };
-        let n = mask.count();
-        if n == 0 {
-            continue;
-        }
-        let zero = mask
-            .data
-            .iter()
-            .zip(&frame.depth.data)
-            .filter(|(m, d)| **m && **d == 0)
-            .count();
-        let share = zero as f64 / n as f64;
-        let status = if zero == n {
-            Status::Fail
-        } else if share > config.max_zero_depth_share {
-            Status::Warn
-        } else {
-            Status::Pass
-        };
-        report.add(finding(
-            Check::ZeroDepth,
-            status,
-            Some(share),
-            format!("{:.1}% of {n} visible pixels have no depth", share * 100.0),
-        ));
-        let Some(model) = model else { continue };
-        match pose_consistency_median(frame, mask, &inst.pose, model) {
-            Some((median, count)) if count >= config.min_depth_points => {
-                let ok = median <= config.max_pose_median_m;
-                report.add(finding(
-                    Check::PoseConsistency,
-                    if ok { Status::Pass } else { Status::Fail },
-                    Some(median),
-                    format!(
-                        "median depth-to-model distance {:.2} mm over {count} pixels{}",
-                        median * 1000.0,
-                        if ok {
-                            String::new()
-                        } else {
-                            format!(
-                                " (limit {:.1} mm): wrong unit, axis or pose convention?",
-                                config.max_pose_median_m * 1000.0
-                            )
-                        }
-                    ),
-                ));
-            }
-            other => report.add(finding(
-                Check::PoseConsistency,
-                Status::Warn,
-                None,
-                format!(
-                    "only {} pixels with depth, too few to check",
-                    other.map_or(0, |(_, c)| c)
-                ),
-            )),
-        }
+        self.pose_consistency_by_object_m = per_object
+            .into_iter()
+            .map(|(k, mut v)| {
+                v.sort_by(f64::total_cmp);
+                (k, v[v.len() / 2])
+            })
+            .collect();
+        self.instances_by_object = std::mem::take(&mut self.samples)
+            .into_iter()
+            .filter(|(_, v)| !v.is_empty())
+            .map(|(obj, v)| {
+                let (mut size, mut visible): (Vec<f64>, Vec<f64>) = v.into_iter().unzip();
+                let occluded = visible.iter().filter(|&&f| f < 0.9).count();
+                let stats = InstanceStats {
+                    instances: size.len(),
+                    size_px: deciles(&mut size),
+                    occluded_share: occluded as f64 / visible.len() as f64,
+                    visible_fraction: deciles(&mut visible),
+                };
+                (obj, stats)
+            })
+            .collect();
+        self.verdict = self.conclude();
+        self
     }
-    report.frames += 1;
 }
 
-fn new_report(dataset: &Path, format: &str) -> DoctorReport {
-    DoctorReport {
-        dataset: dataset.display().to_string(),
-        format: format.into(),
-        frames: 0,
-        instances: 0,
-        summary: BTreeMap::new(),
-        pose_consistency_by_object_m: BTreeMap::new(),
-        instances_by_object: BTreeMap::new(),
-        findings: Vec::new(),
-        samples: BTreeMap::new(),
+/// Where a finding is, as "train scene 0, image 3, instance 1 (obj 4): ",
+/// "object 4: " or nothing for the whole dataset.
+fn where_(f: &Finding) -> String {
+    let mut at = Vec::new();
+    if let Some(split) = &f.split {
+        at.push(split.clone());
     }
+    if let Some(scene) = f.scene_id {
+        at.push(format!("scene {scene}"));
+    }
+    let mut s = at.join(" ");
+    if let Some(im) = f.im_id {
+        s.push_str(&format!(", image {im}"));
+    }
+    match (f.instance, f.obj_id) {
+        (Some(i), obj) => s.push_str(&format!(", instance {i} (obj {})", obj.unwrap_or(0))),
+        (None, Some(obj)) if s.is_empty() => s = format!("object {obj}"),
+        _ => {}
+    }
+    if s.is_empty() { s } else { s + ": " }
 }
 
 /// The 10th percentile, median and 90th of `v` (sorted here).
@@ -591,186 +479,4 @@ fn deciles(v: &mut [f64]) -> [f64; 3] {
     v.sort_by(f64::total_cmp);
     let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
     [at(0.1), at(0.5), at(0.9)]
-}
-
-fn finish(mut report: DoctorReport) -> DoctorReport {
-    let mut per_object: BTreeMap<u32, Vec<f64>> = BTreeMap::new();
-    for f in report
-        .findings
-        .iter()
-        .filter(|f| f.check == Check::PoseConsistency)
-    {
-        if let (Some(obj), Some(v)) = (f.obj_id, f.value) {
-            per_object.entry(obj).or_default().push(v);
-        }
-    }
-    report.pose_consistency_by_object_m = per_object
-        .into_iter()
-        .map(|(k, mut v)| {
-            v.sort_by(f64::total_cmp);
-            (k, v[v.len() / 2])
-        })
-        .collect();
-    report.instances_by_object = std::mem::take(&mut report.samples)
-        .into_iter()
-        .filter(|(_, v)| !v.is_empty())
-        .map(|(obj, v)| {
-            let (mut size, mut visible): (Vec<f64>, Vec<f64>) = v.into_iter().unzip();
-            let occluded = visible.iter().filter(|&&f| f < 0.9).count();
-            let stats = InstanceStats {
-                instances: size.len(),
-                size_px: deciles(&mut size),
-                occluded_share: occluded as f64 / visible.len() as f64,
-                visible_fraction: deciles(&mut visible),
-            };
-            (obj, stats)
-        })
-        .collect();
-    report
-}
-
-/// Picks at most `max` items spread evenly.
-fn spread<T: Clone>(items: Vec<T>, max: Option<usize>) -> Vec<T> {
-    match max {
-        Some(m) if m < items.len() && m > 0 => {
-            (0..m).map(|i| items[i * items.len() / m].clone()).collect()
-        }
-        _ => items,
-    }
-}
-
-/// Checks a BOP dataset (every split and scene).
-pub fn doctor_bop(root: &Path, config: &DoctorConfig) -> Result<DoctorReport> {
-    let ds = BopDataset::open(root)?;
-    let mut models = BTreeMap::new();
-    let mut rng = StdRng::seed_from_u64(0);
-    for &obj in ds.models_info().keys() {
-        let mesh = ds.load_model(obj)?;
-        let pts: Vec<Point3<f64>> = mesh
-            .surface_points(config.surface_spacing_m * 1000.0, 300_000, &mut rng)
-            .iter()
-            .map(|p| p * 1e-3)
-            .collect();
-        models.insert(
-            obj,
-            DoctorModel::new(&pts).map_err(|e| DatasetError::geometry(ds.model_path(obj), e))?,
-        );
-    }
-    let mut frames = Vec::new();
-    for split in ds.splits()? {
-        for scene_id in ds.scene_ids(&split)? {
-            let scene = ds.scene(&split, scene_id)?;
-            for im in scene.image_ids() {
-                frames.push((split.clone(), scene_id, im));
-            }
-        }
-    }
-    let mut report = new_report(root, "bop");
-    let mut scene_cache: Option<(String, u32, crate::bop::BopScene)> = None;
-    for (split, scene_id, im) in spread(frames, config.max_frames) {
-        if scene_cache
-            .as_ref()
-            .is_none_or(|(s, id, _)| *s != split || *id != scene_id)
-        {
-            scene_cache = Some((split.clone(), scene_id, ds.scene(&split, scene_id)?));
-        }
-        let frame = scene_cache
-            .as_ref()
-            .map(|(_, _, s)| s.load_frame(im))
-            .transpose()?
-            .ok_or_else(|| DatasetError::missing(root, "scene"))?;
-        check_frame(&frame, &models, config, &mut report);
-    }
-    Ok(finish(report))
-}
-
-/// Finds the frame prefixes (`…/000001` for `000001-meta.mat`) under a
-/// YCB-Video `data/` folder (one level of scene folders, or flat).
-pub fn ycbv_frame_prefixes(data_dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut out = Vec::new();
-    let mut dirs = vec![data_dir.to_path_buf()];
-    let io = |p: &Path| {
-        let p = p.to_path_buf();
-        move |source| DatasetError::Io { path: p, source }
-    };
-    for entry in std::fs::read_dir(data_dir).map_err(io(data_dir))? {
-        let entry = entry.map_err(io(data_dir))?;
-        if entry.file_type().map_err(io(data_dir))?.is_dir() {
-            dirs.push(entry.path());
-        }
-    }
-    for dir in dirs {
-        for entry in std::fs::read_dir(&dir).map_err(io(&dir))? {
-            let path = entry.map_err(io(&dir))?.path();
-            if let Some(stem) = path
-                .file_name()
-                .and_then(|n| n.to_str())
-                .and_then(|n| n.strip_suffix("-meta.mat"))
-            {
-                out.push(dir.join(stem));
-            }
-        }
-    }
-    out.sort();
-    Ok(out)
-}
-
-/// Checks a native YCB-Video folder (`data/` and `models/`).
-pub fn doctor_ycbv(root: &Path, config: &DoctorConfig) -> Result<DoctorReport> {
-    let spec = YcbSpec::builtin()?;
-    let mut models = BTreeMap::new();
-    for class in &spec.classes {
-        let path = root.join("models").join(&class.name).join("points.xyz");
-        if path.exists() {
-            let pts = read_points_xyz(&path)?;
-            models.insert(
-                class.id,
-                DoctorModel::new(&pts).map_err(|e| DatasetError::geometry(&path, e))?,
-            );
-        }
-    }
-    let mut report = new_report(root, "ycbv");
-    let prefixes = spread(ycbv_frame_prefixes(&root.join("data"))?, config.max_frames);
-    if prefixes.is_empty() {
-        return Err(DatasetError::missing(
-            root.join("data"),
-            "*-meta.mat frames",
-        ));
-    }
-    for (i, prefix) in prefixes.iter().enumerate() {
-        let frame = YcbFrame::read(prefix)?;
-        let im_id = prefix
-            .file_name()
-            .and_then(|n| n.to_str())
-            .and_then(|n| n.parse().ok())
-            .unwrap_or(i as u32);
-        let scene_id = prefix
-            .parent()
-            .and_then(|p| p.file_name())
-            .and_then(|n| n.to_str())
-            .and_then(|n| n.parse().ok())
-            .unwrap_or(0);
-        check_frame(
-            &frame.to_frame(scene_id, im_id)?,
-            &models,
-            config,
-            &mut report,
-        );
-    }
-    Ok(finish(report))
-}
-
-/// Detects the format of `root` (BOP: `models/models_info.json`; YCB-Video
-/// native: `data/` with `*-meta.mat` files) and checks it.
-pub fn doctor(root: &Path, config: &DoctorConfig) -> Result<DoctorReport> {
-    if root.join("models/models_info.json").exists() {
-        doctor_bop(root, config)
-    } else if root.join("data").is_dir() && root.join("models").is_dir() {
-        doctor_ycbv(root, config)
-    } else {
-        Err(DatasetError::format(
-            root,
-            "neither a BOP dataset (models/models_info.json) nor a YCB-Video folder (data/, models/)",
-        ))
-    }
 }

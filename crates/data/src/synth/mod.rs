@@ -108,8 +108,18 @@ impl SynthConfig {
     /// The `linemod` preset: LINEMOD's regime ([`LinemodPlacement`]'s
     /// defaults) around `target` (an object's name), with the other
     /// built-in objects as distractors, at LINEMOD's 640×480 and camera.
+    /// A built-in target outside the default seven (one of
+    /// [`BuiltinObject::ASYMMETRIC`]) joins them as the last object.
     pub fn linemod(target: &str) -> Self {
+        let mut objects = Self::default().objects;
+        if let Some(extra) = BuiltinObject::EVERY
+            .into_iter()
+            .find(|o| o.name() == target && !objects.contains(o))
+        {
+            objects.push(extra);
+        }
         Self {
+            objects,
             placement: Placement::Linemod(LinemodPlacement {
                 target: target.into(),
                 ..LinemodPlacement::default()

@@ -262,10 +262,10 @@ impl Trainer {
                 optim = self.run.load_optimizer(Slot::Latest, optim)?;
                 state = saved;
             } else if !self.quiet {
-                eprintln!(
+                crate::progress::note(format_args!(
                     "{}: no checkpoint yet; starting from the beginning",
                     self.run.path().display()
-                );
+                ));
             }
         }
         let mut model = model.fork(&ad).train();

@@ -379,7 +379,7 @@ impl MultiTaskVggRun {
         if let Some(path) = &self.pretrained_vgg {
             let report = load_pretrained_vgg(&mut model, &self.model, path)?;
             if output != crate::progress::Output::Quiet {
-                eprintln!("{}: {report}", path.display());
+                crate::progress::note(format_args!("{}: {report}", path.display()));
             }
         }
         let task_json = serde_json::to_value(&saved).map_err(|e| TrainError::Config {

@@ -163,7 +163,7 @@ impl TrainTask for SsdTask {
             // here is a bug, reported as a non-finite loss the trainer
             // counts and stops on rather than a panic.
             Err(e) => {
-                eprintln!("warning: SSD loss: {e}");
+                crate::progress::note(format_args!("warning: SSD loss: {e}"));
                 Tensor::from_floats([f32::NAN], &model.backbone.scale_weight.device())
             }
         }
