@@ -68,6 +68,65 @@ enum Command {
     Eval(EvalArgs),
     /// Parameter count and layer summary of a network.
     Info(InfoArgs),
+    /// Poses for your own frames (colour, and depth where a stage needs
+    /// it; no annotations) from trained runs: a segmenter and a pose run,
+    /// or one keypoint- or centre-voting run. Writes BOP results
+    /// (scene_id 0, im_id from the file name or its place in the list)
+    /// and, with --overlay, a picture of each frame and a contact sheet.
+    Estimate(EstimateArgs),
+}
+
+/// The arguments of `posekit estimate`.
+#[derive(Args)]
+struct EstimateArgs {
+    /// A run directory of `posekit train` (its network.json names the
+    /// network), or NETWORK=DIR; repeat for each stage.
+    #[arg(long = "run", value_name = "RUN", required = true)]
+    runs: Vec<String>,
+    /// The colour images: a folder (PNG, JPEG or TIFF, in name order) or
+    /// one file.
+    #[arg(long)]
+    images: PathBuf,
+    /// The depth images (16-bit PNG): a folder whose files have the colour
+    /// images' names, or one file.
+    #[arg(long)]
+    depth: Option<PathBuf>,
+    /// The camera: a BOP camera.json (fx, fy, cx, cy, width, height,
+    /// depth_scale) or scene_camera.json (cam_K and depth_scale per image
+    /// id). Or give --fx, --fy, --cx, --cy.
+    #[arg(long, conflicts_with_all = ["fx", "fy", "cx", "cy"])]
+    camera: Option<PathBuf>,
+    /// Focal length x, pixels.
+    #[arg(long, requires_all = ["fy", "cx", "cy"])]
+    fx: Option<f64>,
+    /// Focal length y, pixels.
+    #[arg(long)]
+    fy: Option<f64>,
+    /// Principal point x, pixels.
+    #[arg(long)]
+    cx: Option<f64>,
+    /// Principal point y, pixels.
+    #[arg(long)]
+    cy: Option<f64>,
+    /// Millimetres per depth unit (BOP's depth_scale) [default: the
+    /// camera file's, else 1].
+    #[arg(long)]
+    depth_scale: Option<f64>,
+    /// The objects' models: a BOP models folder (models_info.json and
+    /// obj_NNNNNN.ply, millimetres), or a dataset root with one. Needed
+    /// for --overlay; checked against the objects the runs estimate.
+    #[arg(long)]
+    models: Option<PathBuf>,
+    /// Results CSV to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// Folder for one PNG per frame with the poses drawn over it, and
+    /// contact_sheet.png of the first 12.
+    #[arg(long, requires = "models")]
+    overlay: Option<PathBuf>,
+    /// Device.
+    #[arg(long, default_value = "flex")]
+    device: String,
 }
 
 /// The arguments of `posekit synth`.
@@ -387,10 +446,16 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
         Command::Synth(args) => commands::data::synth(args),
         Command::Doctor(args) => commands::data::doctor(args),
         Command::Convert(args) => commands::data::convert(args),
-        Command::Train(args) => (args.model.commands().train)(args),
+        Command::Train(args) => {
+            let (model, out) = (args.model, args.out.clone());
+            let code = (model.commands().train)(args)?;
+            commands::estimate::record_network(model, &out)?;
+            Ok(code)
+        }
         Command::Predict(args) => (args.model.commands().predict)(args),
         Command::EvalClassifier(args) => commands::report::eval_classifier(args),
         Command::Eval(args) => commands::report::eval(args),
         Command::Info(args) => (args.model.commands().info)(args),
+        Command::Estimate(args) => commands::estimate::estimate(args),
     }
 }

@@ -42,7 +42,9 @@
 
 pub mod annotate;
 pub mod error;
+pub mod estimate;
 mod font;
+pub mod overlay;
 pub mod stages;
 #[cfg(test)]
 mod tests;

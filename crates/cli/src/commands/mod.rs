@@ -1,6 +1,7 @@
 //! The commands, one module per group, and what they share.
 
 pub mod data;
+pub mod estimate;
 pub mod network;
 pub mod predict;
 pub mod report;
@@ -150,6 +151,20 @@ fn run_settings<T: serde::Serialize>(
         .collect();
     for k in &derived {
         settings.remove(k);
+    }
+    // The class count a network derives from the data when its setting is
+    // 0 ("leave it 0") is saved as the number it derived.
+    let mut derived = derived;
+    if let (Some(serde_json::Value::Object(model)), Some(0)) = (
+        settings.get_mut("model"),
+        known
+            .get("model")
+            .and_then(|m| m.get("num_classes"))
+            .and_then(serde_json::Value::as_u64),
+    ) && model.contains_key("num_classes")
+    {
+        model.insert("num_classes".into(), 0.into());
+        derived.push("model.num_classes".into());
     }
     if !derived.is_empty() {
         warn_line!(

@@ -376,7 +376,8 @@ impl BopDataset {
         self.root.join(format!("models/obj_{obj_id:06}.ply"))
     }
 
-    /// Reads an object's mesh (mm).
+    /// Reads an object's mesh (mm). A mesh without vertices is an error:
+    /// every use of a model needs its points.
     pub fn load_model(&self, obj_id: u32) -> Result<Mesh> {
         let path = self.model_path(obj_id);
         if !self.models_info.contains_key(&obj_id) {
@@ -385,7 +386,14 @@ impl BopDataset {
                 obj_id,
             });
         }
-        read_ply(&path)
+        let mesh = read_ply(&path)?;
+        if mesh.positions.is_empty() {
+            return Err(DatasetError::format(
+                &path,
+                "the mesh has no vertices: an object model needs its points",
+            ));
+        }
+        Ok(mesh)
     }
 
     /// The dataset's [`ObjectCatalog`] (`posekit_objects.json` at the root),

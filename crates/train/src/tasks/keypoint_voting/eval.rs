@@ -60,13 +60,15 @@ pub fn estimate_split(
     device: &Device,
     mut each: impl FnMut(&KeypointSample, Vec<std::result::Result<KeypointPose, NotFound>>, f64),
 ) -> Result<()> {
-    let mut rng = StdRng::seed_from_u64(7);
     let all: Vec<usize> = (0..data.samples.len()).collect();
     for chunk in all.chunks(4) {
         let t = std::time::Instant::now();
         let outs = host_outputs(model, data, chunk, device)?;
         for (out, &i) in outs.iter().zip(chunk) {
             let s = &data.samples[i];
+            // Seeded per frame, as `posekit_models::keypoint_voting::Trained`
+            // is: a frame's poses do not depend on the frames before it.
+            let mut rng = StdRng::seed_from_u64(0);
             let poses = estimate_poses(out, keypoints, &s.intrinsics, config, &mut rng);
             each(s, poses, t.elapsed().as_secs_f64() / chunk.len() as f64);
         }
