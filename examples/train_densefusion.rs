@@ -139,7 +139,16 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         ..SynthConfig::default()
     };
     common::write_data(&data, &base, &SPLITS)?;
-    let catalog = BopDataset::open(&data)?.catalog()?.unwrap_or_default();
+    let dataset = BopDataset::open(&data)?;
+    let catalog = dataset.catalog()?.unwrap_or_default();
+    // The objects models_info.json declares symmetric, by name.
+    let symmetric = dataset
+        .models_info()
+        .iter()
+        .filter(|(_, info)| info.is_symmetric())
+        .map(|(&id, _)| catalog.name(id))
+        .collect::<Vec<_>>()
+        .join(", ");
     let device = burn::tensor::Device::flex();
     let mut pooled = vec![POOLED_HEADER.to_string()];
     let mut objects = String::new();
@@ -234,8 +243,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         "# DenseFusion on held-out synthetic scenes\n\n\
          `cargo run --release --example train_densefusion`: {} test frames of the built-in \
          generator's seven objects, all instances pooled; \"per\" is the estimator's most \
-         confident hypothesis, \"iter\" after the refiner. ADD(-S) is ADD-S on the symmetric \
-         objects (box, cylinder, cone) and ADD on the others; the rotation error is the angle \
+         confident hypothesis, \"iter\" after the refiner. ADD(-S) is ADD-S on the objects \
+         declared symmetric ({symmetric}) and ADD on the others; the rotation error is the angle \
          to the annotated rotation, blind to symmetry, so on the symmetric objects it says \
          little. Total time {total_s:.0} s.\n\n{}\n{spread_table}\n\
          ## Per object\n{objects}\n\

@@ -808,6 +808,31 @@ const CASES: &[Case] = &[
         ],
     },
     Case {
+        name: "synth: a mesh with Windows line endings (valid)",
+        setup: |d| {
+            triangle_ply(d, 1.0, "", false);
+            let p = d.join("models/obj_000001.ply");
+            let text = std::fs::read_to_string(&p).unwrap().replace('\n', "\r\n");
+            std::fs::write(&p, text).unwrap();
+        },
+        args: &[
+            "synth",
+            "--out",
+            "{d}/new",
+            "--split",
+            "t",
+            "--models",
+            "{d}/models",
+            "--scenes",
+            "1",
+            "--frames-per-scene",
+            "1",
+        ],
+        status: 0,
+        said: Said::Out,
+        says: &["/new/t: 1 scenes, 1 frames"],
+    },
+    Case {
         name: "synth: a models folder without meshes",
         setup: |d| std::fs::create_dir(d.join("models")).unwrap(),
         args: &[

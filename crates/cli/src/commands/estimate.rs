@@ -175,16 +175,15 @@ fn depth_file(depth: &Path, rgb: &Path, single: bool) -> Result<PathBuf, Failure
     if single {
         return Ok(depth.to_path_buf());
     }
-    let stem = rgb.file_stem().unwrap_or_default();
+    let stem = rgb.file_stem().unwrap_or_default().to_string_lossy();
     ["png", "PNG", "tif", "tiff", "TIF"]
         .iter()
-        .map(|ext| depth.join(stem).with_extension(ext))
+        .map(|ext| depth.join(format!("{stem}.{ext}")))
         .find(|p| p.is_file())
         .ok_or_else(|| {
             Box::new(Message(format!(
-                "--depth {}: no depth image {}.png for {}",
+                "--depth {}: no depth image {stem}.png for {}",
                 depth.display(),
-                stem.to_string_lossy(),
                 rgb.display()
             ))) as Failure
         })

@@ -13,7 +13,7 @@ const NO_MASK: &str = "no mask_visib/ or mask/ file for the instance";
 
 /// Why an instance of an object without a usable model is not checked.
 pub(crate) fn no_model(obj_id: u32) -> String {
-    format!("object {obj_id} has no model the doctor could read (see `files`)")
+    format!("object {obj_id} has no model the doctor could read")
 }
 
 /// Where findings are: a split, scene and image, each when known.
