@@ -369,3 +369,18 @@ pub fn estimate(args: EstimateArgs) -> Result<ExitCode, Failure> {
     );
     Ok(ExitCode::SUCCESS)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_network_the_command_trains_is_a_network_a_run_can_name() {
+        for model in Model::value_variants() {
+            let name = model.to_possible_value().unwrap().get_name().to_string();
+            let network = Network::from_name(&name);
+            assert_eq!(network.map(Network::name), Some(name.as_str()));
+        }
+        assert_eq!(Model::value_variants().len(), Network::ALL.len());
+    }
+}
