@@ -274,6 +274,7 @@ pub fn estimate(args: EstimateArgs) -> Result<ExitCode, Failure> {
             estimator
                 .networks()
                 .iter()
+                .filter(|n| n.needs_depth())
                 .map(|n| n.name())
                 .collect::<Vec<_>>()
                 .join(" and ")
