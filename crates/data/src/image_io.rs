@@ -99,6 +99,27 @@ fn decode(path: &Path) -> Result<DynamicImage> {
         .map_err(|e| DatasetError::format(path, format!("cannot decode image: {e}")))
 }
 
+/// The extensions of the image files datasets use (PNG, JPEG, TIFF), in
+/// lower case.
+pub const IMAGE_EXTENSIONS: [&str; 5] = ["png", "jpg", "jpeg", "tif", "tiff"];
+
+/// Whether `path` names an image by its extension, in either case.
+pub fn is_image_path(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_lowercase().as_str()))
+}
+
+/// The image `stem` in `dir` with one of [`IMAGE_EXTENSIONS`], in lower or
+/// upper case, if there is one.
+pub fn find_image(dir: &Path, stem: &str) -> Option<std::path::PathBuf> {
+    IMAGE_EXTENSIONS
+        .iter()
+        .flat_map(|ext| [ext.to_string(), ext.to_uppercase()])
+        .map(|ext| dir.join(format!("{stem}.{ext}")))
+        .find(|p| p.is_file())
+}
+
 /// Reads an 8-bit colour image (grey or RGBA are converted to RGB).
 pub fn read_rgb(path: &Path) -> Result<RgbImage> {
     let img = decode(path)?;

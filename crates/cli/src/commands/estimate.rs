@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use clap::ValueEnum;
 use posekit_data::bop::{BopDataset, BopResult, read_models_info, write_results_csv};
-use posekit_data::image_io::{read_depth, read_rgb};
+use posekit_data::image_io::{find_image, is_image_path, read_depth, read_rgb};
 use posekit_data::ply::read_ply;
 use posekit_geometry::{DepthScale, Intrinsics};
 use posekit_pipeline::estimate::{Estimator, Network, UserFrame, parse_run, write_network};
@@ -43,12 +43,7 @@ fn image_files(path: &Path, flag: &str) -> Result<Vec<PathBuf>, Failure> {
         std::fs::read_dir(path).map_err(|e| Message(format!("{flag} {}: {e}", path.display())))?;
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.is_file()
-                && p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
-                    ["png", "jpg", "jpeg", "tif", "tiff"].contains(&e.to_lowercase().as_str())
-                })
-        })
+        .filter(|p| p.is_file() && is_image_path(p))
         .collect();
     files.sort();
     if files.is_empty() {
@@ -176,17 +171,13 @@ fn depth_file(depth: &Path, rgb: &Path, single: bool) -> Result<PathBuf, Failure
         return Ok(depth.to_path_buf());
     }
     let stem = rgb.file_stem().unwrap_or_default().to_string_lossy();
-    ["png", "PNG", "tif", "tiff", "TIF"]
-        .iter()
-        .map(|ext| depth.join(format!("{stem}.{ext}")))
-        .find(|p| p.is_file())
-        .ok_or_else(|| {
-            Box::new(Message(format!(
-                "--depth {}: no depth image {stem}.png for {}",
-                depth.display(),
-                rgb.display()
-            ))) as Failure
-        })
+    find_image(depth, &stem).ok_or_else(|| {
+        Box::new(Message(format!(
+            "--depth {}: no depth image {stem}.png for {}",
+            depth.display(),
+            rgb.display()
+        ))) as Failure
+    })
 }
 
 /// The objects' models for the pictures, by id: the meshes (mm) of the

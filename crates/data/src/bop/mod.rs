@@ -647,12 +647,7 @@ impl BopScene {
     /// The image `im_id` of `folder` (`rgb`), with whichever extension the
     /// dataset uses: PNG, JPEG or TIFF, in lower or upper case.
     pub(crate) fn image_path(&self, folder: &str, im_id: u32) -> Option<PathBuf> {
-        [
-            "png", "jpg", "jpeg", "tif", "tiff", "PNG", "JPG", "JPEG", "TIF", "TIFF",
-        ]
-        .iter()
-        .map(|ext| self.dir.join(folder).join(format!("{im_id:06}.{ext}")))
-        .find(|p| p.exists())
+        crate::image_io::find_image(&self.dir.join(folder), &format!("{im_id:06}"))
     }
 
     /// Loads a frame with its masks (where present). Fails on missing or
