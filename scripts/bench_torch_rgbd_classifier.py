@@ -22,6 +22,7 @@ Usage: python3 scripts/bench_torch_rgbd_classifier.py
 """
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 
 from benchutil import measure_ms
 
@@ -31,27 +32,44 @@ SIZE = 64
 WIDTHS = (32, 64, 128, 256)
 
 
-def branch(cin, batch_norm):
+class ConvNormAct(nn.Module):
+    """3x3 "same" convolution, optional batch norm, ReLU (posekit's ConvNormAct; the
+    attribute names are posekit's parameter paths, so a state dict of this twin loads
+    into posekit as it is)."""
+
+    def __init__(self, cin, cout, batch_norm):
+        super().__init__()
+        self.conv = nn.Conv2d(cin, cout, 3, padding=1, bias=not batch_norm)
+        self.bn = nn.BatchNorm2d(cout) if batch_norm else None
+
+    def forward(self, x):
+        x = self.conv(x)
+        return F.relu(self.bn(x) if self.bn is not None else x, inplace=True)
+
+
+def branch(cin, batch_norm, widths=WIDTHS):
     layers = []
-    for w in WIDTHS:
-        layers.append(nn.Conv2d(cin, w, 3, padding=1, bias=not batch_norm))
-        if batch_norm:
-            layers.append(nn.BatchNorm2d(w))
-        layers += [nn.ReLU(inplace=True), nn.MaxPool2d(2, 2)]
+    for w in widths:
+        layers.append(ConvNormAct(cin, w, batch_norm))
         cin = w
-    layers += [nn.AdaptiveAvgPool2d(1), nn.Flatten()]
-    return nn.Sequential(*layers)
+    return nn.ModuleList(layers)
 
 
 class RgbdClassifier(nn.Module):
-    def __init__(self, batch_norm):
+    def __init__(self, batch_norm, widths=WIDTHS, classes=CLASSES):
         super().__init__()
-        self.color = branch(3, batch_norm)
-        self.depth = branch(1, batch_norm)
-        self.fc = nn.Linear(WIDTHS[-1], CLASSES)
+        self.color = branch(3, batch_norm, widths)
+        self.depth = branch(1, batch_norm, widths)
+        self.fc = nn.Linear(widths[-1], classes)
+
+    @staticmethod
+    def run_branch(convs, x):
+        for conv in convs:
+            x = F.max_pool2d(conv(x), 2, 2)
+        return x.mean((2, 3))
 
     def forward(self, color, depth):
-        return self.fc(self.color(color) * self.depth(depth))
+        return self.fc(self.run_branch(self.color, color) * self.run_branch(self.depth, depth))
 
 
 def main():

@@ -33,13 +33,34 @@ CLASSES = 8
 BATCH = 8
 
 
+class ConvNormAct(nn.Module):
+    """Conv (no bias) - batch norm - ReLU with posekit's attribute names, so a state
+    dict of this twin loads into posekit's network as it is."""
+
+    def __init__(self, cin, cout, k=3):
+        super().__init__()
+        self.conv = nn.Conv2d(cin, cout, k, padding=k // 2, bias=False)
+        self.bn = nn.BatchNorm2d(cout)
+
+    def forward(self, x):
+        return F.relu(self.bn(self.conv(x)), inplace=True)
+
+
 def cbr(cin, cout, k=3):
-    return nn.Sequential(nn.Conv2d(cin, cout, k, padding=k // 2, bias=False),
-                         nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
+    return ConvNormAct(cin, cout, k)
+
+
+class DoubleConv(nn.Module):
+    def __init__(self, cin, cout):
+        super().__init__()
+        self.convs = nn.ModuleList([cbr(cin, cout), cbr(cout, cout)])
+
+    def forward(self, x):
+        return self.convs[1](self.convs[0](x))
 
 
 def double(cin, cout):
-    return nn.Sequential(cbr(cin, cout), cbr(cout, cout))
+    return DoubleConv(cin, cout)
 
 
 class Rrb(nn.Module):
@@ -72,7 +93,7 @@ class Ppm(nn.Module):
 
 
 class RgbdUnet(nn.Module):
-    def __init__(self, widths, bottleneck):
+    def __init__(self, widths, bottleneck, classes=CLASSES):
         super().__init__()
         self.color, self.depth = nn.ModuleList(), nn.ModuleList()
         cc, cd = 3, 1
@@ -80,7 +101,7 @@ class RgbdUnet(nn.Module):
             self.color.append(double(cc, w))
             self.depth.append(double(cd, w))
             cc = cd = w
-        self.bottleneck = double(2 * widths[-1], bottleneck)
+        self.bottleneck = nn.Sequential(cbr(2 * widths[-1], bottleneck), cbr(bottleneck, bottleneck))
         self.ppm = Ppm(bottleneck, bottleneck)
         self.rrbs = nn.ModuleList([Rrb(2 * w, w) for w in widths])
         self.decoder = nn.ModuleList()
@@ -88,7 +109,7 @@ class RgbdUnet(nn.Module):
         for w in reversed(widths):
             self.decoder.append(double(cin + w, w))
             cin = w
-        self.head = nn.Conv2d(widths[0], CLASSES, 1)
+        self.head = nn.Conv2d(widths[0], classes, 1)
 
     def forward(self, c, d):
         skips = []

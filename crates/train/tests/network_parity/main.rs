@@ -1,0 +1,13 @@
+//! Whole-network numerical parity with PyTorch: each network's twin
+//! (`scripts/bench_torch_*.py`, the module the benchmarks time) at a small
+//! configuration, with weights from one formula, one batch, and the
+//! reference's eval-mode outputs, train-mode loss terms and gradients
+//! (`scripts/gen_network_fixtures.py`). Each test loads the weights through
+//! `posekit_nn::weights::load_torch` and requires every tensor within
+//! [`fixture::TOLERANCE`] relative; each network also has a test that one
+//! weight off by 1e-3 is caught.
+
+mod fixture;
+
+mod rgbd_classifier;
+mod rgbd_unet;

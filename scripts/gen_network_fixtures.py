@@ -1,0 +1,227 @@
+#!/usr/bin/env python3
+"""Generates the whole-network PyTorch parity fixtures (tests/fixtures/networks/).
+
+Requirements: Python 3.10+, torch 2.x, numpy, safetensors
+(`pip install torch torchvision safetensors`). Runs on the CPU in under a
+minute; nothing is downloaded.
+
+Each network's PyTorch twin is the one its benchmark times
+(scripts/bench_torch_*.py), built at a small configuration. The twins name
+their modules as posekit does, so their state-dict keys are posekit's
+parameter paths (torch's `weight`/`bias`/`running_*` leaf names; burn-store's
+PyTorch adapter maps them). Per network the script writes:
+
+- `<name>.keys.json`: `meta` (the configuration) and `tensors`, one
+  `[key, shape, scale, offset]` per state-dict entry. The weights themselves
+  are not stored: both sides compute them from one formula (tensor number
+  `ti` in state-dict order, element `e`):
+
+      value = offset + scale * sin(0.37 * e + 1.3 * ti + 0.1)
+
+- `<name>.safetensors` (references computed in float64 from the float32
+  weights and inputs, then stored as float32, so that a comparison measures
+  posekit's rounding and not the sum of both sides'):
+  - `input.*`: the batch (floats, and int64 labels/indices);
+  - `eval.*`: every head's output in eval mode (running statistics);
+  - `loss.*`: each loss term in train mode (batch statistics), the same
+    reductions as posekit's training task;
+  - `grad.<key>`: the gradient of the total loss with respect to the
+    parameter `<key>` (torch's layout; linear weights `[out, in]`).
+
+The Rust tests (crates/train/tests/network_parity/) rebuild the weights,
+load them through `posekit_nn::weights::load_torch`, and require every
+tensor within 1e-4 relative (of the tensor's largest magnitude).
+
+Usage: python3 scripts/gen_network_fixtures.py [OUT_DIR]
+"""
+import copy
+import json
+import math
+import os
+import sys
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from safetensors.torch import save_file
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import bench_torch_rgbd_classifier as classifier  # noqa: E402
+import bench_torch_rgbd_unet as unet  # noqa: E402
+
+OUT = sys.argv[1] if len(sys.argv) > 1 else os.path.join(
+    os.path.dirname(os.path.abspath(__file__)), "..", "tests", "fixtures", "networks")
+
+
+def formula(n, ti, scale, offset):
+    e = np.arange(n, dtype=np.float64)
+    return (offset + scale * np.sin(0.37 * e + 1.3 * ti + 0.1)).astype(np.float32)
+
+
+def key_params(key, shape):
+    leaf = key.rsplit(".", 1)[-1]
+    if leaf == "running_var":
+        return 0.5, 1.0
+    if leaf in ("running_mean", "bias"):
+        return 0.1, 0.0
+    if len(shape) == 1:  # a norm's scale
+        return 0.2, 1.0
+    fan_in = int(np.prod(shape[1:]))
+    return 1.6 / math.sqrt(fan_in), 0.0
+
+
+def fill(module):
+    """Sets every state-dict tensor from the formula; returns the key list."""
+    entries, new = [], {}
+    for ti, (key, t) in enumerate(
+            (k, v) for k, v in module.state_dict().items() if not k.endswith("num_batches_tracked")):
+        scale, offset = key_params(key, tuple(t.shape))
+        new[key] = torch.from_numpy(formula(t.numel(), ti, scale, offset).reshape(t.shape))
+        entries.append([key, list(t.shape), scale, offset])
+    missing, unexpected = module.load_state_dict(new, strict=False)
+    assert not unexpected and all(k.endswith("num_batches_tracked") for k in missing)
+    return entries
+
+
+def rel(a, b):
+    return ((a.double() - b.double()).abs().max() / b.double().abs().max().clamp_min(1e-30)).item()
+
+
+def run(net, inputs, evaluate, loss, dtype, grad_mode, jitter=0.0):
+    """On a copy of `net` in `dtype` (float inputs times
+    `1 + jitter * N(0, 1)`): `evaluate(net, inputs)` in eval mode, the loss
+    terms `loss(net, inputs)` in train mode, and the total's gradients with
+    batch norm in `grad_mode` ("train": batch statistics, "eval": running
+    ones). Returns the copy (its gradients set), the outputs and the terms."""
+    n = copy.deepcopy(net).to(dtype)
+    noise = torch.Generator().manual_seed(99)
+    x = {}
+    for k, v in inputs.items():
+        if v.is_floating_point():
+            v = v.to(dtype)
+            v = v * (1 + jitter * torch.randn(v.shape, generator=noise, dtype=dtype))
+        x[k] = v
+    n.eval()
+    with torch.no_grad():
+        evals = evaluate(n, x)
+        # Train mode updates the running statistics: on a copy.
+        terms = loss(copy.deepcopy(n).train(), x)
+    n.train(grad_mode == "train")
+    loss(n, x)["total"].backward()
+    return n, evals, terms
+
+
+def compared(n, evals, terms, grad_keys):
+    params = dict(n.named_parameters())
+    out = {f"eval.{k}": v for k, v in evals.items()}
+    out.update({f"loss.{k}": v.reshape(1) for k, v in terms.items()})
+    out.update({f"grad.{k}": params[k].grad for k in grad_keys})
+    return out
+
+
+def reference(net, make_inputs, evaluate, loss, grad_keys, grad_mode="train", seeds=range(20)):
+    """The float64 reference of the first batch `make_inputs(seed)` that is
+    well conditioned: PyTorch's own float32 result within 2e-5 of it, and
+    inputs jittered by 1e-6 moving no compared tensor by more than 1e-4.
+    Returns `(seed, inputs, tensors, grad_mode, (float32 error, jitter
+    change))`.
+
+    Why the gate: train-mode batch norm over few values (a deep stage, a
+    1x1 pyramid bin) amplifies a relative change of the input about a
+    hundredfold in the gradients of deep networks, and a near-tie in a
+    max-pooling window or a ReLU at zero flips a gradient's route under a
+    change of 1e-5. Such a batch cannot tell an implementation difference
+    from float32 rounding. Networks for which no batch passes in train mode
+    compare their gradients with batch norm in eval mode (`grad_mode`),
+    where the same networks amplify twentyfold; their loss terms stay
+    train-mode values."""
+    for seed in seeds:
+        inputs = make_inputs(torch.Generator().manual_seed(seed))
+        ref = compared(*run(net, inputs, evaluate, loss, torch.float64, grad_mode), grad_keys)
+        f32 = compared(*run(net, inputs, evaluate, loss, torch.float32, grad_mode), grad_keys)
+        jit = compared(*run(net, inputs, evaluate, loss, torch.float64, grad_mode, 1e-6),
+                       grad_keys)
+        e32 = max(rel(f32[k], ref[k]) for k in ref)
+        ejit = max(rel(jit[k], ref[k]) for k in ref)
+        if e32 < 2e-5 and ejit < 1e-4:
+            return seed, inputs, ref, grad_mode, (e32, ejit)
+        print(f"  seed {seed}: float32 {e32:.1e}, jitter {ejit:.1e}: skipped")
+    raise SystemExit("no well-conditioned batch")
+
+
+def save(name, entries, meta, ref):
+    seed, inputs, outputs, grad_mode, (e32, ejit) = ref
+    tensors = {f"input.{k}": v for k, v in inputs.items()}
+    tensors.update({k: v.float() for k, v in outputs.items()})
+    meta = dict(meta, seed=seed, grad_mode=grad_mode)
+    os.makedirs(OUT, exist_ok=True)
+    with open(os.path.join(OUT, f"{name}.keys.json"), "w") as f:
+        json.dump({"meta": meta, "tensors": entries}, f)
+    save_file({k: v.detach().contiguous() for k, v in tensors.items()},
+              os.path.join(OUT, f"{name}.safetensors"))
+    size = sum(v.numel() * v.element_size() for v in tensors.values())
+    print(f"{name}: {len(entries)} weights, {len(tensors)} tensors, {size / 1024:.0f} KiB, "
+          f"batch seed {seed}, {grad_mode}-mode gradients; PyTorch float32 within {e32:.1e}, "
+          f"jitter 1e-6 moves {ejit:.1e}")
+
+
+def rand(gen, *shape):
+    return torch.randn(*shape, generator=gen)
+
+
+def rgbd_classifier():
+    widths, classes, b, s = (4, 8, 8, 16), 5, 4, 32
+    net = classifier.RgbdClassifier(True, widths, classes)
+    entries = fill(net)
+
+    def inputs(gen):
+        return {"color": rand(gen, b, 3, s, s), "depth": rand(gen, b, 1, s, s),
+                "labels": torch.randint(0, classes, (b,), generator=gen)}
+
+    ref = reference(
+        net, inputs,
+        lambda n, x: {"logits": n(x["color"], x["depth"])},
+        lambda n, x: {"total": F.cross_entropy(n(x["color"], x["depth"]), x["labels"])},
+        ["color.0.conv.weight", "depth.2.conv.weight", "color.3.bn.weight", "fc.weight",
+         "fc.bias"])
+    save("rgbd_classifier", entries, {"widths": widths, "classes": classes}, ref)
+
+
+def rgbd_unet():
+    widths, bottleneck, classes, b, h, w = [4, 8, 8, 16], 16, 5, 4, 24, 32
+    net = unet.RgbdUnet(widths, bottleneck, classes)
+    entries = fill(net)
+    weights = torch.tensor([0.05, 1.0, 0.5, 2.0, 1.0])
+
+    def inputs(gen):
+        return {"rgb": rand(gen, b, 3, h, w), "depth": rand(gen, b, 1, h, w),
+                "labels": torch.randint(0, classes, (b, h, w), generator=gen)}
+
+    def loss(n, x):
+        logits = n(x["rgb"], x["depth"])
+        labels = x["labels"]
+        ce = F.cross_entropy(logits, labels, weight=weights.to(logits.dtype))
+        # Soft dice per (sample, class), smoothing 1, averaged.
+        p = logits.softmax(1).reshape(b * classes, -1)
+        g = F.one_hot(labels, classes).permute(0, 3, 1, 2).reshape(b * classes, -1).to(p.dtype)
+        dice = (1 - (2 * (p * g).sum(1) + 1) / (p.sum(1) + g.sum(1) + 1)).mean()
+        return {"ce": ce, "dice": dice, "total": ce + dice}
+
+    ref = reference(net, inputs, lambda n, x: {"logits": n(x["rgb"], x["depth"])}, loss,
+                    ["color.0.convs.0.conv.weight", "bottleneck.1.conv.weight",
+                     "ppm.stages.2.conv.weight", "rrbs.1.conv3x3.bias",
+                     "decoder.3.convs.1.bn.weight", "head.weight", "head.bias"], "eval")
+    save("rgbd_unet", entries,
+         {"widths": widths, "bottleneck": bottleneck, "classes": classes,
+          "class_weights": weights.tolist()}, ref)
+
+
+def main():
+    torch.manual_seed(0)
+    for build in (rgbd_classifier, rgbd_unet):
+        build()
+
+
+if __name__ == "__main__":
+    main()
