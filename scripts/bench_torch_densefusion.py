@@ -29,7 +29,7 @@ BATCH = 8
 OBJECTS = 7
 
 CONFIGS = {
-    "cpu_tiny": dict(dilation=(False, False, True), psp=256, rrb=64, dec=(64, 32, 32), emb=16,
+    "cpu_tiny": dict(dilation=(False, False, True), centred_point_scale_m=0.05, psp=256, rrb=64, dec=(64, 32, 32), emb=16,
                      w1=32, w2=64, gh=128, gw=256, heads=(160, 64, 32), rheads=(128, 32),
                      crop=48, n=256, m=100),
     "paper": dict(dilation=(False, True, True), psp=1024, rrb=256, dec=(256, 64, 64), emb=32,
@@ -45,12 +45,13 @@ class Block(nn.Module):
         self.bn1 = nn.BatchNorm2d(planes)
         self.conv2 = nn.Conv2d(planes, planes, 3, 1, dilation, dilation, bias=False)
         self.bn2 = nn.BatchNorm2d(planes)
-        self.down = None
+        self.downsample = None
         if stride != 1 or cin != planes:
-            self.down = nn.Sequential(nn.Conv2d(cin, planes, 1, stride, bias=False), nn.BatchNorm2d(planes))
+            self.downsample = nn.Sequential(nn.Conv2d(cin, planes, 1, stride, bias=False),
+                                            nn.BatchNorm2d(planes))
 
     def forward(self, x):
-        idt = x if self.down is None else self.down(x)
+        idt = x if self.downsample is None else self.downsample(x)
         h = F.relu(self.bn1(self.conv1(x)))
         return F.relu(self.bn2(self.conv2(h)) + idt)
 
@@ -60,26 +61,36 @@ class ResNet18(nn.Module):
         super().__init__()
         self.conv1 = nn.Conv2d(3, 64, 7, 2, 3, bias=False)
         self.bn1 = nn.BatchNorm2d(64)
-        layers, cin, d = [], 64, 1
+        cin, d = 64, 1
         for i, planes in enumerate([64, 128, 256, 512]):
             stride, prev = (1 if i == 0 else 2), d
             if i > 0 and dilation[i - 1]:
                 d *= stride
                 stride = 1
-            layers.append(nn.Sequential(Block(cin, planes, stride, prev), Block(planes, planes, 1, d)))
+            setattr(self, f"layer{i + 1}",
+                    nn.Sequential(Block(cin, planes, stride, prev), Block(planes, planes, 1, d)))
             cin = planes
-        self.layers = nn.ModuleList(layers)
 
     def forward(self, x):
         x = F.max_pool2d(F.relu(self.bn1(self.conv1(x))), 3, 2, 1)
-        c2 = self.layers[0](x)
-        c3 = self.layers[1](c2)
-        c4 = self.layers[2](c3)
-        return c3, c4, self.layers[3](c4)
+        c2 = self.layer1(x)
+        c3 = self.layer2(c2)
+        c4 = self.layer3(c3)
+        return c3, c4, self.layer4(c4)
+
+
+class ConvNormAct(nn.Module):
+    def __init__(self, cin, cout, k):
+        super().__init__()
+        self.conv = nn.Conv2d(cin, cout, k, padding=k // 2, bias=False)
+        self.bn = nn.BatchNorm2d(cout)
+
+    def forward(self, x):
+        return F.relu(self.bn(self.conv(x)))
 
 
 def cbr(cin, cout, k):
-    return nn.Sequential(nn.Conv2d(cin, cout, k, padding=k // 2, bias=False), nn.BatchNorm2d(cout), nn.ReLU())
+    return ConvNormAct(cin, cout, k)
 
 
 class Ppm(nn.Module):
@@ -127,8 +138,9 @@ class ColorStream(nn.Module):
         self.rrbs = nn.ModuleList([Rrb(ch, c["rrb"]) for ch in (128, 256, 512, c["psp"])])
         d1, d2, d3 = c["dec"]
         self.up_1, self.up_2, self.up_3 = Up(4 * c["rrb"], d1), Up(d1, d2), Up(d2, d3)
-        self.drop_1, self.drop_2 = nn.Dropout2d(0.3), nn.Dropout2d(0.15)
-        self.final = nn.Conv2d(d3, c["emb"], 1)
+        self.drop_1 = nn.Dropout2d(c.get("psp_dropout", 0.3))
+        self.drop_2 = nn.Dropout2d(c.get("decoder_dropout", 0.15))
+        self.final_conv = nn.Conv2d(d3, c["emb"], 1)
 
     def forward(self, x):
         h, w = x.shape[2:]
@@ -140,67 +152,98 @@ class ColorStream(nn.Module):
         fh, fw = size
         x = self.drop_2(self.up_1(self.drop_1(x), (2 * fh, 2 * fw)))
         x = self.drop_2(self.up_2(x, (4 * fh, 4 * fw)))
-        return F.log_softmax(self.final(self.up_3(x, (h, w))), 1)
+        return F.log_softmax(self.final_conv(self.up_3(x, (h, w))), 1)
 
 
 def c1(i, o):
     return nn.Conv1d(i, o, 1)
 
 
-class PoseNet(nn.Module):
-    def __init__(self, c):
+class PoseNetFeat(nn.Module):
+    """DenseFusion's per-point fusion: geometry and colour 1x1 streams
+    concatenated at two depths, a global feature averaged over the points."""
+
+    def __init__(self, c, refine=False):
         super().__init__()
-        self.cnn = ColorStream(c)
         w1, w2, gh, gw, e = c["w1"], c["w2"], c["gh"], c["gw"], c["emb"]
+        self.refine = refine
         self.conv1, self.e_conv1 = c1(3, w1), c1(e, w1)
         self.conv2, self.e_conv2 = c1(w1, w2), c1(w1, w2)
-        self.conv5, self.conv6 = c1(2 * w2, gh), c1(gh, gw)
-        fused = 2 * w1 + 2 * w2 + gw
+        self.conv5 = c1(2 * w1 + 2 * w2 if refine else 2 * w2, gh)
+        self.conv6 = c1(gh, gw)
+
+    def forward(self, points, emb):
+        n = points.shape[2]
+        x = F.relu(self.conv1(points))
+        em = F.relu(self.e_conv1(emb))
+        f1 = torch.cat([x, em], 1)
+        f2 = torch.cat([F.relu(self.conv2(x)), F.relu(self.e_conv2(em))], 1)
+        g = F.relu(self.conv6(F.relu(self.conv5(torch.cat([f1, f2], 1) if self.refine else f2))))
+        g = g.mean(2, keepdim=True)
+        if self.refine:
+            return g.squeeze(2)
+        return torch.cat([f1, f2, g.expand(-1, -1, n)], 1)
+
+
+class PoseNet(nn.Module):
+    def __init__(self, c, objects=OBJECTS):
+        super().__init__()
+        self.objects = objects
+        # posekit's `centred_point_scale_m`: the geometry stream reads the
+        # points centred on their mean, in units of this many metres.
+        self.centred_scale = c.get("centred_point_scale_m")
+        self.cnn = ColorStream(c)
+        self.feat = PoseNetFeat(c)
+        fused = 2 * c["w1"] + 2 * c["w2"] + c["gw"]
         h1, h2, h3 = c["heads"]
-        self.heads = nn.ModuleList([
-            nn.Sequential(c1(fused, h1), nn.ReLU(), c1(h1, h2), nn.ReLU(), c1(h2, h3), nn.ReLU(), c1(h3, k * OBJECTS))
-            for k in (4, 3, 1)])
+        for head, k in zip("rtc", (4, 3, 1)):
+            for i, (cin, cout) in enumerate([(fused, h1), (h1, h2), (h2, h3), (h3, k * objects)]):
+                setattr(self, f"conv{i + 1}_{head}", c1(cin, cout))
+
+    def head(self, name, x):
+        for i in range(1, 4):
+            x = F.relu(getattr(self, f"conv{i}_{name}")(x))
+        return getattr(self, f"conv4_{name}")(x)
 
     def forward(self, img, points, choose, obj):
         b, n, _ = points.shape
         emb = self.cnn(img)
         e = emb.shape[1]
         emb = emb.view(b, e, -1).gather(2, choose.view(b, 1, n).expand(b, e, n))
-        x = F.relu(self.conv1(points.transpose(1, 2)))
-        em = F.relu(self.e_conv1(emb))
-        f1 = torch.cat([x, em], 1)
-        x, em = F.relu(self.conv2(x)), F.relu(self.e_conv2(em))
-        f2 = torch.cat([x, em], 1)
-        g = F.relu(self.conv6(F.relu(self.conv5(f2)))).mean(2, keepdim=True).expand(-1, -1, n)
-        fused = torch.cat([f1, f2, g], 1)
+        geometry = points
+        if self.centred_scale is not None:
+            geometry = (points - points.mean(1, keepdim=True)) / self.centred_scale
+        fused = self.feat(geometry.transpose(1, 2), emb)
         outs = []
-        for head, k in zip(self.heads, (4, 3, 1)):
-            y = head(fused).view(b, OBJECTS, k, n)
+        for name, k in zip("rtc", (4, 3, 1)):
+            y = self.head(name, fused).view(b, self.objects, k, n)
             outs.append(y.gather(1, obj.view(b, 1, 1, 1).expand(b, 1, k, n)).view(b, k, n).transpose(1, 2))
         return outs[0], outs[1], torch.sigmoid(outs[2]).squeeze(2), emb
 
 
 class Refiner(nn.Module):
-    def __init__(self, c):
+    def __init__(self, c, objects=OBJECTS):
         super().__init__()
-        w1, w2, gh, gw, e = c["w1"], c["w2"], c["gh"], c["gw"], c["emb"]
-        self.conv1, self.e_conv1 = c1(3, w1), c1(e, w1)
-        self.conv2, self.e_conv2 = c1(w1, w2), c1(w1, w2)
-        self.conv5, self.conv6 = c1(2 * w1 + 2 * w2, gh), c1(gh, gw)
+        self.objects = objects
+        self.feat = PoseNetFeat(c, refine=True)
         r1, r2 = c["rheads"]
-        self.r = nn.Sequential(nn.Linear(gw, r1), nn.ReLU(), nn.Linear(r1, r2), nn.ReLU(), nn.Linear(r2, 4 * OBJECTS))
-        self.t = nn.Sequential(nn.Linear(gw, r1), nn.ReLU(), nn.Linear(r1, r2), nn.ReLU(), nn.Linear(r2, 3 * OBJECTS))
+        for head, k in zip("rt", (4, 3)):
+            for i, (cin, cout) in enumerate([(c["gw"], r1), (r1, r2), (r2, k * objects)]):
+                setattr(self, f"conv{i + 1}_{head}", nn.Linear(cin, cout))
+
+    def head(self, name, g):
+        g = F.relu(getattr(self, f"conv1_{name}")(g))
+        g = F.relu(getattr(self, f"conv2_{name}")(g))
+        return getattr(self, f"conv3_{name}")(g)
 
     def forward(self, points, emb, obj):
         b = points.shape[0]
-        x = F.relu(self.conv1(points.transpose(1, 2)))
-        em = F.relu(self.e_conv1(emb))
-        f1 = torch.cat([x, em], 1)
-        f2 = torch.cat([F.relu(self.conv2(x)), F.relu(self.e_conv2(em))], 1)
-        g = F.relu(self.conv6(F.relu(self.conv5(torch.cat([f1, f2], 1))))).mean(2)
-        r = self.r(g).view(b, OBJECTS, 4).gather(1, obj.view(b, 1, 1).expand(b, 1, 4)).view(b, 4)
-        t = self.t(g).view(b, OBJECTS, 3).gather(1, obj.view(b, 1, 1).expand(b, 1, 3)).view(b, 3)
-        return r, t
+        g = self.feat(points.transpose(1, 2), emb)
+        out = []
+        for name, k in zip("rt", (4, 3)):
+            y = self.head(name, g).view(b, self.objects, k)
+            out.append(y.gather(1, obj.view(b, 1, 1).expand(b, 1, k)).view(b, k))
+        return out[0], out[1]
 
 
 def quat_to_rot(q):

@@ -47,6 +47,7 @@ from safetensors.torch import save_file
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+import bench_torch_densefusion as densefusion  # noqa: E402
 import bench_torch_rgbd_classifier as classifier  # noqa: E402
 import bench_torch_rgbd_unet as unet  # noqa: E402
 
@@ -217,9 +218,97 @@ def rgbd_unet():
           "class_weights": weights.tolist()}, ref)
 
 
+class DenseFusion(torch.nn.Module):
+    """posekit_models::densefusion::DenseFusion: the estimator and the refiner."""
+
+    def __init__(self, c, objects):
+        super().__init__()
+        self.estimator = densefusion.PoseNet(c, objects)
+        self.refiner = densefusion.Refiner(c, objects)
+
+
+def densefusion_refine_loss(net, x, iterations):
+    """The refiner phase of posekit's DenseFusion task: the estimator in eval
+    mode without gradient, its most confident hypothesis, then `iterations`
+    refiner steps on the re-framed cloud, each one's ADD(-S) summed."""
+    b = x["points"].shape[0]
+    mode = net.estimator.training
+    net.estimator.eval()
+    with torch.no_grad():
+        q, t, conf, emb = net.estimator(x["image"], x["points"], x["choose"], x["obj"])
+        best = conf.argmax(1)
+        r = densefusion.quat_to_rot(q[torch.arange(b), best])
+        t = (x["points"] + t)[torch.arange(b), best]
+    net.estimator.train(mode)
+    frame = lambda r, t, p: torch.einsum("bij,bni->bnj", r, p - t.unsqueeze(1))
+    points, target = frame(r, t, x["points"]), frame(r, t, x["target"])
+    total = 0
+    for _ in range(iterations):
+        dq, dt = net.refiner(points, emb, x["obj"])
+        dr = densefusion.quat_to_rot(dq)
+        pred = torch.einsum("bij,bmj->bmi", dr, x["model_points"]) + dt.unsqueeze(1)
+        dist = []
+        for i in range(b):
+            tgt = target[i]
+            if x["symmetric"][i]:
+                with torch.no_grad():
+                    idx = torch.cdist(pred[i], tgt).argmin(1)
+                tgt = tgt[idx]
+            dist.append((pred[i] - tgt).norm(dim=1).mean())
+        total = total + torch.stack(dist).mean()
+        dr, dt = dr.detach(), dt.detach()
+        points, target = frame(dr, dt, points), frame(dr, dt, target)
+    return total
+
+
+def densefusion_net():
+    c = dict(densefusion.CONFIGS["cpu_tiny"], psp_dropout=0.0, decoder_dropout=0.0)
+    objects, b, s, n, m = 3, 4, 48, 64, 50
+    net = DenseFusion(c, objects)
+    entries = fill(net)
+
+    def inputs(gen):
+        centre = torch.tensor([0.02, -0.01, 0.7])
+        model_points = (torch.rand(b, m, 3, generator=gen) - 0.5) * 0.1
+        angle = torch.rand(b, generator=gen) * 0.6
+        rot = torch.zeros(b, 3, 3)
+        rot[:, 0, 0], rot[:, 0, 1] = angle.cos(), -angle.sin()
+        rot[:, 1, 0], rot[:, 1, 1] = angle.sin(), angle.cos()
+        rot[:, 2, 2] = 1
+        target = torch.einsum("bij,bmj->bmi", rot, model_points) + centre
+        return {"image": rand(gen, b, 3, s, s),
+                "points": (torch.rand(b, n, 3, generator=gen) - 0.5) * 0.1 + centre,
+                "choose": torch.randperm(s * s, generator=gen)[:b * n].view(b, n),
+                "obj": torch.randint(0, objects, (b,), generator=gen),
+                "model_points": model_points, "target": target,
+                "symmetric": torch.tensor([1, 0, 1, 0])}
+
+    def evaluate(n, x):
+        q, t, conf, emb = n.estimator(x["image"], x["points"], x["choose"], x["obj"])
+        rq, rt = n.refiner(x["points"] - x["points"].mean(1, keepdim=True), emb, x["obj"])
+        return {"rotation_quat": q, "translation_offset": t, "confidence": conf,
+                "color_embedding": emb, "refiner_rotation_quat": rq, "refiner_translation": rt}
+
+    def loss(n, x):
+        q, t, conf, _ = n.estimator(x["image"], x["points"], x["choose"], x["obj"])
+        est = densefusion.df_loss(q, x["points"] + t, conf, x["model_points"], x["target"],
+                                  x["symmetric"].bool().tolist())
+        ref = densefusion_refine_loss(n, x, 2)
+        return {"estimator": est, "refiner": ref, "total": est + ref}
+
+    ref = reference(net, inputs, evaluate, loss,
+                    ["estimator.cnn.feats.conv1.weight", "estimator.cnn.feats.layer2.0.downsample.0.weight",
+                     "estimator.cnn.rrbs.2.conv3x3.weight", "estimator.cnn.up_3.conv.weight",
+                     "estimator.cnn.final_conv.bias", "estimator.feat.e_conv1.weight",
+                     "estimator.conv4_r.weight", "estimator.conv4_t.bias", "estimator.conv4_c.weight",
+                     "refiner.feat.conv5.weight", "refiner.conv3_r.weight", "refiner.conv3_t.bias"],
+                    "eval")
+    save("densefusion", entries, {"objects": objects, "w": 0.015, "refine_iterations": 2}, ref)
+
+
 def main():
     torch.manual_seed(0)
-    for build in (rgbd_classifier, rgbd_unet):
+    for build in (rgbd_classifier, rgbd_unet, densefusion_net):
         build()
 
 

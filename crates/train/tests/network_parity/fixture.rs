@@ -300,10 +300,16 @@ impl Fixture {
 
 impl Fixture {
     /// Compares every committed `grad.<key>` with the gradient `grads` holds
-    /// for the parameter of `module` that `key` names (torch's key: a batch
-    /// norm's `weight`/`bias` are burn's `gamma`/`beta`; a linear weight is
-    /// transposed). Returns the largest relative error.
-    pub fn check_gradients<M: Module>(&self, module: &M, grads: &Gradients) -> f32 {
+    /// for the parameter of `module` that `key` names under `layout` (the
+    /// one the weights loaded with; a batch norm's `weight`/`bias` are
+    /// burn's `gamma`/`beta`, a linear weight is transposed). Returns the
+    /// largest relative error.
+    pub fn check_gradients<M: Module>(
+        &self,
+        module: &M,
+        grads: &Gradients,
+        layout: &TorchLayout,
+    ) -> f32 {
         let mut visitor = GradVisitor {
             grads,
             path: Vec::new(),
@@ -313,10 +319,10 @@ impl Fixture {
         module.visit(&mut visitor);
         let mut worst = 0.0f32;
         for name in self.names("grad.") {
-            let key = &name["grad.".len()..];
+            let key = layout.remap_key(&name["grad.".len()..]).unwrap();
             let (shape, grad) = visitor
                 .found
-                .remove(key)
+                .remove(&key)
                 .unwrap_or_else(|| panic!("{}: no gradient for {key}", self.name));
             worst = worst.max(self.check_values(&name, &shape, &grad));
         }

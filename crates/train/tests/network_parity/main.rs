@@ -9,5 +9,6 @@
 
 mod fixture;
 
+mod densefusion;
 mod rgbd_classifier;
 mod rgbd_unet;

@@ -36,7 +36,7 @@ fn outputs_loss_and_gradients_match_the_twin() {
         .init(&ad)
         .forward(logits, fx.int("input.labels", &ad));
     fx.check("loss.total", loss.clone());
-    fx.check_gradients(&net, &loss.backward());
+    fx.check_gradients(&net, &loss.backward(), &TorchLayout::default());
     fx.assert_all_checked();
 }
 

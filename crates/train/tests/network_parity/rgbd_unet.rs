@@ -51,7 +51,7 @@ fn outputs_loss_terms_and_gradients_match_the_twin() {
 
     let net = fx.for_gradients(net, &device);
     let total = segmentation_loss(&net, batch(&fx, &ad), &weights, 1.0);
-    fx.check_gradients(&net, &total.backward());
+    fx.check_gradients(&net, &total.backward(), &TorchLayout::default());
     fx.assert_all_checked();
 }
 
