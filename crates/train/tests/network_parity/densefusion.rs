@@ -101,7 +101,7 @@ fn one_weight_off_by_1e_3_is_caught() {
     let device = Device::flex();
     for key in [
         "estimator.cnn.feats.layer3.0.conv2.weight",
-        "refiner.feat.conv2.weight",
+        "refiner.conv1_t.weight",
     ] {
         let (net, _) = fx.load_perturbed(network(&fx, &device), &layout(), Some(key));
         let b = batch(&fx, &device);
@@ -112,9 +112,13 @@ fn one_weight_off_by_1e_3_is_caught() {
         let refined = net
             .refiner
             .forward(centred, out.color_embedding.clone(), b.obj);
-        let err = fx
-            .relative_error("eval.rotation_quat", out.rotation_quat)
-            .max(fx.relative_error("eval.refiner_translation", refined.translation));
+        let err = [
+            fx.relative_error("eval.rotation_quat", out.rotation_quat),
+            fx.relative_error("eval.refiner_rotation_quat", refined.rotation_quat),
+            fx.relative_error("eval.refiner_translation", refined.translation),
+        ]
+        .into_iter()
+        .fold(0.0, f32::max);
         assert!(err > TOLERANCE, "{key}: {err:e}");
     }
 }
