@@ -37,9 +37,35 @@ from benchutil import measure
 K = 8
 
 
+class ConvNormAct(nn.Module):
+    """Conv (no bias) - BN - activation, posekit's ConvNormAct: the twins
+    name their modules as posekit does, so a state dict of a twin loads into
+    posekit's network as it is (torchvision's `downsample.0/1` aside)."""
+
+    def __init__(self, cin, cout, k=3, stride=1, slope=None):
+        super().__init__()
+        self.conv = nn.Conv2d(cin, cout, k, stride, k // 2, bias=False)
+        self.bn = nn.BatchNorm2d(cout)
+        self.slope = slope
+
+    def forward(self, x):
+        x = self.bn(self.conv(x))
+        return F.relu(x, inplace=True) if self.slope is None else F.leaky_relu(x, self.slope, inplace=True)
+
+
 def cbr(cin, cout, k=3, stride=1):
-    return nn.Sequential(nn.Conv2d(cin, cout, k, stride, k // 2, bias=False),
-                         nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
+    return ConvNormAct(cin, cout, k, stride)
+
+
+class Conv(nn.Module):
+    """A bare convolution under posekit's `conv` field."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__()
+        self.conv = nn.Conv2d(*args, **kwargs)
+
+    def forward(self, x):
+        return self.conv(x)
 
 
 class PreAct(nn.Module):
@@ -47,7 +73,8 @@ class PreAct(nn.Module):
         super().__init__()
         cout = 4 * planes
         self.norm1 = nn.BatchNorm2d(cin)
-        self.down = nn.Conv2d(cin, cout, 1, stride, bias=False) if (cin != cout or stride != 1) else None
+        self.downsample = (Conv(cin, cout, 1, stride, bias=False)
+                           if (cin != cout or stride != 1) else None)
         self.conv1 = nn.Conv2d(cin, planes, 1, bias=False)
         self.norm2 = nn.BatchNorm2d(planes)
         self.conv2 = nn.Conv2d(planes, planes, 3, stride, 1, bias=False)
@@ -56,7 +83,7 @@ class PreAct(nn.Module):
 
     def forward(self, x):
         pre = F.relu(self.norm1(x))
-        short = self.down(pre) if self.down is not None else x
+        short = self.downsample(pre) if self.downsample is not None else x
         h = self.conv1(pre)
         h = self.conv2(F.relu(self.norm2(h)))
         h = self.conv3(F.relu(self.norm3(h)))
@@ -73,19 +100,55 @@ class Up(nn.Module):
         return F.relu(self.bn(self.up(x)))
 
 
-class Pyramid(nn.Module):
-    def __init__(self, objects, width, decoder):
+class Stage(nn.Module):
+    def __init__(self, blocks):
         super().__init__()
-        self.stem = nn.Conv2d(3, 64, 7, 2, 3, bias=False)
-        self.stage1 = nn.Sequential(PreAct(64, 64, 1), PreAct(256, 64, 1), PreAct(256, 64, 1))
+        self.blocks = nn.Sequential(*blocks)
+
+    def forward(self, x):
+        return self.blocks(x)
+
+
+class ResNetV2Stage1(nn.Module):
+    """timm's resnetv2_50 run to its first stage: a 7x7 stem, max pool,
+    three pre-activation bottlenecks. `norm` is the backbone's final norm,
+    which posekit keeps (so that timm's checkpoint loads) and this design
+    never applies."""
+
+    def __init__(self):
+        super().__init__()
+        self.stem = Conv(3, 64, 7, 2, 3, bias=False)
+        self.stages = nn.ModuleList([Stage([PreAct(64, 64, 1), PreAct(256, 64, 1), PreAct(256, 64, 1)])])
+        self.norm = nn.BatchNorm2d(2048)
+
+    def forward(self, x):
+        return self.stages[0](F.max_pool2d(self.stem(x), 3, 2, 1))
+
+
+class Pyramid(nn.Module):
+    def __init__(self, objects, width, decoder, keypoints=K):
+        super().__init__()
+        self.keypoints = keypoints
+        self.design = PyramidNet(width, decoder)
+        self.seg_head = nn.Conv2d(decoder, objects + 1, 1)
+        self.vec_head = nn.Conv2d(decoder, objects * keypoints * 2, 1)
+
+    def forward(self, x):
+        f = self.design(x)
+        f = F.interpolate(f, size=x.shape[-2:], mode="bilinear", align_corners=False)
+        return self.seg_head(f), self.vec_head(f)
+
+
+class PyramidNet(nn.Module):
+    def __init__(self, width, decoder):
+        super().__init__()
+        self.backbone = ResNetV2Stage1()
         self.down = nn.ModuleList([cbr(256 if i == 0 else width, width, 3, 2) for i in range(3)])
         self.levels = nn.ModuleList([cbr(c, width) for c in (256, width, width, width)])
         self.up = nn.Sequential(Up(4 * width, decoder), Up(decoder, decoder))
-        self.seg = nn.Conv2d(decoder, objects + 1, 1)
-        self.vec = nn.Conv2d(decoder, objects * K * 2, 1)
 
     def forward(self, x):
-        h = self.stage1(F.max_pool2d(self.stem(x), 3, 2, 1))
+        h = self.backbone(x)
         taps = [h]
         for d in self.down:
             h = d(h)
@@ -93,56 +156,81 @@ class Pyramid(nn.Module):
         size = taps[0].shape[-2:]
         fused = [F.interpolate(conv(t), size=size, mode="bilinear", align_corners=False)
                  for t, conv in zip(taps, self.levels)]
-        f = self.up(torch.cat(fused, 1))
-        return self.seg(f), self.vec(f)
+        return self.up(torch.cat(fused, 1))
 
 
 class BasicBlock(nn.Module):
     def __init__(self, cin, cout, stride, dilation):
         super().__init__()
-        self.c1 = nn.Conv2d(cin, cout, 3, stride, dilation, dilation, bias=False)
-        self.b1 = nn.BatchNorm2d(cout)
-        self.c2 = nn.Conv2d(cout, cout, 3, 1, dilation, dilation, bias=False)
-        self.b2 = nn.BatchNorm2d(cout)
-        self.down = (nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
-                     if (cin != cout or stride != 1) else None)
+        self.conv1 = nn.Conv2d(cin, cout, 3, stride, dilation, dilation, bias=False)
+        self.bn1 = nn.BatchNorm2d(cout)
+        self.conv2 = nn.Conv2d(cout, cout, 3, 1, dilation, dilation, bias=False)
+        self.bn2 = nn.BatchNorm2d(cout)
+        self.downsample = (nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
+                           if (cin != cout or stride != 1) else None)
 
     def forward(self, x):
-        h = F.relu(self.b1(self.c1(x)))
-        h = self.b2(self.c2(h))
-        return F.relu(h + (self.down(x) if self.down is not None else x))
+        h = F.relu(self.bn1(self.conv1(x)))
+        h = self.bn2(self.conv2(h))
+        return F.relu(h + (self.downsample(x) if self.downsample is not None else x))
+
+
+class ResNet18Os8(nn.Module):
+    """torchvision's ResNet-18 (its keys) with stages 3 and 4 dilated
+    (torchvision's rule: the first block keeps the previous dilation, the
+    rest take the new one)."""
+
+    def __init__(self):
+        super().__init__()
+        self.conv1 = nn.Conv2d(3, 64, 7, 2, 3, bias=False)
+        self.bn1 = nn.BatchNorm2d(64)
+        self.layer1 = nn.Sequential(BasicBlock(64, 64, 1, 1), BasicBlock(64, 64, 1, 1))
+        self.layer2 = nn.Sequential(BasicBlock(64, 128, 2, 1), BasicBlock(128, 128, 1, 1))
+        self.layer3 = nn.Sequential(BasicBlock(128, 256, 1, 1), BasicBlock(256, 256, 1, 2))
+        self.layer4 = nn.Sequential(BasicBlock(256, 512, 1, 2), BasicBlock(512, 512, 1, 4))
+
+
+class DecoderStage(nn.Module):
+    def __init__(self, cin, skip, cout):
+        super().__init__()
+        self.convs = nn.ModuleList([ConvNormAct(cin + skip, cout, 3, 1, slope=0.1)])
+
+    def forward(self, h, skip):
+        h = F.interpolate(h, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+        return self.convs[0](torch.cat([h, skip], 1))
+
+
+class PvnetNet(nn.Module):
+    def __init__(self, widths):
+        super().__init__()
+        fc, s8, s4, s2, raw = widths
+        self.backbone = ResNet18Os8()
+        self.fc = cbr(512, fc)
+        self.stages = nn.ModuleList([DecoderStage(fc, 128, s8), DecoderStage(s8, 64, s4),
+                                     DecoderStage(s4, 64, s2), DecoderStage(s2, 3, raw)])
+
+    def forward(self, x):
+        b = self.backbone
+        c1 = F.relu(b.bn1(b.conv1(x)))
+        c2 = b.layer1(F.max_pool2d(c1, 3, 2, 1))
+        c3 = b.layer2(c2)
+        h = self.fc(b.layer4(b.layer3(c3)))
+        for stage, skip in zip(self.stages, (c3, c2, c1, x)):
+            h = stage(h, skip)
+        return h
 
 
 class Pvnet(nn.Module):
-    def __init__(self, objects):
+    def __init__(self, objects, widths=(256, 128, 64, 32, 32), keypoints=K):
         super().__init__()
-        self.stem = nn.Sequential(nn.Conv2d(3, 64, 7, 2, 3, bias=False), nn.BatchNorm2d(64), nn.ReLU())
-        self.layer1 = nn.Sequential(BasicBlock(64, 64, 1, 1), BasicBlock(64, 64, 1, 1))
-        self.layer2 = nn.Sequential(BasicBlock(64, 128, 2, 1), BasicBlock(128, 128, 1, 1))
-        # Stages 3 and 4 dilated (torchvision: the first block keeps the
-        # previous dilation, the rest take the new one).
-        self.layer3 = nn.Sequential(BasicBlock(128, 256, 1, 1), BasicBlock(256, 256, 1, 2))
-        self.layer4 = nn.Sequential(BasicBlock(256, 512, 1, 2), BasicBlock(512, 512, 1, 4))
-        self.fc = cbr(512, 256)
-
-        def stage(cin, skip, cout):
-            return nn.Sequential(nn.Conv2d(cin + skip, cout, 3, 1, 1, bias=False),
-                                 nn.BatchNorm2d(cout), nn.LeakyReLU(0.1))
-
-        self.stages = nn.ModuleList([stage(256, 128, 128), stage(128, 64, 64),
-                                     stage(64, 64, 32), stage(32, 3, 32)])
-        self.seg = nn.Conv2d(32, objects + 1, 1)
-        self.vec = nn.Conv2d(32, objects * K * 2, 1)
+        self.keypoints = keypoints
+        self.design = PvnetNet(widths)
+        self.seg_head = nn.Conv2d(widths[-1], objects + 1, 1)
+        self.vec_head = nn.Conv2d(widths[-1], objects * keypoints * 2, 1)
 
     def forward(self, x):
-        c1 = self.stem(x)
-        c2 = self.layer1(F.max_pool2d(c1, 3, 2, 1))
-        c3 = self.layer2(c2)
-        h = self.fc(self.layer4(self.layer3(c3)))
-        for stage, skip in zip(self.stages, (c3, c2, c1, x)):
-            h = F.interpolate(h, size=skip.shape[-2:], mode="bilinear", align_corners=False)
-            h = stage(torch.cat([h, skip], 1))
-        return self.seg(h), self.vec(h)
+        f = self.design(x)
+        return self.seg_head(f), self.vec_head(f)
 
 
 def smooth_l1(x):

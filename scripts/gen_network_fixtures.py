@@ -48,6 +48,7 @@ from safetensors.torch import save_file
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import bench_torch_densefusion as densefusion  # noqa: E402
+import bench_torch_keypoint_voting as keypoint  # noqa: E402
 import bench_torch_rgbd_classifier as classifier  # noqa: E402
 import bench_torch_rgbd_unet as unet  # noqa: E402
 
@@ -89,12 +90,13 @@ def rel(a, b):
     return ((a.double() - b.double()).abs().max() / b.double().abs().max().clamp_min(1e-30)).item()
 
 
-def run(net, inputs, evaluate, loss, dtype, grad_mode, jitter=0.0):
+def run(net, inputs, evaluate, loss, dtype, modes, jitter=0.0):
     """On a copy of `net` in `dtype` (float inputs times
     `1 + jitter * N(0, 1)`): `evaluate(net, inputs)` in eval mode, the loss
-    terms `loss(net, inputs)` in train mode, and the total's gradients with
-    batch norm in `grad_mode` ("train": batch statistics, "eval": running
+    terms `loss(net, inputs)` with batch norm in `modes[1]` and the total's
+    gradients in `modes[0]` ("train": batch statistics, "eval": running
     ones). Returns the copy (its gradients set), the outputs and the terms."""
+    grad_mode, loss_mode = modes
     n = copy.deepcopy(net).to(dtype)
     noise = torch.Generator().manual_seed(99)
     x = {}
@@ -107,7 +109,7 @@ def run(net, inputs, evaluate, loss, dtype, grad_mode, jitter=0.0):
     with torch.no_grad():
         evals = evaluate(n, x)
         # Train mode updates the running statistics: on a copy.
-        terms = loss(copy.deepcopy(n).train(), x)
+        terms = loss(copy.deepcopy(n).train(loss_mode == "train"), x)
     n.train(grad_mode == "train")
     loss(n, x)["total"].backward()
     return n, evals, terms
@@ -121,12 +123,13 @@ def compared(n, evals, terms, grad_keys):
     return out
 
 
-def reference(net, make_inputs, evaluate, loss, grad_keys, grad_mode="train", seeds=range(20)):
+def reference(net, make_inputs, evaluate, loss, grad_keys, grad_mode="train", loss_mode="train",
+              seeds=range(20)):
     """The float64 reference of the first batch `make_inputs(seed)` that is
     well conditioned: PyTorch's own float32 result within 2e-5 of it, and
     inputs jittered by 1e-6 moving no compared tensor by more than 1e-4.
-    Returns `(seed, inputs, tensors, grad_mode, (float32 error, jitter
-    change))`.
+    Returns `(seed, inputs, tensors, (grad_mode, loss_mode), (float32
+    error, jitter change))`.
 
     Why the gate: train-mode batch norm over few values (a deep stage, a
     1x1 pyramid bin) amplifies a relative change of the input about a
@@ -136,26 +139,26 @@ def reference(net, make_inputs, evaluate, loss, grad_keys, grad_mode="train", se
     from float32 rounding. Networks for which no batch passes in train mode
     compare their gradients with batch norm in eval mode (`grad_mode`),
     where the same networks amplify twentyfold; their loss terms stay
-    train-mode values."""
+    train-mode values unless those too are ill-conditioned (`loss_mode`)."""
+    modes = (grad_mode, loss_mode)
     for seed in seeds:
         inputs = make_inputs(torch.Generator().manual_seed(seed))
-        ref = compared(*run(net, inputs, evaluate, loss, torch.float64, grad_mode), grad_keys)
-        f32 = compared(*run(net, inputs, evaluate, loss, torch.float32, grad_mode), grad_keys)
-        jit = compared(*run(net, inputs, evaluate, loss, torch.float64, grad_mode, 1e-6),
-                       grad_keys)
+        ref = compared(*run(net, inputs, evaluate, loss, torch.float64, modes), grad_keys)
+        f32 = compared(*run(net, inputs, evaluate, loss, torch.float32, modes), grad_keys)
+        jit = compared(*run(net, inputs, evaluate, loss, torch.float64, modes, 1e-6), grad_keys)
         e32 = max(rel(f32[k], ref[k]) for k in ref)
         ejit = max(rel(jit[k], ref[k]) for k in ref)
         if e32 < 2e-5 and ejit < 1e-4:
-            return seed, inputs, ref, grad_mode, (e32, ejit)
+            return seed, inputs, ref, modes, (e32, ejit)
         print(f"  seed {seed}: float32 {e32:.1e}, jitter {ejit:.1e}: skipped")
     raise SystemExit("no well-conditioned batch")
 
 
 def save(name, entries, meta, ref):
-    seed, inputs, outputs, grad_mode, (e32, ejit) = ref
+    seed, inputs, outputs, (grad_mode, loss_mode), (e32, ejit) = ref
     tensors = {f"input.{k}": v for k, v in inputs.items()}
     tensors.update({k: v.float() for k, v in outputs.items()})
-    meta = dict(meta, seed=seed, grad_mode=grad_mode)
+    meta = dict(meta, seed=seed, grad_mode=grad_mode, loss_mode=loss_mode)
     os.makedirs(OUT, exist_ok=True)
     with open(os.path.join(OUT, f"{name}.keys.json"), "w") as f:
         json.dump({"meta": meta, "tensors": entries}, f)
@@ -163,7 +166,7 @@ def save(name, entries, meta, ref):
               os.path.join(OUT, f"{name}.safetensors"))
     size = sum(v.numel() * v.element_size() for v in tensors.values())
     print(f"{name}: {len(entries)} weights, {len(tensors)} tensors, {size / 1024:.0f} KiB, "
-          f"batch seed {seed}, {grad_mode}-mode gradients; PyTorch float32 within {e32:.1e}, "
+          f"batch seed {seed}, {loss_mode}-mode loss, {grad_mode}-mode gradients; PyTorch float32 within {e32:.1e}, "
           f"jitter 1e-6 moves {ejit:.1e}")
 
 
@@ -306,9 +309,80 @@ def densefusion_net():
     save("densefusion", entries, {"objects": objects, "w": 0.015, "refine_iterations": 2}, ref)
 
 
+def keypoint_batch(gen, b, h, w, objects, k):
+    """Two square objects per image, each pixel with its instance's
+    keypoints, unit directions to them and its class's vector channels."""
+    labels = torch.zeros(b, h, w, dtype=torch.long)
+    kps = torch.zeros(b, 2 * k, h, w)
+    for i in range(b):
+        for obj in range(1, objects + 1):
+            y0, x0 = (int(v) for v in torch.randint(0, h // 2, (2,), generator=gen))
+            size = h // 3
+            labels[i, y0:y0 + size, x0:x0 + size] = obj
+            pts = torch.rand(k, 2, generator=gen) * torch.tensor([w, h]).float()
+            kps[i, :, y0:y0 + size, x0:x0 + size] = pts.reshape(2 * k, 1, 1)
+    mask = (labels > 0).float().unsqueeze(1)
+    ys, xs = torch.meshgrid(torch.arange(h).float(), torch.arange(w).float(), indexing="ij")
+    d = kps.view(b, k, 2, h, w) - torch.stack([xs, ys]).view(1, 1, 2, h, w)
+    dirs = (d / d.norm(dim=2, keepdim=True).clamp_min(1e-6)).view(b, 2 * k, h, w) * mask
+    channels = torch.where(labels.unsqueeze(1) > 0,
+                           ((labels - 1).clamp(min=0) * 2 * k).unsqueeze(1) + torch.arange(2 * k).view(1, -1, 1, 1),
+                           torch.zeros(1, dtype=torch.long))
+    return {"rgb": rand(gen, b, 3, h, w), "labels": labels, "channels": channels, "mask": mask,
+            "directions": dirs, "keypoints": kps * mask}
+
+
+def keypoint_loss(n, x, lambda_pv):
+    """posekit's keypoint task: cross-entropy, the per-component smooth-L1
+    vector loss and the distance-regularised voting loss, both summed over
+    the keypoints and averaged over the mask pixels."""
+    seg, vec = n(x["rgb"])
+    mask = x["mask"]
+    count = mask.sum().clamp(min=1)
+    pred = vec.gather(1, x["channels"])
+    ce = F.cross_entropy(seg, x["labels"])
+    vector = keypoint.smooth_l1((pred - x["directions"]) * mask).sum() / count
+    h, w = mask.shape[-2:]
+    ys, xs = torch.meshgrid(torch.arange(h, dtype=pred.dtype), torch.arange(w, dtype=pred.dtype),
+                            indexing="ij")
+    vx, vy = pred[:, 0::2], pred[:, 1::2]
+    kx, ky = x["keypoints"][:, 0::2], x["keypoints"][:, 1::2]
+    dist = (vx * (ky - ys) - vy * (kx - xs)) / (vx * vx + vy * vy + 1e-6).sqrt() * mask
+    voting = keypoint.smooth_l1(dist).sum() / count
+    return {"seg": ce, "vector": vector, "voting": voting,
+            "total": ce + vector + lambda_pv * voting}
+
+
+def keypoint_net(name, net, grad_keys, meta, b, h, w, loss_mode):
+    objects, k, lambda_pv = 2, net.keypoints, 1e-3
+    entries = fill(net)
+    ref = reference(net, lambda gen: keypoint_batch(gen, b, h, w, objects, k),
+                    lambda n, x: dict(zip(("seg", "vectors"), n(x["rgb"]))),
+                    lambda n, x: keypoint_loss(n, x, lambda_pv), grad_keys, "eval", loss_mode)
+    save(name, entries, dict(meta, objects=objects, keypoints=k, lambda_pv=lambda_pv), ref)
+
+
+def keypoint_nets():
+    # Four keypoints (PnP's least) and 32x32 frames keep the per-pixel
+    # targets small.
+    keypoint_net("keypoint_voting_pyramid", keypoint.Pyramid(2, 16, 16, 4),
+                 ["design.backbone.stem.conv.weight", "design.backbone.stages.0.blocks.1.conv2.weight",
+                  "design.down.2.conv.weight", "design.levels.0.bn.weight", "design.up.0.up.weight",
+                  "design.up.1.up.bias", "seg_head.weight", "vec_head.weight", "vec_head.bias"],
+                 {"pyramid_width": 16, "decoder_width": 16}, 2, 32, 32, "train")
+    widths = [32, 16, 16, 8, 8]
+    # Train-mode batch norm over two frames' dilated ResNet-18 loses three
+    # digits of the loss in float32: eval-mode loss terms.
+    keypoint_net("keypoint_voting_pvnet", keypoint.Pvnet(2, widths, 4),
+                 ["design.backbone.conv1.weight", "design.backbone.layer2.0.downsample.0.weight",
+                  "design.backbone.layer1.1.conv2.weight", "design.stages.0.convs.0.bn.weight",
+                  "design.stages.3.convs.0.conv.weight", "seg_head.bias", "vec_head.weight"],
+                 {"pvnet_widths": widths}, 2, 32, 40, "eval")
+
+
 def main():
     torch.manual_seed(0)
-    for build in (rgbd_classifier, rgbd_unet, densefusion_net):
+    for build in (rgbd_classifier, rgbd_unet, densefusion_net, keypoint_nets):
         build()
 
 

@@ -5,9 +5,12 @@
 //! norm become `gamma`/`beta`, linear weights are transposed). Each backbone
 //! says how torch's keys map onto its paths in one [`TorchLayout`]. A load
 //! never leaves the module half-written: it loads into a copy and replaces
-//! the module only on success. Shape mismatches always fail; parameters the
-//! file lacks fail unless [`LoadOptions::allow_missing`] is set. Only local
-//! files are read; nothing downloads.
+//! the module only on success. A module's enum is transparent in the keys
+//! (torch has none): the fields of the variant in use sit under the field
+//! holding the enum, in `.safetensors` as in `.pth` files. Shape mismatches
+//! always fail; parameters the file lacks fail unless
+//! [`LoadOptions::allow_missing`] is set. Only local files are read;
+//! nothing downloads.
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -223,8 +226,12 @@ pub fn load_torch<M: Module + Clone>(
     };
     let result = match ext.as_deref() {
         Some("safetensors") => {
+            // A PyTorch module has no enums: a variant's fields sit
+            // directly under the field that holds the enum, as in `.pth`
+            // files (burn-store skips variant names there by default).
             let mut store = SafetensorsStore::from_file(path)
                 .with_from_adapter(PyTorchToBurnAdapter)
+                .skip_enum_variants(true)
                 .validate(false)
                 .allow_partial(true)
                 .map_indices_contiguous(layout.contiguous_indices)

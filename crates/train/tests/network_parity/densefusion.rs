@@ -81,7 +81,7 @@ fn outputs_loss_terms_and_gradients_match_the_twin() {
 
     let ad = device.clone().autodiff();
     let schedule = schedule(&fx);
-    let train = fx.for_training(net.clone(), &device);
+    let train = fx.for_loss(net.clone(), &device);
     let estimator = densefusion_loss(&train, batch(&fx, &ad), &schedule, &Stage::default());
     let refiner = densefusion_loss(&train, batch(&fx, &ad), &schedule, &refiner_phase());
     fx.check("loss.estimator", estimator.clone());

@@ -103,22 +103,26 @@ impl Fixture {
     /// `module` (loaded on a plain device) on `device`'s autodiff twin in
     /// the batch-norm mode of the fixture's gradients (`meta.grad_mode`):
     /// `"train"` (batch statistics) or `"eval"` (running statistics, every
-    /// parameter still tracked; see `scripts/gen_network_fixtures.py` for
+    /// parameter still tracked; `scripts/gen_network_fixtures.py` says
     /// which networks and why).
     pub fn for_gradients<M: Module>(&self, module: M, device: &Device) -> M {
+        self.in_mode(module, device, "grad_mode")
+    }
+
+    /// `module` on `device`'s autodiff twin in the batch-norm mode of the
+    /// fixture's loss terms (`meta.loss_mode`).
+    pub fn for_loss<M: Module>(&self, module: M, device: &Device) -> M {
+        self.in_mode(module, device, "loss_mode")
+    }
+
+    fn in_mode<M: Module>(&self, module: M, device: &Device, key: &str) -> M {
         let module = module.fork(&device.clone().autodiff()).train();
-        match self.meta["grad_mode"].as_str() {
+        match self.meta[key].as_str() {
             Some("train") => module,
             Some("eval") => module
                 .freeze_group(burn::module::ParamGroup::from_regex(r"(^|\.)training$").unwrap()),
-            other => panic!("{}: grad_mode {other:?}", self.name),
+            other => panic!("{}: {key} {other:?}", self.name),
         }
-    }
-
-    /// `module` on `device`'s autodiff twin in train mode (batch
-    /// statistics), for the loss terms.
-    pub fn for_training<M: Module>(&self, module: M, device: &Device) -> M {
-        module.fork(&device.clone().autodiff()).train()
     }
 
     /// The meta entry `key` as a list of sizes.
@@ -339,13 +343,19 @@ struct GradVisitor<'a> {
 }
 
 impl ModuleVisitor for GradVisitor<'_> {
+    // An enum's variant name is no part of torch's key (as burn-store's
+    // loader skips it).
     fn enter_module(&mut self, name: &str, container_type: &str) {
-        self.path.push(name.to_string());
+        if !container_type.starts_with("Enum:") {
+            self.path.push(name.to_string());
+        }
         self.containers.push(container_type.to_string());
     }
 
-    fn exit_module(&mut self, _name: &str, _container_type: &str) {
-        self.path.pop();
+    fn exit_module(&mut self, _name: &str, container_type: &str) {
+        if !container_type.starts_with("Enum:") {
+            self.path.pop();
+        }
         self.containers.pop();
     }
 

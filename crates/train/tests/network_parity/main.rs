@@ -10,5 +10,6 @@
 mod fixture;
 
 mod densefusion;
+mod keypoint_voting;
 mod rgbd_classifier;
 mod rgbd_unet;

@@ -41,7 +41,7 @@ fn outputs_loss_terms_and_gradients_match_the_twin() {
 
     // The task's loss: weighted cross-entropy plus the soft dice (weight 1).
     let weights = class_weights(&fx);
-    let train = fx.for_training(net.clone(), &device);
+    let train = fx.for_loss(net.clone(), &device);
     let ad = device.clone().autodiff();
     let ce = segmentation_loss(&train, batch(&fx, &ad), &weights, 0.0);
     let total = segmentation_loss(&train, batch(&fx, &ad), &weights, 1.0);

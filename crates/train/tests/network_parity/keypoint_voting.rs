@@ -1,0 +1,100 @@
+//! The keypoint-voting network in both designs (the paper's ResNet-50 v2
+//! pyramid and PVNet's ResNet-18) against `bench_torch_keypoint_voting.py`,
+//! with the task's loss (Eq. 7: cross-entropy, vector field, voting).
+
+use burn::tensor::Device;
+use posekit_models::keypoint_voting::{KeypointBackbone, KeypointVoting, KeypointVotingConfig};
+use posekit_nn::weights::TorchLayout;
+use posekit_train::tasks::keypoint_voting::{KeypointBatch, KeypointLossConfig, keypoint_loss};
+
+use crate::fixture::{Fixture, TOLERANCE};
+
+fn network(fx: &Fixture, device: &Device) -> KeypointVoting {
+    let config = KeypointVotingConfig::new(fx.number("objects") as usize)
+        .with_num_keypoints(fx.number("keypoints") as usize);
+    let config = if fx.meta.get("pvnet_widths").is_some() {
+        let widths: [usize; 5] = fx.sizes("pvnet_widths").try_into().unwrap();
+        config
+            .with_backbone(KeypointBackbone::PvnetResNet18)
+            .with_pvnet_widths(widths)
+    } else {
+        config
+            .with_pyramid_width(fx.number("pyramid_width") as usize)
+            .with_decoder_width(fx.number("decoder_width") as usize)
+    };
+    config.init(device)
+}
+
+/// torchvision's ResNet shortcut keys (`downsample.0/1`).
+fn layout() -> TorchLayout {
+    TorchLayout {
+        remap: vec![
+            (r"\.downsample\.0\.".into(), ".downsample.conv.".into()),
+            (r"\.downsample\.1\.".into(), ".downsample.bn.".into()),
+        ],
+        contiguous_indices: false,
+    }
+}
+
+fn batch(fx: &Fixture, device: &Device) -> KeypointBatch {
+    KeypointBatch {
+        rgb: fx.float("input.rgb", device),
+        labels: fx.int("input.labels", device),
+        channels: fx.int("input.channels", device),
+        mask: fx.float("input.mask", device),
+        directions: fx.float("input.directions", device),
+        keypoints: fx.float("input.keypoints", device),
+    }
+}
+
+fn matches_the_twin(name: &str) {
+    let fx = Fixture::load(name);
+    let device = Device::flex();
+    let net = fx.load_into(network(&fx, &device), &layout());
+    let out = net.forward(fx.float("input.rgb", &device));
+    fx.check("eval.seg", out.seg);
+    fx.check("eval.vectors", out.vectors);
+
+    let ad = device.clone().autodiff();
+    let config = KeypointLossConfig::default();
+    let lambda = fx.number("lambda_pv");
+    let train = fx.for_loss(net.clone(), &device);
+    let loss = keypoint_loss(&train, batch(&fx, &ad), &config, lambda, &[]);
+    fx.check("loss.seg", loss.seg);
+    fx.check("loss.vector", loss.vector);
+    fx.check("loss.voting", loss.voting);
+    fx.check("loss.total", loss.total);
+
+    let net = fx.for_gradients(net, &device);
+    let total = keypoint_loss(&net, batch(&fx, &ad), &config, lambda, &[]).total;
+    fx.check_gradients(&net, &total.backward(), &layout());
+    fx.assert_all_checked();
+}
+
+#[test]
+fn the_pyramid_design_matches_the_twin() {
+    matches_the_twin("keypoint_voting_pyramid");
+}
+
+#[test]
+fn the_pvnet_design_matches_the_twin() {
+    matches_the_twin("keypoint_voting_pvnet");
+}
+
+#[test]
+fn one_weight_off_by_1e_3_is_caught() {
+    let device = Device::flex();
+    for (name, key) in [
+        ("keypoint_voting_pyramid", "design.levels.2.conv.weight"),
+        (
+            "keypoint_voting_pvnet",
+            "design.backbone.layer3.1.conv1.weight",
+        ),
+    ] {
+        let fx = Fixture::load(name);
+        let (net, _) = fx.load_perturbed(network(&fx, &device), &layout(), Some(key));
+        let out = net.forward(fx.float("input.rgb", &device));
+        let err = fx.relative_error("eval.vectors", out.vectors);
+        assert!(err > TOLERANCE, "{name} {key}: {err:e}");
+    }
+}
