@@ -49,16 +49,31 @@ from benchutil import measure
 EPS = 1e-4
 
 
+class Named(nn.Module):
+    """A convolution (and its batch norm) under posekit's field names
+    (`conv`, `bn`): the twin names its modules as posekit does, so its state
+    dict loads into posekit's network as it is (torchvision's EfficientNet
+    keys under `backbone.` aside)."""
+
+    def __init__(self, conv, bn=None):
+        super().__init__()
+        self.conv = conv
+        self.bn = bn
+
+    def forward(self, x):
+        x = self.conv(x)
+        return self.bn(x) if self.bn is not None else x
+
+
 class Separable(nn.Module):
     def __init__(self, c, act):
         super().__init__()
-        self.dw = nn.Conv2d(c, c, 3, 1, 1, groups=c, bias=True)
-        self.pw = nn.Conv2d(c, c, 1, bias=False)
-        self.bn = nn.BatchNorm2d(c)
+        self.depthwise = Named(nn.Conv2d(c, c, 3, 1, 1, groups=c, bias=True))
+        self.pointwise = Named(nn.Conv2d(c, c, 1, bias=False), nn.BatchNorm2d(c))
         self.act = act
 
     def forward(self, x):
-        h = self.bn(self.pw(self.dw(x)))
+        h = self.pointwise(self.depthwise(x))
         return F.silu(h) if self.act else h
 
 
@@ -72,24 +87,25 @@ class BiFpn(nn.Module):
     def __init__(self, c, n=6):
         super().__init__()
         self.n = n
-        self.td = nn.ModuleList([Separable(c, False) for _ in range(n - 1)])
-        self.td_w = nn.ParameterList([nn.Parameter(torch.ones(2)) for _ in range(n - 1)])
-        self.out = nn.ModuleList([Separable(c, False) for _ in range(n - 1)])
-        self.out_w = nn.ParameterList([nn.Parameter(torch.ones(2 if i == n - 2 else 3)) for i in range(n - 1)])
+        self.td_convs = nn.ModuleList([Separable(c, False) for _ in range(n - 1)])
+        self.td_weights = nn.ParameterList([nn.Parameter(torch.ones(2)) for _ in range(n - 1)])
+        self.out_convs = nn.ModuleList([Separable(c, False) for _ in range(n - 1)])
+        self.out_weights = nn.ParameterList(
+            [nn.Parameter(torch.ones(2 if i == n - 2 else 3)) for i in range(n - 1)])
 
     def forward(self, inputs):
         n = self.n
         td = list(inputs)
         for k, i in enumerate(reversed(range(n - 1))):
             up = F.interpolate(td[i + 1], size=inputs[i].shape[-2:], mode="nearest")
-            td[i] = self.td[k](F.silu(fuse(self.td_w[k], [inputs[i], up])))
+            td[i] = self.td_convs[k](F.silu(fuse(self.td_weights[k], [inputs[i], up])))
         out = [td[0]]
         for i in range(1, n):
             down = F.max_pool2d(out[i - 1], 3, 2, 1)
             if down.shape[-2:] != inputs[i].shape[-2:]:
                 down = F.interpolate(down, size=inputs[i].shape[-2:], mode="nearest")
             rest = [down] if i == n - 1 else [td[i], down]
-            out.append(self.out[i - 1](F.silu(fuse(self.out_w[i - 1], [inputs[i]] + rest))))
+            out.append(self.out_convs[i - 1](F.silu(fuse(self.out_weights[i - 1], [inputs[i]] + rest))))
         return out
 
 
@@ -104,22 +120,24 @@ class Up(nn.Module):
 
 
 class CenterVoting(nn.Module):
-    def __init__(self, variant, objects, width, repeats, decoder, pad):
+    def __init__(self, variant, objects, width, repeats, decoder, pad, stochastic_depth=0.2):
         super().__init__()
-        net = getattr(torchvision.models, f"efficientnet_{variant}")(weights=None)
-        self.features = net.features[:8]
-        chans = [self.features[i][-1].out_channels if i > 0 else 0 for i in range(8)]
+        net = getattr(torchvision.models, f"efficientnet_{variant}")(
+            weights=None, stochastic_depth_prob=stochastic_depth)
+        self.backbone = nn.Module()
+        self.backbone.features = net.features[:8]
+        chans = [self.backbone.features[i][-1].out_channels if i > 0 else 0 for i in range(8)]
         c2, c3, c4, c5 = chans[2], chans[3], chans[5], chans[7]
 
         def lateral(cin):
-            return nn.Sequential(nn.Conv2d(cin, width, 1, bias=False), nn.BatchNorm2d(width))
+            return Named(nn.Conv2d(cin, width, 1, bias=False), nn.BatchNorm2d(width))
 
         self.laterals = nn.ModuleList([lateral(c) for c in (c2, c3, c4, c5, c5)])
         self.bifpn = nn.Sequential(*[BiFpn(width) for _ in range(repeats)])
         self.up = nn.Sequential(Up(6 * width, decoder[0]), Up(decoder[0], decoder[1]))
         self.tail = nn.Sequential(*[Separable(decoder[1], True) for _ in range(3)])
-        self.seg = nn.Conv2d(decoder[1], objects + 1, 1)
-        self.pose = nn.Conv2d(decoder[1], 7 * objects, 1)
+        self.seg_head = nn.Conv2d(decoder[1], objects + 1, 1)
+        self.pose_head = nn.Conv2d(decoder[1], 7 * objects, 1)
         self.objects, self.pad = objects, pad
 
     def forward(self, x):
@@ -128,7 +146,7 @@ class CenterVoting(nn.Module):
         if (hp, wp) != (h, w):
             x = F.pad(x, (0, wp - w, 0, hp - h))
         taps, t = [], x
-        for i, stage in enumerate(self.features):
+        for i, stage in enumerate(self.backbone.features):
             t = stage(t)
             if i in (2, 3, 5, 7):
                 taps.append(t)
@@ -139,8 +157,8 @@ class CenterVoting(nn.Module):
         size = levels[0].shape[-2:]
         f = torch.cat([F.interpolate(p, size=size, mode="bilinear", align_corners=False) for p in levels], 1)
         f = self.tail(self.up(f))
-        seg = self.seg(f)[:, :, :h, :w]
-        pose = self.pose(f)[:, :, :h, :w]
+        seg = self.seg_head(f)[:, :, :h, :w]
+        pose = self.pose_head(f)[:, :, :h, :w]
         k = self.objects
         dirs, depth = pose[:, :2 * k], pose[:, 2 * k:3 * k]
         raw = pose[:, 3 * k:].reshape(b, k, 4, h, w)

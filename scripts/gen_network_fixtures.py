@@ -47,6 +47,7 @@ from safetensors.torch import save_file
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+import bench_torch_center_voting as center  # noqa: E402
 import bench_torch_densefusion as densefusion  # noqa: E402
 import bench_torch_keypoint_voting as keypoint  # noqa: E402
 import bench_torch_rgbd_classifier as classifier  # noqa: E402
@@ -380,9 +381,125 @@ def keypoint_nets():
                  {"pvnet_widths": widths}, 2, 32, 40, "eval")
 
 
+def center_batch(gen, b, h, w, objects, m):
+    """One square instance of each object per image: its pixels' unit
+    directions to its projected centre, its depth and quaternion; the
+    instances' rays, translations and model points (the first symmetric)."""
+    labels = torch.zeros(b, h, w, dtype=torch.long)
+    pixel_instance = torch.full((b, h, w), -1, dtype=torch.long)
+    dirs, depth, quats = torch.zeros(b, 2, h, w), torch.zeros(b, 1, h, w), torch.zeros(b, 4, h, w)
+    rays, trans, gtq, sym = [], [], [], []
+    fx, cx, cy = 60.0, w / 2, h / 2
+    ys, xs = torch.meshgrid(torch.arange(h).float(), torch.arange(w).float(), indexing="ij")
+    for i in range(b):
+        for obj in range(1, objects + 1):
+            size = h // 3
+            y0 = int(torch.randint(0, h - size, (1,), generator=gen))
+            x0 = (obj - 1) * (w // objects) + int(torch.randint(0, w // objects - size, (1,), generator=gen))
+            c = torch.tensor([x0 + size / 2, y0 + size / 2]) + torch.rand(2, generator=gen) - 0.5
+            z = 0.5 + 0.4 * float(torch.rand(1, generator=gen))
+            q = torch.randn(4, generator=gen)
+            q = q / q.norm()
+            sl = (i, slice(y0, y0 + size), slice(x0, x0 + size))
+            labels[sl] = obj
+            pixel_instance[sl] = len(rays)
+            d = torch.stack([c[0] - xs[sl[1:]], c[1] - ys[sl[1:]]])
+            dirs[i, :, sl[1], sl[2]] = d / d.norm(dim=0, keepdim=True).clamp_min(1e-6)
+            depth[i, 0, sl[1], sl[2]] = z
+            quats[i, :, sl[1], sl[2]] = q.view(4, 1, 1)
+            ray = torch.tensor([(c[0] - cx) / fx, (c[1] - cy) / fx, 1.0])
+            rays.append(ray)
+            trans.append(ray * z)
+            gtq.append(q)
+            sym.append(obj == 1)
+    mask = (labels > 0).float().unsqueeze(1)
+    cls = (labels - 1).clamp(min=0).unsqueeze(1)
+    fg = labels.unsqueeze(1) > 0
+    zero = torch.zeros(1, dtype=torch.long)
+    n = len(rays)
+    return {"rgb": rand(gen, b, 3, h, w), "labels": labels, "mask": mask,
+            "direction_channels": torch.where(fg, cls * 2 + torch.arange(2).view(1, -1, 1, 1), zero),
+            "depth_channel": torch.where(fg, cls, zero),
+            "quaternion_channels": torch.where(fg, cls * 4 + torch.arange(4).view(1, -1, 1, 1), zero),
+            "directions": dirs, "depth": depth, "quaternions": quats,
+            "pixel_instance": pixel_instance.view(-1),
+            "instance_quaternions": torch.stack(gtq), "instance_translations": torch.stack(trans),
+            "instance_rays": torch.stack(rays),
+            "instance_points": (torch.rand(n, m, 3, generator=gen) - 0.5) * 0.1,
+            "instance_symmetric": torch.tensor(sym, dtype=torch.long)}
+
+
+def center_loss(n, x, gamma=100.0, eps=1e-4):
+    """posekit's centre-voting task (Eq. 6): cross-entropy, L_T (smooth-L1
+    directions and depth over the foreground) and the shape-match loss on
+    each instance's pose aggregated from its pixels (quaternions weighted
+    by the detached probability of the true class and sign-aligned to the
+    truth, the depth averaged); QLoss beside it."""
+    seg, dirs, depth, q = n(x["rgb"])
+    mask = x["mask"]
+    count = mask.sum().clamp(min=1)
+    ce = F.cross_entropy(seg, x["labels"])
+    d = dirs.gather(1, x["direction_channels"])
+    z = depth.gather(1, x["depth_channel"])
+    lt = (center.smooth_l1((d - x["directions"]) * mask).sum()
+          + center.smooth_l1((z - x["depth"]) * mask).sum()) / count
+    qg = q.gather(1, x["quaternion_channels"])
+    dot = (qg * x["quaternions"]).sum(1, keepdim=True)
+    qloss = (torch.log(1 + eps - dot.abs()) * mask).sum() / count
+    probs = seg.softmax(1).gather(1, x["labels"].unsqueeze(1)).detach()
+    sign = dot.detach().sign()
+    sign = sign + (sign == 0).to(sign.dtype)
+    weighted = qg * probs * sign
+    inst = x["pixel_instance"]
+    count_i = int(x["instance_rays"].shape[0])
+    assign = torch.zeros(count_i, inst.numel(), dtype=q.dtype)
+    valid = inst >= 0
+    assign[inst[valid], torch.arange(inst.numel())[valid]] = 1
+    flat = lambda t: t.transpose(0, 1).reshape(t.shape[1], -1).transpose(0, 1)
+    qs = assign @ flat(weighted)
+    pred_q = qs / (qs.square().sum(1, keepdim=True) + 1e-12).sqrt()
+    zi = (assign @ flat(z)) / assign.sum(1, keepdim=True).clamp(min=1)
+    pred_t = x["instance_rays"] * zi
+    pts = x["instance_points"]
+    pred = torch.einsum("nij,nmj->nmi", densefusion.quat_to_rot(pred_q), pts) + pred_t.unsqueeze(1)
+    gt = (torch.einsum("nij,nmj->nmi", densefusion.quat_to_rot(x["instance_quaternions"]), pts)
+          + x["instance_translations"].unsqueeze(1))
+    per = []
+    for i in range(count_i):
+        if x["instance_symmetric"][i]:
+            with torch.no_grad():
+                idx = torch.cdist(pred[i], gt[i]).argmin(1)
+            per.append((pred[i] - gt[i][idx]).square().sum(1).sum() / (2 * pts.shape[1]))
+        else:
+            per.append((pred[i] - gt[i]).square().sum(1).sum() / (2 * pts.shape[1]))
+    rotation = torch.stack(per).mean()
+    return {"seg": ce, "translation": lt, "rotation": rotation, "rotation_qloss": qloss,
+            "total": ce + lt + gamma * rotation}
+
+
+def center_net():
+    objects, width, repeats, decoder, b, h, w, m = 2, 16, 1, (16, 8), 2, 32, 64, 30
+    net = center.CenterVoting("b0", objects, width, repeats, decoder, 32, stochastic_depth=0.0)
+    entries = fill(net)
+
+    def evaluate(n, x):
+        return dict(zip(("seg", "directions", "depth", "quaternions"), n(x["rgb"])))
+
+    # P7 is 1x1: train-mode batch norm there normalises two values.
+    ref = reference(net, lambda gen: center_batch(gen, b, h, w, objects, m), evaluate, center_loss,
+                    ["backbone.features.0.0.weight", "backbone.features.4.1.block.1.0.weight",
+                     "backbone.features.6.0.block.2.fc1.weight", "laterals.2.conv.weight",
+                     "bifpn.0.td_weights.1", "bifpn.0.out_convs.3.depthwise.conv.weight",
+                     "up.0.up.weight", "tail.2.pointwise.bn.weight", "seg_head.weight",
+                     "pose_head.weight", "pose_head.bias"], "eval", "eval")
+    save("center_voting", entries,
+         {"objects": objects, "bifpn_width": width, "bifpn_repeats": repeats,
+          "decoder_widths": list(decoder), "pad_multiple": 32, "gamma": 100.0}, ref)
+
+
 def main():
     torch.manual_seed(0)
-    for build in (rgbd_classifier, rgbd_unet, densefusion_net, keypoint_nets):
+    for build in (rgbd_classifier, rgbd_unet, densefusion_net, keypoint_nets, center_net):
         build()
 
 

@@ -9,6 +9,7 @@
 
 mod fixture;
 
+mod center_voting;
 mod densefusion;
 mod keypoint_voting;
 mod rgbd_classifier;
