@@ -40,59 +40,100 @@ VGG16 = [2, 2, 3, 3, 3]
 WIDTHS = [64, 128, 256, 512, 512]
 
 
+class ConvNormAct(nn.Module):
+    """Conv (bias without batch norm), optional batch norm, ReLU under
+    posekit's field names (`conv`, `bn`): the twin names its modules as
+    posekit does, so its state dict loads into posekit's network as it is."""
+
+    def __init__(self, cin, cout, k, stride, bn, bias=None):
+        super().__init__()
+        self.conv = nn.Conv2d(cin, cout, k, stride, k // 2, bias=(not bn) if bias is None else bias)
+        self.bn = nn.BatchNorm2d(cout) if bn else None
+
+    def forward(self, x):
+        x = self.conv(x)
+        return F.relu(self.bn(x) if self.bn is not None else x, inplace=True)
+
+
 def cna(cin, cout, k, stride, bn, bias=None):
-    layers = [nn.Conv2d(cin, cout, k, stride, k // 2, bias=(not bn) if bias is None else bias)]
-    if bn:
-        layers.append(nn.BatchNorm2d(cout))
-    layers.append(nn.ReLU(inplace=True))
-    return nn.Sequential(*layers)
+    return ConvNormAct(cin, cout, k, stride, bn, bias)
+
+
+class Vgg(nn.Module):
+    """VGG16's convolutions as posekit holds them: `features` the 13
+    convolutions (torchvision's VGG keeps their bias under batch norm),
+    `norms` their batch norms."""
+
+    def __init__(self, divisor, bn):
+        super().__init__()
+        convs, norms, c = [], [], 3
+        for n, w in zip(VGG16, WIDTHS):
+            w //= divisor
+            for i in range(n):
+                convs.append(nn.Conv2d(c, w, 3, 1, 1))
+                norms.append(nn.BatchNorm2d(w) if bn else nn.Identity())
+                c = w
+        self.features = nn.ModuleList(convs)
+        self.norms = nn.ModuleList(norms) if bn else None
+        self.out_channels = c
+
+    def forward(self, x):
+        """The last activation of each of the five blocks."""
+        taps, i = [], 0
+        for block, n in enumerate(VGG16):
+            if block > 0:
+                x = F.max_pool2d(x, 2)
+            for _ in range(n):
+                x = self.features[i](x)
+                if self.norms is not None:
+                    x = self.norms[i](x)
+                x = F.relu(x, inplace=True)
+                i += 1
+            taps.append(x)
+        return taps
 
 
 class MultiTaskVgg(nn.Module):
     def __init__(self, divisor, vgg_bn, bn, mask_widths, fusion, grid, fc, decoder):
         super().__init__()
-        blocks, c = [], 3
-        for n, w in zip(VGG16, WIDTHS):
-            w //= divisor
-            # torchvision's VGG convolutions keep their bias under batch norm.
-            blocks.append(nn.Sequential(*[cna(c if i == 0 else w, w, 3, 1, vgg_bn, bias=True) for i in range(n)]))
-            c = w
-        self.blocks = nn.ModuleList(blocks)
+        self.vgg = Vgg(divisor, vgg_bn)
+        c = self.vgg.out_channels
         m, branch = 1, []
         for k, w, s in zip((11, 7, 3), mask_widths, (4, 4, 2)):
             branch.append(cna(m, w, k, s, bn))
             m = w
-        self.mask = nn.Sequential(*branch)
-        self.fusion = cna(c + m, fusion, 3, 1, bn)
+        self.mask_branch = nn.ModuleList(branch)
+        self.fusion = nn.ModuleList([cna(c + m, fusion, 3, 1, bn)])
         self.grid = grid
         flat = fusion * grid[0] * grid[1]
-        self.t = nn.Sequential(nn.Linear(flat, fc), nn.ReLU(inplace=True), nn.Linear(fc, 3))
-        self.q = nn.Sequential(nn.Linear(flat, fc), nn.ReLU(inplace=True), nn.Linear(fc, 4))
+        self.t_hidden = nn.ModuleList([nn.Linear(flat, fc)])
+        self.q_hidden = nn.ModuleList([nn.Linear(flat, fc)])
+        self.t_out, self.q_out = nn.Linear(fc, 3), nn.Linear(fc, 4)
         dec, d = [], fusion
         for w in decoder:
             dec.append(cna(d, w, 3, 1, bn))
             d = w
         self.decoder = nn.ModuleList(dec)
-        self.out = nn.Conv2d(d, 1, 1)
+        self.mask_out = nn.Module()
+        self.mask_out.conv = nn.Conv2d(d, 1, 1)
 
     def forward(self, rgb, mask):
-        h, taps = rgb, []
-        for i, block in enumerate(self.blocks):
-            if i > 0:
-                h = F.max_pool2d(h, 2)
-            h = block(h)
-            taps.append(h)
-        pool5 = F.max_pool2d(h, 2)
-        m = self.mask(mask)
+        taps = self.vgg(rgb)
+        pool5 = F.max_pool2d(taps[-1], 2)
+        m = mask
+        for conv in self.mask_branch:
+            m = conv(m)
         if m.shape[-2:] != pool5.shape[-2:]:
             m = F.adaptive_avg_pool2d(m, pool5.shape[-2:])
-        x = self.fusion(torch.cat([pool5, m], 1))
+        x = self.fusion[0](torch.cat([pool5, m], 1))
         d = x
         for stage, tap in zip(self.decoder, reversed(taps)):
             d = stage(F.interpolate(d, size=tap.shape[-2:], mode="nearest"))
-        logits = self.out(d)
+        logits = self.mask_out.conv(d)
         v = F.adaptive_avg_pool2d(x, self.grid).flatten(1)
-        return self.t(v), self.q(v), logits
+        t = self.t_out(F.relu(self.t_hidden[0](v)))
+        q = self.q_out(F.relu(self.q_hidden[0](v)))
+        return t, q, logits
 
 
 CONFIGS = {

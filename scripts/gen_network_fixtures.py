@@ -50,6 +50,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bench_torch_center_voting as center  # noqa: E402
 import bench_torch_densefusion as densefusion  # noqa: E402
 import bench_torch_keypoint_voting as keypoint  # noqa: E402
+import bench_torch_multitask_vgg as multitask  # noqa: E402
 import bench_torch_rgbd_classifier as classifier  # noqa: E402
 import bench_torch_rgbd_unet as unet  # noqa: E402
 
@@ -497,9 +498,50 @@ def center_net():
           "decoder_widths": list(decoder), "pad_multiple": 32, "gamma": 100.0}, ref)
 
 
+def multitask_net():
+    cfg = dict(multitask.CONFIGS["cpu_tiny_b32"][0])
+    b, h, w = 2, 64, 96
+    net = multitask.MultiTaskVgg(**cfg)
+    entries = fill(net)
+    wt, wq = torch.tensor([0.5, 1.0, 2.0]), torch.tensor([1.0, 0.5, 0.25, 2.0])
+
+    def inputs(gen):
+        ys, xs = torch.meshgrid(torch.arange(h).float(), torch.arange(w).float(), indexing="ij")
+        masks = []
+        for _ in range(b):
+            cy, cx = h * (0.3 + 0.4 * torch.rand(2, generator=gen))
+            masks.append((((ys - cy) / (0.25 * h)) ** 2 + ((xs - cx) / (0.2 * w)) ** 2 <= 1).float())
+        mask = torch.stack(masks).unsqueeze(1)
+        q = torch.randn(b, 4, generator=gen)
+        return {"rgb": rand(gen, b, 3, h, w), "mask": mask, "target_mask": mask.roll(2, 3),
+                "translation": torch.rand(b, 3, generator=gen) * torch.tensor([0.2, 0.2, 1.0]),
+                "quaternion": q / q.norm(dim=1, keepdim=True)}
+
+    def loss(n, x):
+        """posekit's multi-task loss: per-axis weighted squared errors
+        (separate sets, summed over the axes, averaged over the batch) and
+        the soft dice (smoothing 1) of the sigmoid mask."""
+        t, q, logits = n(x["rgb"], x["mask"])
+        lt = ((t - x["translation"]) * wt.to(t.dtype)).square().sum() / b
+        lq = ((q - x["quaternion"]) * wq.to(q.dtype)).square().sum() / b
+        dice = multitask.dice(torch.sigmoid(logits), x["target_mask"])
+        return {"translation": lt, "rotation": lq, "dice": dice, "total": lt + lq + dice}
+
+    ref = reference(net, inputs,
+                    lambda n, x: dict(zip(("translation", "quaternion", "mask_logits"),
+                                          n(x["rgb"], x["mask"]))),
+                    loss, ["vgg.features.0.weight", "vgg.features.7.bias", "vgg.norms.12.weight",
+                           "mask_branch.0.conv.weight", "fusion.0.conv.weight", "t_hidden.0.bias",
+                           "q_out.weight", "q_out.bias", "decoder.2.conv.weight",
+                           "mask_out.conv.bias"], "eval")
+    save("multitask_vgg", entries,
+         {"translation_weights": wt.tolist(), "rotation_weights": wq.tolist()}, ref)
+
+
 def main():
     torch.manual_seed(0)
-    for build in (rgbd_classifier, rgbd_unet, densefusion_net, keypoint_nets, center_net):
+    for build in (rgbd_classifier, rgbd_unet, densefusion_net, keypoint_nets, center_net,
+                  multitask_net):
         build()
 
 

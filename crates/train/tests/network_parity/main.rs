@@ -12,5 +12,6 @@ mod fixture;
 mod center_voting;
 mod densefusion;
 mod keypoint_voting;
+mod multitask_vgg;
 mod rgbd_classifier;
 mod rgbd_unet;
