@@ -40,8 +40,22 @@ from benchutil import measure_ms
 # --- segmentation -----------------------------------------------------------
 
 
+class ConvNormAct(nn.Module):
+    """Conv (no bias) - BN - ReLU under posekit's field names: the twins
+    name their modules as posekit does, so their state dicts load into
+    posekit's networks as they are."""
+
+    def __init__(self, cin, cout, k=3):
+        super().__init__()
+        self.conv = nn.Conv2d(cin, cout, k, padding=k // 2, bias=False)
+        self.bn = nn.BatchNorm2d(cout)
+
+    def forward(self, x):
+        return F.relu(self.bn(self.conv(x)))
+
+
 def cbr(cin, cout, k=3):
-    return nn.Sequential(nn.Conv2d(cin, cout, k, padding=k // 2, bias=False), nn.BatchNorm2d(cout), nn.ReLU())
+    return ConvNormAct(cin, cout, k)
 
 
 class Gate(nn.Module):
@@ -55,40 +69,69 @@ class Gate(nn.Module):
         return torch.sigmoid(self.conv(torch.cat([x.mean(1, keepdim=True), x.amax(1, keepdim=True)], 1)))
 
 
+class CrossModal(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.rgb_gate, self.depth_gate = Gate(), Gate()
+
+
+class CrossLayer(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.gate = Gate()
+
+
+class Block(nn.Module):
+    def __init__(self, cin, mid, out, count):
+        super().__init__()
+        self.layers = nn.ModuleList([cbr(cin if k == 0 else mid, out if k + 1 == count else mid)
+                                     for k in range(count)])
+
+    def forward(self, x):
+        for layer in self.layers:
+            x = layer(x)
+        return x
+
+
 def block(cin, mid, out, count):
-    return nn.Sequential(*[cbr(cin if k == 0 else mid, out if k + 1 == count else mid) for k in range(count)])
+    return Block(cin, mid, out, count)
 
 
 class ThreeStreamSeg(nn.Module):
     def __init__(self, classes, widths, convs):
         super().__init__()
         s = len(widths)
-        self.rgb = nn.ModuleList([block(3 if i == 0 else widths[i - 1], widths[i], widths[i], convs[i]) for i in range(s)])
-        self.dep = nn.ModuleList([block(1 if i == 0 else widths[i - 1], widths[i], widths[i], convs[i]) for i in range(s)])
-        self.fus = nn.ModuleList([block(widths[i - 1], widths[i], widths[i], convs[i]) for i in range(1, s)])
+        self.rgb_encoder = nn.ModuleList([block(3 if i == 0 else widths[i - 1], widths[i], widths[i], convs[i])
+                                          for i in range(s)])
+        self.depth_encoder = nn.ModuleList([block(1 if i == 0 else widths[i - 1], widths[i], widths[i], convs[i])
+                                            for i in range(s)])
+        self.fused_encoder = nn.ModuleList([block(widths[i - 1], widths[i], widths[i], convs[i])
+                                            for i in range(1, s)])
         self.fusion = cbr(2 * widths[0], widths[0], 1)
-        self.cm = nn.ModuleList([nn.ModuleList([Gate(), Gate()]) for _ in range(s)])
-        self.cl = nn.ModuleList([nn.ModuleList([Gate() for _ in range(3)]) for _ in range(1, s)])
+        self.cross_modal = nn.ModuleList([CrossModal() for _ in range(s)])
+        for name in ("rgb", "depth", "fused"):
+            setattr(self, f"cross_layer_{name}", nn.ModuleList([CrossLayer() for _ in range(1, s)]))
 
         def decoder():
             return nn.ModuleList([block(widths[i], widths[i], widths[i] if i == 0 else widths[i - 1], convs[i])
                                   for i in reversed(range(s))])
 
-        self.dec = nn.ModuleList([decoder() for _ in range(3)])
+        self.rgb_decoder, self.depth_decoder, self.fused_decoder = decoder(), decoder(), decoder()
         self.head = nn.Conv2d(3 * widths[0], classes, 3, padding=1)
 
     def forward(self, rgb, depth):
         r, d, f = rgb, depth, None
         prev, skips, pools = None, [], []
-        for s in range(len(self.rgb)):
-            rs, ds = self.rgb[s](r), self.dep[s](d)
-            fs = None if f is None else self.fus[s - 1](f)
+        cross_layer = (self.cross_layer_rgb, self.cross_layer_depth, self.cross_layer_fused)
+        for s in range(len(self.rgb_encoder)):
+            rs, ds = self.rgb_encoder[s](r), self.depth_encoder[s](d)
+            fs = None if f is None else self.fused_encoder[s - 1](f)
             if prev is not None:
-                gates = self.cl[s - 1]
-                low = [gates[k](prev[k]) for k in range(3)]
+                low = [cross_layer[k][s - 1].gate(prev[k]) for k in range(3)]
                 up = lambda a, x: x * F.interpolate(F.max_pool2d(a, 2, 2, ceil_mode=True), x.shape[2:], mode="nearest")
                 rs, ds, fs = up(low[0], rs), up(low[1], ds), up(low[2], fs)
-            a_r, a_d = self.cm[s][0](rs), self.cm[s][1](ds)
+            cm = self.cross_modal[s]
+            a_r, a_d = cm.rgb_gate(rs), cm.depth_gate(ds)
             rs, ds = F.relu(rs * a_d), F.relu(ds * a_r)
             fs = self.fusion(torch.cat([rs, ds], 1)) if fs is None else fs + rs + ds
             p = [F.max_pool2d(x, 2, 2, return_indices=True) for x in (rs, ds, fs)]
@@ -97,8 +140,8 @@ class ThreeStreamSeg(nn.Module):
             skips.append((rs, ds, fs))
             pools.append(p)
         outs = []
-        n = len(self.rgb)
-        for k, dec in enumerate(self.dec):
+        n = len(self.rgb_encoder)
+        for k, dec in enumerate((self.rgb_decoder, self.depth_decoder, self.fused_decoder)):
             x = pools[-1][k][0]
             for j, blk in enumerate(dec):
                 s = n - 1 - j

@@ -53,6 +53,7 @@ import bench_torch_keypoint_voting as keypoint  # noqa: E402
 import bench_torch_multitask_vgg as multitask  # noqa: E402
 import bench_torch_rgbd_classifier as classifier  # noqa: E402
 import bench_torch_rgbd_unet as unet  # noqa: E402
+import bench_torch_three_stream as three_stream  # noqa: E402
 
 OUT = sys.argv[1] if len(sys.argv) > 1 else os.path.join(
     os.path.dirname(os.path.abspath(__file__)), "..", "tests", "fixtures", "networks")
@@ -194,6 +195,21 @@ def rgbd_classifier():
     save("rgbd_classifier", entries, {"widths": widths, "classes": classes}, ref)
 
 
+def segmentation_loss(weights, classes):
+    """posekit's segmentation task: the class-weighted pixel cross-entropy
+    plus the soft dice (smoothing 1) per (sample, class), averaged."""
+    def loss(n, x):
+        logits = n(x["rgb"], x["depth"])
+        labels = x["labels"]
+        b = labels.shape[0]
+        ce = F.cross_entropy(logits, labels, weight=weights.to(logits.dtype))
+        p = logits.softmax(1).reshape(b * classes, -1)
+        g = F.one_hot(labels, classes).permute(0, 3, 1, 2).reshape(b * classes, -1).to(p.dtype)
+        dice = (1 - (2 * (p * g).sum(1) + 1) / (p.sum(1) + g.sum(1) + 1)).mean()
+        return {"ce": ce, "dice": dice, "total": ce + dice}
+    return loss
+
+
 def rgbd_unet():
     widths, bottleneck, classes, b, h, w = [4, 8, 8, 16], 16, 5, 4, 24, 32
     net = unet.RgbdUnet(widths, bottleneck, classes)
@@ -204,15 +220,7 @@ def rgbd_unet():
         return {"rgb": rand(gen, b, 3, h, w), "depth": rand(gen, b, 1, h, w),
                 "labels": torch.randint(0, classes, (b, h, w), generator=gen)}
 
-    def loss(n, x):
-        logits = n(x["rgb"], x["depth"])
-        labels = x["labels"]
-        ce = F.cross_entropy(logits, labels, weight=weights.to(logits.dtype))
-        # Soft dice per (sample, class), smoothing 1, averaged.
-        p = logits.softmax(1).reshape(b * classes, -1)
-        g = F.one_hot(labels, classes).permute(0, 3, 1, 2).reshape(b * classes, -1).to(p.dtype)
-        dice = (1 - (2 * (p * g).sum(1) + 1) / (p.sum(1) + g.sum(1) + 1)).mean()
-        return {"ce": ce, "dice": dice, "total": ce + dice}
+    loss = segmentation_loss(weights, classes)
 
     ref = reference(net, inputs, lambda n, x: {"logits": n(x["rgb"], x["depth"])}, loss,
                     ["color.0.convs.0.conv.weight", "bottleneck.1.conv.weight",
@@ -538,10 +546,32 @@ def multitask_net():
          {"translation_weights": wt.tolist(), "rotation_weights": wq.tolist()}, ref)
 
 
+def three_stream_seg():
+    widths, convs, classes, b, h, w = [8, 16, 16], [1, 1, 2], 3, 4, 32, 40
+    net = three_stream.ThreeStreamSeg(classes, widths, convs)
+    entries = fill(net)
+    weights = torch.tensor([0.2, 1.0, 1.5])
+
+    def inputs(gen):
+        return {"rgb": rand(gen, b, 3, h, w), "depth": rand(gen, b, 1, h, w),
+                "labels": torch.randint(0, classes, (b, h, w), generator=gen)}
+
+    ref = reference(net, inputs, lambda n, x: {"logits": n(x["rgb"], x["depth"])},
+                    segmentation_loss(weights, classes),
+                    ["rgb_encoder.0.layers.0.conv.weight", "depth_encoder.2.layers.1.bn.weight",
+                     "fused_encoder.0.layers.0.conv.weight", "fusion.conv.weight",
+                     "cross_modal.1.rgb_gate.conv.weight", "cross_modal.2.depth_gate.conv.bias",
+                     "cross_layer_fused.1.gate.conv.weight", "cross_layer_rgb.0.gate.conv.bias",
+                     "depth_decoder.1.layers.0.conv.weight", "fused_decoder.2.layers.0.bn.bias",
+                     "head.weight", "head.bias"], "eval")
+    save("three_stream_seg", entries,
+         {"widths": widths, "convs": convs, "classes": classes, "class_weights": weights.tolist()}, ref)
+
+
 def main():
     torch.manual_seed(0)
     for build in (rgbd_classifier, rgbd_unet, densefusion_net, keypoint_nets, center_net,
-                  multitask_net):
+                  multitask_net, three_stream_seg):
         build()
 
 

@@ -14,4 +14,4 @@ mod densefusion;
 mod keypoint_voting;
 mod multitask_vgg;
 mod rgbd_classifier;
-mod rgbd_unet;
+mod segmentation;
