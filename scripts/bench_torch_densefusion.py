@@ -186,13 +186,13 @@ class PoseNetFeat(nn.Module):
 
 
 class PoseNet(nn.Module):
-    def __init__(self, c, objects=OBJECTS):
+    def __init__(self, c, objects=OBJECTS, cnn=None):
         super().__init__()
         self.objects = objects
         # posekit's `centred_point_scale_m`: the geometry stream reads the
         # points centred on their mean, in units of this many metres.
         self.centred_scale = c.get("centred_point_scale_m")
-        self.cnn = ColorStream(c)
+        self.cnn = ColorStream(c) if cnn is None else cnn
         self.feat = PoseNetFeat(c)
         fused = 2 * c["w1"] + 2 * c["w2"] + c["gw"]
         h1, h2, h3 = c["heads"]

@@ -34,7 +34,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from bench_torch_densefusion import OBJECTS, Ppm, Refiner, ResNet18, Up, c1, df_loss, quat_to_rot
+from bench_torch_densefusion import OBJECTS, PoseNet, Ppm, Refiner, ResNet18, Up, c1, df_loss, quat_to_rot
 from benchutil import measure_ms
 
 # --- segmentation -----------------------------------------------------------
@@ -201,8 +201,9 @@ class Stream(nn.Module):
         self.psp = Ppm(512, psp)
         d1, d2, d3 = dec
         self.up_1, self.up_2, self.up_3 = Up(psp, d1), Up(d1, d2), Up(d2, d3)
-        self.drop_1, self.drop_2 = nn.Dropout2d(0.3), nn.Dropout2d(0.15)
-        self.final = nn.Conv2d(d3, c["emb"], 1)
+        self.drop_1 = nn.Dropout2d(c.get("psp_dropout", 0.3))
+        self.drop_2 = nn.Dropout2d(c.get("decoder_dropout", 0.15))
+        self.final_conv = nn.Conv2d(d3, c["emb"], 1)
 
     def forward(self, x):
         h, w = x.shape[2:]
@@ -211,18 +212,19 @@ class Stream(nn.Module):
         x = self.drop_1(self.psp(c5))
         x = self.drop_2(self.up_1(x, (2 * fh, 2 * fw)))
         x = self.drop_2(self.up_2(x, (4 * fh, 4 * fw)))
-        return F.log_softmax(self.final(self.up_3(x, (h, w))), 1)
+        return F.log_softmax(self.final_conv(self.up_3(x, (h, w))), 1)
 
 
 class Cbam2d(nn.Module):
     def __init__(self, c, r):
         super().__init__()
         h = max(1, c // r)
-        self.mlp = nn.Sequential(nn.Conv2d(c, h, 1), nn.ReLU(), nn.Conv2d(h, c, 1))
+        self.mlp1, self.mlp2 = nn.Conv2d(c, h, 1), nn.Conv2d(h, c, 1)
         self.spatial = nn.Conv2d(2, 1, 7, padding=3)
 
     def forward(self, x):
-        x = x * torch.sigmoid(self.mlp(x.mean((2, 3), keepdim=True)) + self.mlp(x.amax((2, 3), keepdim=True)))
+        mlp = lambda t: self.mlp2(F.relu(self.mlp1(t)))
+        x = x * torch.sigmoid(mlp(x.mean((2, 3), keepdim=True)) + mlp(x.amax((2, 3), keepdim=True)))
         return x * torch.sigmoid(self.spatial(torch.cat([x.mean(1, keepdim=True), x.amax(1, keepdim=True)], 1)))
 
 
@@ -230,50 +232,50 @@ class PointCbam(nn.Module):
     def __init__(self, c, r):
         super().__init__()
         h = max(1, c // r)
-        self.mlp = nn.Sequential(c1(c, h), nn.ReLU(), c1(h, c))
+        self.mlp1, self.mlp2 = c1(c, h), c1(h, c)
         self.point = c1(2, 1)
 
     def forward(self, x):
-        x = x * torch.sigmoid(self.mlp(x.mean(2, keepdim=True)) + self.mlp(x.amax(2, keepdim=True)))
+        mlp = lambda t: self.mlp2(F.relu(self.mlp1(t)))
+        x = x * torch.sigmoid(mlp(x.mean(2, keepdim=True)) + mlp(x.amax(2, keepdim=True)))
         return x * torch.sigmoid(self.point(torch.cat([x.mean(1, keepdim=True), x.amax(1, keepdim=True)], 1)))
 
 
 class CbamPoseNet(nn.Module):
-    def __init__(self, c):
+    """posekit's CbamPoseNet: `base` is DenseFusion's estimator on the plain
+    PSPNet stream, beside it the mask stream, the three CBAMs and the 1x1
+    that fuses the mask embedding into the per-point features."""
+
+    def __init__(self, c, objects=OBJECTS):
         super().__init__()
-        e, w1, w2, gh, gw, r = c["emb"], c["w1"], c["w2"], c["gh"], c["gw"], c["r"]
-        self.cnn = Stream(c, c["psp"], c["dec"], 3)
+        e, w1, w2, gw, r = c["emb"], c["w1"], c["w2"], c["gw"], c["r"]
+        self.base = PoseNet(dict(c, centred_point_scale_m=None), objects,
+                            cnn=Stream(c, c["psp"], c["dec"], 3))
         self.mask_cnn = Stream(c, c["mpsp"], c["mdec"], 1)
         self.cbam_rgb, self.cbam_mask, self.cbam_points = Cbam2d(e, r), Cbam2d(e, r), PointCbam(w1, r)
-        self.conv1, self.e_conv1 = c1(3, w1), c1(e, w1)
-        self.conv2, self.e_conv2 = c1(w1, w2), c1(w1, w2)
-        self.conv5, self.conv6 = c1(2 * w2, gh), c1(gh, gw)
         fused = 2 * w1 + 2 * w2 + gw
         self.mask_fuse = c1(fused + e, fused)
-        h1, h2, h3 = c["heads"]
-        self.heads = nn.ModuleList([
-            nn.Sequential(c1(fused, h1), nn.ReLU(), c1(h1, h2), nn.ReLU(), c1(h2, h3), nn.ReLU(), c1(h3, k * OBJECTS))
-            for k in (4, 3, 1)])
 
     def forward(self, img, mask, points, choose, obj):
         b, n, _ = points.shape
+        base, feat = self.base, self.base.feat
 
         def gather(m):
             e = m.shape[1]
             return m.view(b, e, -1).gather(2, choose.view(b, 1, n).expand(b, e, n))
 
-        emb = gather(self.cbam_rgb(self.cnn(img)))
+        emb = gather(self.cbam_rgb(base.cnn(img)))
         memb = gather(self.cbam_mask(self.mask_cnn(mask)))
-        x = self.cbam_points(F.relu(self.conv1(points.transpose(1, 2))))
-        em = F.relu(self.e_conv1(emb))
+        x = self.cbam_points(F.relu(feat.conv1(points.transpose(1, 2))))
+        em = F.relu(feat.e_conv1(emb))
         f1 = torch.cat([x, em], 1)
-        x, em = F.relu(self.conv2(x)), F.relu(self.e_conv2(em))
+        x, em = F.relu(feat.conv2(x)), F.relu(feat.e_conv2(em))
         f2 = torch.cat([x, em], 1)
-        g = F.relu(self.conv6(F.relu(self.conv5(f2)))).mean(2, keepdim=True).expand(-1, -1, n)
+        g = F.relu(feat.conv6(F.relu(feat.conv5(f2)))).mean(2, keepdim=True).expand(-1, -1, n)
         fused = F.relu(self.mask_fuse(torch.cat([f1, f2, g, memb], 1)))
         outs = []
-        for head, k in zip(self.heads, (4, 3, 1)):
-            y = head(fused).view(b, OBJECTS, k, n)
+        for name, k in zip("rtc", (4, 3, 1)):
+            y = base.head(name, fused).view(b, base.objects, k, n)
             outs.append(y.gather(1, obj.view(b, 1, 1, 1).expand(b, 1, k, n)).view(b, k, n).transpose(1, 2))
         return outs[0], outs[1], torch.sigmoid(outs[2]).squeeze(2), emb
 

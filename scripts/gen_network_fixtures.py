@@ -127,22 +127,27 @@ def compared(n, evals, terms, grad_keys):
 
 
 def reference(net, make_inputs, evaluate, loss, grad_keys, grad_mode="train", loss_mode="train",
-              seeds=range(20)):
+              seeds=range(20), decisions=None):
     """The float64 reference of the first batch `make_inputs(seed)` that is
     well conditioned: PyTorch's own float32 result within 2e-5 of it, and
-    inputs jittered by 1e-6 moving no compared tensor by more than 1e-4.
+    inputs jittered by 1e-6 (1e-5) moving no compared tensor by more than
+    1e-4 (1e-3).
     Returns `(seed, inputs, tensors, (grad_mode, loss_mode), (float32
     error, jitter change))`.
 
     Why the gate: train-mode batch norm over few values (a deep stage, a
     1x1 pyramid bin) amplifies a relative change of the input about a
     hundredfold in the gradients of deep networks, and a near-tie in a
-    max-pooling window or a ReLU at zero flips a gradient's route under a
-    change of 1e-5. Such a batch cannot tell an implementation difference
+    max-pooling window or a ReLU / PReLU input next to zero flips a
+    gradient's route under a change of 1e-5: the larger jitter finds those
+    as a jump past the linear response. Such a batch cannot tell an implementation difference
     from float32 rounding. Networks for which no batch passes in train mode
     compare their gradients with batch norm in eval mode (`grad_mode`),
     where the same networks amplify twentyfold; their loss terms stay
-    train-mode values unless those too are ill-conditioned (`loss_mode`)."""
+    train-mode values unless those too are ill-conditioned (`loss_mode`).
+    `decisions(ref)`, where given, is the smallest relative margin of the
+    batch's discrete choices (an arg-max the loss takes): it must exceed
+    1e-4, or rounding on either side may choose differently."""
     modes = (grad_mode, loss_mode)
     for seed in seeds:
         inputs = make_inputs(torch.Generator().manual_seed(seed))
@@ -151,9 +156,13 @@ def reference(net, make_inputs, evaluate, loss, grad_keys, grad_mode="train", lo
         jit = compared(*run(net, inputs, evaluate, loss, torch.float64, modes, 1e-6), grad_keys)
         e32 = max(rel(f32[k], ref[k]) for k in ref)
         ejit = max(rel(jit[k], ref[k]) for k in ref)
-        if e32 < 2e-5 and ejit < 1e-4:
+        jit5 = compared(*run(net, inputs, evaluate, loss, torch.float64, modes, 1e-5), grad_keys)
+        ejit5 = max(rel(jit5[k], ref[k]) for k in ref)
+        margin = decisions(ref) if decisions else 1.0
+        if e32 < 2e-5 and ejit < 1e-4 and ejit5 < 1e-3 and margin > 1e-4:
             return seed, inputs, ref, modes, (e32, ejit)
-        print(f"  seed {seed}: float32 {e32:.1e}, jitter {ejit:.1e}: skipped")
+        print(f"  seed {seed}: float32 {e32:.1e}, jitter {ejit:.1e} / {ejit5:.1e}, "
+              f"margin {margin:.1e}: skipped")
     raise SystemExit("no well-conditioned batch")
 
 
@@ -240,6 +249,12 @@ class DenseFusion(torch.nn.Module):
         self.refiner = densefusion.Refiner(c, objects)
 
 
+def estimator_inputs(x):
+    """The estimator's inputs of a batch (the three-stream one reads the mask)."""
+    crops = (x["image"], x["mask"]) if "mask" in x else (x["image"],)
+    return crops + (x["points"], x["choose"], x["obj"])
+
+
 def densefusion_refine_loss(net, x, iterations):
     """The refiner phase of posekit's DenseFusion task: the estimator in eval
     mode without gradient, its most confident hypothesis, then `iterations`
@@ -248,7 +263,7 @@ def densefusion_refine_loss(net, x, iterations):
     mode = net.estimator.training
     net.estimator.eval()
     with torch.no_grad():
-        q, t, conf, emb = net.estimator(x["image"], x["points"], x["choose"], x["obj"])
+        q, t, conf, emb = net.estimator(*estimator_inputs(x))
         best = conf.argmax(1)
         r = densefusion.quat_to_rot(q[torch.arange(b), best])
         t = (x["points"] + t)[torch.arange(b), best]
@@ -274,49 +289,104 @@ def densefusion_refine_loss(net, x, iterations):
     return total
 
 
+def pose_batch(gen, b, s, n, m, objects):
+    """Crops, points near 0.7 m, their pixels, objects, model points and the
+    target under a rotation about z (half the samples symmetric)."""
+    centre = torch.tensor([0.02, -0.01, 0.7])
+    model_points = (torch.rand(b, m, 3, generator=gen) - 0.5) * 0.1
+    angle = torch.rand(b, generator=gen) * 0.6
+    rot = torch.zeros(b, 3, 3)
+    rot[:, 0, 0], rot[:, 0, 1] = angle.cos(), -angle.sin()
+    rot[:, 1, 0], rot[:, 1, 1] = angle.sin(), angle.cos()
+    rot[:, 2, 2] = 1
+    target = torch.einsum("bij,bmj->bmi", rot, model_points) + centre
+    return {"image": rand(gen, b, 3, s, s),
+            "points": (torch.rand(b, n, 3, generator=gen) - 0.5) * 0.1 + centre,
+            "choose": torch.randperm(s * s, generator=gen)[:b * n].view(b, n),
+            "obj": torch.randint(0, objects, (b,), generator=gen),
+            "model_points": model_points, "target": target,
+            "symmetric": torch.tensor([i % 2 for i in range(b)])}
+
+
+def pose_evaluate(n, x):
+    q, t, conf, emb = n.estimator(*estimator_inputs(x))
+    rq, rt = n.refiner(x["points"] - x["points"].mean(1, keepdim=True), emb, x["obj"])
+    return {"rotation_quat": q, "translation_offset": t, "confidence": conf,
+            "color_embedding": emb, "refiner_rotation_quat": rq, "refiner_translation": rt}
+
+
+def pose_loss(n, x, refine=True):
+    """DenseFusion's schedule's two phases: the estimator's confidence-
+    weighted ADD(-S) (w = 0.015), and two refiner iterations."""
+    q, t, conf, _ = n.estimator(*estimator_inputs(x))
+    est = densefusion.df_loss(q, x["points"] + t, conf, x["model_points"], x["target"],
+                              x["symmetric"].bool().tolist())
+    if not refine:
+        return {"estimator": est, "total": est}
+    ref = densefusion_refine_loss(n, x, 2)
+    return {"estimator": est, "refiner": ref, "total": est + ref}
+
+
+def confidence_margin(ref):
+    """The relative gap between each sample's two most confident points,
+    the smallest: the refiner phase starts from the arg-max."""
+    top = ref["eval.confidence"].topk(2, 1).values
+    return ((top[:, 0] - top[:, 1]) / top[:, 0]).min().item()
+
+
 def densefusion_net():
     c = dict(densefusion.CONFIGS["cpu_tiny"], psp_dropout=0.0, decoder_dropout=0.0)
     objects, b, s, n, m = 3, 4, 48, 64, 50
     net = DenseFusion(c, objects)
     entries = fill(net)
-
-    def inputs(gen):
-        centre = torch.tensor([0.02, -0.01, 0.7])
-        model_points = (torch.rand(b, m, 3, generator=gen) - 0.5) * 0.1
-        angle = torch.rand(b, generator=gen) * 0.6
-        rot = torch.zeros(b, 3, 3)
-        rot[:, 0, 0], rot[:, 0, 1] = angle.cos(), -angle.sin()
-        rot[:, 1, 0], rot[:, 1, 1] = angle.sin(), angle.cos()
-        rot[:, 2, 2] = 1
-        target = torch.einsum("bij,bmj->bmi", rot, model_points) + centre
-        return {"image": rand(gen, b, 3, s, s),
-                "points": (torch.rand(b, n, 3, generator=gen) - 0.5) * 0.1 + centre,
-                "choose": torch.randperm(s * s, generator=gen)[:b * n].view(b, n),
-                "obj": torch.randint(0, objects, (b,), generator=gen),
-                "model_points": model_points, "target": target,
-                "symmetric": torch.tensor([1, 0, 1, 0])}
-
-    def evaluate(n, x):
-        q, t, conf, emb = n.estimator(x["image"], x["points"], x["choose"], x["obj"])
-        rq, rt = n.refiner(x["points"] - x["points"].mean(1, keepdim=True), emb, x["obj"])
-        return {"rotation_quat": q, "translation_offset": t, "confidence": conf,
-                "color_embedding": emb, "refiner_rotation_quat": rq, "refiner_translation": rt}
-
-    def loss(n, x):
-        q, t, conf, _ = n.estimator(x["image"], x["points"], x["choose"], x["obj"])
-        est = densefusion.df_loss(q, x["points"] + t, conf, x["model_points"], x["target"],
-                                  x["symmetric"].bool().tolist())
-        ref = densefusion_refine_loss(n, x, 2)
-        return {"estimator": est, "refiner": ref, "total": est + ref}
-
-    ref = reference(net, inputs, evaluate, loss,
+    ref = reference(net, lambda gen: pose_batch(gen, b, s, n, m, objects), pose_evaluate, pose_loss,
                     ["estimator.cnn.feats.conv1.weight", "estimator.cnn.feats.layer2.0.downsample.0.weight",
                      "estimator.cnn.rrbs.2.conv3x3.weight", "estimator.cnn.up_3.conv.weight",
                      "estimator.cnn.final_conv.bias", "estimator.feat.e_conv1.weight",
                      "estimator.conv4_r.weight", "estimator.conv4_t.bias", "estimator.conv4_c.weight",
                      "refiner.feat.conv5.weight", "refiner.conv3_r.weight", "refiner.conv3_t.bias"],
-                    "eval")
+                    "eval", decisions=confidence_margin)
     save("densefusion", entries, {"objects": objects, "w": 0.015, "refine_iterations": 2}, ref)
+
+
+class ThreeStreamPose(torch.nn.Module):
+    """posekit_models::three_stream_pose::ThreeStreamPose: the CBAM
+    estimator and DenseFusion's refiner."""
+
+    def __init__(self, c, objects):
+        super().__init__()
+        self.estimator = three_stream.CbamPoseNet(c, objects)
+        self.refiner = densefusion.Refiner(c, objects)
+
+
+def three_stream_pose():
+    c = dict(three_stream.POSE["cpu_tiny"], psp_dropout=0.0, decoder_dropout=0.0)
+    objects, b, s, n, m = 3, 4, 48, 64, 50
+    net = ThreeStreamPose(c, objects)
+    entries = fill(net)
+
+    def inputs(gen):
+        x = pose_batch(gen, b, s, n, m, objects)
+        col = torch.arange(s).view(1, 1, 1, s).expand(b, 1, s, s)
+        x["mask"] = ((col > s // 4) & (col < 3 * s // 4)).float()
+        return x
+
+    # The estimator phase only: the refiner phase is DenseFusion's code and
+    # refiner, pinned by the DenseFusion fixture, and here the refiner's
+    # start (the arg-max of confidences that agree to six digits over the
+    # points with the formula's weights) is a coin toss.
+    ref = reference(net, inputs, pose_evaluate, lambda n, x: pose_loss(n, x, refine=False),
+                    ["estimator.base.cnn.feats.conv1.weight", "estimator.base.cnn.up_2.conv.weight",
+                     "estimator.mask_cnn.feats.conv1.weight", "estimator.mask_cnn.up_2.prelu.weight",
+                     "estimator.cbam_rgb.spatial.weight", "estimator.cbam_mask.mlp2.bias",
+                     "estimator.cbam_points.point.weight", "estimator.mask_fuse.bias",
+                     "estimator.base.feat.conv6.weight", "estimator.base.conv4_c.weight"], "eval",
+                    # Batch 0 passes the gate, but an input of up_1's PReLU sits
+                    # at 6e-6 against a largest 4.4: float32 rounding on either
+                    # side may put it across the kink, which moves the colour
+                    # stream's gradients by 1e-3 to 1e-2.
+                    seeds=range(1, 20))
+    save("three_stream_pose", entries, {"objects": objects, "w": 0.015, "refine_iterations": 0}, ref)
 
 
 def keypoint_batch(gen, b, h, w, objects, k):
@@ -571,7 +641,7 @@ def three_stream_seg():
 def main():
     torch.manual_seed(0)
     for build in (rgbd_classifier, rgbd_unet, densefusion_net, keypoint_nets, center_net,
-                  multitask_net, three_stream_seg):
+                  multitask_net, three_stream_seg, three_stream_pose):
         build()
 
 

@@ -213,6 +213,11 @@ impl Fixture {
         }
     }
 
+    /// Whether the fixture has a tensor `name`.
+    pub fn has(&self, name: &str) -> bool {
+        self.tensors.contains_key(name)
+    }
+
     /// The float tensor `name` (e.g. `input.rgb`) on `device`.
     pub fn float<const D: usize>(&self, name: &str, device: &Device) -> Tensor<D> {
         let (shape, v) = self.floats(name);
@@ -265,6 +270,12 @@ impl Fixture {
 
     fn check_values(&self, name: &str, shape: &[usize], got: &[f32]) -> f32 {
         let err = self.values_error(name, shape, got);
+        self.check_error(name, err)
+    }
+
+    /// Requires a [`Self::relative_error`] already computed for `name` to be
+    /// within [`TOLERANCE`]; returns it.
+    pub fn check_error(&self, name: &str, err: f32) -> f32 {
         if std::env::var_os("PARITY_EXPLORE").is_none() {
             assert!(
                 err <= TOLERANCE,

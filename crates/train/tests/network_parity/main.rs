@@ -10,7 +10,7 @@
 mod fixture;
 
 mod center_voting;
-mod densefusion;
+mod dense_pose;
 mod keypoint_voting;
 mod multitask_vgg;
 mod rgbd_classifier;
