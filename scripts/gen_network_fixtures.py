@@ -89,6 +89,15 @@ def fill(module):
     return entries
 
 
+# The one-step Adam fixtures' learning rate and epsilon. Adam's first step
+# is `lr * g / (|g| + eps)`: with torch's eps of 1e-8 that is `lr * sign(g)`,
+# and an element whose gradient is zero to within float32 rounding moves by
+# +lr or -lr at a coin toss. With eps = 1e-2 the step is a smooth function
+# of the gradient below 1e-2 (its sensitivity to a gradient's rounding
+# lr / eps = 0.1), and a comparison within 1e-5 checks Adam's arithmetic.
+ADAM_LR, ADAM_EPS = 1e-3, 1e-2
+
+
 def rel(a, b):
     return ((a.double() - b.double()).abs().max() / b.double().abs().max().clamp_min(1e-30)).item()
 
@@ -127,7 +136,7 @@ def compared(n, evals, terms, grad_keys):
 
 
 def reference(net, make_inputs, evaluate, loss, grad_keys, grad_mode="train", loss_mode="train",
-              seeds=range(20), decisions=None):
+              seeds=range(20), decisions=None, adam_lr=None):
     """The float64 reference of the first batch `make_inputs(seed)` that is
     well conditioned: PyTorch's own float32 result within 2e-5 of it, and
     inputs jittered by 1e-6 (1e-5) moving no compared tensor by more than
@@ -147,11 +156,15 @@ def reference(net, make_inputs, evaluate, loss, grad_keys, grad_mode="train", lo
     train-mode values unless those too are ill-conditioned (`loss_mode`).
     `decisions(ref)`, where given, is the smallest relative margin of the
     batch's discrete choices (an arg-max the loss takes): it must exceed
-    1e-4, or rounding on either side may choose differently."""
+    1e-4, or rounding on either side may choose differently. With
+    `adam_lr`, the parameters `grad_keys` after one step of torch's Adam
+    (that learning rate, eps `ADAM_EPS`) from these gradients are
+    `step.<key>`."""
     modes = (grad_mode, loss_mode)
     for seed in seeds:
         inputs = make_inputs(torch.Generator().manual_seed(seed))
-        ref = compared(*run(net, inputs, evaluate, loss, torch.float64, modes), grad_keys)
+        n64, evals, terms = run(net, inputs, evaluate, loss, torch.float64, modes)
+        ref = compared(n64, evals, terms, grad_keys)
         f32 = compared(*run(net, inputs, evaluate, loss, torch.float32, modes), grad_keys)
         jit = compared(*run(net, inputs, evaluate, loss, torch.float64, modes, 1e-6), grad_keys)
         e32 = max(rel(f32[k], ref[k]) for k in ref)
@@ -160,6 +173,10 @@ def reference(net, make_inputs, evaluate, loss, grad_keys, grad_mode="train", lo
         ejit5 = max(rel(jit5[k], ref[k]) for k in ref)
         margin = decisions(ref) if decisions else 1.0
         if e32 < 2e-5 and ejit < 1e-4 and ejit5 < 1e-3 and margin > 1e-4:
+            if adam_lr is not None:
+                torch.optim.Adam(n64.parameters(), lr=adam_lr, eps=ADAM_EPS).step()
+                params = dict(n64.named_parameters())
+                ref.update({f"step.{k}": params[k].detach().clone() for k in grad_keys})
             return seed, inputs, ref, modes, (e32, ejit)
         print(f"  seed {seed}: float32 {e32:.1e}, jitter {ejit:.1e} / {ejit5:.1e}, "
               f"margin {margin:.1e}: skipped")
@@ -171,6 +188,8 @@ def save(name, entries, meta, ref):
     tensors = {f"input.{k}": v for k, v in inputs.items()}
     tensors.update({k: v.float() for k, v in outputs.items()})
     meta = dict(meta, seed=seed, grad_mode=grad_mode, loss_mode=loss_mode)
+    if any(k.startswith("step.") for k in outputs):
+        meta.update(adam_lr=ADAM_LR, adam_eps=ADAM_EPS)
     os.makedirs(OUT, exist_ok=True)
     with open(os.path.join(OUT, f"{name}.keys.json"), "w") as f:
         json.dump({"meta": meta, "tensors": entries}, f)
@@ -345,7 +364,7 @@ def densefusion_net():
                      "estimator.cnn.final_conv.bias", "estimator.feat.e_conv1.weight",
                      "estimator.conv4_r.weight", "estimator.conv4_t.bias", "estimator.conv4_c.weight",
                      "refiner.feat.conv5.weight", "refiner.conv3_r.weight", "refiner.conv3_t.bias"],
-                    "eval", decisions=confidence_margin)
+                    "eval", decisions=confidence_margin, adam_lr=ADAM_LR)
     save("densefusion", entries, {"objects": objects, "w": 0.015, "refine_iterations": 2}, ref)
 
 
@@ -438,7 +457,8 @@ def keypoint_net(name, net, grad_keys, meta, b, h, w, loss_mode):
     entries = fill(net)
     ref = reference(net, lambda gen: keypoint_batch(gen, b, h, w, objects, k),
                     lambda n, x: dict(zip(("seg", "vectors"), n(x["rgb"]))),
-                    lambda n, x: keypoint_loss(n, x, lambda_pv), grad_keys, "eval", loss_mode)
+                    lambda n, x: keypoint_loss(n, x, lambda_pv), grad_keys, "eval", loss_mode,
+                    adam_lr=ADAM_LR)
     save(name, entries, dict(meta, objects=objects, keypoints=k, lambda_pv=lambda_pv), ref)
 
 

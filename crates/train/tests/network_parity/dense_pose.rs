@@ -159,7 +159,11 @@ fn matches_the_twin<M: DensePoseModel + Clone>(fx: &Fixture, net: M) {
         (estimator, Some(refiner)) => estimator + refiner,
         (estimator, None) => estimator,
     };
-    fx.check_gradients(&net, &total.backward(), &layout());
+    let grads = total.backward();
+    fx.check_gradients(&net, &grads, &layout());
+    if fx.has_steps() {
+        fx.check_adam_step(net, grads, &layout());
+    }
     fx.assert_all_checked();
 }
 

@@ -16,6 +16,9 @@ use safetensors::tensor::{Dtype, TensorView};
 /// tensor must not exceed this times `max |torch|`.
 pub const TOLERANCE: f32 = 1e-4;
 
+/// The tolerance of the parameters after one optimiser step (`step.*`).
+pub const STEP_TOLERANCE: f32 = 1e-5;
+
 fn fixture_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/networks")
 }
@@ -213,6 +216,11 @@ impl Fixture {
         }
     }
 
+    /// Whether the fixture has the parameters after one Adam step.
+    pub fn has_steps(&self) -> bool {
+        self.tensors.keys().any(|k| k.starts_with("step."))
+    }
+
     /// Whether the fixture has a tensor `name`.
     pub fn has(&self, name: &str) -> bool {
         self.tensors.contains_key(name)
@@ -276,10 +284,15 @@ impl Fixture {
     /// Requires a [`Self::relative_error`] already computed for `name` to be
     /// within [`TOLERANCE`]; returns it.
     pub fn check_error(&self, name: &str, err: f32) -> f32 {
+        let tolerance = if name.starts_with("step.") {
+            STEP_TOLERANCE
+        } else {
+            TOLERANCE
+        };
         if std::env::var_os("PARITY_EXPLORE").is_none() {
             assert!(
-                err <= TOLERANCE,
-                "{}: {name}: relative error {err:e} > {TOLERANCE:e}",
+                err <= tolerance,
+                "{}: {name}: relative error {err:e} > {tolerance:e}",
                 self.name
             );
         }
@@ -288,11 +301,11 @@ impl Fixture {
         err
     }
 
-    /// Requires that every committed `eval.`, `loss.` and `grad.` tensor was
+    /// Requires that every committed `eval.`, `loss.`, `grad.` and `step.` tensor was
     /// compared, so that a fixture entry cannot go unchecked.
     pub fn assert_all_checked(&self) {
         let checked = self.checked.borrow();
-        let left: Vec<String> = ["eval.", "loss.", "grad."]
+        let left: Vec<String> = ["eval.", "loss.", "grad.", "step."]
             .iter()
             .flat_map(|p| self.names(p))
             .filter(|n| !checked.contains(n))
@@ -326,7 +339,7 @@ impl Fixture {
         layout: &TorchLayout,
     ) -> f32 {
         let mut visitor = GradVisitor {
-            grads,
+            grads: Some(grads),
             path: Vec::new(),
             containers: Vec::new(),
             found: HashMap::new(),
@@ -345,9 +358,48 @@ impl Fixture {
     }
 }
 
-/// Collects the gradients of a module's parameters under torch's keys.
+impl Fixture {
+    /// Takes one step of burn's Adam (the fixture's `adam_lr` and
+    /// `adam_eps`, betas 0.9 / 0.999 as torch's) on `module` from `grads` and
+    /// compares every committed `step.<key>` with the parameter after it.
+    /// Returns the largest relative error.
+    pub fn check_adam_step<M: Module + Clone>(
+        &self,
+        module: M,
+        grads: Gradients,
+        layout: &TorchLayout,
+    ) -> f32 {
+        use burn::optim::{AdamConfig, GradientsParams};
+        let lr = self.number("adam_lr");
+        let grads = GradientsParams::from_grads(grads, &module);
+        let stepped = AdamConfig::new()
+            .with_epsilon(self.number("adam_eps") as f32)
+            .init()
+            .step(lr, module, grads);
+        let mut visitor = GradVisitor {
+            grads: None,
+            path: Vec::new(),
+            containers: Vec::new(),
+            found: HashMap::new(),
+        };
+        stepped.visit(&mut visitor);
+        let mut worst = 0.0f32;
+        for name in self.names("step.") {
+            let key = layout.remap_key(&name["step.".len()..]).unwrap();
+            let (shape, value) = visitor
+                .found
+                .remove(&key)
+                .unwrap_or_else(|| panic!("{}: no parameter {key}", self.name));
+            worst = worst.max(self.check_values(&name, &shape, &value));
+        }
+        worst
+    }
+}
+
+/// Collects a module's parameters, or their gradients in `grads`, under
+/// torch's keys.
 struct GradVisitor<'a> {
-    grads: &'a Gradients,
+    grads: Option<&'a Gradients>,
     path: Vec<String>,
     containers: Vec<String>,
     found: HashMap<String, (Vec<usize>, Vec<f32>)>,
@@ -371,8 +423,12 @@ impl ModuleVisitor for GradVisitor<'_> {
     }
 
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        let Some(grad) = param.val().grad(self.grads) else {
-            return;
+        let grad = match self.grads {
+            Some(grads) => match param.val().grad(grads) {
+                Some(grad) => grad,
+                None => return,
+            },
+            None => param.val(),
         };
         let owner = self.containers.last().map(String::as_str);
         let mut path = self.path.clone();

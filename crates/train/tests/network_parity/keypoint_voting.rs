@@ -67,7 +67,9 @@ fn matches_the_twin(name: &str) {
 
     let net = fx.for_gradients(net, &device);
     let total = keypoint_loss(&net, batch(&fx, &ad), &config, lambda, &[]).total;
-    fx.check_gradients(&net, &total.backward(), &layout());
+    let grads = total.backward();
+    fx.check_gradients(&net, &grads, &layout());
+    fx.check_adam_step(net, grads, &layout());
     fx.assert_all_checked();
 }
 
