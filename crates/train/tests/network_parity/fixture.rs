@@ -145,6 +145,11 @@ impl Fixture {
             .unwrap_or_else(|| panic!("{}: meta {key}", self.name))
     }
 
+    /// The weights, under the twin's keys, in a temporary `.safetensors`.
+    pub fn weights(&self) -> tempfile::TempPath {
+        self.weights_file(None)
+    }
+
     /// Writes the weights under the twin's keys, `perturb` (a key) with
     /// 1e-3 added to every element.
     fn weights_file(&self, perturb: Option<&str>) -> tempfile::TempPath {
@@ -451,5 +456,8 @@ impl ModuleVisitor for GradVisitor<'_> {
 }
 
 fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().convert::<f32>().into_vec().unwrap()
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap()
 }

@@ -6,6 +6,10 @@
 //! `posekit_nn::weights::load_torch` and requires every tensor within
 //! [`fixture::TOLERANCE`] relative; each network also has a test that one
 //! weight off by 1e-3 is caught.
+//!
+//! `PARITY_EXPLORE=1 cargo test --test network_parity -- --nocapture`
+//! prints every comparison's relative error without failing on any, to
+//! investigate a difference.
 
 mod fixture;
 
@@ -15,3 +19,4 @@ mod keypoint_voting;
 mod multitask_vgg;
 mod rgbd_classifier;
 mod segmentation;
+mod wrong_checkpoints;
