@@ -246,6 +246,105 @@ class Refiner(nn.Module):
         return out[0], out[1]
 
 
+# --- DenseFusion's released network ------------------------------------------
+# Its own layout (the keys of the checkpoints its authors published: `cnn.model.
+# module.*` from a DataParallel-wrapped PSPNet), written again from its
+# description: a ResNet-18 without batch norm whose layer3 and layer4 keep
+# stride 1 and dilate their second block by 2 and 4; a PSP module of 1x1
+# convolutions without bias per bin, upsampled and concatenated before layer4
+# itself, then a 1x1 bottleneck with bias and a ReLU; three upsamplings that
+# double the size with aligned corners; a 1x1 to the embedding and a
+# log-softmax; an unused classifier. posekit's `ColorStreamVariant::Released`.
+
+
+class ReleasedBlock(nn.Module):
+    def __init__(self, cin, planes, stride, dilation):
+        super().__init__()
+        self.conv1 = nn.Conv2d(cin, planes, 3, stride, dilation, dilation, bias=False)
+        self.conv2 = nn.Conv2d(planes, planes, 3, 1, dilation, dilation, bias=False)
+        self.downsample = (nn.Sequential(nn.Conv2d(cin, planes, 1, stride, bias=False))
+                           if stride != 1 or cin != planes else None)
+
+    def forward(self, x):
+        short = x if self.downsample is None else self.downsample(x)
+        return F.relu(self.conv2(F.relu(self.conv1(x))) + short)
+
+
+class ReleasedResNet18(nn.Module):
+    def __init__(self, in_ch=3):
+        super().__init__()
+        self.conv1 = nn.Conv2d(in_ch, 64, 7, 2, 3, bias=False)
+        for i, (cin, planes, stride, dilation) in enumerate(
+                [(64, 64, 1, 1), (64, 128, 2, 1), (128, 256, 1, 2), (256, 512, 1, 4)]):
+            setattr(self, f"layer{i + 1}", nn.Sequential(ReleasedBlock(cin, planes, stride, 1),
+                                                         ReleasedBlock(planes, planes, 1, dilation)))
+
+    def forward(self, x):
+        x = F.max_pool2d(F.relu(self.conv1(x)), 3, 2, 1)
+        return self.layer4(self.layer3(self.layer2(self.layer1(x))))
+
+
+class ReleasedPsp(nn.Module):
+    def __init__(self, c, out, bins=(1, 2, 3, 6)):
+        super().__init__()
+        self.bins = bins
+        self.stages = nn.ModuleList([nn.Sequential(nn.AdaptiveAvgPool2d(b), nn.Conv2d(c, c, 1, bias=False))
+                                     for b in bins])
+        self.bottleneck = nn.Conv2d(c * (len(bins) + 1), out, 1)
+
+    def forward(self, x):
+        h, w = x.shape[2:]
+        maps = [F.interpolate(s(x), (h, w), mode="bilinear", align_corners=False) for s in self.stages]
+        return F.relu(self.bottleneck(torch.cat(maps + [x], 1)))
+
+
+class ReleasedUp(nn.Module):
+    def __init__(self, cin, cout):
+        super().__init__()
+        self.conv = nn.Sequential(nn.Upsample(scale_factor=2, mode="bilinear", align_corners=True),
+                                  nn.Conv2d(cin, cout, 3, padding=1), nn.PReLU())
+
+    def forward(self, x):
+        return self.conv(x)
+
+
+class ReleasedPspNet(nn.Module):
+    def __init__(self, c, classes=21):
+        super().__init__()
+        d1, d2, d3 = c["dec"]
+        self.feats = ReleasedResNet18()
+        self.psp = ReleasedPsp(512, c["psp"])
+        self.drop_1 = nn.Dropout2d(c.get("psp_dropout", 0.3))
+        self.up_1, self.up_2, self.up_3 = ReleasedUp(c["psp"], d1), ReleasedUp(d1, d2), ReleasedUp(d2, d3)
+        self.drop_2 = nn.Dropout2d(c.get("decoder_dropout", 0.15))
+        self.final = nn.Sequential(nn.Conv2d(d3, c["emb"], 1), nn.LogSoftmax(1))
+        self.classifier = nn.Sequential(nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, classes))
+
+    def forward(self, x):
+        p = self.drop_1(self.psp(self.feats(x)))
+        p = self.drop_2(self.up_1(p))
+        p = self.drop_2(self.up_2(p))
+        return self.final(self.up_3(p))
+
+
+class ReleasedStream(nn.Module):
+    """`ModifiedResnet`: the PSPNet under `model.module` (DataParallel)."""
+
+    def __init__(self, c):
+        super().__init__()
+        self.model = nn.Module()
+        self.model.module = ReleasedPspNet(c)
+
+    def forward(self, x):
+        return self.model.module(x)
+
+
+def released_posenet(c, objects):
+    """DenseFusion's `PoseNet` in its own layout (the released checkpoints'
+    keys): the stream above, the per-point fusion and the heads."""
+    return PoseNet(dict(c, centred_point_scale_m=None), objects, cnn=ReleasedStream(c))
+
+
 def quat_to_rot(q):
     q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
     w, x, y, z = q.unbind(-1)

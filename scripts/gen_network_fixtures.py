@@ -368,6 +368,34 @@ def densefusion_net():
     save("densefusion", entries, {"objects": objects, "w": 0.015, "refine_iterations": 2}, ref)
 
 
+class ReleasedDenseFusion(torch.nn.Module):
+    """DenseFusion's released estimator (its own keys) and refiner."""
+
+    def __init__(self, c, objects):
+        super().__init__()
+        self.estimator = densefusion.released_posenet(c, objects)
+        self.refiner = densefusion.Refiner(c, objects)
+
+
+def densefusion_released():
+    # DenseFusion's widths; the crop a multiple of 8, as its crops are.
+    c = dict(densefusion.CONFIGS["paper"], psp_dropout=0.0, decoder_dropout=0.0)
+    objects, b, s, n, m = 3, 2, 32, 32, 30
+    net = ReleasedDenseFusion(c, objects)
+    entries = fill(net)
+    psp = "estimator.cnn.model.module."
+    # The estimator phase: as in the three-stream network, the points in
+    # metres leave the confidences flat over the points with the formula's
+    # weights, so the refiner phase's start is a coin toss; the refiner is
+    # compared through its outputs, its phase in the `cpu_tiny` fixture.
+    ref = reference(net, lambda gen: pose_batch(gen, b, s, n, m, objects), pose_evaluate,
+                    lambda n, x: pose_loss(n, x, refine=False),
+                    [psp + "feats.conv1.weight", psp + "feats.layer2.0.downsample.0.weight",
+                     psp + "psp.bottleneck.bias", psp + "up_1.conv.2.weight", psp + "up_3.conv.1.bias",
+                     psp + "final.0.weight", "estimator.feat.e_conv2.bias", "estimator.conv4_t.weight"])
+    save("densefusion_released", entries, {"objects": objects, "w": 0.015, "refine_iterations": 0}, ref)
+
+
 class ThreeStreamPose(torch.nn.Module):
     """posekit_models::three_stream_pose::ThreeStreamPose: the CBAM
     estimator and DenseFusion's refiner."""
@@ -661,7 +689,7 @@ def three_stream_seg():
 def main():
     torch.manual_seed(0)
     for build in (rgbd_classifier, rgbd_unet, densefusion_net, keypoint_nets, center_net,
-                  multitask_net, three_stream_seg, three_stream_pose):
+                  multitask_net, three_stream_seg, three_stream_pose, densefusion_released):
         build()
 
 

@@ -120,7 +120,11 @@ fn step_on_current_kernels(seed: u64) -> Vec<(String, Vec<f32>)> {
             .unwrap()
     };
     let est = &model.estimator;
-    let feats = &est.cnn.feats;
+    let feats = est
+        .cnn
+        .feats
+        .as_ref()
+        .expect("the RRB stream runs on torchvision's ResNet");
     let mut out = vec![("loss".to_string(), v(loss.clone().inner()))];
     let grad = |name: &str, g: Option<Tensor<4>>| (name.to_string(), v(g.unwrap().flatten(0, 3)));
     out.push(grad("conv1", feats.conv1.weight.grad(&grads)));
@@ -140,7 +144,12 @@ fn step_on_current_kernels(seed: u64) -> Vec<(String, Vec<f32>)> {
     // The running statistics the step left, and what evaluation mode then
     // computes with them.
     let valid = model.valid();
-    let f = &valid.estimator.cnn.feats;
+    let f = valid
+        .estimator
+        .cnn
+        .feats
+        .as_ref()
+        .expect("the RRB stream runs on torchvision's ResNet");
     out.push(("bn1.running_mean".into(), v(f.bn1.running_mean.value())));
     out.push(("bn1.running_var".into(), v(f.bn1.running_var.value())));
     out.push((

@@ -12,6 +12,8 @@ use posekit_nn::blocks::{ChannelDropout, Ppm, PpmConfig, ResizeMode, Rrb, RrbCon
 use posekit_nn::config::{ConfigError, ensure};
 use posekit_nn::conv::{Conv2d, Conv2dConfig};
 
+use super::released::{ReleasedPsp, ReleasedResNet, ReleasedTrunk};
+
 /// Which colour stream [`ColorStream`] builds.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
 pub enum ColorStreamVariant {
@@ -22,6 +24,15 @@ pub enum ColorStreamVariant {
     /// DenseFusion's stream: the PPM output alone goes to the decoder
     /// (\[DF\]; the paper's baseline).
     PlainDenseFusion,
+    /// DenseFusion's released network layer for layer, so that its
+    /// authors' checkpoints load (`DenseFusionPoseNet`'s
+    /// [`TorchWeights`](posekit_nn::weights::TorchWeights)): its ResNet-18
+    /// without batch norm, its PSP module, and upsamplings that double the
+    /// size with aligned corners. `depth` and `dilation` do not apply (the
+    /// backbone is that ResNet-18 at output stride 8); crops should be
+    /// multiples of 8, as DenseFusion's are (others are resized at the
+    /// end).
+    Released,
 }
 
 /// Configuration of [`ColorStream`].
@@ -77,7 +88,9 @@ impl ColorStreamConfig {
     pub fn fused_channels(&self) -> usize {
         match self.variant {
             ColorStreamVariant::RrbFusion => 4 * self.rrb_channels,
-            ColorStreamVariant::PlainDenseFusion => self.psp_channels,
+            ColorStreamVariant::PlainDenseFusion | ColorStreamVariant::Released => {
+                self.psp_channels
+            }
         }
     }
 
@@ -98,6 +111,11 @@ impl ColorStreamConfig {
             "dropout",
             "dropout must be in [0, 1)",
         )?;
+        ensure(
+            self.variant != ColorStreamVariant::Released || self.depth == ResNetDepth::R18,
+            "depth",
+            "the released DenseFusion stream is a ResNet-18",
+        )?;
         Ok(())
     }
 
@@ -105,6 +123,7 @@ impl ColorStreamConfig {
     pub fn init(&self, device: &Device) -> ColorStream {
         self.validate()
             .unwrap_or_else(|e| e.panic_in("ColorStream"));
+        let released = self.variant == ColorStreamVariant::Released;
         let backbone = ResNetConfig::new(self.depth)
             .with_replace_stride_with_dilation(self.dilation)
             .with_in_channels(self.in_channels);
@@ -114,16 +133,33 @@ impl ColorStreamConfig {
                 .into_iter()
                 .map(|c| RrbConfig::new(c, self.rrb_channels).init(device))
                 .collect(),
-            ColorStreamVariant::PlainDenseFusion => Vec::new(),
+            ColorStreamVariant::PlainDenseFusion | ColorStreamVariant::Released => Vec::new(),
         };
         let [w1, w2, w3] = self.decoder_widths;
+        let mode = if released {
+            ResizeMode::BilinearAlignCorners
+        } else {
+            ResizeMode::Bilinear
+        };
         let up = |i: usize, o: usize| PspUpsample {
             conv: conv_same(i, o, 3, device),
             prelu: PReluConfig::new().init(device),
+            mode,
+        };
+        let (feats, psp, released) = if released {
+            let trunk = ReleasedTrunk {
+                feats: ReleasedResNet::new(self.in_channels, device),
+                psp: ReleasedPsp::new(c5, self.psp_channels, device),
+            };
+            (None, None, Some(trunk))
+        } else {
+            let ppm = PpmConfig::new(c5, self.psp_channels).init(device);
+            (Some(backbone.init(device)), Some(ppm), None)
         };
         ColorStream {
-            feats: backbone.init(device),
-            psp: PpmConfig::new(c5, self.psp_channels).init(device),
+            feats,
+            psp,
+            released,
             rrbs,
             drop_1: ChannelDropout::new(self.psp_dropout),
             up_1: up(self.fused_channels(), w1),
@@ -143,6 +179,10 @@ pub struct PspUpsample {
     pub conv: Conv2d,
     /// Parametric ReLU (one slope, torch's default 0.25).
     pub prelu: PRelu,
+    /// The resize: bilinear (posekit's streams) or with aligned corners
+    /// (DenseFusion's released one).
+    #[module(skip)]
+    pub mode: ResizeMode,
 }
 
 impl PspUpsample {
@@ -150,17 +190,21 @@ impl PspUpsample {
     /// - input `[B, C_in, h, w]`, output `[B, C_out, size[0], size[1]]`
     pub fn forward(&self, x: Tensor<4>, size: [usize; 2]) -> Tensor<4> {
         self.prelu
-            .forward(self.conv.forward(resize(x, size, ResizeMode::Bilinear)))
+            .forward(self.conv.forward(resize(x, size, self.mode)))
     }
 }
 
 /// The colour stream. Built by [`ColorStreamConfig::init`].
 #[derive(Module, Debug)]
 pub struct ColorStream {
-    /// Dilated ResNet (output stride 8 by default).
-    pub feats: ResNet,
-    /// Pyramid pooling over `layer4`.
-    pub psp: Ppm,
+    /// Dilated ResNet (output stride 8 by default); `None` in the released
+    /// DenseFusion stream.
+    pub feats: Option<ResNet>,
+    /// Pyramid pooling over `layer4`; `None` in the released stream.
+    pub psp: Option<Ppm>,
+    /// DenseFusion's released backbone and PSP module, in place of `feats`
+    /// and `psp` (the [`ColorStreamVariant::Released`] stream).
+    pub released: Option<ReleasedTrunk>,
     /// RRBs on `layer2`, `layer3`, `layer4`, PPM; empty in the plain
     /// DenseFusion variant.
     pub rrbs: Vec<Rrb>,
@@ -198,27 +242,40 @@ impl ColorStream {
             h >= 8 && w >= 8,
             "ColorStream: crops must be at least 8×8, got {h}×{w}"
         );
-        let f = self.feats.forward(x);
-        let psp = self.psp.forward(f.c5.clone()); // [B, psp, h/8, w/8]
-        let fused = if self.rrbs.is_empty() {
-            psp
-        } else {
-            let [_, _, h3, w3] = f.c3.dims();
-            let maps = [f.c3, f.c4, f.c5, psp];
-            Tensor::cat(
-                self.rrbs
-                    .iter()
-                    .zip(maps)
-                    .map(|(rrb, m)| resize(rrb.forward(m), [h3, w3], ResizeMode::Bilinear))
-                    .collect(),
-                1,
-            ) // [B, 4·rrb, h/8, w/8]
+        let fused = match (&self.feats, &self.psp, &self.released) {
+            (_, _, Some(trunk)) => trunk.psp.forward(trunk.feats.forward(x)),
+            (Some(feats), Some(ppm), None) => {
+                let f = feats.forward(x);
+                let psp = ppm.forward(f.c5.clone()); // [B, psp, h/8, w/8]
+                if self.rrbs.is_empty() {
+                    psp
+                } else {
+                    let [_, _, h3, w3] = f.c3.dims();
+                    let maps = [f.c3, f.c4, f.c5, psp];
+                    Tensor::cat(
+                        self.rrbs
+                            .iter()
+                            .zip(maps)
+                            .map(|(rrb, m)| resize(rrb.forward(m), [h3, w3], ResizeMode::Bilinear))
+                            .collect(),
+                        1,
+                    ) // [B, 4·rrb, h/8, w/8]
+                }
+            }
+            _ => unreachable!("ColorStreamConfig::init builds a backbone and its pyramid"),
         };
         let [_, _, fh, fw] = fused.dims();
         let x = self.drop_1.forward(fused);
         let x = self.drop_2.forward(self.up_1.forward(x, [2 * fh, 2 * fw]));
         let x = self.drop_2.forward(self.up_2.forward(x, [4 * fh, 4 * fw]));
-        let x = self.final_conv.forward(self.up_3.forward(x, [h, w]));
+        // DenseFusion's released stream doubles the size three times; a
+        // crop that is not a multiple of 8 is matched at the end.
+        let last = match self.released {
+            Some(_) => [8 * fh, 8 * fw],
+            None => [h, w],
+        };
+        let x = resize(self.up_3.forward(x, last), [h, w], ResizeMode::Bilinear);
+        let x = self.final_conv.forward(x);
         if self.log_softmax {
             log_softmax(x, 1)
         } else {

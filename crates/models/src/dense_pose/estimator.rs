@@ -279,3 +279,17 @@ pub fn best_hypotheses(out: &PoseNetOutput, points: Tensor<3>) -> BestHypotheses
         index: index.reshape([b]),
     }
 }
+
+/// Checkpoints in DenseFusion's own layout (its authors' released
+/// `pose_model_*.pth`, `PoseNet.state_dict()`) load into an estimator built
+/// with the [`ColorStreamVariant::Released`](super::ColorStreamVariant::Released)
+/// stream as they are; see [`super::released_estimator_remap`]. The per-point
+/// fusion and the heads have DenseFusion's names.
+impl posekit_nn::weights::TorchWeights for DenseFusionPoseNet {
+    fn torch_layout() -> posekit_nn::weights::TorchLayout {
+        posekit_nn::weights::TorchLayout {
+            remap: super::released::released_estimator_remap(),
+            contiguous_indices: false,
+        }
+    }
+}

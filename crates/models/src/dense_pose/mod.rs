@@ -11,6 +11,7 @@ mod heads;
 mod input;
 mod network;
 mod refiner;
+mod released;
 mod trained;
 
 pub use color_stream::{ColorStream, ColorStreamConfig, ColorStreamVariant, PspUpsample};
@@ -20,6 +21,10 @@ pub use estimator::{
 };
 pub use network::{DensePoseInput, DensePoseModel, object_indices};
 pub use refiner::{PoseBatch, PoseRefineNet, PoseRefineNetConfig, PoseRefineOutput};
+pub use released::{
+    RELEASED_BINS, ReleasedBlock, ReleasedPsp, ReleasedResNet, ReleasedTrunk,
+    released_estimator_remap,
+};
 
 pub use input::{AdaptivePoints, InputSpec, PoseCropConfig, PoseSample, crop_sample, stack_inputs};
 pub use trained::{

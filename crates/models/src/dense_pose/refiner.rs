@@ -209,3 +209,12 @@ fn compose(pose: &PoseBatch, rotation: Tensor<3>, translation: Tensor<2>) -> Pos
         translation: moved + pose.translation.clone(),
     }
 }
+
+/// DenseFusion's released refiner checkpoints (`pose_refine_model_*.pth`,
+/// `PoseRefineNet.state_dict()`) load as they are: the refiner has
+/// DenseFusion's names and shapes.
+impl posekit_nn::weights::TorchWeights for PoseRefineNet {
+    fn torch_layout() -> posekit_nn::weights::TorchLayout {
+        posekit_nn::weights::TorchLayout::default()
+    }
+}

@@ -6,7 +6,10 @@ use burn::tensor::Device;
 use posekit_nn::blocks::DenseFusionFeatConfig;
 use serde::{Deserialize, Serialize};
 
-use super::{ColorStreamConfig, DenseFusion, DenseFusionPoseNetConfig, PoseRefineNetConfig};
+use super::{
+    ColorStreamConfig, ColorStreamVariant, DenseFusion, DenseFusionPoseNetConfig,
+    PoseRefineNetConfig,
+};
 use crate::dense_pose::DensePoseArch;
 use posekit_nn::ConfigError;
 
@@ -78,6 +81,19 @@ impl DenseFusionArch {
             centred_point_scale_m: None,
             refiner_point_scale_m: None,
         }
+    }
+
+    /// DenseFusion's released network, layer for layer: its colour stream
+    /// ([`ColorStreamVariant::Released`]) and its widths, so that the
+    /// checkpoints its authors published load as they are
+    /// (`estimator.load_torch(pose_model.pth)`,
+    /// `refiner.load_torch(pose_refine_model.pth)`, through
+    /// [`posekit_nn::weights::TorchWeights`]; 21 objects for YCB-Video, 13
+    /// for LINEMOD). \[DF\]
+    pub fn released() -> Self {
+        let mut arch = Self::default();
+        arch.color.variant = ColorStreamVariant::Released;
+        arch
     }
 
     /// Builds the network for `num_objects` classes.

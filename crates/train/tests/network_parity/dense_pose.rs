@@ -6,9 +6,9 @@
 
 use burn::tensor::Device;
 use posekit_models::dense_pose::DensePoseModel;
-use posekit_models::densefusion::DenseFusion;
+use posekit_models::densefusion::{DenseFusion, DenseFusionArch, DenseFusionPoseNet};
 use posekit_models::three_stream_pose::{ThreeStreamPose, ThreeStreamPoseArch};
-use posekit_nn::weights::TorchLayout;
+use posekit_nn::weights::{LoadOptions, TorchLayout, TorchWeights};
 use posekit_train::Stage;
 use posekit_train::tasks::dense_pose::{
     DenseFusionBatch, DenseFusionSchedule, REFINER_PHASE, densefusion_loss,
@@ -128,8 +128,14 @@ fn eval_errors<M: DensePoseModel>(fx: &Fixture, net: &M, check: bool) -> f32 {
 }
 
 fn matches_the_twin<M: DensePoseModel + Clone>(fx: &Fixture, net: M) {
-    let device = Device::flex();
     let net = fx.load_into(net, &layout());
+    loaded_matches_the_twin(fx, net, &layout());
+}
+
+/// The comparisons of [`matches_the_twin`] on a network already loaded;
+/// `layout` maps the fixture's keys onto its paths.
+fn loaded_matches_the_twin<M: DensePoseModel + Clone>(fx: &Fixture, net: M, layout: &TorchLayout) {
+    let device = Device::flex();
     eval_errors(fx, &net, true);
 
     // The estimator's phase, and the refiner's where the fixture has it
@@ -160,11 +166,61 @@ fn matches_the_twin<M: DensePoseModel + Clone>(fx: &Fixture, net: M) {
         (estimator, None) => estimator,
     };
     let grads = total.backward();
-    fx.check_gradients(&net, &grads, &layout());
+    fx.check_gradients(&net, &grads, layout);
     if fx.has_steps() {
-        fx.check_adam_step(net, grads, &layout());
+        fx.check_adam_step(net, grads, layout);
     }
     fx.assert_all_checked();
+}
+
+/// DenseFusion's released network (`DenseFusionArch::released`) without
+/// dropout.
+fn released(fx: &Fixture, device: &Device) -> DenseFusion {
+    let mut arch = DenseFusionArch::released();
+    arch.color = arch.color.with_psp_dropout(0.0).with_decoder_dropout(0.0);
+    arch.init(fx.number("objects") as usize, device)
+}
+
+#[test]
+fn densefusion_released_checkpoints_load_as_they_are() {
+    let fx = Fixture::load("densefusion_released");
+    let mut net = released(&fx, &Device::flex());
+    // Two files with DenseFusion's own keys, as its authors released them
+    // (`pose_model_*.pth` and `pose_refine_model_*.pth`).
+    let options = LoadOptions::default();
+    let estimator = fx.weights_under("estimator.");
+    let report = net.estimator.load_torch(&estimator, &options).unwrap();
+    assert!(report.missing.is_empty(), "{report}");
+    // The PSPNet's classifier, which its forward pass never runs.
+    let classifier: Vec<String> = ["0.bias", "0.weight", "2.bias", "2.weight"]
+        .iter()
+        .map(|k| format!("cnn.model.module.classifier.{k}"))
+        .collect();
+    assert_eq!(report.unused, classifier, "{report}");
+    let refiner = fx.weights_under("refiner.");
+    let report = net.refiner.load_torch(&refiner, &options).unwrap();
+    assert!(
+        report.missing.is_empty() && report.unused.is_empty(),
+        "{report}"
+    );
+    loaded_matches_the_twin(&fx, net, &released_layout());
+}
+
+/// The released fixture's keys (`estimator.` + DenseFusion's, `refiner.`)
+/// on the whole network's paths.
+fn released_layout() -> TorchLayout {
+    let remap = DenseFusionPoseNet::torch_layout()
+        .remap
+        .into_iter()
+        .map(|(from, to)| match from.strip_prefix('^') {
+            Some(rest) => (format!(r"^estimator\.{rest}"), format!("estimator.{to}")),
+            None => (from, to),
+        })
+        .collect();
+    TorchLayout {
+        remap,
+        contiguous_indices: false,
+    }
 }
 
 #[test]
@@ -191,6 +247,13 @@ fn one_weight_off_by_1e_3_is_caught() {
         let err = eval_errors(&fx, &net, false);
         assert!(err > TOLERANCE, "densefusion {key}: {err:e}");
     }
+    let fx = Fixture::load("densefusion_released");
+    let mut net = released(&fx, &device);
+    let file = fx.weights_perturbed("estimator.cnn.model.module.up_1.conv.1.weight");
+    posekit_nn::weights::load_torch(&mut net, &file, &released_layout(), &LoadOptions::default())
+        .unwrap();
+    let err = eval_errors(&fx, &net, false);
+    assert!(err > TOLERANCE, "released: {err:e}");
     let fx = Fixture::load("three_stream_pose");
     for key in [
         "estimator.base.cnn.feats.layer2.1.conv1.weight",

@@ -150,6 +150,27 @@ impl Fixture {
         self.weights_file(None)
     }
 
+    /// [`Self::weights`] with `key` off by 1e-3 in every element.
+    pub fn weights_perturbed(&self, key: &str) -> tempfile::TempPath {
+        self.weights_file(Some(key))
+    }
+
+    /// The weights whose keys start with `prefix`, the prefix dropped: the
+    /// state dict of one of the twin's submodules, as a checkpoint of that
+    /// module alone holds it.
+    pub fn weights_under(&self, prefix: &str) -> tempfile::TempPath {
+        let part: Vec<(String, Vec<usize>, Vec<f32>)> = self
+            .weights
+            .iter()
+            .filter_map(|(k, shape, v)| {
+                k.strip_prefix(prefix)
+                    .map(|k| (k.to_string(), shape.clone(), v.clone()))
+            })
+            .collect();
+        assert!(!part.is_empty(), "{}: no weight under {prefix}", self.name);
+        write_safetensors(&part)
+    }
+
     /// Writes the weights under the twin's keys, `perturb` (a key) with
     /// 1e-3 added to every element.
     fn weights_file(&self, perturb: Option<&str>) -> tempfile::TempPath {
@@ -160,7 +181,7 @@ impl Fixture {
                 self.name
             );
         }
-        let data: Vec<(String, Vec<usize>, Vec<u8>)> = self
+        let data: Vec<(String, Vec<usize>, Vec<f32>)> = self
             .weights
             .iter()
             .map(|(k, s, v)| {
@@ -169,25 +190,10 @@ impl Fixture {
                 } else {
                     0.0
                 };
-                let bytes = v.iter().flat_map(|f| (f + delta).to_le_bytes()).collect();
-                (k.clone(), s.clone(), bytes)
+                (k.clone(), s.clone(), v.iter().map(|f| f + delta).collect())
             })
             .collect();
-        let views: Vec<(String, TensorView<'_>)> = data
-            .iter()
-            .map(|(k, s, b)| {
-                (
-                    k.clone(),
-                    TensorView::new(Dtype::F32, s.clone(), b).unwrap(),
-                )
-            })
-            .collect();
-        let file = tempfile::Builder::new()
-            .suffix(".safetensors")
-            .tempfile()
-            .unwrap();
-        safetensors::serialize_to_file(views, None, file.path()).unwrap();
-        file.into_temp_path()
+        write_safetensors(&data)
     }
 
     /// Loads the weights into `module` under `layout`; every parameter of
@@ -460,4 +466,28 @@ fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
         .convert::<f32>()
         .try_into_vec::<f32>()
         .unwrap()
+}
+
+/// `(key, shape, values)` in a temporary `.safetensors`.
+fn write_safetensors(tensors: &[(String, Vec<usize>, Vec<f32>)]) -> tempfile::TempPath {
+    let bytes: Vec<Vec<u8>> = tensors
+        .iter()
+        .map(|(_, _, v)| v.iter().flat_map(|f| f.to_le_bytes()).collect())
+        .collect();
+    let views: Vec<(String, TensorView<'_>)> = tensors
+        .iter()
+        .zip(&bytes)
+        .map(|((k, s, _), b)| {
+            (
+                k.clone(),
+                TensorView::new(Dtype::F32, s.clone(), b).unwrap(),
+            )
+        })
+        .collect();
+    let file = tempfile::Builder::new()
+        .suffix(".safetensors")
+        .tempfile()
+        .unwrap();
+    safetensors::serialize_to_file(views, None, file.path()).unwrap();
+    file.into_temp_path()
 }
