@@ -112,7 +112,10 @@ impl ReleasedResNet {
         }
     }
 
-    /// `layer4`'s features, `[B, 512, ⌈H/8⌉, ⌈W/8⌉]`.
+    /// `layer4`'s features.
+    ///
+    /// # Shapes
+    /// - input `[B, in_channels, H, W]`, output `[B, 512, ⌈H/8⌉, ⌈W/8⌉]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let x = relu(self.conv1.forward(x));
         let x = max_pool2d(
