@@ -65,55 +65,59 @@ fn targets(fx: &Fixture, device: &Device) -> CenterTargets {
 
 #[test]
 fn outputs_loss_terms_and_gradients_match_the_twin() {
-    let fx = Fixture::load("center_voting");
-    let device = Device::flex();
-    let net = fx.load_into(network(&fx, &device), &layout());
-    let out = net.forward(fx.float("input.rgb", &device));
-    fx.check("eval.seg", out.seg);
-    fx.check("eval.directions", out.directions);
-    fx.check("eval.depth", out.depth);
-    fx.check("eval.quaternions", out.quaternions);
+    crate::fixture::on_both_kernels(|| {
+        let fx = Fixture::load("center_voting");
+        let device = Device::flex();
+        let net = fx.load_into(network(&fx, &device), &layout());
+        let out = net.forward(fx.float("input.rgb", &device));
+        fx.check("eval.seg", out.seg);
+        fx.check("eval.directions", out.directions);
+        fx.check("eval.depth", out.depth);
+        fx.check("eval.quaternions", out.quaternions);
 
-    let ad = device.clone().autodiff();
-    let shape_match = CenterLossConfig {
-        gamma: Some(fx.number("gamma")),
-        ..CenterLossConfig::default()
-    };
-    let q_loss = CenterLossConfig {
-        rotation: RotationLoss::QLoss,
-        ..CenterLossConfig::default()
-    };
-    let train = fx.for_loss(net.clone(), &device);
-    let loss = |config: &CenterLossConfig| {
-        let out = train.forward(fx.float("input.rgb", &ad));
-        center_loss(out, targets(&fx, &ad), config, &[]).unwrap()
-    };
-    let terms = loss(&shape_match);
-    fx.check("loss.seg", terms.seg);
-    fx.check("loss.translation", terms.translation);
-    fx.check("loss.rotation", terms.rotation);
-    fx.check("loss.total", terms.total);
-    fx.check("loss.rotation_qloss", loss(&q_loss).rotation);
+        let ad = device.clone().autodiff();
+        let shape_match = CenterLossConfig {
+            gamma: Some(fx.number("gamma")),
+            ..CenterLossConfig::default()
+        };
+        let q_loss = CenterLossConfig {
+            rotation: RotationLoss::QLoss,
+            ..CenterLossConfig::default()
+        };
+        let train = fx.for_loss(net.clone(), &device);
+        let loss = |config: &CenterLossConfig| {
+            let out = train.forward(fx.float("input.rgb", &ad));
+            center_loss(out, targets(&fx, &ad), config, &[]).unwrap()
+        };
+        let terms = loss(&shape_match);
+        fx.check("loss.seg", terms.seg);
+        fx.check("loss.translation", terms.translation);
+        fx.check("loss.rotation", terms.rotation);
+        fx.check("loss.total", terms.total);
+        fx.check("loss.rotation_qloss", loss(&q_loss).rotation);
 
-    let net = fx.for_gradients(net, &device);
-    let out = net.forward(fx.float("input.rgb", &ad));
-    let total = center_loss(out, targets(&fx, &ad), &shape_match, &[])
-        .unwrap()
-        .total;
-    fx.check_gradients(&net, &total.backward(), &layout());
-    fx.assert_all_checked();
+        let net = fx.for_gradients(net, &device);
+        let out = net.forward(fx.float("input.rgb", &ad));
+        let total = center_loss(out, targets(&fx, &ad), &shape_match, &[])
+            .unwrap()
+            .total;
+        fx.check_gradients(&net, &total.backward(), &layout());
+        fx.assert_all_checked();
+    })
 }
 
 #[test]
 fn one_weight_off_by_1e_3_is_caught() {
-    let fx = Fixture::load("center_voting");
-    let device = Device::flex();
-    let (net, _) = fx.load_perturbed(
-        network(&fx, &device),
-        &layout(),
-        Some("bifpn.0.td_convs.2.pointwise.conv.weight"),
-    );
-    let out = net.forward(fx.float("input.rgb", &device));
-    let err = fx.relative_error("eval.quaternions", out.quaternions);
-    assert!(err > TOLERANCE, "{err:e}");
+    crate::fixture::on_both_kernels(|| {
+        let fx = Fixture::load("center_voting");
+        let device = Device::flex();
+        let (net, _) = fx.load_perturbed(
+            network(&fx, &device),
+            &layout(),
+            Some("bifpn.0.td_convs.2.pointwise.conv.weight"),
+        );
+        let out = net.forward(fx.float("input.rgb", &device));
+        let err = fx.relative_error("eval.quaternions", out.quaternions);
+        assert!(err > TOLERANCE, "{err:e}");
+    })
 }

@@ -183,27 +183,29 @@ fn released(fx: &Fixture, device: &Device) -> DenseFusion {
 
 #[test]
 fn densefusion_released_checkpoints_load_as_they_are() {
-    let fx = Fixture::load("densefusion_released");
-    let mut net = released(&fx, &Device::flex());
-    // Two files with DenseFusion's own keys, as its authors released them
-    // (`pose_model_*.pth` and `pose_refine_model_*.pth`).
-    let options = LoadOptions::default();
-    let estimator = fx.weights_under("estimator.");
-    let report = net.estimator.load_torch(&estimator, &options).unwrap();
-    assert!(report.missing.is_empty(), "{report}");
-    // The PSPNet's classifier, which its forward pass never runs.
-    let classifier: Vec<String> = ["0.bias", "0.weight", "2.bias", "2.weight"]
-        .iter()
-        .map(|k| format!("cnn.model.module.classifier.{k}"))
-        .collect();
-    assert_eq!(report.unused, classifier, "{report}");
-    let refiner = fx.weights_under("refiner.");
-    let report = net.refiner.load_torch(&refiner, &options).unwrap();
-    assert!(
-        report.missing.is_empty() && report.unused.is_empty(),
-        "{report}"
-    );
-    loaded_matches_the_twin(&fx, net, &released_layout());
+    crate::fixture::on_both_kernels(|| {
+        let fx = Fixture::load("densefusion_released");
+        let mut net = released(&fx, &Device::flex());
+        // Two files with DenseFusion's own keys, as its authors released them
+        // (`pose_model_*.pth` and `pose_refine_model_*.pth`).
+        let options = LoadOptions::default();
+        let estimator = fx.weights_under("estimator.");
+        let report = net.estimator.load_torch(&estimator, &options).unwrap();
+        assert!(report.missing.is_empty(), "{report}");
+        // The PSPNet's classifier, which its forward pass never runs.
+        let classifier: Vec<String> = ["0.bias", "0.weight", "2.bias", "2.weight"]
+            .iter()
+            .map(|k| format!("cnn.model.module.classifier.{k}"))
+            .collect();
+        assert_eq!(report.unused, classifier, "{report}");
+        let refiner = fx.weights_under("refiner.");
+        let report = net.refiner.load_torch(&refiner, &options).unwrap();
+        assert!(
+            report.missing.is_empty() && report.unused.is_empty(),
+            "{report}"
+        );
+        loaded_matches_the_twin(&fx, net, &released_layout());
+    })
 }
 
 /// The released fixture's keys (`estimator.` + DenseFusion's, `refiner.`)
@@ -225,42 +227,53 @@ fn released_layout() -> TorchLayout {
 
 #[test]
 fn densefusion_matches_the_twin() {
-    let fx = Fixture::load("densefusion");
-    matches_the_twin(&fx, densefusion(&fx, &Device::flex()));
+    crate::fixture::on_both_kernels(|| {
+        let fx = Fixture::load("densefusion");
+        matches_the_twin(&fx, densefusion(&fx, &Device::flex()));
+    })
 }
 
 #[test]
 fn the_three_stream_pose_network_matches_the_twin() {
-    let fx = Fixture::load("three_stream_pose");
-    matches_the_twin(&fx, three_stream(&fx, &Device::flex()));
+    crate::fixture::on_both_kernels(|| {
+        let fx = Fixture::load("three_stream_pose");
+        matches_the_twin(&fx, three_stream(&fx, &Device::flex()));
+    })
 }
 
 #[test]
 fn one_weight_off_by_1e_3_is_caught() {
-    let device = Device::flex();
-    let fx = Fixture::load("densefusion");
-    for key in [
-        "estimator.cnn.feats.layer3.0.conv2.weight",
-        "refiner.conv1_t.weight",
-    ] {
-        let (net, _) = fx.load_perturbed(densefusion(&fx, &device), &layout(), Some(key));
-        let err = eval_errors(&fx, &net, false);
-        assert!(err > TOLERANCE, "densefusion {key}: {err:e}");
-    }
-    let fx = Fixture::load("densefusion_released");
-    let mut net = released(&fx, &device);
-    let file = fx.weights_perturbed("estimator.cnn.model.module.up_1.conv.1.weight");
-    posekit_nn::weights::load_torch(&mut net, &file, &released_layout(), &LoadOptions::default())
+    crate::fixture::on_both_kernels(|| {
+        let device = Device::flex();
+        let fx = Fixture::load("densefusion");
+        for key in [
+            "estimator.cnn.feats.layer3.0.conv2.weight",
+            "refiner.conv1_t.weight",
+        ] {
+            let (net, _) = fx.load_perturbed(densefusion(&fx, &device), &layout(), Some(key));
+            let err = eval_errors(&fx, &net, false);
+            assert!(err > TOLERANCE, "densefusion {key}: {err:e}");
+        }
+        let fx = Fixture::load("densefusion_released");
+        let mut net = released(&fx, &device);
+        let file = fx.weights_perturbed("estimator.cnn.model.module.up_1.conv.1.weight");
+        posekit_nn::weights::load_torch(
+            &mut net,
+            &file,
+            &released_layout(),
+            &LoadOptions::default(),
+        )
         .unwrap();
-    let err = eval_errors(&fx, &net, false);
-    assert!(err > TOLERANCE, "released: {err:e}");
-    let fx = Fixture::load("three_stream_pose");
-    for key in [
-        "estimator.base.cnn.feats.layer2.1.conv1.weight",
-        "estimator.mask_fuse.weight",
-    ] {
-        let (net, _) = fx.load_perturbed(three_stream(&fx, &device), &layout(), Some(key));
         let err = eval_errors(&fx, &net, false);
-        assert!(err > TOLERANCE, "three-stream {key}: {err:e}");
-    }
+        assert!(err > TOLERANCE, "released: {err:e}");
+        let fx = Fixture::load("three_stream_pose");
+        for key in [
+            "estimator.base.cnn.feats.layer2.1.conv1.weight",
+            "estimator.mask_fuse.weight",
+        ] {
+            let (net, _) = fx.load_perturbed(three_stream(&fx, &device), &layout(), Some(key));
+            let err = eval_errors(&fx, &net, false);
+            assert!(err > TOLERANCE, "three-stream {key}: {err:e}");
+        }
+    })
 }

@@ -491,3 +491,14 @@ fn write_safetensors(tensors: &[(String, Vec<usize>, Vec<f32>)]) -> tempfile::Te
     safetensors::serialize_to_file(views, None, file.path()).unwrap();
     file.into_temp_path()
 }
+
+/// Runs `test` on posekit's kernels (flex's default) and again on burn's
+/// (`ConvKernels::Burn`): a difference that only posekit's convolution,
+/// batch norm or max pooling makes fails the first run alone.
+pub fn on_both_kernels(test: impl Fn()) {
+    use posekit_nn::ops::{ConvKernels, with_conv_kernels};
+    for kernels in [ConvKernels::Posekit, ConvKernels::Burn] {
+        println!("-- {kernels:?} kernels");
+        with_conv_kernels(kernels, &test);
+    }
+}

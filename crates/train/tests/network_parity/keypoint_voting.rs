@@ -75,28 +75,34 @@ fn matches_the_twin(name: &str) {
 
 #[test]
 fn the_pyramid_design_matches_the_twin() {
-    matches_the_twin("keypoint_voting_pyramid");
+    crate::fixture::on_both_kernels(|| {
+        matches_the_twin("keypoint_voting_pyramid");
+    })
 }
 
 #[test]
 fn the_pvnet_design_matches_the_twin() {
-    matches_the_twin("keypoint_voting_pvnet");
+    crate::fixture::on_both_kernels(|| {
+        matches_the_twin("keypoint_voting_pvnet");
+    })
 }
 
 #[test]
 fn one_weight_off_by_1e_3_is_caught() {
-    let device = Device::flex();
-    for (name, key) in [
-        ("keypoint_voting_pyramid", "design.levels.2.conv.weight"),
-        (
-            "keypoint_voting_pvnet",
-            "design.backbone.layer3.1.conv1.weight",
-        ),
-    ] {
-        let fx = Fixture::load(name);
-        let (net, _) = fx.load_perturbed(network(&fx, &device), &layout(), Some(key));
-        let out = net.forward(fx.float("input.rgb", &device));
-        let err = fx.relative_error("eval.vectors", out.vectors);
-        assert!(err > TOLERANCE, "{name} {key}: {err:e}");
-    }
+    crate::fixture::on_both_kernels(|| {
+        let device = Device::flex();
+        for (name, key) in [
+            ("keypoint_voting_pyramid", "design.levels.2.conv.weight"),
+            (
+                "keypoint_voting_pvnet",
+                "design.backbone.layer3.1.conv1.weight",
+            ),
+        ] {
+            let fx = Fixture::load(name);
+            let (net, _) = fx.load_perturbed(network(&fx, &device), &layout(), Some(key));
+            let out = net.forward(fx.float("input.rgb", &device));
+            let err = fx.relative_error("eval.vectors", out.vectors);
+            assert!(err > TOLERANCE, "{name} {key}: {err:e}");
+        }
+    })
 }

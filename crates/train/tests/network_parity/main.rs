@@ -5,7 +5,10 @@
 //! (`scripts/gen_network_fixtures.py`). Each test loads the weights through
 //! `posekit_nn::weights::load_torch` and requires every tensor within
 //! [`fixture::TOLERANCE`] relative; each network also has a test that one
-//! weight off by 1e-3 is caught.
+//! weight off by 1e-3 is caught. Every test runs on posekit's kernels and
+//! again on burn's (`posekit_nn::ops::ConvKernels::Burn`), so that a
+//! difference of one of posekit's kernels shows as the first run failing
+//! alone.
 //!
 //! `PARITY_EXPLORE=1 cargo test --test network_parity -- --nocapture`
 //! prints every comparison's relative error without failing on any, to

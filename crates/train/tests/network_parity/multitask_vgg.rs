@@ -53,48 +53,52 @@ fn only(term: &str) -> MultiTaskLoss {
 
 #[test]
 fn outputs_loss_terms_and_gradients_match_the_twin() {
-    let fx = Fixture::load("multitask_vgg");
-    let device = Device::flex();
-    let net = fx.load_into(network(&device), &TorchLayout::default());
-    let out = net.forward(
-        fx.float("input.rgb", &device),
-        fx.float("input.mask", &device),
-    );
-    fx.check("eval.translation", out.translation);
-    fx.check("eval.quaternion", out.quaternion);
-    fx.check("eval.mask_logits", out.mask_logits.unwrap());
+    crate::fixture::on_both_kernels(|| {
+        let fx = Fixture::load("multitask_vgg");
+        let device = Device::flex();
+        let net = fx.load_into(network(&device), &TorchLayout::default());
+        let out = net.forward(
+            fx.float("input.rgb", &device),
+            fx.float("input.mask", &device),
+        );
+        fx.check("eval.translation", out.translation);
+        fx.check("eval.quaternion", out.quaternion);
+        fx.check("eval.mask_logits", out.mask_logits.unwrap());
 
-    let ad = device.clone().autodiff();
-    let w = weights(&fx);
-    let train = fx.for_loss(net.clone(), &device);
-    for term in ["translation", "rotation", "dice"] {
-        let loss = multitask_loss(&train, batch(&fx, &ad), &only(term), &w);
-        fx.check(&format!("loss.{term}"), loss);
-    }
-    let total = multitask_loss(&train, batch(&fx, &ad), &MultiTaskLoss::default(), &w);
-    fx.check("loss.total", total);
+        let ad = device.clone().autodiff();
+        let w = weights(&fx);
+        let train = fx.for_loss(net.clone(), &device);
+        for term in ["translation", "rotation", "dice"] {
+            let loss = multitask_loss(&train, batch(&fx, &ad), &only(term), &w);
+            fx.check(&format!("loss.{term}"), loss);
+        }
+        let total = multitask_loss(&train, batch(&fx, &ad), &MultiTaskLoss::default(), &w);
+        fx.check("loss.total", total);
 
-    let net = fx.for_gradients(net, &device);
-    let total = multitask_loss(&net, batch(&fx, &ad), &MultiTaskLoss::default(), &w);
-    fx.check_gradients(&net, &total.backward(), &TorchLayout::default());
-    fx.assert_all_checked();
+        let net = fx.for_gradients(net, &device);
+        let total = multitask_loss(&net, batch(&fx, &ad), &MultiTaskLoss::default(), &w);
+        fx.check_gradients(&net, &total.backward(), &TorchLayout::default());
+        fx.assert_all_checked();
+    })
 }
 
 #[test]
 fn one_weight_off_by_1e_3_is_caught() {
-    let fx = Fixture::load("multitask_vgg");
-    let device = Device::flex();
-    let (net, _) = fx.load_perturbed(
-        network(&device),
-        &TorchLayout::default(),
-        Some("vgg.features.9.weight"),
-    );
-    let out = net.forward(
-        fx.float("input.rgb", &device),
-        fx.float("input.mask", &device),
-    );
-    let err = fx
-        .relative_error("eval.quaternion", out.quaternion)
-        .max(fx.relative_error("eval.mask_logits", out.mask_logits.unwrap()));
-    assert!(err > TOLERANCE, "{err:e}");
+    crate::fixture::on_both_kernels(|| {
+        let fx = Fixture::load("multitask_vgg");
+        let device = Device::flex();
+        let (net, _) = fx.load_perturbed(
+            network(&device),
+            &TorchLayout::default(),
+            Some("vgg.features.9.weight"),
+        );
+        let out = net.forward(
+            fx.float("input.rgb", &device),
+            fx.float("input.mask", &device),
+        );
+        let err = fx
+            .relative_error("eval.quaternion", out.quaternion)
+            .max(fx.relative_error("eval.mask_logits", out.mask_logits.unwrap()));
+        assert!(err > TOLERANCE, "{err:e}");
+    })
 }

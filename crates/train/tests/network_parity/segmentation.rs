@@ -73,22 +73,28 @@ fn perturbation_is_caught<M: RgbdSegmenter + Clone>(fx: &Fixture, net: M, key: &
 
 #[test]
 fn the_unet_matches_the_twin() {
-    let fx = Fixture::load("rgbd_unet");
-    matches_the_twin(&fx, unet(&fx, &Device::flex()));
+    crate::fixture::on_both_kernels(|| {
+        let fx = Fixture::load("rgbd_unet");
+        matches_the_twin(&fx, unet(&fx, &Device::flex()));
+    })
 }
 
 #[test]
 fn the_three_stream_segmentation_matches_the_twin() {
-    let fx = Fixture::load("three_stream_seg");
-    matches_the_twin(&fx, three_stream(&fx, &Device::flex()));
+    crate::fixture::on_both_kernels(|| {
+        let fx = Fixture::load("three_stream_seg");
+        matches_the_twin(&fx, three_stream(&fx, &Device::flex()));
+    })
 }
 
 #[test]
 fn one_weight_off_by_1e_3_is_caught() {
-    let fx = Fixture::load("rgbd_unet");
-    let key = "rrbs.2.conv_bn_relu.conv.weight";
-    perturbation_is_caught(&fx, unet(&fx, &Device::flex()), key);
-    let fx = Fixture::load("three_stream_seg");
-    let key = "fused_encoder.1.layers.0.conv.weight";
-    perturbation_is_caught(&fx, three_stream(&fx, &Device::flex()), key);
+    crate::fixture::on_both_kernels(|| {
+        let fx = Fixture::load("rgbd_unet");
+        let key = "rrbs.2.conv_bn_relu.conv.weight";
+        perturbation_is_caught(&fx, unet(&fx, &Device::flex()), key);
+        let fx = Fixture::load("three_stream_seg");
+        let key = "fused_encoder.1.layers.0.conv.weight";
+        perturbation_is_caught(&fx, three_stream(&fx, &Device::flex()), key);
+    })
 }
