@@ -2,8 +2,8 @@
 """Generates the whole-network PyTorch parity fixtures (tests/fixtures/networks/).
 
 Requirements: Python 3.10+, torch 2.x, numpy, safetensors
-(`pip install torch torchvision safetensors`). Runs on the CPU in under a
-minute; nothing is downloaded.
+(`pip install torch torchvision safetensors`). Runs on the CPU in about 30
+seconds; nothing is downloaded.
 
 Each network's PyTorch twin is the one its benchmark times
 (scripts/bench_torch_*.py), built at a small configuration. The twins name
@@ -23,14 +23,26 @@ PyTorch adapter maps them). Per network the script writes:
   posekit's rounding and not the sum of both sides'):
   - `input.*`: the batch (floats, and int64 labels/indices);
   - `eval.*`: every head's output in eval mode (running statistics);
-  - `loss.*`: each loss term in train mode (batch statistics), the same
-    reductions as posekit's training task;
+  - `loss.*`: each loss term, the same reductions as posekit's training
+    task, with batch norm in the mode `meta.loss_mode` says;
   - `grad.<key>`: the gradient of the total loss with respect to the
-    parameter `<key>` (torch's layout; linear weights `[out, in]`).
+    parameter `<key>` (torch's layout; linear weights `[out, in]`), batch
+    norm in `meta.grad_mode` ("train": batch statistics; "eval": running
+    ones, where train mode is too ill-conditioned to compare, see
+    `reference`);
+  - `step.<key>` (DenseFusion, keypoint voting): the parameter after one
+    step of torch's Adam from those gradients (`meta.adam_lr`,
+    `meta.adam_eps`).
+
+Each fixture's batch is the first of a seed sequence that passes the
+conditioning gate of `reference` (`meta.seed`). The twins' ReLU, max-pool
+and arg-max choices must not sit within rounding of a tie, or the two sides
+may take different routes.
 
 The Rust tests (crates/train/tests/network_parity/) rebuild the weights,
 load them through `posekit_nn::weights::load_torch`, and require every
-tensor within 1e-4 relative (of the tensor's largest magnitude).
+tensor within 1e-4 relative (of the tensor's largest magnitude; the Adam
+step within 1e-5).
 
 Usage: python3 scripts/gen_network_fixtures.py [OUT_DIR]
 """
