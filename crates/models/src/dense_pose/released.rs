@@ -97,8 +97,7 @@ impl ReleasedResNet {
                 ReleasedBlock::new(planes, planes, 1, dilation, device),
             ]
         };
-        let stem = 3;
-        let p = stem;
+        let p = 3; // the 7×7 stem's "same" padding
         Self {
             conv1: Conv2dConfig::new([in_channels, 64], [7, 7])
                 .with_stride([2, 2])
