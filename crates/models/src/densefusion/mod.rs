@@ -11,7 +11,11 @@
 //!   concatenated ("the features from different scales are then fused",
 //!   \[PAPER\]); three upsampling stages decode a per-pixel colour embedding
 //!   at the crop's resolution. [`ColorStreamVariant::PlainDenseFusion`] is
-//!   DenseFusion's own stream (PPM only), the paper's baseline.
+//!   DenseFusion's structure (PPM only, the paper's baseline) on posekit's
+//!   blocks; [`ColorStreamVariant::Released`]
+//!   ([`DenseFusionArch::released`]) is DenseFusion's released network
+//!   layer for layer, into which its authors' checkpoints load as they are
+//!   (`TorchWeights` on [`DenseFusionPoseNet`] and [`PoseRefineNet`]).
 //! - [`DenseFusionPoseNet`]: the embeddings of `N` chosen pixels, fused per
 //!   point with their 3D points ([`DenseFusionFeat`](posekit_nn::blocks::DenseFusionFeat), 1408 channels), three
 //!   1×1 heads per object class (quaternion, translation offset,
@@ -26,7 +30,8 @@
 //! translations in metres in the camera frame, a pose maps object to camera
 //! coordinates (`p_cam = R p_obj + t`).
 //!
-//! **NOTE:**
+//! **NOTE** (the `RrbFusion` and `PlainDenseFusion` streams; `Released`
+//! follows DenseFusion in each):
 //! - The backbone is torchvision's ResNet-18 with batch norm (so its
 //!   ImageNet weights load); DenseFusion's PSPNet ResNet-18 has no batch norm.
 //! - The PPM is PSPNet's own form ([`Ppm`](posekit_nn::blocks::Ppm): branches of `in/4` channels with
