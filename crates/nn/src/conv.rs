@@ -31,6 +31,30 @@ fn same_padding(kernel: usize, stride: usize, size: usize) -> (usize, usize) {
     (total / 2, total - total / 2)
 }
 
+/// A ResNet's convolution: square kernel `k`, no bias, "same" padding
+/// `dilation·(k − 1)/2`, Kaiming-normal initialisation over the fan-out
+/// (torchvision's ResNets and DenseFusion's ResNet-18 initialise theirs so).
+pub fn resnet_conv(
+    cin: usize,
+    cout: usize,
+    k: usize,
+    stride: usize,
+    dilation: usize,
+    device: &Device,
+) -> Conv2d {
+    let p = dilation * (k - 1) / 2;
+    Conv2dConfig::new([cin, cout], [k, k])
+        .with_stride([stride, stride])
+        .with_dilation([dilation, dilation])
+        .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
+        .with_bias(false)
+        .with_initializer(Initializer::KaimingNormal {
+            gain: 2f64.sqrt(),
+            fan_out_only: true,
+        })
+        .init(device)
+}
+
 /// Configuration of a [`Conv2d`] (burn-nn's `Conv2dConfig`, same fields and
 /// defaults).
 #[derive(Config, Debug)]

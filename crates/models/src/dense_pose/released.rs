@@ -10,34 +10,16 @@
 //! Fusion", CVPR 2019, <https://arxiv.org/abs/1901.04780>.
 
 use burn::module::Module;
-use burn::nn::PaddingConfig2d;
 use burn::tensor::activation::relu;
 use burn::tensor::module::adaptive_avg_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 use posekit_nn::blocks::{ResizeMode, resize};
-use posekit_nn::conv::{Conv2d, Conv2dConfig};
+use posekit_nn::conv::{Conv2d, Conv2dConfig, resnet_conv};
 use posekit_nn::ops::max_pool2d;
 
 /// The bins of the PSP module.
 pub const RELEASED_BINS: [usize; 4] = [1, 2, 3, 6];
-
-fn conv(
-    cin: usize,
-    cout: usize,
-    k: usize,
-    stride: usize,
-    dilation: usize,
-    device: &Device,
-) -> Conv2d {
-    let p = dilation * (k / 2);
-    Conv2dConfig::new([cin, cout], [k, k])
-        .with_stride([stride, stride])
-        .with_dilation([dilation, dilation])
-        .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
-        .with_bias(false)
-        .init(device)
-}
 
 /// A basic block without batch norm.
 #[derive(Module, Debug)]
@@ -54,10 +36,10 @@ pub struct ReleasedBlock {
 impl ReleasedBlock {
     fn new(cin: usize, planes: usize, stride: usize, dilation: usize, device: &Device) -> Self {
         Self {
-            conv1: conv(cin, planes, 3, stride, dilation, device),
-            conv2: conv(planes, planes, 3, 1, dilation, device),
+            conv1: resnet_conv(cin, planes, 3, stride, dilation, device),
+            conv2: resnet_conv(planes, planes, 3, 1, dilation, device),
             downsample: (stride != 1 || cin != planes)
-                .then(|| conv(cin, planes, 1, stride, 1, device)),
+                .then(|| resnet_conv(cin, planes, 1, stride, 1, device)),
         }
     }
 
@@ -97,13 +79,8 @@ impl ReleasedResNet {
                 ReleasedBlock::new(planes, planes, 1, dilation, device),
             ]
         };
-        let p = 3; // the 7×7 stem's "same" padding
         Self {
-            conv1: Conv2dConfig::new([in_channels, 64], [7, 7])
-                .with_stride([2, 2])
-                .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
-                .with_bias(false)
-                .init(device),
+            conv1: resnet_conv(in_channels, 64, 7, 2, 1, device),
             layer1: stage(64, 64, 1, 1),
             layer2: stage(64, 128, 2, 1),
             layer3: stage(128, 256, 1, 2),
@@ -146,7 +123,11 @@ impl ReleasedPsp {
         Self {
             stages: RELEASED_BINS
                 .iter()
-                .map(|_| conv(channels, channels, 1, 1, 1, device))
+                .map(|_| {
+                    Conv2dConfig::new([channels, channels], [1, 1])
+                        .with_bias(false)
+                        .init(device)
+                })
                 .collect(),
             bottleneck: Conv2dConfig::new([channels * (RELEASED_BINS.len() + 1), out], [1, 1])
                 .init(device),

@@ -14,11 +14,11 @@
 //! stride 8. The first block of a dilated stage keeps the previous dilation,
 //! as torchvision's `_make_layer` does for bottlenecks.
 
-use crate::conv::{Conv2d, Conv2dConfig};
+use crate::conv::{Conv2d, resnet_conv};
 use crate::ops::{batch_norm, batch_norm_relu, max_pool2d};
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::{BatchNorm, BatchNormConfig, Initializer, Linear, LinearConfig, PaddingConfig2d};
+use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::relu;
 use burn::tensor::module::adaptive_avg_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
@@ -116,7 +116,7 @@ impl ResNetConfig {
     /// fan-out convolutions, unit batch-norm scales).
     pub fn init(&self, device: &Device) -> ResNet {
         self.validate().unwrap_or_else(|e| e.panic_in("ResNet"));
-        let conv1 = conv(self.in_channels, 64, 7, 2, 3, 1, device);
+        let conv1 = resnet_conv(self.in_channels, 64, 7, 2, 1, device);
         let bn1 = BatchNormConfig::new(64).init(device);
         let mut inplanes = 64;
         let schedule = stage_schedule(self.replace_stride_with_dilation);
@@ -155,29 +155,6 @@ impl ResNetConfig {
             fc,
         }
     }
-}
-
-fn conv(
-    cin: usize,
-    cout: usize,
-    k: usize,
-    stride: usize,
-    padding: usize,
-    dilation: usize,
-    device: &Device,
-) -> Conv2d {
-    Conv2dConfig::new([cin, cout], [k, k])
-        .with_stride([stride, stride])
-        .with_dilation([dilation, dilation])
-        .with_padding(PaddingConfig2d::Explicit(
-            padding, padding, padding, padding,
-        ))
-        .with_bias(false)
-        .with_initializer(Initializer::KaimingNormal {
-            gain: 2f64.sqrt(),
-            fan_out_only: true,
-        })
-        .init(device)
 }
 
 /// Per stage `(stride, first-block dilation, dilation)` under torchvision's
@@ -241,24 +218,24 @@ impl ResBlock {
         let out = planes * depth.expansion();
         let bn = |c: usize| BatchNormConfig::new(c).init(device);
         let downsample = (stride != 1 || inplanes != out).then(|| Downsample {
-            conv: conv(inplanes, out, 1, stride, 0, 1, device),
+            conv: resnet_conv(inplanes, out, 1, stride, 1, device),
             bn: bn(out),
         });
         if depth.bottleneck() {
             ResBlock {
-                conv1: conv(inplanes, planes, 1, 1, 0, 1, device),
+                conv1: resnet_conv(inplanes, planes, 1, 1, 1, device),
                 bn1: bn(planes),
-                conv2: conv(planes, planes, 3, stride, dilation, dilation, device),
+                conv2: resnet_conv(planes, planes, 3, stride, dilation, device),
                 bn2: bn(planes),
-                conv3: Some(conv(planes, out, 1, 1, 0, 1, device)),
+                conv3: Some(resnet_conv(planes, out, 1, 1, 1, device)),
                 bn3: Some(bn(out)),
                 downsample,
             }
         } else {
             ResBlock {
-                conv1: conv(inplanes, planes, 3, stride, dilation, dilation, device),
+                conv1: resnet_conv(inplanes, planes, 3, stride, dilation, device),
                 bn1: bn(planes),
-                conv2: conv(planes, planes, 3, 1, dilation, dilation, device),
+                conv2: resnet_conv(planes, planes, 3, 1, dilation, device),
                 bn2: bn(planes),
                 conv3: None,
                 bn3: None,

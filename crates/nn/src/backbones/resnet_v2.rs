@@ -11,11 +11,11 @@
 //! `replace_stride_with_dilation` with the same rule as
 //! [`super::resnet`] (timm's `output_stride`).
 
-use crate::conv::{Conv2d, Conv2dConfig};
+use crate::conv::{Conv2d, Conv2dConfig, resnet_conv};
 use crate::ops::{batch_norm_relu, max_pool2d};
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::{BatchNorm, BatchNormConfig, Initializer, PaddingConfig2d};
+use burn::nn::{BatchNorm, BatchNormConfig};
 use burn::tensor::module::adaptive_avg_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
@@ -39,27 +39,6 @@ pub struct ResNetV2Config {
     /// Classifier outputs (a 1×1 convolution `head.fc` as in timm); `None` = headless.
     #[config(default = "None")]
     pub num_classes: Option<usize>,
-}
-
-fn conv(
-    cin: usize,
-    cout: usize,
-    k: usize,
-    stride: usize,
-    dilation: usize,
-    device: &Device,
-) -> Conv2d {
-    let p = dilation * (k - 1) / 2;
-    Conv2dConfig::new([cin, cout], [k, k])
-        .with_stride([stride, stride])
-        .with_dilation([dilation, dilation])
-        .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
-        .with_bias(false)
-        .with_initializer(Initializer::KaimingNormal {
-            gain: 2f64.sqrt(),
-            fan_out_only: true,
-        })
-        .init(device)
 }
 
 impl ResNetV2Config {
@@ -104,14 +83,14 @@ impl ResNetV2Config {
                         };
                         PreActBottleneck {
                             downsample: (b == 0).then(|| DownsampleConv {
-                                conv: conv(cin, out, 1, s, 1, device),
+                                conv: resnet_conv(cin, out, 1, s, 1, device),
                             }),
                             norm1: BatchNormConfig::new(cin).init(device),
-                            conv1: conv(cin, planes, 1, 1, 1, device),
+                            conv1: resnet_conv(cin, planes, 1, 1, 1, device),
                             norm2: BatchNormConfig::new(planes).init(device),
-                            conv2: conv(planes, planes, 3, s, d, device),
+                            conv2: resnet_conv(planes, planes, 3, s, d, device),
                             norm3: BatchNormConfig::new(planes).init(device),
-                            conv3: conv(planes, out, 1, 1, 1, device),
+                            conv3: resnet_conv(planes, out, 1, 1, 1, device),
                         }
                     })
                     .collect();
@@ -121,7 +100,7 @@ impl ResNetV2Config {
             .collect();
         ResNetV2 {
             stem: ResNetV2Stem {
-                conv: conv(self.in_channels, 64, 7, 2, 1, device),
+                conv: resnet_conv(self.in_channels, 64, 7, 2, 1, device),
             },
             stages,
             norm: BatchNormConfig::new(2048).init(device),
