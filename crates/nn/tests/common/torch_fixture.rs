@@ -45,24 +45,33 @@ pub fn shape_of(v: &serde_json::Value) -> Vec<usize> {
         .collect()
 }
 
-pub fn load_fixture(name: &str) -> Fixture {
-    let dir = fixture_dir();
-    let keys: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join(format!("{name}.keys.json"))).unwrap(),
-    )
-    .unwrap();
-    let entries = keys["tensors"].as_array().unwrap();
-    let mut data: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-    for (ti, e) in entries.iter().enumerate() {
-        let key = e[0].as_str().unwrap().to_string();
-        let shape = shape_of(&e[1]);
-        let n = shape.iter().product::<usize>().max(1);
-        let v = formula(n, ti, e[2].as_f64().unwrap(), e[3].as_f64().unwrap());
-        data.push((key, shape, v.iter().flat_map(|f| f.to_le_bytes()).collect()));
-    }
-    let views: Vec<(String, TensorView<'_>)> = data
+/// Every weight of a `keys.json` (its `tensors`: `[key, shape, scale,
+/// offset]` in state-dict order) rebuilt from [`formula`].
+pub fn formula_weights(keys: &serde_json::Value) -> Vec<(String, Vec<usize>, Vec<f32>)> {
+    keys["tensors"]
+        .as_array()
+        .unwrap()
         .iter()
-        .map(|(k, s, b)| {
+        .enumerate()
+        .map(|(ti, e)| {
+            let shape = shape_of(&e[1]);
+            let n = shape.iter().product::<usize>().max(1);
+            let v = formula(n, ti, e[2].as_f64().unwrap(), e[3].as_f64().unwrap());
+            (e[0].as_str().unwrap().to_string(), shape, v)
+        })
+        .collect()
+}
+
+/// `(key, shape, values)` in a temporary `.safetensors`.
+pub fn write_f32_safetensors(tensors: &[(String, Vec<usize>, Vec<f32>)]) -> tempfile::TempPath {
+    let bytes: Vec<Vec<u8>> = tensors
+        .iter()
+        .map(|(_, _, v)| v.iter().flat_map(|f| f.to_le_bytes()).collect())
+        .collect();
+    let views: Vec<(String, TensorView<'_>)> = tensors
+        .iter()
+        .zip(&bytes)
+        .map(|((k, s, _), b)| {
             (
                 k.clone(),
                 TensorView::new(Dtype::F32, s.clone(), b).unwrap(),
@@ -74,6 +83,16 @@ pub fn load_fixture(name: &str) -> Fixture {
         .tempfile()
         .unwrap();
     safetensors::serialize_to_file(views, None, file.path()).unwrap();
+    file.into_temp_path()
+}
+
+pub fn load_fixture(name: &str) -> Fixture {
+    let dir = fixture_dir();
+    let keys: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join(format!("{name}.keys.json"))).unwrap(),
+    )
+    .unwrap();
+    let weights = write_f32_safetensors(&formula_weights(&keys));
     let bytes = std::fs::read(dir.join(format!("{name}.safetensors"))).unwrap();
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
     let outputs = st
@@ -94,7 +113,7 @@ pub fn load_fixture(name: &str) -> Fixture {
         .map(|a| a.iter().map(|d| d.as_u64().unwrap() as usize).collect())
         .unwrap_or_default();
     Fixture {
-        weights: file.into_temp_path(),
+        weights,
         outputs,
         input,
     }

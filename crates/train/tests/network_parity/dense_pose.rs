@@ -15,7 +15,7 @@ use posekit_train::tasks::dense_pose::{
 };
 use posekit_train::tasks::densefusion::DenseFusionRun;
 
-use crate::fixture::{Fixture, TOLERANCE};
+use crate::fixture::{Fixture, TOLERANCE, twin_layout};
 
 /// The main job's network (`DenseFusionRun::cpu_tiny`) without dropout.
 fn densefusion(fx: &Fixture, device: &Device) -> DenseFusion {
@@ -35,19 +35,6 @@ fn three_stream(fx: &Fixture, device: &Device) -> ThreeStreamPose {
             .with_decoder_dropout(0.0);
     }
     arch.init(fx.number("objects") as usize, device).unwrap()
-}
-
-/// The twins' keys: torchvision's ResNet shortcut (`downsample.0/1`) and
-/// torch's PReLU `weight` (burn's `alpha`).
-fn layout() -> TorchLayout {
-    TorchLayout {
-        remap: vec![
-            (r"\.downsample\.0\.".into(), ".downsample.conv.".into()),
-            (r"\.downsample\.1\.".into(), ".downsample.bn.".into()),
-            (r"\.prelu\.weight$".into(), ".prelu.alpha".into()),
-        ],
-        contiguous_indices: false,
-    }
 }
 
 fn batch(fx: &Fixture, device: &Device) -> DenseFusionBatch {
@@ -78,8 +65,9 @@ fn refiner_phase() -> Stage {
     }
 }
 
-/// Every eval-mode output of `net`: the estimator's hypotheses and
-/// embedding, and the refiner's step on the centred cloud.
+/// The largest error of every eval-mode output of `net` (the estimator's
+/// hypotheses and embedding, the refiner's step on the centred cloud),
+/// each required within the tolerance if `check`.
 fn eval_errors<M: DensePoseModel>(fx: &Fixture, net: &M, check: bool) -> f32 {
     let device = Device::flex();
     let b = batch(fx, &device);
@@ -90,46 +78,21 @@ fn eval_errors<M: DensePoseModel>(fx: &Fixture, net: &M, check: bool) -> f32 {
     let refined = net
         .refiner()
         .forward(centred, out.color_embedding.clone(), obj);
-    let compare = |name: &str, err: f32| {
-        if check {
-            fx.check_error(name, err)
-        } else {
-            err
-        }
-    };
     [
-        compare(
-            "eval.rotation_quat",
-            fx.relative_error("eval.rotation_quat", out.rotation_quat),
-        ),
-        compare(
-            "eval.translation_offset",
-            fx.relative_error("eval.translation_offset", out.translation_offset),
-        ),
-        compare(
-            "eval.confidence",
-            fx.relative_error("eval.confidence", out.confidence),
-        ),
-        compare(
-            "eval.color_embedding",
-            fx.relative_error("eval.color_embedding", out.color_embedding),
-        ),
-        compare(
-            "eval.refiner_rotation_quat",
-            fx.relative_error("eval.refiner_rotation_quat", refined.rotation_quat),
-        ),
-        compare(
-            "eval.refiner_translation",
-            fx.relative_error("eval.refiner_translation", refined.translation),
-        ),
+        fx.compare("eval.rotation_quat", out.rotation_quat, check),
+        fx.compare("eval.translation_offset", out.translation_offset, check),
+        fx.compare("eval.confidence", out.confidence, check),
+        fx.compare("eval.color_embedding", out.color_embedding, check),
+        fx.compare("eval.refiner_rotation_quat", refined.rotation_quat, check),
+        fx.compare("eval.refiner_translation", refined.translation, check),
     ]
     .into_iter()
     .fold(0.0, f32::max)
 }
 
 fn matches_the_twin<M: DensePoseModel + Clone>(fx: &Fixture, net: M) {
-    let net = fx.load_into(net, &layout());
-    loaded_matches_the_twin(fx, net, &layout());
+    let net = fx.load_into(net, &twin_layout());
+    loaded_matches_the_twin(fx, net, &twin_layout());
 }
 
 /// The comparisons of [`matches_the_twin`] on a network already loaded;
@@ -250,7 +213,7 @@ fn one_weight_off_by_1e_3_is_caught() {
             "estimator.cnn.feats.layer3.0.conv2.weight",
             "refiner.conv1_t.weight",
         ] {
-            let (net, _) = fx.load_perturbed(densefusion(&fx, &device), &layout(), Some(key));
+            let (net, _) = fx.load_perturbed(densefusion(&fx, &device), &twin_layout(), Some(key));
             let err = eval_errors(&fx, &net, false);
             assert!(err > TOLERANCE, "densefusion {key}: {err:e}");
         }
@@ -271,7 +234,7 @@ fn one_weight_off_by_1e_3_is_caught() {
             "estimator.base.cnn.feats.layer2.1.conv1.weight",
             "estimator.mask_fuse.weight",
         ] {
-            let (net, _) = fx.load_perturbed(three_stream(&fx, &device), &layout(), Some(key));
+            let (net, _) = fx.load_perturbed(three_stream(&fx, &device), &twin_layout(), Some(key));
             let err = eval_errors(&fx, &net, false);
             assert!(err > TOLERANCE, "three-stream {key}: {err:e}");
         }

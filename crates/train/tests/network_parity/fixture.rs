@@ -1,5 +1,6 @@
 //! The whole-network fixtures of `scripts/gen_network_fixtures.py`: the
-//! weights rebuilt from the shared formula and written under the twin's
+//! weights rebuilt from the formula the layer fixtures share
+//! (`crates/nn/tests/common/torch_fixture.rs`) and written under the twin's
 //! keys, the committed batch, outputs, loss terms and gradients, and the
 //! comparison.
 
@@ -10,7 +11,9 @@ use std::path::{Path, PathBuf};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::{Device, Gradients, Int, Tensor, TensorData};
 use posekit_nn::weights::{LoadOptions, LoadReport, TorchLayout, load_torch};
-use safetensors::tensor::{Dtype, TensorView};
+use safetensors::tensor::Dtype;
+
+use crate::torch_fixture::{formula_weights, write_f32_safetensors};
 
 /// Relative tolerance of every comparison: `max |ours − torch|` over the
 /// tensor must not exceed this times `max |torch|`.
@@ -21,12 +24,6 @@ pub const STEP_TOLERANCE: f32 = 1e-5;
 
 fn fixture_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/networks")
-}
-
-fn formula(n: usize, ti: usize, scale: f64, offset: f64) -> Vec<f32> {
-    (0..n)
-        .map(|e| (offset + scale * (0.37 * e as f64 + 1.3 * ti as f64 + 0.1).sin()) as f32)
-        .collect()
 }
 
 enum Values {
@@ -53,23 +50,7 @@ impl Fixture {
             &std::fs::read_to_string(dir.join(format!("{name}.keys.json"))).unwrap(),
         )
         .unwrap();
-        let weights = keys["tensors"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .enumerate()
-            .map(|(ti, e)| {
-                let shape: Vec<usize> = e[1]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|d| d.as_u64().unwrap() as usize)
-                    .collect();
-                let n = shape.iter().product::<usize>().max(1);
-                let v = formula(n, ti, e[2].as_f64().unwrap(), e[3].as_f64().unwrap());
-                (e[0].as_str().unwrap().to_string(), shape, v)
-            })
-            .collect();
+        let weights = formula_weights(&keys);
         let bytes = std::fs::read(dir.join(format!("{name}.safetensors"))).unwrap();
         let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
         let tensors = st
@@ -168,7 +149,7 @@ impl Fixture {
             })
             .collect();
         assert!(!part.is_empty(), "{}: no weight under {prefix}", self.name);
-        write_safetensors(&part)
+        write_f32_safetensors(&part)
     }
 
     /// Writes the weights under the twin's keys, `perturb` (a key) with
@@ -193,7 +174,7 @@ impl Fixture {
                 (k.clone(), s.clone(), v.iter().map(|f| f + delta).collect())
             })
             .collect();
-        write_safetensors(&data)
+        write_f32_safetensors(&data)
     }
 
     /// Loads the weights into `module` under `layout`; every parameter of
@@ -281,6 +262,15 @@ impl Fixture {
         err / scale.max(f32::MIN_POSITIVE)
     }
 
+    /// [`Self::check`] if `check`, else [`Self::relative_error`].
+    pub fn compare<const D: usize>(&self, name: &str, ours: Tensor<D>, check: bool) -> f32 {
+        if check {
+            self.check(name, ours)
+        } else {
+            self.relative_error(name, ours)
+        }
+    }
+
     /// Requires [`Self::relative_error`] ≤ [`TOLERANCE`]; returns it.
     pub fn check<const D: usize>(&self, name: &str, ours: Tensor<D>) -> f32 {
         let shape = ours.dims().to_vec();
@@ -289,12 +279,6 @@ impl Fixture {
 
     fn check_values(&self, name: &str, shape: &[usize], got: &[f32]) -> f32 {
         let err = self.values_error(name, shape, got);
-        self.check_error(name, err)
-    }
-
-    /// Requires a [`Self::relative_error`] already computed for `name` to be
-    /// within [`TOLERANCE`]; returns it.
-    pub fn check_error(&self, name: &str, err: f32) -> f32 {
         let tolerance = if name.starts_with("step.") {
             STEP_TOLERANCE
         } else {
@@ -349,27 +333,9 @@ impl Fixture {
         grads: &Gradients,
         layout: &TorchLayout,
     ) -> f32 {
-        let mut visitor = GradVisitor {
-            grads: Some(grads),
-            path: Vec::new(),
-            containers: Vec::new(),
-            found: HashMap::new(),
-        };
-        module.visit(&mut visitor);
-        let mut worst = 0.0f32;
-        for name in self.names("grad.") {
-            let key = layout.remap_key(&name["grad.".len()..]).unwrap();
-            let (shape, grad) = visitor
-                .found
-                .remove(&key)
-                .unwrap_or_else(|| panic!("{}: no gradient for {key}", self.name));
-            worst = worst.max(self.check_values(&name, &shape, &grad));
-        }
-        worst
+        self.check_params("grad.", module, Some(grads), layout)
     }
-}
 
-impl Fixture {
     /// Takes one step of burn's Adam (the fixture's `adam_lr` and
     /// `adam_eps`, betas 0.9 / 0.999 as torch's) on `module` from `grads` and
     /// compares every committed `step.<key>` with the parameter after it.
@@ -387,21 +353,34 @@ impl Fixture {
             .with_epsilon(self.number("adam_eps") as f32)
             .init()
             .step(lr, module, grads);
+        self.check_params("step.", &stepped, None, layout)
+    }
+
+    /// Compares every committed `<prefix><key>` with the parameter of
+    /// `module` that `key` names under `layout`, or with its gradient in
+    /// `grads`.
+    fn check_params<M: Module>(
+        &self,
+        prefix: &str,
+        module: &M,
+        grads: Option<&Gradients>,
+        layout: &TorchLayout,
+    ) -> f32 {
         let mut visitor = GradVisitor {
-            grads: None,
+            grads,
             path: Vec::new(),
             containers: Vec::new(),
             found: HashMap::new(),
         };
-        stepped.visit(&mut visitor);
+        module.visit(&mut visitor);
         let mut worst = 0.0f32;
-        for name in self.names("step.") {
-            let key = layout.remap_key(&name["step.".len()..]).unwrap();
-            let (shape, value) = visitor
+        for name in self.names(prefix) {
+            let key = layout.remap_key(&name[prefix.len()..]).unwrap();
+            let (shape, values) = visitor
                 .found
                 .remove(&key)
-                .unwrap_or_else(|| panic!("{}: no parameter {key}", self.name));
-            worst = worst.max(self.check_values(&name, &shape, &value));
+                .unwrap_or_else(|| panic!("{}: nothing at {key} for {name}", self.name));
+            worst = worst.max(self.check_values(&name, &shape, &values));
         }
         worst
     }
@@ -468,28 +447,16 @@ fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
         .unwrap()
 }
 
-/// `(key, shape, values)` in a temporary `.safetensors`.
-fn write_safetensors(tensors: &[(String, Vec<usize>, Vec<f32>)]) -> tempfile::TempPath {
-    let bytes: Vec<Vec<u8>> = tensors
-        .iter()
-        .map(|(_, _, v)| v.iter().flat_map(|f| f.to_le_bytes()).collect())
-        .collect();
-    let views: Vec<(String, TensorView<'_>)> = tensors
-        .iter()
-        .zip(&bytes)
-        .map(|((k, s, _), b)| {
-            (
-                k.clone(),
-                TensorView::new(Dtype::F32, s.clone(), b).unwrap(),
-            )
-        })
-        .collect();
-    let file = tempfile::Builder::new()
-        .suffix(".safetensors")
-        .tempfile()
-        .unwrap();
-    safetensors::serialize_to_file(views, None, file.path()).unwrap();
-    file.into_temp_path()
+/// The twins' keys on posekit's paths where they differ: torchvision's
+/// ResNet shortcut (`ResNet::torch_remap`) and torch's PReLU `weight`
+/// (burn's `alpha`).
+pub fn twin_layout() -> TorchLayout {
+    let mut remap = posekit_nn::backbones::ResNet::torch_remap();
+    remap.push((r"\.prelu\.weight$".into(), ".prelu.alpha".into()));
+    TorchLayout {
+        remap,
+        contiguous_indices: false,
+    }
 }
 
 /// Runs `test` on posekit's kernels (flex's default) and again on burn's

@@ -4,10 +4,9 @@
 
 use burn::tensor::Device;
 use posekit_models::keypoint_voting::{KeypointBackbone, KeypointVoting, KeypointVotingConfig};
-use posekit_nn::weights::TorchLayout;
 use posekit_train::tasks::keypoint_voting::{KeypointBatch, KeypointLossConfig, keypoint_loss};
 
-use crate::fixture::{Fixture, TOLERANCE};
+use crate::fixture::{Fixture, TOLERANCE, twin_layout};
 
 fn network(fx: &Fixture, device: &Device) -> KeypointVoting {
     let config = KeypointVotingConfig::new(fx.number("objects") as usize)
@@ -25,17 +24,6 @@ fn network(fx: &Fixture, device: &Device) -> KeypointVoting {
     config.init(device)
 }
 
-/// torchvision's ResNet shortcut keys (`downsample.0/1`).
-fn layout() -> TorchLayout {
-    TorchLayout {
-        remap: vec![
-            (r"\.downsample\.0\.".into(), ".downsample.conv.".into()),
-            (r"\.downsample\.1\.".into(), ".downsample.bn.".into()),
-        ],
-        contiguous_indices: false,
-    }
-}
-
 fn batch(fx: &Fixture, device: &Device) -> KeypointBatch {
     KeypointBatch {
         rgb: fx.float("input.rgb", device),
@@ -50,7 +38,7 @@ fn batch(fx: &Fixture, device: &Device) -> KeypointBatch {
 fn matches_the_twin(name: &str) {
     let fx = Fixture::load(name);
     let device = Device::flex();
-    let net = fx.load_into(network(&fx, &device), &layout());
+    let net = fx.load_into(network(&fx, &device), &twin_layout());
     let out = net.forward(fx.float("input.rgb", &device));
     fx.check("eval.seg", out.seg);
     fx.check("eval.vectors", out.vectors);
@@ -68,8 +56,8 @@ fn matches_the_twin(name: &str) {
     let net = fx.for_gradients(net, &device);
     let total = keypoint_loss(&net, batch(&fx, &ad), &config, lambda, &[]).total;
     let grads = total.backward();
-    fx.check_gradients(&net, &grads, &layout());
-    fx.check_adam_step(net, grads, &layout());
+    fx.check_gradients(&net, &grads, &twin_layout());
+    fx.check_adam_step(net, grads, &twin_layout());
     fx.assert_all_checked();
 }
 
@@ -99,7 +87,7 @@ fn one_weight_off_by_1e_3_is_caught() {
             ),
         ] {
             let fx = Fixture::load(name);
-            let (net, _) = fx.load_perturbed(network(&fx, &device), &layout(), Some(key));
+            let (net, _) = fx.load_perturbed(network(&fx, &device), &twin_layout(), Some(key));
             let out = net.forward(fx.float("input.rgb", &device));
             let err = fx.relative_error("eval.vectors", out.vectors);
             assert!(err > TOLERANCE, "{name} {key}: {err:e}");

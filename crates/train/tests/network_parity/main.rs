@@ -15,6 +15,8 @@
 //! investigate a difference.
 
 mod fixture;
+#[path = "../../../nn/tests/common/torch_fixture.rs"]
+mod torch_fixture;
 
 mod center_voting;
 mod dense_pose;

@@ -3,28 +3,16 @@
 //! fit, and the network is left as it was.
 
 use burn::tensor::Device;
-use posekit_nn::weights::{LoadOptions, TorchLayout, WeightsError, load_torch};
+use posekit_nn::weights::{LoadOptions, WeightsError, load_torch};
 use posekit_train::tasks::densefusion::DenseFusionRun;
 
-use crate::fixture::Fixture;
+use crate::fixture::{Fixture, twin_layout};
 
 fn densefusion(objects: usize) -> posekit_models::densefusion::DenseFusion {
     DenseFusionRun::cpu_tiny()
         .model
         .init(objects, &Device::flex())
 }
-
-fn layout() -> TorchLayout {
-    TorchLayout {
-        remap: vec![
-            (r"\.downsample\.0\.".into(), ".downsample.conv.".into()),
-            (r"\.downsample\.1\.".into(), ".downsample.bn.".into()),
-            (r"\.prelu\.weight$".into(), ".prelu.alpha".into()),
-        ],
-        contiguous_indices: false,
-    }
-}
-
 #[test]
 fn another_object_count_names_each_head_and_both_shapes() {
     crate::fixture::on_both_kernels(|| {
@@ -33,7 +21,7 @@ fn another_object_count_names_each_head_and_both_shapes() {
         let file = fx.weights();
         let mut net = densefusion(7);
         let before = posekit_nn::weights::parameter_shapes(&net);
-        let err = load_torch(&mut net, &file, &layout(), &LoadOptions::default()).unwrap_err();
+        let err = load_torch(&mut net, &file, &twin_layout(), &LoadOptions::default()).unwrap_err();
         let WeightsError::ShapeMismatch { mismatches, .. } = &err else {
             panic!("expected a shape mismatch, got {err}");
         };
@@ -69,7 +57,7 @@ fn another_network_is_refused_with_what_the_file_lacks() {
         let fx = Fixture::load("rgbd_classifier");
         let file = fx.weights();
         let mut net = densefusion(3);
-        let err = load_torch(&mut net, &file, &layout(), &LoadOptions::default()).unwrap_err();
+        let err = load_torch(&mut net, &file, &twin_layout(), &LoadOptions::default()).unwrap_err();
         let WeightsError::Missing { missing, .. } = &err else {
             panic!("expected missing parameters, got {err}");
         };
@@ -95,7 +83,7 @@ fn a_truncated_file_is_a_read_error_naming_it() {
         let path = dir.path().join("densefusion_cut.safetensors");
         std::fs::write(&path, &whole[..whole.len() / 2]).unwrap();
         let mut net = densefusion(3);
-        let err = load_torch(&mut net, &path, &layout(), &LoadOptions::default()).unwrap_err();
+        let err = load_torch(&mut net, &path, &twin_layout(), &LoadOptions::default()).unwrap_err();
         assert!(matches!(err, WeightsError::Read { .. }), "{err}");
         assert!(
             err.to_string().contains("densefusion_cut.safetensors"),
