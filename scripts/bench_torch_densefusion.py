@@ -24,6 +24,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from benchutil import measure_ms
+from twin_blocks import Ppm, Rrb
 
 BATCH = 8
 OBJECTS = 7
@@ -77,47 +78,6 @@ class ResNet18(nn.Module):
         c3 = self.layer2(c2)
         c4 = self.layer3(c3)
         return c3, c4, self.layer4(c4)
-
-
-class ConvNormAct(nn.Module):
-    def __init__(self, cin, cout, k):
-        super().__init__()
-        self.conv = nn.Conv2d(cin, cout, k, padding=k // 2, bias=False)
-        self.bn = nn.BatchNorm2d(cout)
-
-    def forward(self, x):
-        return F.relu(self.bn(self.conv(x)))
-
-
-def cbr(cin, cout, k):
-    return ConvNormAct(cin, cout, k)
-
-
-class Ppm(nn.Module):
-    def __init__(self, cin, cout, bins=(1, 2, 3, 6)):
-        super().__init__()
-        self.bins = bins
-        c = cin // len(bins)
-        self.stages = nn.ModuleList([cbr(cin, c, 1) for _ in bins])
-        self.bottleneck = cbr(cin + c * len(bins), cout, 3)
-
-    def forward(self, x):
-        h, w = x.shape[2:]
-        maps = [x] + [F.interpolate(s(F.adaptive_avg_pool2d(x, b)), (h, w), mode="bilinear", align_corners=True)
-                      for s, b in zip(self.stages, self.bins)]
-        return self.bottleneck(torch.cat(maps, 1))
-
-
-class Rrb(nn.Module):
-    def __init__(self, cin, cout):
-        super().__init__()
-        self.conv1x1 = nn.Conv2d(cin, cout, 1)
-        self.conv_bn_relu = cbr(cout, cout, 3)
-        self.conv3x3 = nn.Conv2d(cout, cout, 3, padding=1)
-
-    def forward(self, x):
-        x = self.conv1x1(x)
-        return F.relu(x + self.conv3x3(self.conv_bn_relu(x)))
 
 
 class Up(nn.Module):

@@ -33,28 +33,9 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from benchutil import measure
+from twin_blocks import ConvNormAct
 
 K = 8
-
-
-class ConvNormAct(nn.Module):
-    """Conv (no bias) - BN - activation, posekit's ConvNormAct: the twins
-    name their modules as posekit does, so a state dict of a twin loads into
-    posekit's network as it is (torchvision's `downsample.0/1` aside)."""
-
-    def __init__(self, cin, cout, k=3, stride=1, slope=None):
-        super().__init__()
-        self.conv = nn.Conv2d(cin, cout, k, stride, k // 2, bias=False)
-        self.bn = nn.BatchNorm2d(cout)
-        self.slope = slope
-
-    def forward(self, x):
-        x = self.bn(self.conv(x))
-        return F.relu(x, inplace=True) if self.slope is None else F.leaky_relu(x, self.slope, inplace=True)
-
-
-def cbr(cin, cout, k=3, stride=1):
-    return ConvNormAct(cin, cout, k, stride)
 
 
 class Conv(nn.Module):
@@ -143,8 +124,8 @@ class PyramidNet(nn.Module):
     def __init__(self, width, decoder):
         super().__init__()
         self.backbone = ResNetV2Stage1()
-        self.down = nn.ModuleList([cbr(256 if i == 0 else width, width, 3, 2) for i in range(3)])
-        self.levels = nn.ModuleList([cbr(c, width) for c in (256, width, width, width)])
+        self.down = nn.ModuleList([ConvNormAct(256 if i == 0 else width, width, 3, 2) for i in range(3)])
+        self.levels = nn.ModuleList([ConvNormAct(c, width) for c in (256, width, width, width)])
         self.up = nn.Sequential(Up(4 * width, decoder), Up(decoder, decoder))
 
     def forward(self, x):
@@ -205,7 +186,7 @@ class PvnetNet(nn.Module):
         super().__init__()
         fc, s8, s4, s2, raw = widths
         self.backbone = ResNet18Os8()
-        self.fc = cbr(512, fc)
+        self.fc = ConvNormAct(512, fc)
         self.stages = nn.ModuleList([DecoderStage(fc, 128, s8), DecoderStage(s8, 64, s4),
                                      DecoderStage(s4, 64, s2), DecoderStage(s2, 3, raw)])
 

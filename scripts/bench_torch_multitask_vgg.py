@@ -35,28 +35,10 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from benchutil import measure
+from twin_blocks import ConvNormAct
 
 VGG16 = [2, 2, 3, 3, 3]
 WIDTHS = [64, 128, 256, 512, 512]
-
-
-class ConvNormAct(nn.Module):
-    """Conv (bias without batch norm), optional batch norm, ReLU under
-    posekit's field names (`conv`, `bn`): the twin names its modules as
-    posekit does, so its state dict loads into posekit's network as it is."""
-
-    def __init__(self, cin, cout, k, stride, bn, bias=None):
-        super().__init__()
-        self.conv = nn.Conv2d(cin, cout, k, stride, k // 2, bias=(not bn) if bias is None else bias)
-        self.bn = nn.BatchNorm2d(cout) if bn else None
-
-    def forward(self, x):
-        x = self.conv(x)
-        return F.relu(self.bn(x) if self.bn is not None else x, inplace=True)
-
-
-def cna(cin, cout, k, stride, bn, bias=None):
-    return ConvNormAct(cin, cout, k, stride, bn, bias)
 
 
 class Vgg(nn.Module):
@@ -100,10 +82,10 @@ class MultiTaskVgg(nn.Module):
         c = self.vgg.out_channels
         m, branch = 1, []
         for k, w, s in zip((11, 7, 3), mask_widths, (4, 4, 2)):
-            branch.append(cna(m, w, k, s, bn))
+            branch.append(ConvNormAct(m, w, k, s, bn))
             m = w
         self.mask_branch = nn.ModuleList(branch)
-        self.fusion = nn.ModuleList([cna(c + m, fusion, 3, 1, bn)])
+        self.fusion = nn.ModuleList([ConvNormAct(c + m, fusion, 3, 1, bn)])
         self.grid = grid
         flat = fusion * grid[0] * grid[1]
         self.t_hidden = nn.ModuleList([nn.Linear(flat, fc)])
@@ -111,7 +93,7 @@ class MultiTaskVgg(nn.Module):
         self.t_out, self.q_out = nn.Linear(fc, 3), nn.Linear(fc, 4)
         dec, d = [], fusion
         for w in decoder:
-            dec.append(cna(d, w, 3, 1, bn))
+            dec.append(ConvNormAct(d, w, 3, 1, bn))
             d = w
         self.decoder = nn.ModuleList(dec)
         self.mask_out = nn.Module()

@@ -25,6 +25,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from benchutil import measure_ms
+from twin_blocks import ConvNormAct
 
 CLASSES = 8
 BATCH = 32
@@ -32,25 +33,10 @@ SIZE = 64
 WIDTHS = (32, 64, 128, 256)
 
 
-class ConvNormAct(nn.Module):
-    """3x3 "same" convolution, optional batch norm, ReLU (posekit's ConvNormAct; the
-    attribute names are posekit's parameter paths, so a state dict of this twin loads
-    into posekit as it is)."""
-
-    def __init__(self, cin, cout, batch_norm):
-        super().__init__()
-        self.conv = nn.Conv2d(cin, cout, 3, padding=1, bias=not batch_norm)
-        self.bn = nn.BatchNorm2d(cout) if batch_norm else None
-
-    def forward(self, x):
-        x = self.conv(x)
-        return F.relu(self.bn(x) if self.bn is not None else x, inplace=True)
-
-
 def branch(cin, batch_norm, widths=WIDTHS):
     layers = []
     for w in widths:
-        layers.append(ConvNormAct(cin, w, batch_norm))
+        layers.append(ConvNormAct(cin, w, 3, bn=batch_norm))
         cin = w
     return nn.ModuleList(layers)
 

@@ -28,32 +28,16 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from benchutil import measure
+from twin_blocks import ConvNormAct, Ppm, Rrb
 
 CLASSES = 8
 BATCH = 8
 
 
-class ConvNormAct(nn.Module):
-    """Conv (no bias) - batch norm - ReLU with posekit's attribute names, so a state
-    dict of this twin loads into posekit's network as it is."""
-
-    def __init__(self, cin, cout, k=3):
-        super().__init__()
-        self.conv = nn.Conv2d(cin, cout, k, padding=k // 2, bias=False)
-        self.bn = nn.BatchNorm2d(cout)
-
-    def forward(self, x):
-        return F.relu(self.bn(self.conv(x)), inplace=True)
-
-
-def cbr(cin, cout, k=3):
-    return ConvNormAct(cin, cout, k)
-
-
 class DoubleConv(nn.Module):
     def __init__(self, cin, cout):
         super().__init__()
-        self.convs = nn.ModuleList([cbr(cin, cout), cbr(cout, cout)])
+        self.convs = nn.ModuleList([ConvNormAct(cin, cout), ConvNormAct(cout, cout)])
 
     def forward(self, x):
         return self.convs[1](self.convs[0](x))
@@ -61,35 +45,6 @@ class DoubleConv(nn.Module):
 
 def double(cin, cout):
     return DoubleConv(cin, cout)
-
-
-class Rrb(nn.Module):
-    def __init__(self, cin, cout):
-        super().__init__()
-        self.conv1x1 = nn.Conv2d(cin, cout, 1)
-        self.conv_bn_relu = cbr(cout, cout)
-        self.conv3x3 = nn.Conv2d(cout, cout, 3, padding=1)
-
-    def forward(self, x):
-        x = self.conv1x1(x)
-        return F.relu(x + self.conv3x3(self.conv_bn_relu(x)))
-
-
-class Ppm(nn.Module):
-    def __init__(self, cin, cout, bins=(1, 2, 3, 6)):
-        super().__init__()
-        c = cin // len(bins)
-        self.bins = bins
-        self.stages = nn.ModuleList([cbr(cin, c, 1) for _ in bins])
-        self.bottleneck = cbr(cin + c * len(bins), cout)
-
-    def forward(self, x):
-        h, w = x.shape[2:]
-        maps = [x]
-        for stage, b in zip(self.stages, self.bins):
-            p = stage(F.adaptive_avg_pool2d(x, b))
-            maps.append(F.interpolate(p, size=(h, w), mode="bilinear", align_corners=True))
-        return self.bottleneck(torch.cat(maps, 1))
 
 
 class RgbdUnet(nn.Module):
@@ -101,7 +56,7 @@ class RgbdUnet(nn.Module):
             self.color.append(double(cc, w))
             self.depth.append(double(cd, w))
             cc = cd = w
-        self.bottleneck = nn.Sequential(cbr(2 * widths[-1], bottleneck), cbr(bottleneck, bottleneck))
+        self.bottleneck = nn.Sequential(ConvNormAct(2 * widths[-1], bottleneck), ConvNormAct(bottleneck, bottleneck))
         self.ppm = Ppm(bottleneck, bottleneck)
         self.rrbs = nn.ModuleList([Rrb(2 * w, w) for w in widths])
         self.decoder = nn.ModuleList()

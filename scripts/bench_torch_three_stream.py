@@ -34,28 +34,11 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from bench_torch_densefusion import OBJECTS, PoseNet, Ppm, Refiner, ResNet18, Up, c1, df_loss, quat_to_rot
+from bench_torch_densefusion import OBJECTS, PoseNet, Refiner, ResNet18, Up, c1, df_loss, quat_to_rot
 from benchutil import measure_ms
+from twin_blocks import ConvNormAct, Ppm
 
 # --- segmentation -----------------------------------------------------------
-
-
-class ConvNormAct(nn.Module):
-    """Conv (no bias) - BN - ReLU under posekit's field names: the twins
-    name their modules as posekit does, so their state dicts load into
-    posekit's networks as they are."""
-
-    def __init__(self, cin, cout, k=3):
-        super().__init__()
-        self.conv = nn.Conv2d(cin, cout, k, padding=k // 2, bias=False)
-        self.bn = nn.BatchNorm2d(cout)
-
-    def forward(self, x):
-        return F.relu(self.bn(self.conv(x)))
-
-
-def cbr(cin, cout, k=3):
-    return ConvNormAct(cin, cout, k)
 
 
 class Gate(nn.Module):
@@ -84,7 +67,7 @@ class CrossLayer(nn.Module):
 class Block(nn.Module):
     def __init__(self, cin, mid, out, count):
         super().__init__()
-        self.layers = nn.ModuleList([cbr(cin if k == 0 else mid, out if k + 1 == count else mid)
+        self.layers = nn.ModuleList([ConvNormAct(cin if k == 0 else mid, out if k + 1 == count else mid)
                                      for k in range(count)])
 
     def forward(self, x):
@@ -107,7 +90,7 @@ class ThreeStreamSeg(nn.Module):
                                             for i in range(s)])
         self.fused_encoder = nn.ModuleList([block(widths[i - 1], widths[i], widths[i], convs[i])
                                             for i in range(1, s)])
-        self.fusion = cbr(2 * widths[0], widths[0], 1)
+        self.fusion = ConvNormAct(2 * widths[0], widths[0], 1)
         self.cross_modal = nn.ModuleList([CrossModal() for _ in range(s)])
         for name in ("rgb", "depth", "fused"):
             setattr(self, f"cross_layer_{name}", nn.ModuleList([CrossLayer() for _ in range(1, s)]))

@@ -48,11 +48,9 @@ Usage: python3 scripts/gen_network_fixtures.py [OUT_DIR]
 """
 import copy
 import json
-import math
 import os
 import sys
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from safetensors.torch import save_file
@@ -66,30 +64,15 @@ import bench_torch_multitask_vgg as multitask  # noqa: E402
 import bench_torch_rgbd_classifier as classifier  # noqa: E402
 import bench_torch_rgbd_unet as unet  # noqa: E402
 import bench_torch_three_stream as three_stream  # noqa: E402
+from gen_torch_fixtures import formula, key_params  # noqa: E402
 
 OUT = sys.argv[1] if len(sys.argv) > 1 else os.path.join(
     os.path.dirname(os.path.abspath(__file__)), "..", "tests", "fixtures", "networks")
 
 
-def formula(n, ti, scale, offset):
-    e = np.arange(n, dtype=np.float64)
-    return (offset + scale * np.sin(0.37 * e + 1.3 * ti + 0.1)).astype(np.float32)
-
-
-def key_params(key, shape):
-    leaf = key.rsplit(".", 1)[-1]
-    if leaf == "running_var":
-        return 0.5, 1.0
-    if leaf in ("running_mean", "bias"):
-        return 0.1, 0.0
-    if len(shape) == 1:  # a norm's scale
-        return 0.2, 1.0
-    fan_in = int(np.prod(shape[1:]))
-    return 1.6 / math.sqrt(fan_in), 0.0
-
-
 def fill(module):
-    """Sets every state-dict tensor from the formula; returns the key list."""
+    """Sets every state-dict tensor from the layer fixtures' formula
+    (gen_torch_fixtures.py); returns the key list."""
     entries, new = [], {}
     for ti, (key, t) in enumerate(
             (k, v) for k, v in module.state_dict().items() if not k.endswith("num_batches_tracked")):
@@ -271,13 +254,14 @@ def rgbd_unet():
           "class_weights": weights.tolist()}, ref)
 
 
-class DenseFusion(torch.nn.Module):
-    """posekit_models::densefusion::DenseFusion: the estimator and the refiner."""
+class PoseNetwork(torch.nn.Module):
+    """posekit's networks on DenseFusion's scheme (DenseFusion,
+    ThreeStreamPose): an estimator and a refiner."""
 
-    def __init__(self, c, objects):
+    def __init__(self, estimator, refiner):
         super().__init__()
-        self.estimator = densefusion.PoseNet(c, objects)
-        self.refiner = densefusion.Refiner(c, objects)
+        self.estimator = estimator
+        self.refiner = refiner
 
 
 def estimator_inputs(x):
@@ -368,7 +352,7 @@ def confidence_margin(ref):
 def densefusion_net():
     c = dict(densefusion.CONFIGS["cpu_tiny"], psp_dropout=0.0, decoder_dropout=0.0)
     objects, b, s, n, m = 3, 4, 48, 64, 50
-    net = DenseFusion(c, objects)
+    net = PoseNetwork(densefusion.PoseNet(c, objects), densefusion.Refiner(c, objects))
     entries = fill(net)
     ref = reference(net, lambda gen: pose_batch(gen, b, s, n, m, objects), pose_evaluate, pose_loss,
                     ["estimator.cnn.feats.conv1.weight", "estimator.cnn.feats.layer2.0.downsample.0.weight",
@@ -380,20 +364,11 @@ def densefusion_net():
     save("densefusion", entries, {"objects": objects, "w": 0.015, "refine_iterations": 2}, ref)
 
 
-class ReleasedDenseFusion(torch.nn.Module):
-    """DenseFusion's released estimator (its own keys) and refiner."""
-
-    def __init__(self, c, objects):
-        super().__init__()
-        self.estimator = densefusion.released_posenet(c, objects)
-        self.refiner = densefusion.Refiner(c, objects)
-
-
 def densefusion_released():
     # DenseFusion's widths; the crop a multiple of 8, as its crops are.
     c = dict(densefusion.CONFIGS["paper"], psp_dropout=0.0, decoder_dropout=0.0)
     objects, b, s, n, m = 3, 2, 32, 32, 30
-    net = ReleasedDenseFusion(c, objects)
+    net = PoseNetwork(densefusion.released_posenet(c, objects), densefusion.Refiner(c, objects))
     entries = fill(net)
     psp = "estimator.cnn.model.module."
     # The estimator phase: as in the three-stream network, the points in
@@ -408,20 +383,10 @@ def densefusion_released():
     save("densefusion_released", entries, {"objects": objects, "w": 0.015, "refine_iterations": 0}, ref)
 
 
-class ThreeStreamPose(torch.nn.Module):
-    """posekit_models::three_stream_pose::ThreeStreamPose: the CBAM
-    estimator and DenseFusion's refiner."""
-
-    def __init__(self, c, objects):
-        super().__init__()
-        self.estimator = three_stream.CbamPoseNet(c, objects)
-        self.refiner = densefusion.Refiner(c, objects)
-
-
 def three_stream_pose():
     c = dict(three_stream.POSE["cpu_tiny"], psp_dropout=0.0, decoder_dropout=0.0)
     objects, b, s, n, m = 3, 4, 48, 64, 50
-    net = ThreeStreamPose(c, objects)
+    net = PoseNetwork(three_stream.CbamPoseNet(c, objects), densefusion.Refiner(c, objects))
     entries = fill(net)
 
     def inputs(gen):

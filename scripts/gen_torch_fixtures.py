@@ -33,6 +33,8 @@ import torch.nn.functional as F
 import torchvision
 from safetensors.torch import save_file
 
+from twin_blocks import ConvNormAct, Ppm
+
 OUT = sys.argv[1] if len(sys.argv) > 1 else os.path.join(
     os.path.dirname(__file__), "..", "tests", "fixtures", "torch")
 
@@ -184,8 +186,9 @@ def main():
     feats = net.forward_features(x)
     save("resnetv2_50", entries, {"c5": feats, "logits": net(x)}, {"input": [1, 3, 64, 64]})
 
-    # CBAM (Woo et al. 2018) and PSPNet's PPM, written in plain torch with
-    # posekit's field names (neither torchvision nor timm ships them).
+    # CBAM (Woo et al. 2018) and PSPNet's PPM (scripts/twin_blocks.py), in
+    # plain torch with posekit's field names (neither torchvision nor timm
+    # ships them).
     class Cbam(nn.Module):
         def __init__(self, c, r, k):
             super().__init__()
@@ -204,29 +207,6 @@ def main():
     entries = fill(net)
     x = make_input((2, 32, 9, 11))
     save("cbam", entries, {"out": net(x)}, {"input": [2, 32, 9, 11], "channels": 32, "reduction": 8})
-
-    class ConvNormAct(nn.Module):
-        def __init__(self, cin, cout, k):
-            super().__init__()
-            self.conv = nn.Conv2d(cin, cout, k, padding=k // 2, bias=False)
-            self.bn = nn.BatchNorm2d(cout)
-
-        def forward(self, x):
-            return F.relu(self.bn(self.conv(x)))
-
-    class Ppm(nn.Module):
-        def __init__(self, cin, cout, bins):
-            super().__init__()
-            self.bins = bins
-            c = cin // len(bins)
-            self.stages = nn.ModuleList([ConvNormAct(cin, c, 1) for _ in bins])
-            self.bottleneck = ConvNormAct(cin + c * len(bins), cout, 3)
-
-        def forward(self, x):
-            h, w = x.shape[2:]
-            maps = [x] + [F.interpolate(s(F.adaptive_avg_pool2d(x, b)), (h, w), mode="bilinear",
-                                        align_corners=True) for s, b in zip(self.stages, self.bins)]
-            return self.bottleneck(torch.cat(maps, 1))
 
     net = Ppm(16, 8, [1, 2, 3, 6])
     entries = fill(net)
