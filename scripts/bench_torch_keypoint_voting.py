@@ -9,11 +9,13 @@ again in PyTorch, layer for layer, in its two designs:
   after stage 1 (1/4), stride-2 3x3 Conv-BN-ReLU to 1/8, 1/16, 1/32, a 3x3
   Conv-BN-ReLU per level, all resized to 1/4 (bilinear) and concatenated,
   two 4x4 stride-2 transposed convolutions with BN and ReLU back to full
-  resolution, 1x1 heads to m + 1 classes and m*8*2 vectors;
-- PVNet's: torchvision's ResNet-18 at output stride 8 (stages 3 and 4
-  dilated), a 3x3 Conv-BN-ReLU to 256, and four stages that resize to the
-  skip's size (layer2, layer1, the stem, the image), concatenate it and
-  apply a 3x3 Conv-BN-LeakyReLU(0.1) (widths 128, 64, 32, 32).
+  resolution, one 1x1 head to m + 1 classes and m*8*2 vectors;
+- PVNet's, as clean-pvnet builds it: a ResNet-18 at output stride 8 with
+  every block of stages 3 and 4 dilated, a 3x3 Conv-BN-ReLU to 256, and
+  four stages that resize to the skip's size (bilinear with aligned
+  corners, as torch's UpsamplingBilinear2d; layer2, layer1, the stem, the
+  image), concatenate it and apply a 3x3 Conv-BN-LeakyReLU(0.1) (widths
+  128, 64, 32, 32), then the one 1x1 head.
 
 Timed on the CPU with PyTorch's default threads, median of 10 runs after
 2 warm-ups (scripts/benchutil.py):
@@ -110,14 +112,15 @@ class Pyramid(nn.Module):
     def __init__(self, objects, width, decoder, keypoints=K):
         super().__init__()
         self.keypoints = keypoints
+        self.classes = objects + 1
         self.design = PyramidNet(width, decoder)
-        self.seg_head = nn.Conv2d(decoder, objects + 1, 1)
-        self.vec_head = nn.Conv2d(decoder, objects * keypoints * 2, 1)
+        self.head = nn.Conv2d(decoder, objects + 1 + objects * keypoints * 2, 1)
 
     def forward(self, x):
         f = self.design(x)
         f = F.interpolate(f, size=x.shape[-2:], mode="bilinear", align_corners=False)
-        return self.seg_head(f), self.vec_head(f)
+        out = self.head(f)
+        return out[:, :self.classes], out[:, self.classes:]
 
 
 class PyramidNet(nn.Module):
@@ -157,9 +160,9 @@ class BasicBlock(nn.Module):
 
 
 class ResNet18Os8(nn.Module):
-    """torchvision's ResNet-18 (its keys) with stages 3 and 4 dilated
-    (torchvision's rule: the first block keeps the previous dilation, the
-    rest take the new one)."""
+    """torchvision's ResNet-18 (its keys) with stages 3 and 4 dilated,
+    every block of a dilated stage at its new dilation (clean-pvnet's rule;
+    torchvision's first block keeps the previous one)."""
 
     def __init__(self):
         super().__init__()
@@ -167,8 +170,8 @@ class ResNet18Os8(nn.Module):
         self.bn1 = nn.BatchNorm2d(64)
         self.layer1 = nn.Sequential(BasicBlock(64, 64, 1, 1), BasicBlock(64, 64, 1, 1))
         self.layer2 = nn.Sequential(BasicBlock(64, 128, 2, 1), BasicBlock(128, 128, 1, 1))
-        self.layer3 = nn.Sequential(BasicBlock(128, 256, 1, 1), BasicBlock(256, 256, 1, 2))
-        self.layer4 = nn.Sequential(BasicBlock(256, 512, 1, 2), BasicBlock(512, 512, 1, 4))
+        self.layer3 = nn.Sequential(BasicBlock(128, 256, 1, 2), BasicBlock(256, 256, 1, 2))
+        self.layer4 = nn.Sequential(BasicBlock(256, 512, 1, 4), BasicBlock(512, 512, 1, 4))
 
 
 class DecoderStage(nn.Module):
@@ -177,7 +180,7 @@ class DecoderStage(nn.Module):
         self.convs = nn.ModuleList([ConvNormAct(cin + skip, cout, 3, 1, slope=0.1)])
 
     def forward(self, h, skip):
-        h = F.interpolate(h, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+        h = F.interpolate(h, size=skip.shape[-2:], mode="bilinear", align_corners=True)
         return self.convs[0](torch.cat([h, skip], 1))
 
 
@@ -205,13 +208,13 @@ class Pvnet(nn.Module):
     def __init__(self, objects, widths=(256, 128, 64, 32, 32), keypoints=K):
         super().__init__()
         self.keypoints = keypoints
+        self.classes = objects + 1
         self.design = PvnetNet(widths)
-        self.seg_head = nn.Conv2d(widths[-1], objects + 1, 1)
-        self.vec_head = nn.Conv2d(widths[-1], objects * keypoints * 2, 1)
+        self.head = nn.Conv2d(widths[-1], objects + 1 + objects * keypoints * 2, 1)
 
     def forward(self, x):
-        f = self.design(x)
-        return self.seg_head(f), self.vec_head(f)
+        out = self.head(self.design(x))
+        return out[:, :self.classes], out[:, self.classes:]
 
 
 def smooth_l1(x):

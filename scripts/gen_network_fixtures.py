@@ -52,6 +52,7 @@ import os
 import sys
 
 import torch
+import torch.nn as nn
 import torch.nn.functional as F
 from safetensors.torch import save_file
 
@@ -473,7 +474,7 @@ def keypoint_nets():
     keypoint_net("keypoint_voting_pyramid", keypoint.Pyramid(2, 16, 16, 4),
                  ["design.backbone.stem.conv.weight", "design.backbone.stages.0.blocks.1.conv2.weight",
                   "design.down.2.conv.weight", "design.levels.0.bn.weight", "design.up.0.up.weight",
-                  "design.up.1.up.bias", "seg_head.weight", "vec_head.weight", "vec_head.bias"],
+                  "design.up.1.up.bias", "head.weight", "head.bias"],
                  {"pyramid_width": 16, "decoder_width": 16}, 2, 32, 32, "train")
     widths = [32, 16, 16, 8, 8]
     # Train-mode batch norm over two frames' dilated ResNet-18 loses three
@@ -481,8 +482,95 @@ def keypoint_nets():
     keypoint_net("keypoint_voting_pvnet", keypoint.Pvnet(2, widths, 4),
                  ["design.backbone.conv1.weight", "design.backbone.layer2.0.downsample.0.weight",
                   "design.backbone.layer1.1.conv2.weight", "design.stages.0.convs.0.bn.weight",
-                  "design.stages.3.convs.0.conv.weight", "seg_head.bias", "vec_head.weight"],
+                  "design.stages.3.convs.0.conv.weight", "head.bias", "head.weight"],
                  {"pvnet_widths": widths}, 2, 32, 40, "eval")
+
+
+class CleanPvnet(nn.Module):
+    """PVNet's ResNet-18 network in clean-pvnet's own module layout (its
+    `lib/networks/pvnet/resnet18.py`, written again here): the attribute
+    names, and so the state-dict keys and shapes, of its released
+    checkpoints. `resnet18_8s` is its ResNet-18 at output stride 8 (every
+    block of layer3 and layer4 dilated) whose `fc` is the 3x3 Conv-BN-ReLU;
+    `conv8s`, `conv4s`, `conv2s` and `convraw` run on the concatenation of
+    the upsampled map and a skip, `convraw`'s last 1x1 convolution giving
+    the classes then the vectors."""
+
+    def __init__(self, ver_dim, seg_dim, fcdim=256, s8dim=128, s4dim=64, s2dim=32, raw_dim=32):
+        super().__init__()
+        self.seg_dim = seg_dim
+        r = keypoint.ResNet18Os8()
+        r.fc = nn.Sequential(nn.Conv2d(512, fcdim, 3, 1, 1, bias=False), nn.BatchNorm2d(fcdim), nn.ReLU())
+        self.resnet18_8s = r
+
+        def cbl(cin, cout):
+            return [nn.Conv2d(cin, cout, 3, 1, 1, bias=False), nn.BatchNorm2d(cout), nn.LeakyReLU(0.1)]
+
+        self.conv8s = nn.Sequential(*cbl(128 + fcdim, s8dim))
+        self.conv4s = nn.Sequential(*cbl(64 + s8dim, s4dim))
+        self.conv2s = nn.Sequential(*cbl(64 + s4dim, s2dim))
+        self.convraw = nn.Sequential(*cbl(3 + s2dim, raw_dim), nn.Conv2d(raw_dim, seg_dim + ver_dim, 1))
+        self.up = nn.UpsamplingBilinear2d(scale_factor=2)
+
+    def forward(self, x):
+        r = self.resnet18_8s
+        x2s = F.relu(r.bn1(r.conv1(x)))
+        x4s = r.layer1(F.max_pool2d(x2s, 3, 2, 1))
+        x8s = r.layer2(x4s)
+        xfc = r.fc(r.layer4(r.layer3(x8s)))
+        fm = self.up(self.conv8s(torch.cat([xfc, x8s], 1)))
+        fm = self.up(self.conv4s(torch.cat([fm, x4s], 1)))
+        fm = self.up(self.conv2s(torch.cat([fm, x2s], 1)))
+        out = self.convraw(torch.cat([fm, x], 1))
+        return out[:, :self.seg_dim], out[:, self.seg_dim:]
+
+
+def pvnet_released():
+    """clean-pvnet's LINEMOD network (2 classes, 9 keypoints), its forward
+    outputs only: PyTorch's float32 within 2e-5 of float64 and a 1e-6
+    jitter of the input moving no output by more than 1e-4 (as `reference`
+    requires)."""
+    net = CleanPvnet(ver_dim=18, seg_dim=2).eval()
+    entries = fill(net)
+
+    def outputs(dtype, rgb):
+        n = copy.deepcopy(net).to(dtype)
+        with torch.no_grad():
+            seg, vectors = n(rgb.to(dtype))
+        return {"eval.seg": seg, "eval.vectors": vectors}
+
+    for seed in range(20):
+        rgb = rand(torch.Generator().manual_seed(seed), 1, 3, 48, 64)
+        ref = outputs(torch.float64, rgb)
+        f32 = outputs(torch.float32, rgb)
+        noise = torch.randn(rgb.shape, generator=torch.Generator().manual_seed(99), dtype=torch.float64)
+        jit = outputs(torch.float64, rgb.double() * (1 + 1e-6 * noise))
+        e32 = max(rel(f32[k], ref[k]) for k in ref)
+        ejit = max(rel(jit[k], ref[k]) for k in ref)
+        if e32 < 2e-5 and ejit < 1e-4:
+            save("pvnet_released", entries, {"keypoints": 9, "objects": 1},
+                 (seed, {"rgb": rgb}, ref, ("eval", "eval"), (e32, ejit)))
+            container(net)
+            return
+        print(f"  seed {seed}: float32 {e32:.1e}, jitter {ejit:.1e}: skipped")
+    raise SystemExit("no well-conditioned input")
+
+
+def container(net):
+    """`pvnet_checkpoint.pth`: a checkpoint as clean-pvnet's trainer saves
+    it (`net`, `optim`, `scheduler`, `recorder`, `epoch`), its `net` cut to
+    the stem so that the file stays small."""
+    stem = {k: v.clone() for k, v in net.state_dict().items()
+            if k.startswith(("resnet18_8s.conv1.", "resnet18_8s.bn1."))}
+    # The optimiser's state, from one step on a copy of the stem.
+    params = [p for k, p in copy.deepcopy(net).named_parameters() if k in stem]
+    optim = torch.optim.Adam(params, lr=1e-3)
+    for p in params:
+        p.grad = torch.ones_like(p)
+    optim.step()
+    scheduler = torch.optim.lr_scheduler.MultiStepLR(optim, milestones=[20, 40, 60], gamma=0.5)
+    torch.save({"net": stem, "optim": optim.state_dict(), "scheduler": scheduler.state_dict(),
+                "recorder": {"step": 100}, "epoch": 239}, os.path.join(OUT, "pvnet_checkpoint.pth"))
 
 
 def center_batch(gen, b, h, w, objects, m):
@@ -666,7 +754,8 @@ def three_stream_seg():
 def main():
     torch.manual_seed(0)
     for build in (rgbd_classifier, rgbd_unet, densefusion_net, keypoint_nets, center_net,
-                  multitask_net, three_stream_seg, three_stream_pose, densefusion_released):
+                  multitask_net, three_stream_seg, three_stream_pose, densefusion_released,
+                  pvnet_released):
         build()
 
 

@@ -334,7 +334,7 @@ batch_size = 2
     prediction: "results.csv",
     predicted: &["pose estimates written"],
     info: &["--classes", "13"],
-    info_has: &["keypoint-voting:", "vec_head.weight"],
+    info_has: &["keypoint-voting:", "head.weight"],
 };
 
 #[test]

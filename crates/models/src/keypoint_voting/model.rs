@@ -5,7 +5,9 @@ use burn::module::Module;
 use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 use posekit_nn::ConfigError;
-use posekit_nn::backbones::{ResNet, ResNetConfig, ResNetDepth, ResNetV2, ResNetV2Config};
+use posekit_nn::backbones::{
+    DilationRule, ResNet, ResNetConfig, ResNetDepth, ResNetV2, ResNetV2Config,
+};
 use posekit_nn::blocks::{
     Activation, ConvNormAct, ConvNormActConfig, DecoderStage, DecoderStageConfig, ResizeMode,
     UpBlock, Upsampling, resize,
@@ -30,7 +32,13 @@ pub enum PyramidSource {
 pub enum KeypointBackbone {
     /// The paper's ResNet-50 v2 feature pyramid.
     ResNet50V2Pyramid,
-    /// PVNet's ResNet-18 design (the baseline).
+    /// PVNet's ResNet-18 design (the baseline), layer for layer as
+    /// clean-pvnet builds it: ResNet-18 at output stride 8 with every block
+    /// of `layer3` and `layer4` dilated, a 3×3 Conv-BN-ReLU, and three
+    /// ×2 bilinear upsamplings with aligned corners (torch's
+    /// `UpsamplingBilinear2d`), each after a Conv-BN-LeakyReLU over the
+    /// concatenated skip; its released checkpoints load with
+    /// [`KeypointVoting::torch_layout`](posekit_nn::weights::TorchWeights).
     PvnetResNet18,
 }
 
@@ -210,10 +218,12 @@ impl KeypointDesign {
 pub struct KeypointVoting {
     /// The feature network.
     pub design: KeypointDesign,
-    /// Class logits, 1×1.
-    pub seg_head: Conv2d,
-    /// Direction vectors, 1×1, linear.
-    pub vec_head: Conv2d,
+    /// One linear 1×1 convolution to the class logits (the first `m + 1`
+    /// channels) and the direction vectors (the other `m·k·2`), as PVNet's
+    /// last layer.
+    pub head: Conv2d,
+    #[module(skip)]
+    num_classes: usize,
     #[module(skip)]
     num_keypoints: usize,
 }
@@ -313,12 +323,13 @@ impl KeypointVotingConfig {
             KeypointBackbone::PvnetResNet18 => {
                 let backbone = ResNetConfig::new(ResNetDepth::R18)
                     .with_replace_stride_with_dilation([false, true, true])
+                    .with_dilation_rule(DilationRule::EveryBlock)
                     .init(device);
                 let [fc, s8, s4, s2, raw] = self.pvnet_widths;
                 let stage = |cin: usize, skip: usize, cout: usize| {
                     DecoderStageConfig::new(cin, skip, cout)
                         .with_upsampling(Upsampling::Interpolate {
-                            mode: ResizeMode::Bilinear,
+                            mode: ResizeMode::BilinearAlignCorners,
                         })
                         .with_convs(1)
                         .with_activation(Activation::LeakyRelu { slope: 0.1 })
@@ -339,8 +350,8 @@ impl KeypointVotingConfig {
         };
         KeypointVoting {
             design,
-            seg_head: head(width, self.num_objects + 1, device),
-            vec_head: head(width, self.vector_channels(), device),
+            head: head(width, self.num_objects + 1 + self.vector_channels(), device),
+            num_classes: self.num_objects + 1,
             num_keypoints: self.num_keypoints,
         }
     }
@@ -352,15 +363,70 @@ impl KeypointVoting {
     ///   coarsest level; PVNet's: 8)
     /// - output: `seg` `[B, m + 1, H, W]`, `vectors` `[B, m·k·2, H, W]`
     pub fn forward(&self, x: Tensor<4>) -> KeypointVotingOutput {
+        self.heads(self.features(x))
+    }
+
+    /// The full-resolution feature map `[B, C, H, W]` the head reads, of
+    /// input `[B, 3, H, W]`: what every loss term's gradient flows through.
+    pub fn features(&self, x: Tensor<4>) -> Tensor<4> {
         let [_, _, h, w] = x.dims();
         let features = self.design.forward(x);
         // The transposed convolutions give exactly 4× the 1/4 map; a size
         // that is not a multiple of 4 is matched here.
-        let features = resize(features, [h, w], ResizeMode::Bilinear);
+        resize(features, [h, w], ResizeMode::Bilinear)
+    }
+
+    /// The class logits and vectors of feature map `features`
+    /// ([`Self::features`]).
+    pub fn heads(&self, features: Tensor<4>) -> KeypointVotingOutput {
+        let out = self.head.forward(features);
+        let c = out.dims()[1];
         KeypointVotingOutput {
-            seg: self.seg_head.forward(features.clone()),
-            vectors: self.vec_head.forward(features),
+            seg: out.clone().narrow(1, 0, self.num_classes),
+            vectors: out.narrow(1, self.num_classes, c - self.num_classes),
             num_keypoints: self.num_keypoints,
+        }
+    }
+}
+
+/// clean-pvnet's checkpoint keys (`Resnet18.state_dict()`, under `net` in
+/// the `.pth` files its trainer saves) on the PVNet design's paths.
+fn pvnet_remap() -> Vec<(String, String)> {
+    let mut remap: Vec<(String, String)> = vec![
+        // The 3×3 Conv-BN-ReLU after layer4 sits in the backbone's `fc`.
+        (r"^resnet18_8s\.fc\.0\.".into(), "design.fc.conv.".into()),
+        (r"^resnet18_8s\.fc\.1\.".into(), "design.fc.bn.".into()),
+        (r"^resnet18_8s\.".into(), "design.backbone.".into()),
+    ];
+    // Each upsampling stage's Conv-BN-LeakyReLU, at 1/8, 1/4, 1/2 and 1/1.
+    for (i, stage) in ["conv8s", "conv4s", "conv2s", "convraw"].iter().enumerate() {
+        remap.push((
+            format!(r"^{stage}\.0\."),
+            format!("design.stages.{i}.convs.0.conv."),
+        ));
+        remap.push((
+            format!(r"^{stage}\.1\."),
+            format!("design.stages.{i}.convs.0.bn."),
+        ));
+    }
+    // The last 1×1 convolution, classes then vectors.
+    remap.push((r"^convraw\.3\.".into(), "head.".into()));
+    remap.extend(ResNet::torch_remap());
+    remap
+}
+
+/// PVNet's released checkpoints (clean-pvnet's LINEMOD models, 2 classes
+/// and 9 keypoints: `KeypointVotingConfig::new(1).with_num_keypoints(9)`
+/// with [`KeypointBackbone::PvnetResNet18`]) load as they are: their keys
+/// map onto the PVNet design's paths, and a `.pth` file's state dict is
+/// under [`LoadOptions::top_level_key`](posekit_nn::weights::LoadOptions)
+/// `"net"`. Keys in posekit's own layout (the paper's pyramid, or a twin
+/// named as posekit names its fields) load unchanged.
+impl posekit_nn::weights::TorchWeights for KeypointVoting {
+    fn torch_layout() -> posekit_nn::weights::TorchLayout {
+        posekit_nn::weights::TorchLayout {
+            remap: pvnet_remap(),
+            contiguous_indices: false,
         }
     }
 }

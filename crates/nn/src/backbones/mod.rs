@@ -7,7 +7,7 @@ pub mod resnet_v2;
 pub mod vgg;
 
 pub use efficientnet::{EfficientNet, EfficientNetConfig, EfficientNetVariant};
-pub use resnet::{ResNet, ResNetConfig, ResNetDepth};
+pub use resnet::{DilationRule, ResNet, ResNetConfig, ResNetDepth};
 pub use resnet_v2::{ResNetV2, ResNetV2Config};
 pub use vgg::{
     SsdVggBase, SsdVggBaseConfig, SsdVggFeatures, Vgg, VggConfig, VggDepth, VggFeatures,

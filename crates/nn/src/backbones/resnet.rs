@@ -12,7 +12,8 @@
 //! basic block dilates both of its 3×3 convolutions (padding = dilation), the
 //! form DenseFusion's PSPNet ResNet-18 uses, so ResNet-18/34 also reach output
 //! stride 8. The first block of a dilated stage keeps the previous dilation,
-//! as torchvision's `_make_layer` does for bottlenecks.
+//! as torchvision's `_make_layer` does for bottlenecks, unless
+//! [`DilationRule::EveryBlock`] dilates it too (clean-pvnet's ResNet).
 
 use crate::conv::{Conv2d, resnet_conv};
 use crate::ops::{batch_norm, batch_norm_relu, max_pool2d};
@@ -61,6 +62,18 @@ impl ResNetDepth {
     }
 }
 
+/// Which blocks of a stage that trades its stride for dilation are dilated.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum DilationRule {
+    /// torchvision's: the first block keeps the previous stage's dilation,
+    /// the others take the new one.
+    Torchvision,
+    /// Every block takes the new dilation, the first included (clean-pvnet's
+    /// ResNet for PVNet, which dilates a stage once it has reached its
+    /// output stride).
+    EveryBlock,
+}
+
 /// Configuration of [`ResNet`].
 #[derive(Config, Debug)]
 pub struct ResNetConfig {
@@ -71,6 +84,9 @@ pub struct ResNetConfig {
     /// gives output stride 8.
     #[config(default = "[false, false, false]")]
     pub replace_stride_with_dilation: [bool; 3],
+    /// Which blocks of a dilated stage are dilated.
+    #[config(default = "DilationRule::Torchvision")]
+    pub dilation_rule: DilationRule,
     /// Input channels (3 for RGB; torchvision fixes 3).
     #[config(default = 3)]
     pub in_channels: usize,
@@ -130,8 +146,12 @@ impl ResNetConfig {
             let out = planes * self.depth.expansion();
             let mut layer = Vec::with_capacity(blocks);
             for b in 0..blocks {
+                let first = match self.dilation_rule {
+                    DilationRule::Torchvision => previous_dilation,
+                    DilationRule::EveryBlock => dilation,
+                };
                 let (s, d, cin) = if b == 0 {
-                    (stride, previous_dilation, inplanes)
+                    (stride, first, inplanes)
                 } else {
                     (1, dilation, out)
                 };

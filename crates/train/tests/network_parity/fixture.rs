@@ -126,6 +126,20 @@ impl Fixture {
             .unwrap_or_else(|| panic!("{}: meta {key}", self.name))
     }
 
+    /// The formula's values of weight `key`.
+    pub fn weight(&self, key: &str) -> &[f32] {
+        self.weights
+            .iter()
+            .find(|(k, _, _)| k == key)
+            .map(|(_, _, v)| v.as_slice())
+            .unwrap_or_else(|| panic!("{}: no weight {key}", self.name))
+    }
+
+    /// The path of fixture file `file` (beside the fixtures' `.safetensors`).
+    pub fn file(file: &str) -> PathBuf {
+        fixture_dir().join(file)
+    }
+
     /// The weights, under the twin's keys, in a temporary `.safetensors`.
     pub fn weights(&self) -> tempfile::TempPath {
         self.weights_file(None)

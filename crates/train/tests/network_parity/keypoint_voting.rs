@@ -3,7 +3,10 @@
 //! with the task's loss (Eq. 7: cross-entropy, vector field, voting).
 
 use burn::tensor::Device;
-use posekit_models::keypoint_voting::{KeypointBackbone, KeypointVoting, KeypointVotingConfig};
+use posekit_models::keypoint_voting::{
+    KeypointBackbone, KeypointDesign, KeypointVoting, KeypointVotingConfig,
+};
+use posekit_nn::weights::{LoadOptions, TorchWeights};
 use posekit_train::tasks::keypoint_voting::{KeypointBatch, KeypointLossConfig, keypoint_loss};
 
 use crate::fixture::{Fixture, TOLERANCE, twin_layout};
@@ -93,4 +96,90 @@ fn one_weight_off_by_1e_3_is_caught() {
             assert!(err > TOLERANCE, "{name} {key}: {err:e}");
         }
     })
+}
+
+/// clean-pvnet's LINEMOD network: one object, 9 keypoints, its widths.
+fn released_pvnet(device: &Device) -> KeypointVoting {
+    KeypointVotingConfig::new(1)
+        .with_num_keypoints(9)
+        .with_backbone(KeypointBackbone::PvnetResNet18)
+        .init(device)
+}
+
+#[test]
+fn pvnet_released_checkpoints_load_as_they_are() {
+    crate::fixture::on_both_kernels(|| {
+        // Weights under clean-pvnet's own keys (`resnet18_8s.layer3.0.conv1`,
+        // `conv8s.0`, `convraw.3`, …), through the network's own layout.
+        let fx = Fixture::load("pvnet_released");
+        let device = Device::flex();
+        let mut net = released_pvnet(&device);
+        let report = net
+            .load_torch(&fx.weights(), &LoadOptions::default())
+            .unwrap();
+        assert!(
+            report.missing.is_empty() && report.unused.is_empty(),
+            "{report}"
+        );
+        let out = net.forward(fx.float("input.rgb", &device));
+        fx.check("eval.seg", out.seg);
+        fx.check("eval.vectors", out.vectors);
+        fx.assert_all_checked();
+    })
+}
+
+#[test]
+fn a_pvnet_checkpoint_file_as_its_trainer_saves_it_loads_from_net() {
+    // clean-pvnet's trainer saves `{net, optim, scheduler, recorder,
+    // epoch}`; this one's `net` holds the stem alone.
+    let fx = Fixture::load("pvnet_released");
+    let device = Device::flex();
+    let mut net = released_pvnet(&device);
+    let options = LoadOptions {
+        allow_missing: true,
+        top_level_key: Some("net".into()),
+    };
+    let report = net
+        .load_torch(&Fixture::file("pvnet_checkpoint.pth"), &options)
+        .unwrap();
+    let mut applied = report.applied.clone();
+    applied.sort();
+    assert_eq!(
+        applied,
+        [
+            "design.backbone.bn1.beta",
+            "design.backbone.bn1.gamma",
+            "design.backbone.bn1.running_mean",
+            "design.backbone.bn1.running_var",
+            "design.backbone.conv1.weight",
+        ],
+        "{report}"
+    );
+    assert!(report.unused.is_empty(), "{report}");
+    let KeypointDesign::Pvnet(p) = &net.design else {
+        panic!("the PVNet design");
+    };
+    let loaded: Vec<f32> = p
+        .backbone
+        .conv1
+        .weight
+        .val()
+        .into_data()
+        .try_to_vec()
+        .unwrap();
+    let gamma: Vec<f32> = p.backbone.bn1.gamma.val().into_data().try_to_vec().unwrap();
+    for (ours, key) in [
+        (loaded, "resnet18_8s.conv1.weight"),
+        (gamma, "resnet18_8s.bn1.weight"),
+    ] {
+        let want = fx.weight(key);
+        assert_eq!(ours.len(), want.len(), "{key}");
+        let equal = ours.iter().zip(want).filter(|(a, b)| a == b).count();
+        assert_eq!(
+            equal,
+            want.len(),
+            "{key}: {equal} of {} values as saved",
+            want.len()
+        );
+    }
 }
