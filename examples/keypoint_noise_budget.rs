@@ -5,14 +5,16 @@
 //! frame's own 640×480), at several network input sizes.
 //!
 //! ```text
-//! cargo run --release --example keypoint_noise_budget
+//! cargo run --release --example keypoint_noise_budget [-- --linemod OBJECT]
 //! ```
 //!
 //! No network is involved: this is the ceiling any keypoint network reaches
 //! at a given keypoint error, so it says which input size a target needs.
-//! It renders the test split of `train_keypoint_voting` (same scenes and
-//! seed) under `target/posekit-examples/keypoint-noise-budget/` and writes
-//! `report.md` there.
+//! It renders the test split of `train_keypoint_voting -- --classic` (same
+//! scenes and seed), or with `--linemod OBJECT` that of the example's
+//! LINEMOD regime for that object (its 640×480 frames, that object alone
+//! scored), under `target/posekit-examples/keypoint-noise-budget/` and
+//! writes `report.md` there.
 
 mod common;
 
@@ -29,12 +31,26 @@ use posekit_train::tasks::keypoint_voting::{
 };
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 
-/// `train_keypoint_voting`'s test split.
+/// `train_keypoint_voting -- --classic`'s test split.
 const TEST: SplitSpec<'static> = SplitSpec {
     name: "test",
     scenes: 6,
     seed: 43,
 };
+
+/// `train_keypoint_voting`'s test split in the LINEMOD regime.
+const LINEMOD_TEST: SplitSpec<'static> = SplitSpec {
+    name: "test",
+    scenes: 10,
+    seed: 43,
+};
+
+#[derive(clap::Parser)]
+struct Cli {
+    /// The LINEMOD regime's test frames of this object instead.
+    #[arg(long)]
+    linemod: Option<String>,
+}
 
 /// Keypoint noise, pixels of the network input.
 const SIGMAS: [f64; 7] = [0.0, 0.1, 0.25, 0.5, 1.0, 2.0, 4.0];
@@ -87,22 +103,53 @@ fn main() {
 }
 
 fn run() -> Result<(), Box<dyn std::error::Error>> {
+    let cli = <Cli as clap::Parser>::parse();
     let root = common::output_dir("keypoint-noise-budget");
     let data = root.join("data");
-    let base = SynthConfig {
-        frames_per_scene: 10,
-        ..SynthConfig::default()
+    let (base, split, inputs, flag) = match &cli.linemod {
+        Some(object) => (
+            SynthConfig {
+                frames_per_scene: 10,
+                ..SynthConfig::linemod(object)
+            },
+            LINEMOD_TEST,
+            &INPUTS[2..],
+            format!(" -- --linemod {object}"),
+        ),
+        None => (
+            SynthConfig {
+                frames_per_scene: 10,
+                ..SynthConfig::default()
+            },
+            TEST,
+            &INPUTS[..],
+            String::new(),
+        ),
     };
-    write_splits(&data, &base, &[TEST])?;
-    let class_ids = BopDataset::open(&data)?.object_ids();
+    common::fresh_dir(&data)?;
+    write_splits(&data, &base, &[split])?;
+    let ds = BopDataset::open(&data)?;
+    let class_ids = match &cli.linemod {
+        Some(object) => {
+            let catalog = ds.catalog()?.unwrap_or_default();
+            let id = catalog
+                .names
+                .iter()
+                .find(|(_, n)| *n == object)
+                .map(|(&id, _)| id)
+                .ok_or_else(|| format!("--linemod {object}: no built-in object of that name"))?;
+            vec![id]
+        }
+        None => ds.object_ids(),
+    };
     let settings = KeypointVotingRun::cpu_tiny().keypoints;
     let mut md = String::new();
     writeln!(
         md,
-        "# Keypoint precision the keypoint-voting targets need\n\n`cargo run --release --example keypoint_noise_budget`: EPnP on the ground-truth keypoints ({} per object, the run's choice) of `train_keypoint_voting`'s test split, each moved by N(0, σ²) pixels of the network input; one instance per object and frame.\n",
+        "# Keypoint precision the keypoint-voting targets need\n\n`cargo run --release --example keypoint_noise_budget{flag}`: EPnP on the ground-truth keypoints ({} per object, the run's choice) of `train_keypoint_voting`'s test split, each moved by N(0, σ²) pixels of the network input; one instance per object and frame.\n",
         settings.num_keypoints
     )?;
-    for (width, height) in INPUTS {
+    for &(width, height) in inputs {
         let input = KeypointInputConfig { width, height };
         let set = KeypointDataset::from_bop(&data, "test", &class_ids, &settings, &input)?;
         let mut pixels: Vec<usize> = set

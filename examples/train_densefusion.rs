@@ -121,14 +121,6 @@ fn row(name: &str, r: &PoseRow) -> String {
 /// One figure of a pooled row.
 type Figure = fn(&PoseRow) -> f64;
 
-/// Mean ± half the range of `v`.
-fn mean_spread(v: &[f64]) -> (f64, f64) {
-    let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
-    let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
-    let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    (mean, (hi - lo) / 2.0)
-}
-
 fn run() -> Result<(), Box<dyn std::error::Error>> {
     let args = args()?;
     let root = common::output_dir("densefusion");
@@ -229,7 +221,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             ];
             let mut cells = Vec::new();
             for (figure, f) in figures {
-                let (mean, spread) = mean_spread(&rows.iter().map(f).collect::<Vec<_>>());
+                let (mean, spread) = common::mean_spread(&rows.iter().map(f).collect::<Vec<_>>());
                 headline.set(format!("{key}.{figure}_mean"), mean);
                 headline.set(format!("{key}.{figure}_spread"), spread);
                 cells.push(format!("{mean:.1} ± {spread:.1}"));

@@ -208,6 +208,14 @@ pub fn write_test_csv(run_dir: &Path, rows: &[posekit_data::bop::BopResult]) -> 
     )?)
 }
 
+/// Mean ± half the range of `v`.
+pub fn mean_spread(v: &[f64]) -> (f64, f64) {
+    let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    (mean, (hi - lo) / 2.0)
+}
+
 /// Removes `dir` if it exists, so that a run starts from nothing.
 pub fn fresh_dir(dir: &Path) -> Result {
     if dir.exists() {

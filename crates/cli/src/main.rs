@@ -360,6 +360,11 @@ struct EvalArgs {
     /// Also plot accuracy vs. threshold (ADD-S and ADD(-S), 0–10 cm) as PNG.
     #[arg(long)]
     plot: Option<PathBuf>,
+    /// Score only these objects' ground truth (ids, comma-separated): the
+    /// LINEMOD protocol, where one network estimates one object and the
+    /// others in the frame are clutter. Default: every object.
+    #[arg(long, value_delimiter = ',')]
+    objects: Vec<u32>,
     /// Exit 0 even when no estimate matched a ground-truth instance (by
     /// default that exits with status 3: an empty results file, or ids of
     /// another dataset, would otherwise read as a real 0 % result).

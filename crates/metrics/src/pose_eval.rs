@@ -203,7 +203,7 @@ impl PoseEvaluator {
 }
 
 /// Median (NaN for an empty list; infinities sort last).
-fn median(values: &[f64]) -> f64 {
+pub fn median(values: &[f64]) -> f64 {
     if values.is_empty() {
         return f64::NAN;
     }

@@ -100,6 +100,20 @@ pub fn evaluate_results(
     results: &Path,
     config: PoseMetricsConfig,
 ) -> Result<Evaluation> {
+    evaluate_results_of(data, split, results, config, None)
+}
+
+/// [`evaluate_results`] on the ground truth of the objects `objects` only
+/// (`None`: every object). The LINEMOD protocol scores the one object a
+/// network estimates; the other objects of its frames are clutter, and an
+/// estimate of one of them counts as unmatched.
+pub fn evaluate_results_of(
+    data: &Path,
+    split: &str,
+    results: &Path,
+    config: PoseMetricsConfig,
+    objects: Option<&[u32]>,
+) -> Result<Evaluation> {
     let ds = BopDataset::open(data)?;
     let estimates = read_results_csv(results)?;
     let mut by_key: BTreeMap<(u32, u32, u32), Vec<&BopResult>> = BTreeMap::new();
@@ -144,6 +158,9 @@ pub fn evaluate_results(
                 by_obj.entry(e.obj_id).or_default().push(pose);
             }
             for (obj_id, gts) in by_obj {
+                if objects.is_some_and(|o| !o.contains(&obj_id)) {
+                    continue;
+                }
                 if evaluator.model(obj_id).is_none() {
                     evaluator.add_object(obj_id, load_object_model(&ds, obj_id)?);
                 }
@@ -183,7 +200,10 @@ pub fn evaluate_results(
     if errors.is_empty() {
         return Err(TrainError::EmptyData {
             path: data.join(split),
-            reason: "no ground-truth instances".into(),
+            reason: match objects {
+                Some(o) => format!("no ground-truth instances of objects {o:?}"),
+                None => "no ground-truth instances".into(),
+            },
         });
     }
     let report = evaluator.compute().map_err(|e| TrainError::Config {

@@ -48,10 +48,17 @@ pub fn eval(args: EvalArgs) -> Result<ExitCode, Failure> {
         results,
         json,
         plot,
+        objects,
         allow_unmatched,
     } = args;
-    let eval =
-        posekit_train::evaluate::evaluate_results(&data, &split, &results, Default::default())?;
+    let only = (!objects.is_empty()).then_some(objects.as_slice());
+    let eval = posekit_train::evaluate::evaluate_results_of(
+        &data,
+        &split,
+        &results,
+        Default::default(),
+        only,
+    )?;
     say!("{}", eval.report.to_markdown());
     say!(
         "estimates: {} matched a ground-truth instance, {} matched none; ground truth: {} of {} instances missed",

@@ -24,6 +24,11 @@ pub struct KeypointInference {
     /// Refine EPnP's pose by Levenberg–Marquardt weighted with each
     /// keypoint's vote covariance. \[PAPER\] no refinement: off.
     pub refine: bool,
+    /// Vote over the largest 8-connected region of a class's pixels only
+    /// (one instance per class, as in LINEMOD's frames): stray pixels of the
+    /// class elsewhere in the frame then cast no votes. \[EXT\]; \[PAPER\]
+    /// every pixel of the class: off.
+    pub largest_region: bool,
 }
 
 impl Default for KeypointInference {
@@ -34,6 +39,7 @@ impl Default for KeypointInference {
             inlier_cos_threshold: 0.99,
             max_rounds: 20,
             refine: false,
+            largest_region: false,
         }
     }
 }
@@ -77,6 +83,42 @@ pub struct KeypointPose {
     pub mask_pixels: usize,
     /// Mean inlier share of the votes, a confidence in `[0, 1]`.
     pub score: f64,
+}
+
+/// Clears every pixel of `mask` (`w × h`, row-major) outside its largest
+/// 8-connected region.
+pub(crate) fn keep_largest_region(mask: &mut [bool], w: usize, h: usize) {
+    let (Ok(wu), Ok(hu)) = (u32::try_from(w), u32::try_from(h)) else {
+        return;
+    };
+    let Some(img) = image::GrayImage::from_raw(
+        wu,
+        hu,
+        mask.iter().map(|&m| if m { 255 } else { 0 }).collect(),
+    ) else {
+        return;
+    };
+    let labels = imageproc::region_labelling::connected_components(
+        &img,
+        imageproc::region_labelling::Connectivity::Eight,
+        image::Luma([0u8]),
+    );
+    let mut sizes: std::collections::HashMap<u32, usize> = std::collections::HashMap::new();
+    for p in labels.pixels().filter(|p| p.0[0] > 0) {
+        *sizes.entry(p.0[0]).or_default() += 1;
+    }
+    // The largest region; the lowest label among equals, so the choice
+    // does not depend on the map's order.
+    let Some(best) = sizes
+        .iter()
+        .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0)))
+        .map(|(&label, _)| label)
+    else {
+        return;
+    };
+    for (m, p) in mask.iter_mut().zip(labels.pixels()) {
+        *m = p.0[0] == best;
+    }
 }
 
 /// The network's outputs for one image on the host.
@@ -126,7 +168,10 @@ pub fn estimate_poses(
         .iter()
         .enumerate()
         .map(|(c, kps3)| {
-            let mask: Vec<bool> = arg.iter().map(|&a| a == c + 1).collect();
+            let mut mask: Vec<bool> = arg.iter().map(|&a| a == c + 1).collect();
+            if config.largest_region {
+                keep_largest_region(&mut mask, w, h);
+            }
             let pixels = mask.iter().filter(|&&m| m).count();
             if pixels < config.min_mask_pixels {
                 return Err(NotFound::MaskTooSmall {

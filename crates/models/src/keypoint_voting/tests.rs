@@ -56,9 +56,12 @@ fn the_literal_reading_runs_only_the_first_resnet_stage() {
     };
     assert_eq!(p.backbone.stages.len(), 1);
     assert_eq!(p.down.len(), 3);
-    // The paper's LINEMOD heads: 13 objects + background; 8·2·13 = 208.
-    assert_eq!(net.seg_head.weight.dims()[0], 14);
-    assert_eq!(net.vec_head.weight.dims()[0], 208);
+    // The paper's LINEMOD heads: 13 objects + background and 8·2·13 = 208
+    // vector channels, from one 1×1 convolution.
+    assert_eq!(net.head.weight.dims()[0], 14 + 208);
+    let out = net.forward(Tensor::zeros([1, 3, 64, 64], &d));
+    assert_eq!(out.seg.dims(), [1, 14, 64, 64]);
+    assert_eq!(out.vectors.dims(), [1, 208, 64, 64]);
 }
 
 #[test]
@@ -80,4 +83,22 @@ fn bad_configs_name_their_field() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("level_kernel"));
+}
+
+#[test]
+fn the_largest_region_keeps_one_8_connected_blob() {
+    use crate::keypoint_voting::decode::keep_largest_region;
+    // 6×4: a 5-pixel diagonal blob (8-connected only) and a 4-pixel square.
+    let rows = ["#...##", ".#..##", "..#...", "...##."];
+    let mut mask: Vec<bool> = rows.concat().chars().map(|c| c == '#').collect();
+    keep_largest_region(&mut mask, 6, 4);
+    let kept: String = mask.iter().map(|&m| if m { '#' } else { '.' }).collect();
+    assert_eq!(kept, ["#.....", ".#....", "..#...", "...##."].concat());
+    // Two equal blobs: the first in reading order stays; nothing stays empty.
+    let mut tie: Vec<bool> = "##..##".chars().map(|c| c == '#').collect();
+    keep_largest_region(&mut tie, 6, 1);
+    assert_eq!(tie, [true, true, false, false, false, false]);
+    let mut none = vec![false; 6];
+    keep_largest_region(&mut none, 3, 2);
+    assert_eq!(none, vec![false; 6]);
 }

@@ -539,7 +539,30 @@ impl Trainer {
             },
             &series,
         )?;
-        if let Some((name, _)) = metric {
+        // The selection metric in `validation.png`, every metric in its
+        // own `validation-NAME.png`.
+        let names: std::collections::BTreeSet<&str> = state
+            .epochs
+            .iter()
+            .flat_map(|e| e.valid.keys().map(String::as_str))
+            .collect();
+        let plots = metric
+            .map(|(name, _)| (name, "validation.png".to_string()))
+            .into_iter()
+            .chain(names.into_iter().map(|n| {
+                let stem: String = n
+                    .chars()
+                    .map(|c| {
+                        if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                            c
+                        } else {
+                            '_'
+                        }
+                    })
+                    .collect();
+                (n, format!("validation-{stem}.png"))
+            }));
+        for (name, file) in plots {
             let points: Vec<(f64, f64)> = state
                 .epochs
                 .iter()
@@ -547,7 +570,7 @@ impl Trainer {
                 .collect();
             if !points.is_empty() {
                 line_plot(
-                    &self.run.file("validation.png"),
+                    &self.run.file(&file),
                     &PlotSpec {
                         title: &format!("validation {name}"),
                         x_label: "epoch",

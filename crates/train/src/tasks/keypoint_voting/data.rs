@@ -2,7 +2,7 @@ use std::path::Path;
 
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use image::{Luma, Rgb, RgbImage};
-use imageproc::geometric_transformations::{Border, Interpolation, Projection, warp};
+use imageproc::geometric_transformations::{Border, Interpolation, Projection, warp_into};
 use nalgebra::{Point2, Point3};
 use posekit_data::augment::{PhotometricConfig, photometric};
 use posekit_data::bop::{BopDataset, Frame};
@@ -263,6 +263,11 @@ pub struct KeypointAugment {
     pub max_shift: f64,
     /// Colour jitter (`null` = off). \[EXT\]
     pub color: Option<PhotometricConfig>,
+    /// Train on crops around one instance at the frame's own scale
+    /// (`null`: the whole frame, moved by the rotation, scale and shift
+    /// above). \[EXT\] PVNet's LINEMOD training: a crop around the object,
+    /// turned and scaled about it.
+    pub crop: Option<KeypointCrop>,
 }
 
 impl Default for KeypointAugment {
@@ -272,8 +277,105 @@ impl Default for KeypointAugment {
             scale: (0.8, 1.2),
             max_shift: 0.1,
             color: Some(PhotometricConfig::default()),
+            crop: None,
         }
     }
+}
+
+/// Training crops around an instance (PVNet's LINEMOD regime): the frame is
+/// turned by up to [`KeypointAugment::max_rotation_deg`] and scaled by
+/// [`KeypointAugment::scale`] about the centre of a randomly chosen
+/// instance's visible pixels, and a `width × height` window is cut around
+/// that centre, moved by up to `max_offset` of its size, so the object is
+/// seen at the frame's own resolution, anywhere in the window and
+/// sometimes cut by its border.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct KeypointCrop {
+    /// Window width, pixels (a multiple of 32, the network's coarsest
+    /// stride).
+    pub width: usize,
+    /// Window height, pixels (a multiple of 32).
+    pub height: usize,
+    /// Largest move of the instance's centre from the window's, as a share
+    /// of the window's size on each axis.
+    pub max_offset: f64,
+    /// Share of the crops centred anywhere in the frame instead (they show
+    /// the clutter and background a crop around the object rarely holds,
+    /// which the network meets when it runs on whole frames).
+    pub context_share: f64,
+}
+
+impl Default for KeypointCrop {
+    fn default() -> Self {
+        Self {
+            width: 128,
+            height: 128,
+            max_offset: 0.25,
+            context_share: 0.0,
+        }
+    }
+}
+
+impl KeypointCrop {
+    /// Checks the value ranges.
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
+        if self.width == 0
+            || self.height == 0
+            || !self.width.is_multiple_of(32)
+            || !self.height.is_multiple_of(32)
+        {
+            return Err(ConfigError::new(
+                "augment.crop",
+                format!(
+                    "{}×{} must be positive multiples of 32",
+                    self.width, self.height
+                ),
+            ));
+        }
+        if !(0.0..=0.5).contains(&self.max_offset) {
+            return Err(ConfigError::new(
+                "augment.crop.max_offset",
+                format!("{} must be within [0, 0.5]", self.max_offset),
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.context_share) {
+            return Err(ConfigError::new(
+                "augment.crop.context_share",
+                format!("{} must be within [0, 1]", self.context_share),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Sample `s`'s colour `rgb` (its own or jittered) and instance map warped
+/// by `proj` into a `w × h` image (bilinear and nearest, zero outside).
+fn warp_sample(
+    s: &KeypointSample,
+    rgb: &RgbImage,
+    proj: Projection,
+    (w, h): (usize, usize),
+) -> (RgbImage, Vec<u8>) {
+    let mut img = RgbImage::new(w as u32, h as u32);
+    warp_into(
+        rgb,
+        proj,
+        Interpolation::Bilinear,
+        Border::Constant(Rgb([0, 0, 0])),
+        &mut img,
+    );
+    let gray = image::GrayImage::from_raw(s.rgb.width(), s.rgb.height(), s.instance_map.clone())
+        .expect("the instance map has the image's size");
+    let mut map = image::GrayImage::new(w as u32, h as u32);
+    warp_into(
+        &gray,
+        proj,
+        Interpolation::Nearest,
+        Border::Constant(Luma([0u8])),
+        &mut map,
+    );
+    (img, map.into_raw())
 }
 
 /// A batch on the device.
@@ -302,6 +404,15 @@ pub(super) fn random_affine(
     h: usize,
     rng: &mut StdRng,
 ) -> [f64; 9] {
+    let (a, s) = random_turn(aug, rng);
+    let tx = aug.max_shift * w as f64 * rng.random_range(-1.0..=1.0);
+    let ty = aug.max_shift * h as f64 * rng.random_range(-1.0..=1.0);
+    let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
+    turn_about((cx, cy), (cx + tx, cy + ty), a, s)
+}
+
+/// A random angle (radians) and scale within `aug`'s limits.
+fn random_turn(aug: &KeypointAugment, rng: &mut StdRng) -> (f64, f64) {
     let a = aug.max_rotation_deg.to_radians() * rng.random_range(-1.0..=1.0);
     let (lo, hi) = aug.scale;
     let s = if hi > lo {
@@ -309,25 +420,72 @@ pub(super) fn random_affine(
     } else {
         lo
     };
-    let tx = aug.max_shift * w as f64 * rng.random_range(-1.0..=1.0);
-    let ty = aug.max_shift * h as f64 * rng.random_range(-1.0..=1.0);
-    let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
+    (a, s)
+}
+
+/// The 3×3 matrix (row-major) that turns by `a` and scales by `s` about
+/// source point `from` and puts it at output point `to`:
+/// `p' = R·S·(p − from) + to`.
+fn turn_about(from: (f64, f64), to: (f64, f64), a: f64, s: f64) -> [f64; 9] {
     let (c, sn) = (s * a.cos(), s * a.sin());
-    // p' = R·S·(p − c) + c + t
     [
         c,
         -sn,
-        cx + tx - c * cx + sn * cy,
+        to.0 - c * from.0 + sn * from.1,
         sn,
         c,
-        cy + ty - sn * cx - c * cy,
+        to.1 - sn * from.0 - c * from.1,
         0.0,
         0.0,
         1.0,
     ]
 }
 
-/// The batch of samples `indices`, augmented when `augment` is given.
+/// The matrix of a training crop of sample `s` (`crop`'s window; `aug`'s
+/// rotation and scale about the centre of a random instance's visible
+/// pixels, or of the frame when it has none; a random point of the frame
+/// for [`KeypointCrop::context_share`] of the crops).
+pub(super) fn random_crop(
+    s: &KeypointSample,
+    aug: &KeypointAugment,
+    crop: &KeypointCrop,
+    rng: &mut StdRng,
+) -> [f64; 9] {
+    let (w, h) = (s.rgb.width() as usize, s.rgb.height() as usize);
+    let context = crop.context_share > 0.0 && rng.random_bool(crop.context_share);
+    let centre = if context {
+        (
+            rng.random_range(0.0..w as f64),
+            rng.random_range(0.0..h as f64),
+        )
+    } else if s.instances.is_empty() {
+        ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0)
+    } else {
+        let slot = rng.random_range(1..=s.instances.len()) as u8;
+        let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
+        for (q, _) in s
+            .instance_map
+            .iter()
+            .enumerate()
+            .filter(|(_, m)| **m == slot)
+        {
+            sx += (q % w) as f64;
+            sy += (q / w) as f64;
+            n += 1;
+        }
+        (sx / n.max(1) as f64, sy / n.max(1) as f64)
+    };
+    let (a, scale) = random_turn(aug, rng);
+    let (cw, ch) = (crop.width as f64, crop.height as f64);
+    let to = (
+        (cw - 1.0) / 2.0 + crop.max_offset * cw * rng.random_range(-1.0..=1.0),
+        (ch - 1.0) / 2.0 + crop.max_offset * ch * rng.random_range(-1.0..=1.0),
+    );
+    turn_about(centre, to, a, scale)
+}
+
+/// The batch of samples `indices`, augmented when `augment` is given (with
+/// [`KeypointAugment::crop`], crops of that size; otherwise whole frames).
 pub fn make_batch(
     data: &KeypointDataset,
     indices: &[usize],
@@ -336,7 +494,11 @@ pub fn make_batch(
     device: &Device,
 ) -> KeypointBatch {
     let first = &data.samples[indices[0]].rgb;
-    let (w, h) = (first.width() as usize, first.height() as usize);
+    let crop = augment.and_then(|a| a.crop.as_ref());
+    let (w, h) = match crop {
+        Some(c) => (c.width, c.height),
+        None => (first.width() as usize, first.height() as usize),
+    };
     let (b, k) = (indices.len(), data.num_keypoints());
     let plane = w * h;
     let mut rgb = Vec::with_capacity(b * 3 * plane);
@@ -347,40 +509,45 @@ pub fn make_batch(
     let mut keypoints = vec![0f32; b * 2 * k * plane];
     for (n, &i) in indices.iter().enumerate() {
         let s = &data.samples[i];
-        let mut img = s.rgb.clone();
-        let mut map = s.instance_map.clone();
         let mut kps: Vec<Vec<Point2<f64>>> =
             s.instances.iter().map(|t| t.keypoints.clone()).collect();
-        if let Some(a) = augment {
-            if let Some(color) = &a.color {
-                photometric(&mut img, color, rng);
-            }
-            let m = random_affine(a, w, h, rng);
-            let proj = Projection::from_matrix(m.map(|v| v as f32));
-            if let Some(proj) = proj {
-                img = warp(
-                    &img,
-                    proj,
-                    Interpolation::Bilinear,
-                    Border::Constant(Rgb([0, 0, 0])),
-                );
-                let gray = image::GrayImage::from_raw(w as u32, h as u32, map)
-                    .expect("the instance map has the image's size");
-                map = warp(
-                    &gray,
-                    proj,
-                    Interpolation::Nearest,
-                    Border::Constant(Luma([0u8])),
-                )
-                .into_raw();
-                for p in kps.iter_mut().flatten() {
-                    *p = Point2::new(
-                        m[0] * p.x + m[1] * p.y + m[2],
-                        m[3] * p.x + m[4] * p.y + m[5],
-                    );
+        let (img, map) = match augment {
+            Some(a) => {
+                // Colour jitter before a whole-frame warp, after a crop's
+                // (fewer pixels).
+                let mut src = None;
+                if crop.is_none()
+                    && let Some(color) = &a.color
+                {
+                    let mut img = s.rgb.clone();
+                    photometric(&mut img, color, rng);
+                    src = Some(img);
                 }
+                let m = match crop {
+                    Some(c) => random_crop(s, a, c, rng),
+                    None => random_affine(a, w, h, rng),
+                };
+                let (mut img, map) = match Projection::from_matrix(m.map(|v| v as f32)) {
+                    Some(proj) => {
+                        for p in kps.iter_mut().flatten() {
+                            *p = Point2::new(
+                                m[0] * p.x + m[1] * p.y + m[2],
+                                m[3] * p.x + m[4] * p.y + m[5],
+                            );
+                        }
+                        warp_sample(s, src.as_ref().unwrap_or(&s.rgb), proj, (w, h))
+                    }
+                    None => (src.unwrap_or_else(|| s.rgb.clone()), s.instance_map.clone()),
+                };
+                if crop.is_some()
+                    && let Some(color) = &a.color
+                {
+                    photometric(&mut img, color, rng);
+                }
+                (img, map)
             }
-        }
+            None => (s.rgb.clone(), s.instance_map.clone()),
+        };
         extend_imagenet_planes(&mut rgb, &img);
         for q in 0..plane {
             let slot = usize::from(map[q]);

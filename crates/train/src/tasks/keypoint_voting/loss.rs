@@ -1,5 +1,6 @@
 use burn::tensor::Tensor;
 use posekit_models::KeypointVoting;
+use posekit_models::keypoint_voting::KeypointVotingOutput;
 use posekit_nn::losses::{
     CrossEntropy2dConfig, VectorFieldNorm, cross_entropy_2d, vector_field_loss, voting_loss_dense,
 };
@@ -117,8 +118,19 @@ pub fn keypoint_loss(
     lambda_pv: f64,
     weights: &[f32],
 ) -> KeypointLoss {
+    let out = model.forward(batch.rgb.clone());
+    loss_of_outputs(out, batch, config, lambda_pv, weights)
+}
+
+/// [`keypoint_loss`] of the network's outputs `out` on `batch`.
+fn loss_of_outputs(
+    out: KeypointVotingOutput,
+    batch: KeypointBatch,
+    config: &KeypointLossConfig,
+    lambda_pv: f64,
+    weights: &[f32],
+) -> KeypointLoss {
     const CONSISTENT: &str = "keypoint batches are built consistent with the network";
-    let out = model.forward(batch.rgb);
     let ce = CrossEntropy2dConfig::new()
         .with_class_weights((!weights.is_empty()).then(|| weights.to_vec()));
     let seg = cross_entropy_2d(out.seg, batch.labels, &ce).expect(CONSISTENT);
@@ -151,4 +163,63 @@ pub fn keypoint_loss(
         vector,
         voting,
     }
+}
+
+/// One loss term of a batch and the size of its gradient.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LossTermGradient {
+    /// `seg` (λ₁·cross-entropy), `vector` or `voting` (λ₂·voting loss).
+    pub term: &'static str,
+    /// Its weighted value.
+    pub value: f64,
+    /// The L2 norm of its gradient on the feature map the heads share
+    /// ([`KeypointVoting::features`]).
+    pub feature_grad_norm: f64,
+}
+
+/// Each weighted term of [`keypoint_loss`] on `batch` and the norm of its
+/// gradient on the shared feature map, so the balance the loss strikes can
+/// be read off. `model` must be on an autodiff device (its own weights
+/// receive no gradient: the features are a leaf).
+pub fn loss_term_gradients(
+    model: &KeypointVoting,
+    batch: KeypointBatch,
+    config: &KeypointLossConfig,
+    lambda_pv: f64,
+    weights: &[f32],
+) -> Vec<LossTermGradient> {
+    let features = model.features(batch.rgb.clone()).detach();
+    ["seg", "vector", "voting"]
+        .into_iter()
+        .map(|term| {
+            let leaf = features.clone().require_grad();
+            let loss = loss_of_outputs(
+                model.heads(leaf.clone()),
+                batch.clone(),
+                config,
+                lambda_pv,
+                weights,
+            );
+            let t = match term {
+                "seg" => loss.seg.mul_scalar(config.lambda_seg),
+                "vector" => loss.vector,
+                _ => loss.voting.mul_scalar(lambda_pv),
+            };
+            let value = f64::from(t.clone().into_scalar::<f32>());
+            // The voting term switched off is a constant: no gradient.
+            let feature_grad_norm = if term != "voting" || config.voting_loss {
+                let grads = t.backward();
+                leaf.grad(&grads).map_or(0.0, |g| {
+                    f64::from(g.square().sum().sqrt().into_scalar::<f32>())
+                })
+            } else {
+                0.0
+            };
+            LossTermGradient {
+                term,
+                value,
+                feature_grad_norm,
+            }
+        })
+        .collect()
 }

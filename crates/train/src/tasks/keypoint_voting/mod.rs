@@ -54,11 +54,14 @@ use crate::error::{Result, TrainError};
 use crate::tasks::common::has_split;
 use crate::trainer::{LrSchedule, Stage, TrainConfig, TrainTask};
 pub use data::{
-    KeypointAugment, KeypointBatch, KeypointDataset, KeypointInputConfig, KeypointSample,
-    KeypointSettings, SampleInstance, make_batch,
+    KeypointAugment, KeypointBatch, KeypointCrop, KeypointDataset, KeypointInputConfig,
+    KeypointSample, KeypointSettings, SampleInstance, make_batch,
 };
-pub use eval::{KeypointReport, estimate_split, evaluate, host_outputs};
-pub use loss::{KeypointLoss, KeypointLossConfig, VectorLossReduction, keypoint_loss};
+pub use eval::{KeypointReport, estimate_split, evaluate, evaluate_each, host_outputs};
+pub use loss::{
+    KeypointLoss, KeypointLossConfig, LossTermGradient, VectorLossReduction, keypoint_loss,
+    loss_term_gradients,
+};
 pub use posekit_models::keypoint_voting::decode::{
     HostOutput, KeypointInference, KeypointPose, NotFound, estimate_poses,
 };
@@ -71,9 +74,31 @@ pub fn model_config(base: &KeypointVotingConfig, data: &KeypointDataset) -> Keyp
     c
 }
 
-/// The validation metric that selects the best checkpoint: ADD(-S) below
-/// 10 % of the diameter, fraction.
+/// The validation metric that selects the best checkpoint by default:
+/// ADD(-S) below 10 % of the diameter, fraction.
 pub const ADD_METRIC: &str = "add_10";
+
+/// Which validation figure selects a run's best checkpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum KeypointSelection {
+    /// ADD(-S) below 10 % of the diameter (higher is better).
+    #[default]
+    Add10,
+    /// The median keypoint error in pixels (lower is better): on a small
+    /// validation split it moves in finer steps than a pass rate.
+    MedianKeypointPx,
+}
+
+impl KeypointSelection {
+    /// The metric's name and whether higher is better.
+    pub fn metric(self) -> (&'static str, bool) {
+        match self {
+            KeypointSelection::Add10 => (ADD_METRIC, true),
+            KeypointSelection::MedianKeypointPx => ("median_keypoint_px", false),
+        }
+    }
+}
 
 /// The training task of [`KeypointVoting`].
 #[derive(Debug)]
@@ -90,6 +115,8 @@ pub struct KeypointVotingTask {
     pub inference: KeypointInference,
     /// Cross-entropy weight of each class (background first).
     pub class_weights: Vec<f32>,
+    /// The figure that selects the best checkpoint.
+    pub selection: KeypointSelection,
 }
 
 impl TrainTask for KeypointVotingTask {
@@ -143,14 +170,22 @@ impl TrainTask for KeypointVotingTask {
             &self.inference,
             device,
         )?;
-        Ok(BTreeMap::from([
+        let mut m = BTreeMap::from([
             (ADD_METRIC.to_string(), r.add_10),
             ("proj_5px".to_string(), r.proj_5px),
-        ]))
+            ("direction_cosine".to_string(), r.direction_cosine),
+            ("mask_recall".to_string(), r.mask_recall),
+            ("mask_precision".to_string(), r.mask_precision),
+        ]);
+        // NaN when nothing was found: left out rather than logged as such.
+        if r.median_keypoint_px.is_finite() {
+            m.insert("median_keypoint_px".to_string(), r.median_keypoint_px);
+        }
+        Ok(m)
     }
 
     fn selection_metric(&self) -> Option<(&str, bool)> {
-        (!self.valid.samples.is_empty()).then_some((ADD_METRIC, true))
+        (!self.valid.samples.is_empty()).then_some(self.selection.metric())
     }
 }
 
@@ -182,6 +217,8 @@ pub struct KeypointVotingRun {
     pub valid_split: String,
     /// Objects (empty = every object of `models_info.json`).
     pub objects: Vec<u32>,
+    /// The validation figure that selects the best checkpoint.
+    pub selection: KeypointSelection,
 }
 
 impl Default for KeypointVotingRun {
@@ -206,6 +243,7 @@ impl Default for KeypointVotingRun {
             train_split: "train".into(),
             valid_split: "val".into(),
             objects: Vec::new(),
+            selection: KeypointSelection::Add10,
         }
     }
 }
@@ -238,6 +276,48 @@ impl KeypointVotingRun {
                 ..Self::default().train
             },
             ..Self::default()
+        }
+    }
+}
+
+impl KeypointVotingRun {
+    /// The CPU configuration of `cargo run --release --example
+    /// train_keypoint_voting` in LINEMOD's regime (one network per object,
+    /// PVNet's protocol): trained on 128×128 crops around the object at the
+    /// frame's own scale, turned by up to 30° and scaled by 0.8–1.2 about
+    /// it; tested on the whole 640×480 frame. `cpu_tiny`'s network
+    /// (ResNet-50 v2 to stage 1, 64-wide pyramid and decoder); plain
+    /// cross-entropy (one object: the classes are balanced enough); batch
+    /// 8, `epochs` epochs of Adam 1e-3 with a cosine decay to 5e-5 (at or
+    /// above 1e-4 for the first 85 % of the steps). `objects` names the
+    /// one object.
+    pub fn linemod(epochs: usize) -> Self {
+        let tiny = Self::cpu_tiny();
+        Self {
+            input: KeypointInputConfig {
+                width: 640,
+                height: 480,
+            },
+            augment: Some(KeypointAugment {
+                crop: Some(data::KeypointCrop {
+                    context_share: 0.25,
+                    ..data::KeypointCrop::default()
+                }),
+                ..KeypointAugment::default()
+            }),
+            loss: KeypointLossConfig::default(),
+            inference: KeypointInference {
+                largest_region: true,
+                ..KeypointInference::default()
+            },
+            selection: KeypointSelection::MedianKeypointPx,
+            train: TrainConfig {
+                epochs,
+                lr_schedule: LrSchedule::Cosine,
+                min_lr_factor: 0.05,
+                ..tiny.train.clone()
+            },
+            ..tiny
         }
     }
 }
@@ -303,6 +383,9 @@ impl KeypointVotingRun {
         model
             .validate()
             .map_err(|e| TrainError::from(e.within("model")))?;
+        if let Some(crop) = self.augment.as_ref().and_then(|a| a.crop.as_ref()) {
+            crop.validate()?;
+        }
         let saved = SavedTask {
             model: model.clone(),
             keypoints: self.keypoints,
@@ -325,6 +408,7 @@ impl KeypointVotingRun {
             loss: self.loss,
             inference: self.inference,
             class_weights,
+            selection: self.selection,
         };
         let trainer = crate::Trainer::new(self.train.clone(), run)?.output(output);
         let device = trainer.init_device()?;
@@ -412,22 +496,51 @@ impl TrainedKeypointVoting {
             &self.keypoints,
             &self.inference,
             device,
-            |s, poses, time_s| {
-                for (c, p) in poses.into_iter().enumerate() {
-                    if let Ok(p) = p {
-                        rows.push(BopResult {
-                            scene_id: s.source.0,
-                            im_id: s.source.1,
-                            obj_id: self.class_ids[c],
-                            score: p.score,
-                            pose: p.pose,
-                            time_s,
-                        });
-                    }
-                }
-            },
+            |s, poses, time_s| self.push_rows(&mut rows, s, &poses, time_s),
         )?;
         Ok(rows)
+    }
+
+    /// [`Self::evaluate_split`] and [`Self::predict_split`] in one pass.
+    pub fn test_split(
+        &self,
+        data: &Path,
+        split: &str,
+        device: &Device,
+    ) -> Result<(KeypointReport, Vec<BopResult>)> {
+        let samples = self.samples(data, split)?;
+        let mut rows = Vec::new();
+        let report = evaluate_each(
+            &self.model,
+            &samples,
+            &self.keypoints,
+            &self.inference,
+            device,
+            |s, poses, time_s| self.push_rows(&mut rows, s, poses, time_s),
+        )?;
+        Ok((report, rows))
+    }
+
+    /// The BOP rows of sample `s`'s found objects.
+    fn push_rows(
+        &self,
+        rows: &mut Vec<BopResult>,
+        s: &KeypointSample,
+        poses: &[std::result::Result<KeypointPose, NotFound>],
+        time_s: f64,
+    ) {
+        for (c, p) in poses.iter().enumerate() {
+            if let Ok(p) = p {
+                rows.push(BopResult {
+                    scene_id: s.source.0,
+                    im_id: s.source.1,
+                    obj_id: self.class_ids[c],
+                    score: p.score,
+                    pose: p.pose,
+                    time_s,
+                });
+            }
+        }
     }
 }
 

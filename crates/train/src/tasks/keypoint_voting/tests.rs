@@ -1,9 +1,11 @@
+use burn::module::Module;
+use nalgebra::Point2;
 use posekit_data::synth::{SynthConfig, SyntheticGenerator};
 use posekit_geometry::Intrinsics;
 use posekit_models::KeypointBackbone;
 use rand::SeedableRng;
 
-use super::data::random_affine;
+use super::data::{random_affine, random_crop};
 use super::*;
 
 fn write_dataset(dir: &Path) {
@@ -255,6 +257,103 @@ fn augmentation_moves_the_keypoints_with_the_pixels() {
 }
 
 #[test]
+fn crops_are_cut_around_an_instance_at_the_frames_scale() {
+    let dir = tempfile::tempdir().unwrap();
+    write_dataset(dir.path());
+    // The frames at their own 128×96: the crops see them at scale 1.
+    let native = KeypointInputConfig {
+        width: 128,
+        height: 96,
+    };
+    let data = KeypointDataset::from_bop(
+        dir.path(),
+        "train",
+        &[1, 2, 3, 4, 5, 6, 7],
+        &KeypointSettings::default(),
+        &native,
+    )
+    .unwrap();
+    let d = posekit_nn::testing::test_device();
+    let crop = KeypointCrop {
+        width: 64,
+        height: 32,
+        max_offset: 0.25,
+        context_share: 0.0,
+    };
+    let aug = KeypointAugment {
+        color: None,
+        crop: Some(crop),
+        ..KeypointAugment::default()
+    };
+    let (w, h) = (64usize, 32usize);
+    let mut centred = 0;
+    for seed in 0..8 {
+        let i = (seed % data.samples.len() as u64) as usize;
+        let s = &data.samples[i];
+        // make_batch draws the crop first (the colour jitter is off).
+        let m = random_crop(s, &aug, &crop, &mut StdRng::seed_from_u64(seed));
+        let b = make_batch(
+            &data,
+            &[i],
+            Some(&aug),
+            &mut StdRng::seed_from_u64(seed),
+            &d,
+        );
+        assert_eq!(b.rgb.dims(), [1, 3, h, w]);
+        assert_eq!(b.directions.dims(), [1, 16, h, w]);
+        let labels: Vec<i64> = b.labels.into_data().convert::<i64>().try_to_vec().unwrap();
+        let kps: Vec<f32> = b.keypoints.into_data().try_to_vec().unwrap();
+        let moved = |p: Point2<f64>| {
+            (
+                m[0] * p.x + m[1] * p.y + m[2],
+                m[3] * p.x + m[4] * p.y + m[5],
+            )
+        };
+        // Every labelled pixel's keypoint 0 is its instance's, moved by the
+        // crop's matrix.
+        for q in (0..w * h).filter(|&q| labels[q] > 0) {
+            let got = (f64::from(kps[q]), f64::from(kps[w * h + q]));
+            assert!(
+                s.instances
+                    .iter()
+                    .filter(|t| i64::from(t.class) == labels[q])
+                    .map(|t| moved(t.keypoints[0]))
+                    .any(|v| (v.0 - got.0).abs() < 1e-3 && (v.1 - got.1).abs() < 1e-3),
+                "seed {seed} pixel {q}: {got:?}"
+            );
+        }
+        // The matrix puts one instance's visible centre within the offset
+        // of the window's centre.
+        let slots = 1..=s.instances.len();
+        let near = slots.into_iter().any(|slot| {
+            let pts: Vec<(f64, f64)> = (0..s.instance_map.len())
+                .filter(|&q| usize::from(s.instance_map[q]) == slot)
+                .map(|q| ((q % 128) as f64, (q / 128) as f64))
+                .collect();
+            let n = pts.len() as f64;
+            let c = Point2::new(
+                pts.iter().map(|p| p.0).sum::<f64>() / n,
+                pts.iter().map(|p| p.1).sum::<f64>() / n,
+            );
+            let (x, y) = moved(c);
+            (x - 31.5).abs() <= 0.25 * 64.0 + 1e-6 && (y - 15.5).abs() <= 0.25 * 32.0 + 1e-6
+        });
+        assert!(near, "seed {seed}: no instance at the window's centre");
+        centred += usize::from(labels.iter().any(|&l| l > 0));
+    }
+    // Around an instance, the crop shows it.
+    assert_eq!(centred, 8);
+    // A window that is not a multiple of 32 is refused, naming the field.
+    let bad = KeypointCrop { width: 100, ..crop };
+    assert!(
+        bad.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("augment.crop")
+    );
+}
+
+#[test]
 fn perfect_outputs_give_the_true_pose_and_small_masks_are_not_found() {
     let dir = tempfile::tempdir().unwrap();
     write_dataset(dir.path());
@@ -283,6 +382,26 @@ fn perfect_outputs_give_the_true_pose_and_small_masks_are_not_found() {
         seg,
         vectors,
     };
+    // The report's diagnostics of these outputs: every vector points at
+    // its keypoint and every visible pixel has its class.
+    for (slot, inst) in s.instances.iter().enumerate() {
+        let class = usize::from(inst.class) - 1;
+        let (sum, count) = super::eval::direction_agreement(s, &out, slot, class);
+        assert!(
+            count > 0 && (sum / count as f64 - 1.0).abs() < 1e-6,
+            "{sum} / {count}"
+        );
+        let [visible, given, both] = super::eval::mask_overlap(s, &out, slot, class);
+        assert_eq!(both, visible);
+        assert!(given >= visible);
+    }
+    let zero = HostOutput {
+        vectors: vec![0.0; out.vectors.len()],
+        ..out.clone()
+    };
+    let (sum, count) =
+        super::eval::direction_agreement(s, &zero, 0, usize::from(s.instances[0].class) - 1);
+    assert!(count > 0 && sum == 0.0);
     let poses = estimate_poses(
         &out,
         &data.keypoints,
@@ -382,6 +501,36 @@ fn the_loss_sums_its_weighted_terms_and_the_ablation_drops_voting() {
             }
         );
     }
+    // Each weighted term's gradient on the shared features: the values are
+    // the loss's own, a term twice as heavy has twice the gradient, and
+    // the ablation's voting term has none.
+    let ad = d.clone().autodiff();
+    let net_ad = net.clone().fork(&ad);
+    let abatch = || make_batch(&data, &[0, 1], None, &mut StdRng::seed_from_u64(3), &ad);
+    let g = loss_term_gradients(&net_ad, abatch(), &cfg, 0.01, &[]);
+    let names: Vec<&str> = g.iter().map(|t| t.term).collect();
+    assert_eq!(names, ["seg", "vector", "voting"]);
+    // (In training mode: batch norm on the batch's statistics.)
+    let l = keypoint_loss(&net_ad, abatch(), &cfg, 0.01, &[]);
+    let (seg, vec, vot) = (v(l.seg), v(l.vector), v(l.voting));
+    for (t, want) in g.iter().zip([seg, vec, 0.01 * vot]) {
+        assert!(
+            (t.value - want).abs() < 1e-4 * want.max(1e-3),
+            "{t:?} vs {want}"
+        );
+        assert!(t.feature_grad_norm > 0.0, "{t:?}");
+    }
+    let heavier = KeypointLossConfig {
+        lambda_seg: 2.0,
+        ..cfg
+    };
+    let h = loss_term_gradients(&net_ad, abatch(), &heavier, 0.02, &[]);
+    for k in [0, 2] {
+        let ratio = h[k].feature_grad_norm / g[k].feature_grad_norm;
+        assert!((ratio - 2.0).abs() < 1e-3, "{}: {ratio}", g[k].term);
+    }
+    let ablated = loss_term_gradients(&net_ad, abatch(), &off, 0.01, &[]);
+    assert_eq!((ablated[2].value, ablated[2].feature_grad_norm), (0.0, 0.0));
     // λ₂: 1e-3, ×1.1 per epoch, capped at 1e-2 (reached after 25 epochs).
     assert!((cfg.lambda_pv(0) - 1e-3).abs() < 1e-15);
     assert!((cfg.lambda_pv(2) - 1.21e-3).abs() < 1e-12);
@@ -391,7 +540,7 @@ fn the_loss_sums_its_weighted_terms_and_the_ablation_drops_voting() {
 
 #[test]
 fn views_a_symmetry_makes_equivalent_get_the_same_keypoint_targets() {
-    use nalgebra::{Point2, Rotation3, Unit, Vector3};
+    use nalgebra::{Rotation3, Unit, Vector3};
     use posekit_data::synth::meshes::BuiltinObject;
     use posekit_geometry::Pose;
 
