@@ -174,6 +174,15 @@ class ResNet18Os8(nn.Module):
         self.layer4 = nn.Sequential(BasicBlock(256, 512, 1, 4), BasicBlock(512, 512, 1, 4))
 
 
+def os8_taps(r, x):
+    """The stem (1/2), layer1 (1/4), layer2 (1/8) and layer4 (1/8) maps of
+    `x` through a module with ResNet18Os8's fields."""
+    c1 = F.relu(r.bn1(r.conv1(x)))
+    c2 = r.layer1(F.max_pool2d(c1, 3, 2, 1))
+    c3 = r.layer2(c2)
+    return c1, c2, c3, r.layer4(r.layer3(c3))
+
+
 class DecoderStage(nn.Module):
     def __init__(self, cin, skip, cout):
         super().__init__()
@@ -194,11 +203,8 @@ class PvnetNet(nn.Module):
                                      DecoderStage(s4, 64, s2), DecoderStage(s2, 3, raw)])
 
     def forward(self, x):
-        b = self.backbone
-        c1 = F.relu(b.bn1(b.conv1(x)))
-        c2 = b.layer1(F.max_pool2d(c1, 3, 2, 1))
-        c3 = b.layer2(c2)
-        h = self.fc(b.layer4(b.layer3(c3)))
+        c1, c2, c3, top = os8_taps(self.backbone, x)
+        h = self.fc(top)
         for stage, skip in zip(self.stages, (c3, c2, c1, x)):
             h = stage(h, skip)
         return h

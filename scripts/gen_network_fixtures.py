@@ -514,10 +514,8 @@ class CleanPvnet(nn.Module):
 
     def forward(self, x):
         r = self.resnet18_8s
-        x2s = F.relu(r.bn1(r.conv1(x)))
-        x4s = r.layer1(F.max_pool2d(x2s, 3, 2, 1))
-        x8s = r.layer2(x4s)
-        xfc = r.fc(r.layer4(r.layer3(x8s)))
+        x2s, x4s, x8s, top = keypoint.os8_taps(r, x)
+        xfc = r.fc(top)
         fm = self.up(self.conv8s(torch.cat([xfc, x8s], 1)))
         fm = self.up(self.conv4s(torch.cat([fm, x4s], 1)))
         fm = self.up(self.conv2s(torch.cat([fm, x2s], 1)))
