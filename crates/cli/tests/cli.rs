@@ -178,6 +178,36 @@ fn eval_scores_ground_truth_as_perfect_and_writes_a_plot() {
     let again = eval(&[]);
     assert_eq!(again, table);
 
+    // `--objects`: the ground truth of one object only (LINEMOD's
+    // protocol); the other objects' estimates match nothing.
+    let ids: Vec<u64> = gt
+        .as_object()
+        .unwrap()
+        .values()
+        .flat_map(|e| {
+            e.as_array()
+                .unwrap()
+                .iter()
+                .map(|e| e["obj_id"].as_u64().unwrap())
+        })
+        .collect();
+    let one = ids[0];
+    let (mine, others) = (
+        ids.iter().filter(|&&i| i == one).count(),
+        ids.iter().filter(|&&i| i != one).count(),
+    );
+    assert!(others > 0);
+    let only = eval(&["--objects", &one.to_string()]);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["all"]["instances"], mine as u64);
+    assert!(
+        only.contains(&format!(
+            "{mine} matched a ground-truth instance, {others} matched none"
+        )),
+        "{only}"
+    );
+
     // An empty results file: every instance is a miss, and nothing
     // matched, which is status 3 unless --allow-unmatched says it is meant.
     std::fs::write(&results, "scene_id,im_id,obj_id,score,R,t,time\n").unwrap();

@@ -282,6 +282,26 @@ impl Default for KeypointAugment {
     }
 }
 
+impl KeypointAugment {
+    /// Checks the value ranges (the crop's too).
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
+        let (lo, hi) = self.scale;
+        if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
+            return Err(ConfigError::new(
+                "augment.scale",
+                format!("({lo}, {hi}) must satisfy 0 < low ≤ high"),
+            ));
+        }
+        if !(self.max_rotation_deg.is_finite() && self.max_shift.is_finite()) {
+            return Err(ConfigError::new(
+                "augment",
+                "max_rotation_deg and max_shift must be finite",
+            ));
+        }
+        self.crop.as_ref().map_or(Ok(()), KeypointCrop::validate)
+    }
+}
+
 /// Training crops around an instance (PVNet's LINEMOD regime): the frame is
 /// turned by up to [`KeypointAugment::max_rotation_deg`] and scaled by
 /// [`KeypointAugment::scale`] about the centre of a randomly chosen

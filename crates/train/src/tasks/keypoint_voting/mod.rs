@@ -285,7 +285,9 @@ impl KeypointVotingRun {
     /// train_keypoint_voting` in LINEMOD's regime (one network per object,
     /// PVNet's protocol): trained on 128×128 crops around the object at the
     /// frame's own scale, turned by up to 30° and scaled by 0.8–1.2 about
-    /// it; tested on the whole 640×480 frame. `cpu_tiny`'s network
+    /// it, a quarter of them anywhere in the frame; tested on the whole
+    /// 640×480 frame, voting over the class's largest region; the best
+    /// epoch by the median keypoint error. `cpu_tiny`'s network
     /// (ResNet-50 v2 to stage 1, 64-wide pyramid and decoder); plain
     /// cross-entropy (one object: the classes are balanced enough); batch
     /// 8, `epochs` epochs of Adam 1e-3 with a cosine decay to 5e-5 (at or
@@ -383,8 +385,8 @@ impl KeypointVotingRun {
         model
             .validate()
             .map_err(|e| TrainError::from(e.within("model")))?;
-        if let Some(crop) = self.augment.as_ref().and_then(|a| a.crop.as_ref()) {
-            crop.validate()?;
+        if let Some(augment) = &self.augment {
+            augment.validate()?;
         }
         let saved = SavedTask {
             model: model.clone(),
