@@ -133,10 +133,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         Some(object) => {
             let catalog = ds.catalog()?.unwrap_or_default();
             let id = catalog
-                .names
-                .iter()
-                .find(|(_, n)| *n == object)
-                .map(|(&id, _)| id)
+                .id(object)
                 .ok_or_else(|| format!("--linemod {object}: no built-in object of that name"))?;
             vec![id]
         }

@@ -182,10 +182,11 @@ fn run() -> common::Result {
                 let t = std::time::Instant::now();
                 let result = config.train(&data, &run_dir, false, Output::Auto)?;
                 let train_s = t.elapsed().as_secs_f64();
-                let scored = score(&run_dir, &data, obj_id, &device)?;
+                let trained = TrainedKeypointVoting::load(&run_dir, &device)?;
+                let scored = score(&trained, &run_dir, &data, obj_id, &device)?;
                 if seed == 1 {
                     balance_md.push_str(&balance(
-                        &run_dir,
+                        trained,
                         &data,
                         &config,
                         result.state.epochs_done,
@@ -220,18 +221,16 @@ fn run() -> common::Result {
     common::write_reports(&root, md, headline, t0)
 }
 
-/// The loss-balance rows of run `run_dir` (trained with `config` for
+/// The loss-balance rows of run `trained` (trained with `config` for
 /// `epochs` epochs), each starting with `prefix`.
 fn balance(
-    run_dir: &Path,
+    trained: TrainedKeypointVoting,
     data: &Path,
     config: &KeypointVotingRun,
     epochs: usize,
     prefix: &str,
 ) -> common::Result<String> {
-    let device = burn::tensor::Device::flex();
-    let ad = device.clone().autodiff();
-    let trained = TrainedKeypointVoting::load(run_dir, &device)?;
+    let ad = burn::tensor::Device::flex().autodiff();
     let samples = trained.samples(data, "val")?;
     let indices: Vec<usize> = (0..samples.samples.len().min(8)).collect();
     let fresh = model_config(&config.model, &samples).init(&ad);
@@ -300,25 +299,22 @@ fn write_data(
     common::write_data(&data, &base, &LINEMOD_SPLITS)?;
     let catalog = BopDataset::open(&data)?.catalog()?.unwrap_or_default();
     let id = catalog
-        .names
-        .iter()
-        .find(|(_, n)| n.as_str() == object)
-        .map(|(&id, _)| id)
+        .id(object)
         .ok_or_else(|| format!("{}: no object named {object}", data.display()))?;
     Ok((data, Some(id)))
 }
 
-/// Scores the run at `run_dir` on the test split of `data`: `posekit
+/// Scores run `trained` (at `run_dir`) on the test split of `data`: `posekit
 /// eval`'s figures from its BOP results (`posekit eval --objects ID` in
 /// the LINEMOD regime: the other objects are clutter), with the keypoints'
 /// and the direction field's.
 fn score(
+    trained: &TrainedKeypointVoting,
     run_dir: &Path,
     data: &Path,
     obj_id: Option<u32>,
     device: &burn::tensor::Device,
 ) -> common::Result<Scored> {
-    let trained = TrainedKeypointVoting::load(run_dir, device)?;
     let (report, rows) = trained.test_split(data, "test", device)?;
     common::write_test_csv(run_dir, &rows)?;
     let csv = run_dir.join("test.csv");

@@ -77,6 +77,7 @@ fn the_catalog_names_objects_and_the_mug_cup_pair() {
     assert_eq!(catalog.names.len(), 7);
     assert_eq!(catalog.names[&6], "mug");
     assert_eq!(catalog.names[&7], "cup");
+    assert_eq!((catalog.id("cup"), catalog.id("duck")), (Some(7), None));
     assert_eq!(catalog.look_alikes, vec![LookAlike { object: 6, twin: 7 }]);
 
     // Without the cup there is no pair; with the order swapped the ids follow.

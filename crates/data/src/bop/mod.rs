@@ -324,6 +324,14 @@ impl ObjectCatalog {
             .cloned()
             .unwrap_or_else(|| format!("object {id}"))
     }
+
+    /// The id of the object named `name` (the lowest, if several are).
+    pub fn id(&self, name: &str) -> Option<u32> {
+        self.names
+            .iter()
+            .find(|(_, n)| n.as_str() == name)
+            .map(|(&id, _)| id)
+    }
 }
 
 /// Two objects with one texture, where `object` is `twin` plus a part (a mug
