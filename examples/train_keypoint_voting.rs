@@ -111,24 +111,20 @@ fn runs(cli: &Cli) -> common::Runs<KeypointVotingRun> {
     } else {
         KeypointVotingRun::linemod(cli.epochs.unwrap_or(LINEMOD_EPOCHS))
     };
-    let mut runs = vec![(
-        "resnet50v2",
-        "ResNet-50 v2 pyramid, voting loss",
-        first.clone(),
-    )];
-    if cli.ablation {
-        let mut plain = first.clone();
-        plain.loss.voting_loss = false;
-        runs.push((
-            "resnet50v2_no_voting_loss",
-            "ResNet-50 v2 pyramid, no voting loss",
-            plain,
-        ));
-        let mut pvnet = first;
-        pvnet.model.backbone = KeypointBackbone::PvnetResNet18;
-        runs.push(("pvnet_resnet18", "PVNet ResNet-18, voting loss", pvnet));
-    }
-    runs
+    common::with_variants(
+        ("resnet50v2", "ResNet-50 v2 pyramid, voting loss", first),
+        &[
+            (
+                "resnet50v2_no_voting_loss",
+                "ResNet-50 v2 pyramid, no voting loss",
+                |r| r.loss.voting_loss = false,
+            ),
+            ("pvnet_resnet18", "PVNet ResNet-18, voting loss", |r| {
+                r.model.backbone = KeypointBackbone::PvnetResNet18
+            }),
+        ],
+        cli.ablation,
+    )
 }
 
 fn run() -> common::Result {

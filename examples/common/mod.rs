@@ -58,7 +58,20 @@ pub type Variant<R> = (&'static str, &'static str, fn(&mut R));
 
 /// The example's run `first`, and with `--ablation` one run per variant.
 pub fn runs<R: Clone>(first: (&'static str, &'static str, R), variants: &[Variant<R>]) -> Runs<R> {
-    let ablation = <Ablation as clap::Parser>::parse().ablation;
+    with_variants(
+        first,
+        variants,
+        <Ablation as clap::Parser>::parse().ablation,
+    )
+}
+
+/// The run `first`, and when `ablation` one run per variant (for an
+/// example with flags of its own).
+pub fn with_variants<R: Clone>(
+    first: (&'static str, &'static str, R),
+    variants: &[Variant<R>],
+    ablation: bool,
+) -> Runs<R> {
     let mut runs = vec![first.clone()];
     if ablation {
         for (key, name, change) in variants {

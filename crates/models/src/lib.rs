@@ -54,7 +54,9 @@ pub mod ssd;
 pub mod three_stream_pose;
 pub mod three_stream_seg;
 
-pub use center_voting::{CenterHeadLayout, CenterVoting, CenterVotingConfig, CenterVotingOutput};
+pub use center_voting::{
+    CenterDepth, CenterHeadLayout, CenterVoting, CenterVotingConfig, CenterVotingOutput,
+};
 pub use decode_error::DecodeError;
 pub use densefusion::{
     ColorStream, ColorStreamConfig, ColorStreamVariant, DenseFusion, DenseFusionPoseNet,

@@ -4,7 +4,9 @@
 use std::path::Path;
 use std::process::ExitCode;
 
-use posekit_train::tasks::center_voting::{CenterVotingRun, CenterVotingRunResult};
+use posekit_train::tasks::center_voting::{
+    CenterVotingRun, CenterVotingRunResult, loss_terms_line,
+};
 use posekit_train::tasks::dense_pose::{DensePoseArch, DensePoseRun, DensePoseRunResult};
 use posekit_train::tasks::keypoint_voting::{KeypointVotingRun, KeypointVotingRunResult};
 use posekit_train::tasks::multitask_vgg::{MultiTaskVggRun, MultiTaskVggRunResult};
@@ -136,7 +138,16 @@ impl CliRun for CenterVotingRun {
     run_basics!(CenterVotingRunResult);
     fn summary(r: &CenterVotingRunResult, out: &Path) -> String {
         let samples = [r.train_samples, r.valid_samples];
-        voting_summary("center-voting", r.class_ids.len(), samples, &r.state, out)
+        let summary = voting_summary("center-voting", r.class_ids.len(), samples, &r.state, out);
+        if r.initial_loss_terms.is_empty() {
+            summary
+        } else {
+            // The trained epochs' terms are in each epoch's line.
+            format!(
+                "{}\n{summary}",
+                loss_terms_line("initial network", &r.initial_loss_terms)
+            )
+        }
     }
 }
 

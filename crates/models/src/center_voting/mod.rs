@@ -15,7 +15,8 @@
 //!   2 × [ConvTranspose(4×4, s2) + BN + swish]            → full resolution
 //!   3 × [depthwise 3×3 → pointwise 1×1 → BN → swish]      → the shared map
 //!   seg: 1×1 → K + 1 logits        1×1 (linear): centre directions 2K,
-//!   depth K (metres), quaternions 4K (normalised, w x y z)
+//!   depth K (CenterDepth: metres, standardised or log), quaternions 4K
+//!   (normalised, w x y z)
 //!   crop back to H×W
 //! ```
 //!
@@ -29,7 +30,7 @@ pub mod trained;
 
 pub use decode::{CenterHostOutput, CenterInference, CenterInstance, estimate_instances};
 pub use model::{
-    CenterHeadLayout, CenterVoting, CenterVotingConfig, CenterVotingOutput, SeparableSwish,
-    efficientdet_bifpn,
+    CenterDepth, CenterHeadLayout, CenterVoting, CenterVotingConfig, CenterVotingOutput,
+    SeparableSwish, efficientdet_bifpn,
 };
 pub use trained::{CenterInputConfig, Trained};

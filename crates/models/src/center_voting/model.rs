@@ -24,6 +24,85 @@ pub enum CenterHeadLayout {
     ClassAgnostic,
 }
 
+/// What the depth head regresses, and how its output becomes metres.
+///
+/// A head that regresses raw metres starts at 0, learns the mean depth,
+/// and is then left with residuals of about a tenth of a metre, deep in
+/// the smooth L1's quadratic regime where the gradient is the residual
+/// itself; a target standardised by the training split's depths (or its
+/// log, PoseCNN's choice) starts at the mean with residuals of about one.
+/// \[GAP\]: the paper regresses the centre depth without saying how.
+#[derive(Config, Debug, Copy, PartialEq)]
+pub enum CenterDepth {
+    /// Metres as they are: `z = raw`.
+    Metres,
+    /// `z = mean_m + spread_m · raw`: a raw 0 is the mean depth and one
+    /// unit is one standard deviation.
+    Standardised {
+        /// Mean centre depth, metres.
+        mean_m: f64,
+        /// Its standard deviation, metres.
+        spread_m: f64,
+    },
+    /// `z = mean_m · exp(raw)`: the log of the depth relative to the mean.
+    Log {
+        /// Mean centre depth, metres.
+        mean_m: f64,
+    },
+}
+
+impl CenterDepth {
+    /// The head's target for a depth of `z` metres.
+    pub fn encode(&self, z: f64) -> f64 {
+        match *self {
+            CenterDepth::Metres => z,
+            CenterDepth::Standardised { mean_m, spread_m } => (z - mean_m) / spread_m,
+            CenterDepth::Log { mean_m } => (z / mean_m).ln(),
+        }
+    }
+
+    /// Metres of the head's output `raw`.
+    pub fn decode(&self, raw: Tensor<4>) -> Tensor<4> {
+        match *self {
+            CenterDepth::Metres => raw,
+            CenterDepth::Standardised { mean_m, spread_m } => {
+                raw.mul_scalar(spread_m).add_scalar(mean_m)
+            }
+            CenterDepth::Log { mean_m } => raw.exp().mul_scalar(mean_m),
+        }
+    }
+
+    /// The head's targets `[B, 1, H, W]` of depths `z` (metres).
+    pub fn encode_tensor(&self, z: Tensor<4>) -> Tensor<4> {
+        match *self {
+            CenterDepth::Metres => z,
+            CenterDepth::Standardised { mean_m, spread_m } => {
+                z.sub_scalar(mean_m).div_scalar(spread_m)
+            }
+            // Depths of 0 (the background's) stay finite: they are masked
+            // out of every loss.
+            CenterDepth::Log { mean_m } => z.clamp_min(1e-3).div_scalar(mean_m).log(),
+        }
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        let ok = |v: f64| v.is_finite() && v > 0.0;
+        let fine = match *self {
+            CenterDepth::Metres => true,
+            CenterDepth::Standardised { mean_m, spread_m } => ok(mean_m) && ok(spread_m),
+            CenterDepth::Log { mean_m } => ok(mean_m),
+        };
+        if fine {
+            Ok(())
+        } else {
+            Err(ConfigError::new(
+                "depth",
+                format!("{self:?}: the mean and spread must be positive and finite"),
+            ))
+        }
+    }
+}
+
 /// Configuration of [`CenterVoting`].
 #[derive(Config, Debug)]
 pub struct CenterVotingConfig {
@@ -57,6 +136,10 @@ pub struct CenterVotingConfig {
     /// Backbone stochastic depth. \[EXT\] 0.2.
     #[config(default = 0.2)]
     pub stochastic_depth: f64,
+    /// What the depth head regresses. \[GAP\]; `Metres` here, the
+    /// training runs standardise by their split ([`CenterDepth`]).
+    #[config(default = "CenterDepth::Metres")]
+    pub depth: CenterDepth,
 }
 
 /// EfficientDet's BiFPN `(width, repeats)` for a backbone variant.
@@ -80,6 +163,10 @@ pub struct CenterVotingOutput {
     pub directions: Tensor<4>,
     /// Centre depth `[B, K, H, W]` (`[B, 1, H, W]`), metres.
     pub depth: Tensor<4>,
+    /// The depth head's own output, before [`CenterDepth::decode`].
+    pub depth_raw: Tensor<4>,
+    /// How `depth_raw` becomes `depth`.
+    pub depth_encoding: CenterDepth,
     /// Unit quaternions `[B, 4K, H, W]` (`[B, 4, H, W]`), `[class][w, x, y, z]`.
     pub quaternions: Tensor<4>,
     /// The layout of the three blocks above.
@@ -165,6 +252,8 @@ pub struct CenterVoting {
     num_objects: usize,
     #[module(skip)]
     pad_multiple: usize,
+    #[module(skip)]
+    depth: CenterDepth,
 }
 
 impl CenterVotingConfig {
@@ -194,6 +283,7 @@ impl CenterVotingConfig {
                 ),
             ));
         }
+        self.depth.validate()?;
         if !(0.0..1.0).contains(&self.stochastic_depth) {
             return Err(ConfigError::new(
                 "stochastic_depth",
@@ -263,6 +353,7 @@ impl CenterVotingConfig {
             layout: self.head_layout,
             num_objects: self.num_objects,
             pad_multiple: self.pad_multiple,
+            depth: self.depth,
         }
     }
 }
@@ -287,10 +378,21 @@ impl CenterVoting {
         self.layout
     }
 
+    /// What the depth head regresses.
+    pub fn depth_encoding(&self) -> CenterDepth {
+        self.depth
+    }
+
     /// # Shapes
     /// - input `[B, 3, H, W]` (ImageNet-normalised RGB, any size)
     /// - output: [`CenterVotingOutput`] at `H×W`
     pub fn forward(&self, x: Tensor<4>) -> CenterVotingOutput {
+        self.heads(self.features(x))
+    }
+
+    /// The feature map every head reads `[B, C, H, W]` (the last
+    /// separable block's output, cropped to the input size).
+    pub fn features(&self, x: Tensor<4>) -> Tensor<4> {
         let [b, c, h, w] = x.dims();
         let m = self.pad_multiple;
         let (hp, wp) = (h.div_ceil(m) * m, w.div_ceil(m) * m);
@@ -323,25 +425,34 @@ impl CenterVoting {
             .iter()
             .fold(Tensor::cat(fused, 1), |t, up| up.forward(t));
         let feat = self.tail.iter().fold(feat, |t, blk| blk.forward(t));
-        let crop = |t: Tensor<4>| {
-            let [bb, cc, _, _] = t.dims();
-            t.slice([0..bb, 0..cc, 0..h, 0..w])
-        };
-        let seg = crop(self.seg_head.forward(feat.clone()));
-        let pose = crop(self.pose_head.forward(feat));
+        if (hp, wp) == (h, w) {
+            feat
+        } else {
+            let [bb, cc, _, _] = feat.dims();
+            feat.slice([0..bb, 0..cc, 0..h, 0..w])
+        }
+    }
+
+    /// The outputs of feature map `features` ([`Self::features`]).
+    pub fn heads(&self, features: Tensor<4>) -> CenterVotingOutput {
+        let [b, _, h, w] = features.dims();
+        let seg = self.seg_head.forward(features.clone());
+        let pose = self.pose_head.forward(features);
         let k = match self.layout {
             CenterHeadLayout::ClassSpecific => self.num_objects,
             CenterHeadLayout::ClassAgnostic => 1,
         };
         let directions = pose.clone().narrow(1, 0, 2 * k);
-        let depth = pose.clone().narrow(1, 2 * k, k);
+        let depth_raw = pose.clone().narrow(1, 2 * k, k);
         let raw = pose.narrow(1, 3 * k, 4 * k).reshape([b, k, 4, h, w]);
         let norm = raw.clone().square().sum_dim(2).add_scalar(1e-12).sqrt();
         let quaternions = (raw / norm).reshape([b, 4 * k, h, w]);
         CenterVotingOutput {
             seg,
             directions,
-            depth,
+            depth: self.depth.decode(depth_raw.clone()),
+            depth_raw,
+            depth_encoding: self.depth,
             quaternions,
             layout: self.layout,
         }

@@ -164,3 +164,46 @@ pub(crate) fn instance_classes(instance_map: &[u8], classes: &[u8]) -> Vec<u8> {
         })
         .collect()
 }
+
+/// One loss term of a batch and the size of its gradient.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LossTermGradient {
+    /// The term's name, as the task's loss names it.
+    pub term: &'static str,
+    /// Its weighted value.
+    pub value: f64,
+    /// The L2 norm of its gradient on the feature map the heads share.
+    pub feature_grad_norm: f64,
+}
+
+/// Each of `terms` on the shared feature map `features` (detached; on an
+/// autodiff device) and the L2 norm of its gradient there: `loss_of(leaf,
+/// term)` computes the weighted term from the heads on `leaf`, and says
+/// whether it depends on them (a term switched off is a constant).
+pub fn term_gradients(
+    features: burn::tensor::Tensor<4>,
+    terms: &[&'static str],
+    mut loss_of: impl FnMut(burn::tensor::Tensor<4>, &str) -> (burn::tensor::Tensor<1>, bool),
+) -> Vec<LossTermGradient> {
+    terms
+        .iter()
+        .map(|&term| {
+            let leaf = features.clone().require_grad();
+            let (t, depends) = loss_of(leaf.clone(), term);
+            let value = f64::from(t.clone().into_scalar::<f32>());
+            let feature_grad_norm = if depends {
+                let grads = t.backward();
+                leaf.grad(&grads).map_or(0.0, |g| {
+                    f64::from(g.square().sum().sqrt().into_scalar::<f32>())
+                })
+            } else {
+                0.0
+            };
+            LossTermGradient {
+                term,
+                value,
+                feature_grad_norm,
+            }
+        })
+        .collect()
+}

@@ -663,7 +663,12 @@ fn epoch_line(e: &EpochRecord, epochs: usize, best: bool) -> String {
         s.push_str(&format!(" ({} steps skipped)", e.skipped_steps));
     }
     for (k, v) in &e.valid {
-        s.push_str(&format!(", {k} {v:.4}"));
+        // Gradient norms and other small figures keep their digits.
+        if *v != 0.0 && v.abs() < 1e-3 {
+            s.push_str(&format!(", {k} {v:.3e}"));
+        } else {
+            s.push_str(&format!(", {k} {v:.4}"));
+        }
     }
     if best {
         s.push_str(" (best)");

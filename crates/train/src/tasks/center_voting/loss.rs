@@ -1,10 +1,12 @@
 use burn::tensor::activation::softmax;
 use burn::tensor::{Int, Tensor, TensorData};
-use posekit_models::CenterVotingOutput;
+use posekit_models::{CenterVoting, CenterVotingOutput};
 use posekit_nn::losses::{CrossEntropy2dConfig, cross_entropy_2d, shape_match_loss, smooth_l1};
 use serde::{Deserialize, Serialize};
 
+use super::data::CenterBatch;
 use crate::error::TrainError;
+use crate::tasks::common::{LossTermGradient, term_gradients};
 
 /// Which rotation loss `L_R` is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -43,6 +45,12 @@ pub struct CenterLossConfig {
     /// Let the aggregation weights (class probabilities) pass gradient to
     /// the segmentation head. \[GAP\]; posekit: configurable, off.
     pub weights_gradient: bool,
+    /// Epochs over which γ ramps up linearly from 0 (epoch `e`, 0-based,
+    /// trains with `γ·min(1, e / gamma_warmup_epochs)`), so that the
+    /// classes converge before the pose term, whose gradient on the shared
+    /// map is many times the cross-entropy's, joins. \[GAP\]; the paper: 0
+    /// (γ from the start).
+    pub gamma_warmup_epochs: usize,
 }
 
 impl Default for CenterLossConfig {
@@ -57,6 +65,7 @@ impl Default for CenterLossConfig {
             smooth_l1_beta: 1.0,
             q_loss_eps: 1e-4,
             weights_gradient: false,
+            gamma_warmup_epochs: 0,
         }
     }
 }
@@ -68,6 +77,20 @@ impl CenterLossConfig {
             RotationLoss::ShapeMatch => 100.0,
             RotationLoss::QLoss => 1.0,
         })
+    }
+
+    /// This configuration with γ as epoch `epochs_done` (0-based) trains
+    /// with it ([`Self::gamma_warmup_epochs`]).
+    pub fn at_epoch(&self, epochs_done: usize) -> Self {
+        let ramp = if self.gamma_warmup_epochs == 0 {
+            1.0
+        } else {
+            (epochs_done as f64 / self.gamma_warmup_epochs as f64).min(1.0)
+        };
+        Self {
+            gamma: Some(self.gamma() * ramp),
+            ..*self
+        }
     }
 }
 
@@ -87,7 +110,8 @@ pub struct CenterTargets {
     pub quaternion_channels: Tensor<4, Int>,
     /// Unit direction to the instance's centre `[B, 2, H, W]`.
     pub directions: Tensor<4>,
-    /// The instance's centre depth, metres `[B, 1, H, W]`.
+    /// The instance's centre depth, metres `[B, 1, H, W]` (0 on the
+    /// background).
     pub depth: Tensor<4>,
     /// The instance's unit quaternion `[B, 4, H, W]`.
     pub quaternions: Tensor<4>,
@@ -121,8 +145,13 @@ pub struct CenterLoss {
     pub total: Tensor<1>,
     /// Cross-entropy.
     pub seg: Tensor<1>,
-    /// L_T.
+    /// L_T: `direction + λ_z·depth`.
     pub translation: Tensor<1>,
+    /// The centre directions' part of L_T.
+    pub direction: Tensor<1>,
+    /// The depth's part of L_T (before λ_z), in the depth head's units
+    /// ([`posekit_models::CenterDepth`]).
+    pub depth: Tensor<1>,
     /// L_R (before γ).
     pub rotation: Tensor<1>,
 }
@@ -150,11 +179,13 @@ pub fn center_loss(
     let mask = targets.mask.clone();
     let count = mask.clone().sum().clamp_min(1.0);
     let dirs = out.directions.gather(1, targets.direction_channels);
-    let depth = out.depth.gather(1, targets.depth_channel);
+    let depth = out.depth.gather(1, targets.depth_channel.clone());
+    let depth_raw = out.depth_raw.gather(1, targets.depth_channel);
+    let depth_target = out.depth_encoding.encode_tensor(targets.depth);
     let beta = config.smooth_l1_beta;
-    let l_dir = smooth_l1((dirs - targets.directions) * mask.clone(), beta).sum();
-    let l_depth = smooth_l1((depth.clone() - targets.depth) * mask.clone(), beta).sum();
-    let translation = (l_dir + l_depth.mul_scalar(config.lambda_depth)) / count.clone();
+    let l_dir = smooth_l1((dirs - targets.directions) * mask.clone(), beta).sum() / count.clone();
+    let l_depth = smooth_l1((depth_raw - depth_target) * mask.clone(), beta).sum() / count.clone();
+    let translation = l_dir.clone() + l_depth.clone().mul_scalar(config.lambda_depth);
     let quats = out.quaternions.gather(1, targets.quaternion_channels);
     let rotation = match config.rotation {
         RotationLoss::QLoss => {
@@ -233,6 +264,56 @@ pub fn center_loss(
         total,
         seg,
         translation,
+        direction: l_dir,
+        depth: l_depth,
         rotation,
     })
+}
+
+/// Each weighted term of [`center_loss`] on `batch` (`seg`: α·CE,
+/// `direction` and `depth`: β·L_T's two parts, `rotation`: γ·L_R) and the
+/// norm of its gradient on the feature map the heads share
+/// ([`CenterVoting::features`]), so the balance the loss strikes can be
+/// read off. `model` must be on an autodiff device (its own weights
+/// receive no gradient: the features are a leaf).
+///
+/// # Errors
+/// As [`center_loss`].
+pub fn loss_term_gradients(
+    model: &CenterVoting,
+    batch: CenterBatch,
+    config: &CenterLossConfig,
+    class_weights: &[f32],
+) -> crate::Result<Vec<LossTermGradient>> {
+    let features = model.features(batch.rgb.clone()).detach();
+    let mut failure = None;
+    let terms = term_gradients(
+        features,
+        &["seg", "direction", "depth", "rotation"],
+        |leaf, term| match center_loss(
+            model.heads(leaf),
+            batch.targets.clone(),
+            config,
+            class_weights,
+        ) {
+            Ok(l) => {
+                let t = match term {
+                    "seg" => l.seg.mul_scalar(config.alpha),
+                    "direction" => l.direction.mul_scalar(config.beta),
+                    "depth" => l.depth.mul_scalar(config.beta * config.lambda_depth),
+                    _ => l.rotation.mul_scalar(config.gamma()),
+                };
+                (t, true)
+            }
+            Err(e) => {
+                let zero = batch.rgb.clone().sum().zeros_like();
+                failure = Some(e);
+                (zero, false)
+            }
+        },
+    );
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(terms),
+    }
 }

@@ -32,23 +32,28 @@ mod loss;
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 use posekit_data::augment::PhotometricConfig;
 use posekit_data::bop::{BopDataset, BopResult};
-use posekit_models::{CenterHeadLayout, CenterVoting, CenterVotingConfig};
+use posekit_models::{CenterDepth, CenterHeadLayout, CenterVoting, CenterVotingConfig};
 use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
 use super::common::{ClassWeighting, class_weights};
 use crate::error::TrainError;
+pub use crate::tasks::common::LossTermGradient;
 use crate::tasks::common::has_split;
 use crate::trainer::{LrSchedule, OptimizerChoice, Stage, TrainConfig, TrainTask};
 pub use data::{
     CenterBatch, CenterDataset, CenterInputConfig, CenterSample, CenterSampleInstance, make_batch,
 };
-pub use eval::{CenterReport, estimate_split, evaluate, match_instances};
+pub use eval::{
+    CenterReport, StageBudget, estimate_split, evaluate, evaluate_each, match_instances, stage_hits,
+};
 pub use loss::{
     CenterLoss, CenterLossConfig, CenterTargets, InstanceTargets, RotationLoss, center_loss,
+    loss_term_gradients,
 };
 pub use posekit_models::center_voting::decode::{
     CenterHostOutput, CenterInference, CenterInstance, estimate_instances,
@@ -77,7 +82,15 @@ pub struct CenterVotingTask {
     pub match_radius_px: f64,
     /// Cross-entropy weight of each class (background first).
     pub class_weights: Vec<f32>,
+    /// Record each loss term's value and gradient norm on the shared
+    /// feature map ([`loss_term_gradients`], on the first validation
+    /// frames) with every epoch's validation.
+    pub loss_terms: bool,
 }
+
+/// Validation frames [`CenterVotingTask::validate`] measures the loss
+/// terms on.
+pub const LOSS_TERM_FRAMES: usize = 4;
 
 impl TrainTask for CenterVotingTask {
     type Model = CenterVoting;
@@ -104,11 +117,11 @@ impl TrainTask for CenterVotingTask {
         ))
     }
 
-    fn loss(&self, model: &Self::Model, batch: Self::Batch, _stage: &Stage) -> Tensor<1> {
+    fn loss(&self, model: &Self::Model, batch: Self::Batch, stage: &Stage) -> Tensor<1> {
         center_loss(
             model.forward(batch.rgb),
             batch.targets,
-            &self.loss,
+            &self.loss.at_epoch(stage.epochs_done),
             &self.class_weights,
         )
         .expect("centre-voting batches are built consistent with the network")
@@ -131,14 +144,115 @@ impl TrainTask for CenterVotingTask {
             self.match_radius_px,
             device,
         )?;
-        Ok(BTreeMap::from([
+        let mut metrics = BTreeMap::from([
             (ADD_METRIC.to_string(), r.add_10),
             ("pairs_separated".to_string(), r.pairs_separated),
-        ]))
+            ("found".to_string(), r.found),
+            ("pixel_accuracy".to_string(), r.pixel_accuracy),
+            ("direction_cosine".to_string(), r.direction_cosine),
+            (
+                "always_mean_depth_error_m".to_string(),
+                r.always_mean_depth_error_m,
+            ),
+        ]);
+        for (name, v) in [
+            ("median_depth_error_m", r.median_depth_error_m),
+            ("median_centre_error_px", r.median_centre_error_px),
+            ("median_rotation_error_deg", r.median_rotation_error_deg),
+        ] {
+            if let Some(v) = v {
+                metrics.insert(name.into(), v);
+            }
+        }
+        if self.loss_terms {
+            // At the full weights, whatever the ramp says this epoch.
+            for t in self.loss_terms_of(model, &self.loss, device)? {
+                metrics.insert(format!("loss_{}", t.term), t.value);
+                metrics.insert(format!("grad_{}", t.term), t.feature_grad_norm);
+            }
+        }
+        Ok(metrics)
     }
 
     fn selection_metric(&self) -> Option<(&str, bool)> {
         (!self.valid.samples.is_empty()).then_some((ADD_METRIC, true))
+    }
+}
+
+impl CenterVotingTask {
+    /// Each loss term (weighted as in `config`) and its gradient norm on
+    /// the shared feature map for `model` on the first
+    /// [`LOSS_TERM_FRAMES`] validation frames (the training frames when
+    /// there are none), without colour jitter.
+    ///
+    /// # Errors
+    /// As [`center_loss`].
+    pub fn loss_terms_of(
+        &self,
+        model: &CenterVoting,
+        config: &CenterLossConfig,
+        device: &Device,
+    ) -> crate::Result<Vec<LossTermGradient>> {
+        let data = if self.valid.samples.is_empty() {
+            &self.train
+        } else {
+            &self.valid
+        };
+        let indices: Vec<usize> = (0..data.samples.len().min(LOSS_TERM_FRAMES)).collect();
+        let ad = device.clone().autodiff();
+        let mut rng = <StdRng as rand::SeedableRng>::seed_from_u64(7);
+        let batch = make_batch(data, &indices, self.layout, None, &mut rng, &ad);
+        loss_term_gradients(&model.clone().fork(&ad), batch, config, &self.class_weights)
+    }
+}
+
+/// One line of loss terms: `LABEL: seg 1.23 (gradient 4.5e-3), …`.
+pub fn loss_terms_line(label: &str, terms: &[LossTermGradient]) -> String {
+    let parts: Vec<String> = terms
+        .iter()
+        .map(|t| {
+            format!(
+                "{} {:.4} (gradient {:.3e})",
+                t.term, t.value, t.feature_grad_norm
+            )
+        })
+        .collect();
+    format!("loss terms, {label}: {}", parts.join(", "))
+}
+
+/// What the depth head of a run regresses; the mean and spread come from
+/// the training split's instances ([`CenterDepth`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DepthTarget {
+    /// Metres as they are.
+    Metres,
+    /// Standardised by the training split's mean and standard deviation
+    /// of the instances' centre depths.
+    Standardised,
+    /// The log of the depth relative to the training split's mean.
+    Log,
+}
+
+impl DepthTarget {
+    /// The network's depth encoding for the centre depths `z` (metres)
+    /// of a training split.
+    pub fn encoding(self, z: &[f64]) -> CenterDepth {
+        let n = z.len().max(1) as f64;
+        let mean_m = z.iter().sum::<f64>() / n;
+        let var = z.iter().map(|v| (v - mean_m).powi(2)).sum::<f64>() / n;
+        // One centimetre at least: a split of one depth has no spread.
+        let spread_m = var.sqrt().max(0.01);
+        let mean_m = if mean_m.is_finite() && mean_m > 0.0 {
+            mean_m
+        } else {
+            1.0
+        };
+        match self {
+            DepthTarget::Metres => CenterDepth::Metres,
+            DepthTarget::Standardised => CenterDepth::Standardised { mean_m, spread_m },
+            DepthTarget::Log => CenterDepth::Log { mean_m },
+        }
     }
 }
 
@@ -176,6 +290,12 @@ pub struct CenterVotingRun {
     pub valid_split: String,
     /// Objects (empty = every object of `models_info.json`).
     pub objects: Vec<u32>,
+    /// What the depth head regresses. \[GAP\]; the paper's regime
+    /// (`Default`): metres.
+    pub depth: DepthTarget,
+    /// Record each loss term and its gradient norm on the shared map with
+    /// every epoch's validation (`loss_seg`, `grad_seg`, …).
+    pub loss_terms: bool,
 }
 
 impl Default for CenterVotingRun {
@@ -200,6 +320,8 @@ impl Default for CenterVotingRun {
             train_split: "train".into(),
             valid_split: "val".into(),
             objects: Vec::new(),
+            depth: DepthTarget::Metres,
+            loss_terms: false,
         }
     }
 }
@@ -232,6 +354,50 @@ impl CenterVotingRun {
     }
 }
 
+impl CenterVotingRun {
+    /// The paper's settings (the same as `Default`): B4 at 640×480, depth
+    /// in metres, γ from the first step, the paper's SGD at 1e-3 for 200
+    /// epochs, no class weights.
+    pub fn paper() -> Self {
+        Self::default()
+    }
+
+    /// The CPU configuration of the example in Occlusion-LINEMOD's regime
+    /// (the generator's `occlusion` preset): `cpu_tiny`'s network and
+    /// 160×128 frames, with the changes its loss balance needs (measured
+    /// with [`loss_term_gradients`]; docs/results.md): α = 5 and γ = 50,
+    /// which put the four terms' gradients on the shared map within 1.5×
+    /// of one another (the paper's α = 1, γ = 100 give the cross-entropy
+    /// a seventh of the shape-match term's), γ ramped in over the first
+    /// third of the `epochs` ([`CenterLossConfig::gamma_warmup_epochs`])
+    /// so that the classes form first, and the depth standardised by the
+    /// training split ([`DepthTarget`]); Adam at 2e-3 with cosine decay in
+    /// place of the paper's SGD at 1e-3 (which barely moves in this
+    /// budget), and the square root of the median-frequency class weights.
+    pub fn occlusion(epochs: usize) -> Self {
+        let tiny = Self::cpu_tiny();
+        Self {
+            depth: DepthTarget::Standardised,
+            loss: CenterLossConfig {
+                alpha: 5.0,
+                gamma: Some(50.0),
+                gamma_warmup_epochs: epochs.div_ceil(3),
+                ..CenterLossConfig::default()
+            },
+            class_weighting: ClassWeighting::SqrtMedianFrequency,
+            train: TrainConfig {
+                epochs,
+                learning_rate: 2e-3,
+                optimizer: OptimizerChoice::Adam,
+                lr_schedule: LrSchedule::Cosine,
+                min_lr_factor: 0.05,
+                ..tiny.train.clone()
+            },
+            ..tiny
+        }
+    }
+}
+
 /// What a run stores in `config.json` besides the training settings.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct SavedTask {
@@ -254,6 +420,10 @@ pub struct CenterVotingRunResult {
     pub train_samples: usize,
     /// Validation frames.
     pub valid_samples: usize,
+    /// With [`CenterVotingRun::loss_terms`]: each loss term and its
+    /// gradient norm for the freshly initialised network (the trained
+    /// epochs' are in the history's validation records).
+    pub initial_loss_terms: Vec<LossTermGradient>,
 }
 
 impl CenterVotingRun {
@@ -288,6 +458,12 @@ impl CenterVotingRun {
         };
         let mut model = self.model.clone();
         model.num_objects = class_ids.len();
+        let depths: Vec<f64> = train
+            .samples
+            .iter()
+            .flat_map(|s| s.instances.iter().map(|i| i.pose.translation.z))
+            .collect();
+        model.depth = self.depth.encoding(&depths);
         model
             .validate()
             .map_err(|e| TrainError::from(e.within("model")))?;
@@ -311,10 +487,16 @@ impl CenterVotingRun {
             inference: self.inference,
             match_radius_px: self.match_radius_px,
             class_weights,
+            loss_terms: self.loss_terms,
         };
         let trainer = crate::Trainer::new(self.train.clone(), run)?.output(output);
         let device = trainer.init_device()?;
         let net = model.init(&device);
+        let initial_loss_terms = if self.loss_terms && !resume {
+            task.loss_terms_of(&net, &task.loss, &device)?
+        } else {
+            Vec::new()
+        };
         let task_json = serde_json::to_value(&saved).map_err(|e| TrainError::Config {
             field: "task".into(),
             reason: e.to_string(),
@@ -325,6 +507,7 @@ impl CenterVotingRun {
             state: outcome.state,
             train_samples: task.train.samples.len(),
             valid_samples: task.valid.samples.len(),
+            initial_loss_terms,
         })
     }
 }
@@ -381,6 +564,43 @@ impl TrainedCenterVoting {
         )
     }
 
+    /// [`Self::evaluate_split`] and [`Self::predict_split`] from one
+    /// inference over split `split`.
+    pub fn test_split(
+        &self,
+        data: &Path,
+        split: &str,
+        device: &Device,
+    ) -> crate::Result<(CenterReport, Vec<BopResult>)> {
+        let mut rows = Vec::new();
+        let report = evaluate_each(
+            &self.model,
+            &self.samples(data, split)?,
+            &self.inference,
+            self.match_radius_px,
+            device,
+            |s, found, time_s| rows.extend(self.rows(s, found, time_s)),
+        )?;
+        Ok((report, rows))
+    }
+
+    /// The BOP result rows of `found` in sample `s`.
+    fn rows<'a>(
+        &'a self,
+        s: &'a CenterSample,
+        found: &'a [CenterInstance],
+        time_s: f64,
+    ) -> impl Iterator<Item = BopResult> + 'a {
+        found.iter().map(move |f| BopResult {
+            scene_id: s.source.0,
+            im_id: s.source.1,
+            obj_id: self.class_ids[f.class - 1],
+            score: f.score,
+            pose: f.pose,
+            time_s,
+        })
+    }
+
     /// BOP result rows (one per found instance) for split `split`.
     pub fn predict_split(
         &self,
@@ -395,18 +615,7 @@ impl TrainedCenterVoting {
             &samples,
             &self.inference,
             device,
-            |s, found, time_s| {
-                for f in found {
-                    rows.push(BopResult {
-                        scene_id: s.source.0,
-                        im_id: s.source.1,
-                        obj_id: self.class_ids[f.class - 1],
-                        score: f.score,
-                        pose: f.pose,
-                        time_s,
-                    });
-                }
-            },
+            |s, _, found, time_s| rows.extend(self.rows(s, &found, time_s)),
         )?;
         Ok(rows)
     }

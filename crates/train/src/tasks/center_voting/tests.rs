@@ -3,7 +3,9 @@ use burn::tensor::{Int, TensorData};
 use nalgebra::{Point2, Vector2};
 use nalgebra::{Point3, Vector3};
 use posekit_geometry::rotation::random_rotation;
+use posekit_geometry::units::LengthUnit;
 use posekit_geometry::{Intrinsics, Pose};
+use posekit_metrics::model::ObjectModel;
 use posekit_models::CenterVotingOutput;
 use rand::{RngExt, SeedableRng};
 
@@ -268,16 +270,19 @@ fn tensors(
     let ti = |v: Vec<i64>, c: usize| {
         Tensor::<4, Int>::from_data(TensorData::new(v, [1, c, H, W]), device)
     };
+    let depth = t4(
+        host.depth
+            .iter()
+            .map(|z| if *z > 0.0 { z + depth_offset } else { 0.0 })
+            .collect(),
+        2,
+    );
     let out = CenterVotingOutput {
         seg: t4(host.seg.iter().map(|v| v * 4.0).collect(), 3),
         directions: t4(host.directions, 4),
-        depth: t4(
-            host.depth
-                .iter()
-                .map(|z| if *z > 0.0 { z + depth_offset } else { 0.0 })
-                .collect(),
-            2,
-        ),
+        depth: depth.clone(),
+        depth_raw: depth,
+        depth_encoding: CenterDepth::Metres,
         quaternions: t4(host.quaternions, 8),
         layout: CenterHeadLayout::ClassSpecific,
     };
@@ -348,6 +353,128 @@ fn the_loss_vanishes_at_the_truth_and_the_aggregate_reaches_the_depth() {
 }
 
 #[test]
+fn a_standardised_depth_head_is_trained_in_spreads_not_metres() {
+    let d = posekit_nn::testing::test_device();
+    let mut rng = StdRng::seed_from_u64(3);
+    let insts = scene(&mut rng);
+    let v = |t: Tensor<1>| f64::from(t.into_scalar::<f32>());
+    let enc = CenterDepth::Standardised {
+        mean_m: 0.7,
+        spread_m: 0.1,
+    };
+    // Each depth of the head's targets decodes to itself; a raw 0 is the mean.
+    for z in [0.45, 0.7, 1.1] {
+        let raw = Tensor::<4>::from_floats([[[[enc.encode(z) as f32]]]], &d);
+        let back = f64::from(enc.decode(raw).into_scalar::<f32>());
+        assert!((back - z).abs() < 1e-6, "{back} vs {z}");
+    }
+    assert_eq!(enc.encode(0.7), 0.0);
+    let log = CenterDepth::Log { mean_m: 0.7 };
+    let raw = Tensor::<4>::from_floats([[[[log.encode(0.9) as f32]]]], &d);
+    assert!((f64::from(log.decode(raw).into_scalar::<f32>()) - 0.9).abs() < 1e-6);
+    // The depth 5 cm off everywhere: the head is half a spread off, so the
+    // depth term is ½·0.5² where metres would give ½·0.05².
+    let (out, targets) = tensors(&insts, 0.05, &d);
+    let raw = enc.encode_tensor(out.depth.clone());
+    let out = CenterVotingOutput {
+        depth_raw: raw,
+        depth_encoding: enc,
+        ..out
+    };
+    let l = center_loss(out, targets, &CenterLossConfig::default(), &[]).unwrap();
+    let depth = v(l.depth);
+    assert!((depth - 0.5 * 0.5 * 0.5).abs() < 1e-5, "{depth}");
+    assert!(v(l.direction) < 1e-10);
+    assert!((v(l.translation) - depth).abs() < 1e-6);
+}
+
+#[test]
+fn the_stage_budget_credits_the_stage_made_exact() {
+    // A 10 × 6 × 4 cm box's corners: diameter 12.3 cm, ADD under 1.23 cm.
+    let pts: Vec<Point3<f64>> = (0..8)
+        .map(|c| {
+            let s = |bit: usize, h: f64| if c >> bit & 1 == 1 { h } else { -h };
+            Point3::new(s(0, 0.05), s(1, 0.03), s(2, 0.02))
+        })
+        .collect();
+    let model = ObjectModel::new("box", &pts, LengthUnit::Metre, false).unwrap();
+    let mut rng = StdRng::seed_from_u64(5);
+    let truth = Pose::new(random_rotation(&mut rng), Vector3::new(0.1, -0.05, 0.8));
+    let turned = truth.rotation
+        * nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), 30f64.to_radians());
+    // Depth 5 cm too far along the true ray: only the true depth and the
+    // true translation repair it.
+    let far = Pose::new(truth.rotation, truth.translation * (0.85 / 0.8));
+    assert_eq!(
+        stage_hits(&far, &truth, &model),
+        [false, false, true, false, true]
+    );
+    // Turned by 30°, the translation exact: only the true rotation.
+    let rot = Pose::new(turned, truth.translation);
+    assert_eq!(
+        stage_hits(&rot, &truth, &model),
+        [false, true, false, false, false]
+    );
+    // The centre 3 cm off sideways at the right depth: the true centre
+    // (and the true translation) repair it, the depth does not.
+    let side = Pose::new(
+        truth.rotation,
+        truth.translation + Vector3::new(0.03, 0.0, 0.0),
+    );
+    assert_eq!(
+        stage_hits(&side, &truth, &model),
+        [false, false, false, true, true]
+    );
+    assert_eq!(stage_hits(&truth, &truth, &model), [true; 5]);
+}
+
+#[test]
+fn gamma_ramps_in_over_its_warm_up_epochs() {
+    let cfg = CenterLossConfig {
+        gamma_warmup_epochs: 4,
+        ..CenterLossConfig::default()
+    };
+    let at: Vec<f64> = [0, 1, 2, 4, 9]
+        .iter()
+        .map(|&e| cfg.at_epoch(e).gamma())
+        .collect();
+    assert_eq!(at, [0.0, 25.0, 50.0, 100.0, 100.0]);
+    // No warm-up: the paper's γ from the first step, QLoss's 1.
+    assert_eq!(CenterLossConfig::default().at_epoch(0).gamma(), 100.0);
+    let q = CenterLossConfig {
+        rotation: RotationLoss::QLoss,
+        gamma_warmup_epochs: 2,
+        ..CenterLossConfig::default()
+    };
+    assert_eq!(q.at_epoch(1).gamma(), 0.5);
+}
+
+#[test]
+fn a_training_split_sets_the_depth_encoding() {
+    let z = [0.6, 0.8, 1.0];
+    match DepthTarget::Standardised.encoding(&z) {
+        CenterDepth::Standardised { mean_m, spread_m } => {
+            assert!((mean_m - 0.8).abs() < 1e-12);
+            assert!((spread_m - (0.08f64 / 3.0).sqrt()).abs() < 1e-12);
+        }
+        other => panic!("{other:?}"),
+    }
+    let CenterDepth::Log { mean_m } = DepthTarget::Log.encoding(&z) else {
+        panic!("not log");
+    };
+    assert!((mean_m - 0.8).abs() < 1e-12);
+    assert_eq!(DepthTarget::Metres.encoding(&z), CenterDepth::Metres);
+    // One depth has no spread: a centimetre stands in.
+    assert_eq!(
+        DepthTarget::Standardised.encoding(&[0.5, 0.5]),
+        CenterDepth::Standardised {
+            mean_m: 0.5,
+            spread_m: 0.01
+        }
+    );
+}
+
+#[test]
 fn the_shape_match_loss_trains_the_depth_head() {
     let d = Device::flex().autodiff();
     let mut rng = StdRng::seed_from_u64(4);
@@ -356,6 +483,7 @@ fn the_shape_match_loss_trains_the_depth_head() {
     let depth = out.depth.clone().require_grad();
     let out = CenterVotingOutput {
         depth: depth.clone(),
+        depth_raw: depth.clone(),
         ..out
     };
     let cfg = CenterLossConfig {
@@ -506,21 +634,87 @@ fn a_short_run_trains_saves_and_predicts_bop_rows() {
         .model
         .with_bifpn_width(Some(16))
         .with_bifpn_repeats(Some(1))
-        .with_decoder_widths([16, 8]);
+        .with_decoder_widths([16, 8])
+        .with_stochastic_depth(0.0);
     run.train.epochs = 2;
     run.train.batch_size = 2;
     run.train.device = crate::DeviceChoice::Flex;
+    run.depth = DepthTarget::Standardised;
+    run.loss_terms = true;
     let out = dir.path().join("run");
     let result = run
         .train(dir.path(), &out, false, crate::progress::Output::Quiet)
         .unwrap();
     assert_eq!(result.state.epochs_done, 2);
     assert_eq!(result.class_ids.len(), 7);
+    // The loss terms of the initial network and of each epoch: finite,
+    // and every term but a switched-off one moves the shared map.
+    let terms: Vec<&str> = result.initial_loss_terms.iter().map(|t| t.term).collect();
+    assert_eq!(terms, ["seg", "direction", "depth", "rotation"]);
+    for t in &result.initial_loss_terms {
+        assert!(t.value.is_finite() && t.feature_grad_norm > 0.0, "{t:?}");
+    }
+    for e in &result.state.epochs {
+        for t in terms.iter() {
+            let g = e.valid[&format!("grad_{t}")];
+            assert!(g.is_finite() && g > 0.0, "epoch {}: {t} {g}", e.epoch);
+        }
+        let acc = e.valid["pixel_accuracy"];
+        assert!((0.0..=1.0).contains(&acc), "{acc}");
+        assert!(e.valid["always_mean_depth_error_m"] > 0.0);
+    }
     let d = posekit_nn::testing::test_device();
     let trained = TrainedCenterVoting::load(&out, &d).unwrap();
+    // The split's depth statistics travel with the run.
+    let CenterDepth::Standardised { mean_m, spread_m } = trained.model.depth_encoding() else {
+        panic!("{:?}", trained.model.depth_encoding());
+    };
+    assert!(
+        (0.45..0.9).contains(&mean_m) && spread_m > 0.01,
+        "{mean_m} {spread_m}"
+    );
+    // Each term's gradient scales with its weight; γ = 0 leaves the
+    // rotation term nothing.
+    let ad = Device::flex().autodiff();
+    let samples = trained.samples(dir.path(), "val").unwrap();
+    let net = trained.model.clone().fork(&ad);
+    let terms = |cfg: &CenterLossConfig| {
+        let mut rng = StdRng::seed_from_u64(2);
+        let b = make_batch(
+            &samples,
+            &[0, 1],
+            trained.model.layout(),
+            None,
+            &mut rng,
+            &ad,
+        );
+        loss_term_gradients(&net, b, cfg, &[]).unwrap()
+    };
+    let base = terms(&CenterLossConfig::default());
+    let heavier = terms(&CenterLossConfig {
+        alpha: 2.0,
+        gamma: Some(0.0),
+        ..CenterLossConfig::default()
+    });
+    // (No stochastic depth in this run: each call sees the same features.)
+    let ratio = heavier[0].feature_grad_norm / base[0].feature_grad_norm;
+    assert!((ratio - 2.0).abs() < 1e-4, "{ratio}");
+    let same = heavier[1].feature_grad_norm / base[1].feature_grad_norm;
+    assert!((same - 1.0).abs() < 1e-5, "{same}");
+    assert_eq!((heavier[3].value, heavier[3].feature_grad_norm), (0.0, 0.0));
     let report = trained.evaluate_split(dir.path(), "val", &d).unwrap();
     assert!(report.instances > 0);
     assert!(report.add_10 >= 0.0 && report.add_10 <= 1.0);
+    let (again, rows) = trained.test_split(dir.path(), "val", &d).unwrap();
+    assert_eq!(again, report);
+    assert_eq!(
+        rows.len(),
+        trained.predict_split(dir.path(), "val", &d).unwrap().len()
+    );
+    assert_eq!(
+        report.found,
+        (report.instances - report.not_found) as f64 / report.instances as f64
+    );
     assert_eq!(
         report.instances,
         report.not_found + found_count(&trained, dir.path())

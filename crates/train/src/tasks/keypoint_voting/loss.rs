@@ -7,7 +7,7 @@ use posekit_nn::losses::{
 use serde::{Deserialize, Serialize};
 
 use super::data::KeypointBatch;
-use crate::tasks::common::ClassWeighting;
+use crate::tasks::common::{ClassWeighting, LossTermGradient, term_gradients};
 
 /// The loss weights of Eq. (7) and their schedule.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -165,18 +165,6 @@ fn loss_of_outputs(
     }
 }
 
-/// One loss term of a batch and the size of its gradient.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct LossTermGradient {
-    /// `seg` (λ₁·cross-entropy), `vector` or `voting` (λ₂·voting loss).
-    pub term: &'static str,
-    /// Its weighted value.
-    pub value: f64,
-    /// The L2 norm of its gradient on the feature map the heads share
-    /// ([`KeypointVoting::features`]).
-    pub feature_grad_norm: f64,
-}
-
 /// Each weighted term of [`keypoint_loss`] on `batch` and the norm of its
 /// gradient on the shared feature map, so the balance the loss strikes can
 /// be read off. `model` must be on an autodiff device (its own weights
@@ -189,37 +177,13 @@ pub fn loss_term_gradients(
     weights: &[f32],
 ) -> Vec<LossTermGradient> {
     let features = model.features(batch.rgb.clone()).detach();
-    ["seg", "vector", "voting"]
-        .into_iter()
-        .map(|term| {
-            let leaf = features.clone().require_grad();
-            let loss = loss_of_outputs(
-                model.heads(leaf.clone()),
-                batch.clone(),
-                config,
-                lambda_pv,
-                weights,
-            );
-            let t = match term {
-                "seg" => loss.seg.mul_scalar(config.lambda_seg),
-                "vector" => loss.vector,
-                _ => loss.voting.mul_scalar(lambda_pv),
-            };
-            let value = f64::from(t.clone().into_scalar::<f32>());
+    term_gradients(features, &["seg", "vector", "voting"], |leaf, term| {
+        let loss = loss_of_outputs(model.heads(leaf), batch.clone(), config, lambda_pv, weights);
+        match term {
+            "seg" => (loss.seg.mul_scalar(config.lambda_seg), true),
+            "vector" => (loss.vector, true),
             // The voting term switched off is a constant: no gradient.
-            let feature_grad_norm = if term != "voting" || config.voting_loss {
-                let grads = t.backward();
-                leaf.grad(&grads).map_or(0.0, |g| {
-                    f64::from(g.square().sum().sqrt().into_scalar::<f32>())
-                })
-            } else {
-                0.0
-            };
-            LossTermGradient {
-                term,
-                value,
-                feature_grad_norm,
-            }
-        })
-        .collect()
+            _ => (loss.voting.mul_scalar(lambda_pv), config.voting_loss),
+        }
+    })
 }

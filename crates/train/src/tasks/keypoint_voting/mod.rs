@@ -51,6 +51,7 @@ use serde::{Deserialize, Serialize};
 
 use super::common::{ClassWeighting, class_weights};
 use crate::error::{Result, TrainError};
+pub use crate::tasks::common::LossTermGradient;
 use crate::tasks::common::has_split;
 use crate::trainer::{LrSchedule, Stage, TrainConfig, TrainTask};
 pub use data::{
@@ -59,8 +60,7 @@ pub use data::{
 };
 pub use eval::{KeypointReport, estimate_split, evaluate, evaluate_each, host_outputs};
 pub use loss::{
-    KeypointLoss, KeypointLossConfig, LossTermGradient, VectorLossReduction, keypoint_loss,
-    loss_term_gradients,
+    KeypointLoss, KeypointLossConfig, VectorLossReduction, keypoint_loss, loss_term_gradients,
 };
 pub use posekit_models::keypoint_voting::decode::{
     HostOutput, KeypointInference, KeypointPose, NotFound, estimate_poses,
