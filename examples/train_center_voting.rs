@@ -7,7 +7,7 @@
 //!
 //! ```text
 //! cargo run --release --example train_center_voting \
-//!     [-- [--ablation] [--seeds K] [--epochs N] [--loss-terms]
+//!     [-- [--ablation [--only KEY,…]] [--seeds K] [--epochs N] [--loss-terms]
 //!         [--depth metres|standardised|log] [--classic]]
 //! ```
 //!
@@ -24,7 +24,8 @@
 //! and the median depth error next to that of always saying the mean depth.
 //!
 //! `--ablation` also trains, on the same data and budget, the shape-match
-//! loss without translation (the paper's Table 4) and QLoss; `--seeds K`
+//! loss without translation (the paper's Table 4) and QLoss (at the paper's
+//! γ = 1 for it), `--only` a subset of the three; `--seeds K`
 //! trains each run K times (seeds 1…K) and reports mean ± half the range.
 //! `--loss-terms` records each loss term's value and gradient norm on the
 //! shared feature map for the initial network and after every epoch, and
@@ -85,6 +86,10 @@ struct Cli {
     /// without translation and QLoss.
     #[arg(long)]
     ablation: bool,
+    /// Train only these runs (keys: shape_match, shape_match_no_translation,
+    /// q_loss; comma-separated).
+    #[arg(long, value_delimiter = ',')]
+    only: Vec<String>,
     /// Trainings of each run (seeds 1…K).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     seeds: u64,
@@ -193,10 +198,18 @@ fn runs(cli: &Cli) -> common::Runs<CenterVotingRun> {
                 "shape-match loss without translation",
                 |r| r.loss.with_translation = false,
             ),
-            ("q_loss", "QLoss", |r| r.loss.rotation = RotationLoss::QLoss),
+            // QLoss at the paper's weight for it (γ = 1): the preset's γ
+            // is the shape-match term's.
+            ("q_loss", "QLoss", |r| {
+                r.loss.rotation = RotationLoss::QLoss;
+                r.loss.gamma = None;
+            }),
         ],
         cli.ablation,
     )
+    .into_iter()
+    .filter(|(key, _, _)| cli.only.is_empty() || cli.only.iter().any(|k| k == key))
+    .collect()
 }
 
 fn run() -> common::Result {
@@ -205,6 +218,13 @@ fn run() -> common::Result {
     let t0 = std::time::Instant::now();
     let (data, data_s) = write_data(&root, cli.classic)?;
     let runs = runs(&cli);
+    if runs.is_empty() {
+        return Err(format!(
+            "--only {} names none of this invocation's runs (shape_match; with --ablation also shape_match_no_translation, q_loss)",
+            cli.only.join(",")
+        )
+        .into());
+    }
     let device = burn::tensor::Device::flex();
     let mut md = format!(
         "# Centre-voting network on held-out synthetic scenes\n\n{} Depth head: `{:?}`; {} epochs. Data {data_s:.0} s.\n\n\
@@ -221,7 +241,7 @@ fn run() -> common::Result {
         "\n## Per-stage error budget\n\nThe found instances' median centre, depth and rotation errors, and ADD(-S) < 10 % d (the run's own matching, every test instance) with one stage of each found instance's pose replaced by the truth; an instance not found still fails.\n\n| run | seed | centre (px at the input scale) | depth (cm) | rotation (°) | ADD(-S) as estimated | true rotation | true depth (along the estimated ray) | true centre (at the estimated depth) | true translation |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     let mut curves = String::from(
-        "\n## Learning curves\n\nEach epoch's training loss and validation figures (seed 1; the run's `validation-*.png` plot them).\n\n| run | epoch | training loss | pixel class accuracy | direction cosine | found | median depth error (cm) | ADD(-S) < 10 % d | seconds |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        "\n## Learning curves\n\nEach epoch's training loss and validation figures (seed 1; the run's `validation-*.png` plot them).\n\n| run | epoch | training loss | pixel class accuracy | direction cosine | found | median depth error (cm) | median rotation error (°) | ADD(-S) < 10 % d | seconds |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     let mut by_run: Vec<Vec<Scored>> = Vec::new();
     for (key, name, config) in &runs {
@@ -244,9 +264,7 @@ fn run() -> common::Result {
                 100.0 * s.report.found,
                 100.0 * s.report.pixel_accuracy,
                 s.report.direction_cosine,
-                s.report
-                    .median_depth_error_m
-                    .map_or("–".into(), |e| format!("{:.2}", 100.0 * e)),
+                cell(s.report.median_depth_error_m, 100.0),
                 100.0 * s.report.always_mean_depth_error_m,
                 result.state.epochs_done,
             )?;
@@ -255,21 +273,16 @@ fn run() -> common::Result {
                 s.add_10,
                 100.0 * s.report.found,
                 100.0 * s.report.pixel_accuracy,
-                s.report
-                    .median_depth_error_m
-                    .map_or("–".into(), |e| format!("{:.2}", 100.0 * e)),
+                cell(s.report.median_depth_error_m, 100.0),
                 100.0 * s.report.always_mean_depth_error_m,
             );
             let b = &s.report.budget;
-            let opt = |v: Option<f64>, scale: f64| {
-                v.map_or("–".into(), |v| format!("{:.2}", v * scale))
-            };
             writeln!(
                 budget,
                 "| {name} | {seed} | {} | {} | {} | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {:.1} % |",
-                opt(s.report.median_centre_error_px, 1.0),
-                opt(s.report.median_depth_error_m, 100.0),
-                opt(s.report.median_rotation_error_deg, 1.0),
+                cell(s.report.median_centre_error_px, 1.0),
+                cell(s.report.median_depth_error_m, 100.0),
+                cell(s.report.median_rotation_error_deg, 1.0),
                 100.0 * s.report.add_10,
                 100.0 * b.true_rotation,
                 100.0 * b.true_depth,
@@ -294,6 +307,11 @@ fn run() -> common::Result {
         md.push_str(&balance);
     }
     common::write_reports(&root, md, headline, t0)
+}
+
+/// A figure times `scale` with two decimals, or a dash when there is none.
+fn cell(v: Option<f64>, scale: f64) -> String {
+    v.map_or("–".into(), |v| format!("{:.2}", v * scale))
 }
 
 /// Writes the regime's data under `root/data`; returns it and the seconds.
@@ -383,19 +401,20 @@ fn balance_rows(
 fn curve_rows(md: &mut String, name: &str, state: &posekit_train::TrainState) -> common::Result {
     for e in &state.epochs {
         let get = |k: &str| e.valid.get(k).copied();
-        let cell = |v: Option<f64>, scale: f64, digits: usize| {
+        let fixed = |v: Option<f64>, scale: f64, digits: usize| {
             v.map_or("–".into(), |v| format!("{:.*}", digits, v * scale))
         };
         writeln!(
             md,
-            "| {name} | {} | {} | {} | {} | {} | {} | {} | {:.0} |",
+            "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} |",
             e.epoch,
-            cell(e.train_loss, 1.0, 3),
-            cell(get("pixel_accuracy"), 100.0, 1),
-            cell(get("direction_cosine"), 1.0, 3),
-            cell(get("found"), 100.0, 1),
-            cell(get("median_depth_error_m"), 100.0, 2),
-            cell(get("add_10"), 100.0, 1),
+            fixed(e.train_loss, 1.0, 3),
+            fixed(get("pixel_accuracy"), 100.0, 1),
+            fixed(get("direction_cosine"), 1.0, 3),
+            fixed(get("found"), 100.0, 1),
+            fixed(get("median_depth_error_m"), 100.0, 2),
+            fixed(get("median_rotation_error_deg"), 1.0, 1),
+            fixed(get("add_10"), 100.0, 1),
             e.seconds,
         )?;
     }

@@ -367,7 +367,7 @@ impl CenterVotingRun {
     /// 160×128 frames, with the changes its loss balance needs (measured
     /// with [`loss_term_gradients`]; docs/results.md): α = 5 and γ = 50,
     /// which put the four terms' gradients on the shared map within 1.5×
-    /// of one another (the paper's α = 1, γ = 100 give the cross-entropy
+    /// of one another at initialisation (the paper's α = 1, γ = 100 give the cross-entropy
     /// a seventh of the shape-match term's), γ ramped in over the first
     /// third of the `epochs` ([`CenterLossConfig::gamma_warmup_epochs`])
     /// so that the classes form first, and the depth standardised by the
