@@ -180,16 +180,22 @@ pub struct LossTermGradient {
 /// autodiff device) and the L2 norm of its gradient there: `loss_of(leaf,
 /// term)` computes the weighted term from the heads on `leaf`, and says
 /// whether it depends on them (a term switched off is a constant).
-pub fn term_gradients(
+///
+/// # Errors
+/// The first error `loss_of` returns.
+pub fn term_gradients<E>(
     features: burn::tensor::Tensor<4>,
     terms: &[&'static str],
-    mut loss_of: impl FnMut(burn::tensor::Tensor<4>, &str) -> (burn::tensor::Tensor<1>, bool),
-) -> Vec<LossTermGradient> {
+    mut loss_of: impl FnMut(
+        burn::tensor::Tensor<4>,
+        &str,
+    ) -> std::result::Result<(burn::tensor::Tensor<1>, bool), E>,
+) -> std::result::Result<Vec<LossTermGradient>, E> {
     terms
         .iter()
         .map(|&term| {
             let leaf = features.clone().require_grad();
-            let (t, depends) = loss_of(leaf.clone(), term);
+            let (t, depends) = loss_of(leaf.clone(), term)?;
             let value = f64::from(t.clone().into_scalar::<f32>());
             let feature_grad_norm = if depends {
                 let grads = t.backward();
@@ -199,11 +205,11 @@ pub fn term_gradients(
             } else {
                 0.0
             };
-            LossTermGradient {
+            Ok(LossTermGradient {
                 term,
                 value,
                 feature_grad_norm,
-            }
+            })
         })
         .collect()
 }

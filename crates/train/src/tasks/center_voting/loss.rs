@@ -286,34 +286,23 @@ pub fn loss_term_gradients(
     class_weights: &[f32],
 ) -> crate::Result<Vec<LossTermGradient>> {
     let features = model.features(batch.rgb.clone()).detach();
-    let mut failure = None;
-    let terms = term_gradients(
+    term_gradients(
         features,
         &["seg", "direction", "depth", "rotation"],
-        |leaf, term| match center_loss(
-            model.heads(leaf),
-            batch.targets.clone(),
-            config,
-            class_weights,
-        ) {
-            Ok(l) => {
-                let t = match term {
-                    "seg" => l.seg.mul_scalar(config.alpha),
-                    "direction" => l.direction.mul_scalar(config.beta),
-                    "depth" => l.depth.mul_scalar(config.beta * config.lambda_depth),
-                    _ => l.rotation.mul_scalar(config.gamma()),
-                };
-                (t, true)
-            }
-            Err(e) => {
-                let zero = batch.rgb.clone().sum().zeros_like();
-                failure = Some(e);
-                (zero, false)
-            }
+        |leaf, term| {
+            let l = center_loss(
+                model.heads(leaf),
+                batch.targets.clone(),
+                config,
+                class_weights,
+            )?;
+            let t = match term {
+                "seg" => l.seg.mul_scalar(config.alpha),
+                "direction" => l.direction.mul_scalar(config.beta),
+                "depth" => l.depth.mul_scalar(config.beta * config.lambda_depth),
+                _ => l.rotation.mul_scalar(config.gamma()),
+            };
+            Ok((t, true))
         },
-    );
-    match failure {
-        Some(e) => Err(e),
-        None => Ok(terms),
-    }
+    )
 }

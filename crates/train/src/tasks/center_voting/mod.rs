@@ -352,9 +352,7 @@ impl CenterVotingRun {
             ..Self::default()
         }
     }
-}
 
-impl CenterVotingRun {
     /// The paper's settings (the same as `Default`): B4 at 640×480, depth
     /// in metres, γ from the first step, the paper's SGD at 1e-3 for 200
     /// epochs, no class weights.

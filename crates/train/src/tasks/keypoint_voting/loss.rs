@@ -177,13 +177,17 @@ pub fn loss_term_gradients(
     weights: &[f32],
 ) -> Vec<LossTermGradient> {
     let features = model.features(batch.rgb.clone()).detach();
-    term_gradients(features, &["seg", "vector", "voting"], |leaf, term| {
+    let terms = term_gradients(features, &["seg", "vector", "voting"], |leaf, term| {
         let loss = loss_of_outputs(model.heads(leaf), batch.clone(), config, lambda_pv, weights);
-        match term {
+        Ok::<_, std::convert::Infallible>(match term {
             "seg" => (loss.seg.mul_scalar(config.lambda_seg), true),
             "vector" => (loss.vector, true),
             // The voting term switched off is a constant: no gradient.
             _ => (loss.voting.mul_scalar(lambda_pv), config.voting_loss),
-        }
-    })
+        })
+    });
+    match terms {
+        Ok(terms) => terms,
+        Err(never) => match never {},
+    }
 }
