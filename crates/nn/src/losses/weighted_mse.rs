@@ -35,6 +35,36 @@ impl AxisWeights {
     /// No labels, labels of different lengths, a non-finite value, or a
     /// component whose mean absolute value is 0 (its weight would be infinite).
     pub fn from_labels<L: AsRef<[f64]>>(labels: &[L]) -> Result<Self, LossError> {
+        Self::inverse_of(labels, "mean absolute value", |values| {
+            values.iter().map(|v| v.abs()).sum::<f64>() / values.len() as f64
+        })
+    }
+
+    /// Weights from the spread of the training labels instead of their
+    /// size: `ω_j = 1 / σ_j` (the standard deviation of component j),
+    /// normalised to sum to 1, so that each component's error counts in
+    /// units of how much that component varies. \[EXT\]: the paper's
+    /// [`Self::from_labels`] scores each component relative to its mean
+    /// size, which for a component far from zero but narrow (an object's
+    /// depth: 0.4–1.2 m) makes an error of several centimetres cheaper than
+    /// one of a few millimetres across the image.
+    ///
+    /// # Errors
+    /// As [`Self::from_labels`], and a component that never varies.
+    pub fn from_label_spread<L: AsRef<[f64]>>(labels: &[L]) -> Result<Self, LossError> {
+        Self::inverse_of(labels, "standard deviation", |values| {
+            let n = values.len() as f64;
+            let mean = values.iter().sum::<f64>() / n;
+            (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt()
+        })
+    }
+
+    /// `1 / stat(component j's values)`, normalised to sum to 1.
+    fn inverse_of<L: AsRef<[f64]>>(
+        labels: &[L],
+        stat_name: &str,
+        stat: impl Fn(&[f64]) -> f64,
+    ) -> Result<Self, LossError> {
         let loss = "AxisWeights";
         let Some(first) = labels.first() else {
             return Err(LossError::Degenerate {
@@ -49,7 +79,7 @@ impl AxisWeights {
                 message: "labels have no components".into(),
             });
         }
-        let mut mean_abs = vec![0.0f64; p];
+        let mut columns = vec![Vec::with_capacity(labels.len()); p];
         for (i, l) in labels.iter().enumerate() {
             let l = l.as_ref();
             if l.len() != p {
@@ -64,21 +94,21 @@ impl AxisWeights {
                     message: format!("label {i} component {j} is not finite"),
                 });
             }
-            for (m, v) in mean_abs.iter_mut().zip(l) {
-                *m += v.abs();
+            for (c, &v) in columns.iter_mut().zip(l) {
+                c.push(v);
             }
         }
-        let m = labels.len() as f64;
-        let raw: Vec<f64> = mean_abs
+        let raw: Vec<f64> = columns
             .iter()
             .enumerate()
-            .map(|(j, s)| {
-                if *s > 0.0 {
-                    Ok(m / s)
+            .map(|(j, c)| {
+                let s = stat(c);
+                if s > 0.0 {
+                    Ok(1.0 / s)
                 } else {
                     Err(LossError::Degenerate {
                         loss,
-                        message: format!("component {j} is zero in every label"),
+                        message: format!("component {j} has a {stat_name} of 0 in the labels"),
                     })
                 }
             })

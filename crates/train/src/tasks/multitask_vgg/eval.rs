@@ -4,6 +4,7 @@ use burn::tensor::Device;
 use posekit_geometry::Pose;
 use posekit_metrics::auc::ycb_auc;
 use posekit_metrics::pose_errors::add_m;
+use posekit_metrics::pose_eval::median;
 use posekit_models::MultiTaskVgg;
 use rand::{SeedableRng, rngs::StdRng};
 
@@ -118,4 +119,66 @@ pub fn auc_of_add(
         per_class.values().sum::<f64>() / per_class.len() as f64
     };
     Ok((per_class, mean, auc(add)?))
+}
+
+/// The rotation and the translation of a split's predictions scored apart:
+/// each with the other half of the pose taken from the ground truth, so
+/// that the ADD AUC of each says how far that half alone keeps the
+/// network (the per-stage error budget of a direct regression).
+#[derive(Debug, Clone)]
+pub struct PoseErrorSplit {
+    /// ADD of the network's translation with the true rotation, metres
+    /// (infinite for no pose).
+    pub add_true_rotation_m: Vec<f64>,
+    /// ADD of the network's rotation with the true translation, metres.
+    pub add_true_translation_m: Vec<f64>,
+    /// Median rotation error over the samples with a pose, degrees (NaN
+    /// for none; the mean of the middle two of an even count).
+    pub median_rotation_deg: f64,
+    /// Median translation error over the samples with a pose, metres.
+    pub median_translation_m: f64,
+    /// Median error of the depth alone (`|Δt_z|`), metres.
+    pub median_depth_m: f64,
+    /// Median error across the line of sight (`√(Δt_x² + Δt_y²)`), metres.
+    pub median_lateral_m: f64,
+}
+
+impl PoseErrorSplit {
+    /// The split of `poses` (one per sample of `data`, as
+    /// [`predict_samples`] returns them).
+    pub fn of(data: &MultiTaskDataset, poses: &[std::result::Result<Pose, NoPose>]) -> Self {
+        let mut out = Self {
+            add_true_rotation_m: Vec::with_capacity(poses.len()),
+            add_true_translation_m: Vec::with_capacity(poses.len()),
+            median_rotation_deg: f64::NAN,
+            median_translation_m: f64::NAN,
+            median_depth_m: f64::NAN,
+            median_lateral_m: f64::NAN,
+        };
+        let (mut r_err, mut t_err) = (Vec::new(), Vec::new());
+        let (mut z_err, mut xy_err) = (Vec::new(), Vec::new());
+        for (pose, s) in poses.iter().zip(&data.samples) {
+            let Ok(p) = pose else {
+                out.add_true_rotation_m.push(f64::INFINITY);
+                out.add_true_translation_m.push(f64::INFINITY);
+                continue;
+            };
+            let model = &data.objects[s.class];
+            let own_t = Pose::new(s.pose.rotation, p.translation);
+            let own_r = Pose::new(p.rotation, s.pose.translation);
+            out.add_true_rotation_m.push(add_m(&own_t, &s.pose, model));
+            out.add_true_translation_m
+                .push(add_m(&own_r, &s.pose, model));
+            r_err.push(p.rotation_error_deg(&s.pose));
+            t_err.push(p.translation_error_m(&s.pose));
+            let d = p.translation - s.pose.translation;
+            z_err.push(d.z.abs());
+            xy_err.push(d.x.hypot(d.y));
+        }
+        out.median_rotation_deg = median(&r_err);
+        out.median_translation_m = median(&t_err);
+        out.median_depth_m = median(&z_err);
+        out.median_lateral_m = median(&xy_err);
+        out
+    }
 }

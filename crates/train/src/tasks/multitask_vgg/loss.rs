@@ -16,6 +16,11 @@ pub enum AxisWeighting {
     PerAxis,
     /// Plain MSE (Keras' `mse`: the mean over components), the ablation.
     Plain,
+    /// Per-axis weights from each component's spread over the training
+    /// labels instead of its mean size
+    /// ([`AxisWeights::from_label_spread`]): the depth, large but narrow,
+    /// is weighted by how much it varies. \[EXT\]
+    PerAxisSpread,
 }
 
 /// The multi-task loss.
@@ -73,23 +78,35 @@ pub struct LabelWeights {
 }
 
 impl LabelWeights {
-    /// The weights of `labels` (`[t, q]` per sample).
-    pub fn from_labels(labels: &[[f64; 7]], joint: bool) -> Result<Self> {
+    /// The weights of `labels` (`[t, q]` per sample): from each
+    /// component's spread for [`AxisWeighting::PerAxisSpread`], from its
+    /// mean size otherwise (the paper's; unused by plain MSE).
+    pub fn from_labels(labels: &[[f64; 7]], joint: bool, weighting: AxisWeighting) -> Result<Self> {
         let err = |e: posekit_nn::losses::LossError| TrainError::Config {
             field: "loss.weighting".into(),
             reason: format!("the per-axis weights cannot be computed: {e}"),
         };
+        let weigh = |l: &[Vec<f64>]| {
+            if weighting == AxisWeighting::PerAxisSpread {
+                AxisWeights::from_label_spread(l)
+            } else {
+                AxisWeights::from_labels(l)
+            }
+            .map(|w| w.weights)
+            .map_err(err)
+        };
         if joint {
+            let all: Vec<Vec<f64>> = labels.iter().map(|l| l.to_vec()).collect();
             return Ok(Self {
-                translation: AxisWeights::from_labels(labels).map_err(err)?.weights,
+                translation: weigh(&all)?,
                 rotation: Vec::new(),
             });
         }
-        let t: Vec<[f64; 3]> = labels.iter().map(|l| [l[0], l[1], l[2]]).collect();
-        let q: Vec<[f64; 4]> = labels.iter().map(|l| [l[3], l[4], l[5], l[6]]).collect();
+        let t: Vec<Vec<f64>> = labels.iter().map(|l| l[..3].to_vec()).collect();
+        let q: Vec<Vec<f64>> = labels.iter().map(|l| l[3..].to_vec()).collect();
         Ok(Self {
-            translation: AxisWeights::from_labels(&t).map_err(err)?.weights,
-            rotation: AxisWeights::from_labels(&q).map_err(err)?.weights,
+            translation: weigh(&t)?,
+            rotation: weigh(&q)?,
         })
     }
 }
@@ -144,12 +161,12 @@ pub fn pose_loss(
     // and the paper's Eq. 1), both averaged over the batch.
     let (wt, wq, scale_t, scale_q) = match (loss.weighting, loss.joint) {
         (AxisWeighting::Plain, _) => (vec![1.0; 3], vec![1.0; 4], 1.0 / 3.0, 0.25),
-        (AxisWeighting::PerAxis, true) => {
+        (AxisWeighting::PerAxis | AxisWeighting::PerAxisSpread, true) => {
             let w = &weights.translation;
             assert_eq!(w.len(), 7, "{SHAPES}");
             (w[..3].to_vec(), w[3..].to_vec(), 1.0, 1.0)
         }
-        (AxisWeighting::PerAxis, false) => (
+        (AxisWeighting::PerAxis | AxisWeighting::PerAxisSpread, false) => (
             weights.translation.clone(),
             weights.rotation.clone(),
             1.0,
@@ -169,7 +186,7 @@ pub fn pose_loss(
         q
     };
     let lr = q.sum().mul_scalar(scale_q / b);
-    if loss.joint && loss.weighting == AxisWeighting::PerAxis {
+    if loss.joint && loss.weighting != AxisWeighting::Plain {
         lt + lr
     } else {
         lt.mul_scalar(loss.lambda_translation) + lr.mul_scalar(loss.lambda_rotation)

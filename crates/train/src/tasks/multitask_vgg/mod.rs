@@ -53,7 +53,7 @@ pub use data::{
     MultiTaskAugment, MultiTaskBatch, MultiTaskDataset, MultiTaskSample, load_backgrounds,
     make_batch, morph_box, perturb_mask,
 };
-pub use eval::{Predictions, auc_of_add, predict_samples};
+pub use eval::{PoseErrorSplit, Predictions, auc_of_add, predict_samples};
 pub use loss::{AxisWeighting, LabelWeights, MultiTaskLoss, multitask_loss, pose_loss};
 pub use posekit_models::multitask_vgg::decode::{NoPose, pose_from_output};
 
@@ -122,26 +122,31 @@ impl TrainTask for MultiTaskVggTask {
             mask_iou,
         } = predict_samples(model, &self.valid, device)?;
         let (_, mean, all) = auc_of_add(&self.valid, &add_m)?;
-        let mut t_err: Vec<f64> = Vec::new();
-        let mut r_err: Vec<f64> = Vec::new();
-        for (p, s) in poses.iter().zip(&self.valid.samples) {
-            if let Ok(p) = p {
-                t_err.push(p.translation_error_m(&s.pose) * 100.0);
-                r_err.push(p.rotation_error_deg(&s.pose));
-            }
-        }
-        let median = |mut v: Vec<f64>| {
-            if v.is_empty() {
-                return f64::NAN;
-            }
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
-        };
+        let errors = PoseErrorSplit::of(&self.valid, &poses);
         let mut out = BTreeMap::new();
         out.insert(AUC_METRIC.to_string(), mean);
         out.insert("auc_add_all".to_string(), all);
-        out.insert("median_translation_cm".to_string(), median(t_err));
-        out.insert("median_rotation_deg".to_string(), median(r_err));
+        out.insert(
+            "auc_add_true_rotation".to_string(),
+            auc_of_add(&self.valid, &errors.add_true_rotation_m)?.2,
+        );
+        out.insert(
+            "auc_add_true_translation".to_string(),
+            auc_of_add(&self.valid, &errors.add_true_translation_m)?.2,
+        );
+        out.insert(
+            "median_translation_cm".to_string(),
+            errors.median_translation_m * 100.0,
+        );
+        out.insert(
+            "median_rotation_deg".to_string(),
+            errors.median_rotation_deg,
+        );
+        out.insert("median_depth_cm".to_string(), errors.median_depth_m * 100.0);
+        out.insert(
+            "median_lateral_cm".to_string(),
+            errors.median_lateral_m * 100.0,
+        );
         if mask_iou.is_finite() {
             out.insert("mask_iou".to_string(), mask_iou);
         }
@@ -256,6 +261,40 @@ impl MultiTaskVggRun {
     }
 }
 
+impl MultiTaskVggRun {
+    /// The CPU configuration of the example in LINEMOD's regime (the
+    /// generator's `linemod` preset: one object, seen from its upper
+    /// hemisphere within ±45° of upright; train on it alone with
+    /// [`Self::objects`]): `cpu_tiny`'s network for `epochs` epochs, the
+    /// per-axis weights from the labels' spread
+    /// ([`AxisWeighting::PerAxisSpread`]: the paper's, from their mean size,
+    /// weigh the depth a sixth of the image-plane components and the
+    /// narrow `q_w` of a restricted view range least; docs/results.md
+    /// measures the two), the quaternion scored against the
+    /// nearer of `q` and `−q` ([`MultiTaskLoss::quaternion_sign_invariant`]:
+    /// views whose rotation nears 180° flip the canonical label's sign),
+    /// and the rate decayed by a cosine to a twentieth (\[EXT\]: the paper
+    /// keeps it constant over its 10 epochs; here the budget holds many
+    /// more).
+    pub fn linemod(epochs: usize) -> Self {
+        let tiny = Self::cpu_tiny();
+        Self {
+            loss: MultiTaskLoss {
+                weighting: AxisWeighting::PerAxisSpread,
+                quaternion_sign_invariant: true,
+                ..tiny.loss.clone()
+            },
+            train: TrainConfig {
+                epochs,
+                lr_schedule: LrSchedule::Cosine,
+                min_lr_factor: 0.05,
+                ..tiny.train.clone()
+            },
+            ..tiny
+        }
+    }
+}
+
 /// Loads a torchvision `vgg16` checkpoint into `model`'s trunk; every
 /// convolution must receive its tensor.
 pub fn load_pretrained_vgg(
@@ -347,7 +386,7 @@ impl MultiTaskVggRun {
             MultiTaskDataset::default()
         };
         let labels: Vec<[f64; 7]> = train.samples.iter().map(|s| s.label).collect();
-        let weights = LabelWeights::from_labels(&labels, self.loss.joint)?;
+        let weights = LabelWeights::from_labels(&labels, self.loss.joint, self.loss.weighting)?;
         let backgrounds = match &self.augment {
             Some(a) if a.background_probability > 0.0 => {
                 load_backgrounds(&self.backgrounds, self.input.width, self.input.height)?

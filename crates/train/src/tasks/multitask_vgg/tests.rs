@@ -87,7 +87,7 @@ fn label_weights_by_hand() {
         [0.1, -0.2, 0.6, 1.0, 0.0, 0.0, 0.5],
         [-0.1, 0.2, 1.0, 0.5, 0.5, 0.5, 0.5],
     ];
-    let w = LabelWeights::from_labels(&labels, false).unwrap();
+    let w = LabelWeights::from_labels(&labels, false, AxisWeighting::PerAxis).unwrap();
     let expect = [10.0 / 16.25, 5.0 / 16.25, 1.25 / 16.25];
     for (a, b) in w.translation.iter().zip(expect) {
         assert!((a - b).abs() < 1e-12, "{a} vs {b}");
@@ -97,17 +97,54 @@ fn label_weights_by_hand() {
     for (a, b) in w.rotation.iter().zip(expect) {
         assert!((a - b).abs() < 1e-12, "{a} vs {b}");
     }
-    let joint = LabelWeights::from_labels(&labels, true).unwrap();
+    let joint = LabelWeights::from_labels(&labels, true, AxisWeighting::PerAxis).unwrap();
     assert_eq!(joint.translation.len(), 7);
     assert!(joint.rotation.is_empty());
     assert!((joint.translation.iter().sum::<f64>() - 1.0).abs() < 1e-12);
     // A component that is zero in every label has no finite weight.
     let zero = [[0.0, 0.1, 0.5, 1.0, 0.0, 0.1, 0.1]; 2];
-    let e = LabelWeights::from_labels(&zero, false)
+    let e = LabelWeights::from_labels(&zero, false, AxisWeighting::PerAxis)
         .unwrap_err()
         .to_string();
     assert!(
         e.contains("loss.weighting") && e.contains("component 0"),
+        "{e}"
+    );
+}
+
+#[test]
+fn spread_weights_by_hand() {
+    // t: σ = (0.1, 0.2, 0.2) (each column two values ± σ about its mean);
+    // ω = (10, 5, 5), Σ = 20. The depth column, far from zero, is weighted
+    // by its spread; the mean-size weights give it an eighth of x's.
+    let labels = [
+        [0.1, -0.2, 0.6, 1.0, 0.0, 0.0, 0.5],
+        [-0.1, 0.2, 1.0, 0.5, 0.5, 0.5, 0.3],
+    ];
+    let w = LabelWeights::from_labels(&labels, false, AxisWeighting::PerAxisSpread).unwrap();
+    for (a, b) in w.translation.iter().zip([0.5, 0.25, 0.25]) {
+        assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+    }
+    // q: σ = (0.25, 0.25, 0.25, 0.1); ω = (4, 4, 4, 10), Σ = 22.
+    for (a, b) in w
+        .rotation
+        .iter()
+        .zip([4.0 / 22.0, 4.0 / 22.0, 4.0 / 22.0, 10.0 / 22.0])
+    {
+        assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+    }
+    let size = LabelWeights::from_labels(&labels, false, AxisWeighting::PerAxis).unwrap();
+    assert!((size.translation[2] / size.translation[0] - 1.0 / 8.0).abs() < 1e-12);
+    // A component that never varies has no finite weight, and is named.
+    let flat = [
+        [0.1, 0.2, 0.5, 1.0, 0.0, 0.1, 0.1],
+        [0.3, 0.2, 0.7, 0.9, 0.1, 0.2, 0.3],
+    ];
+    let e = LabelWeights::from_labels(&flat, false, AxisWeighting::PerAxisSpread)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("component 1") && e.contains("standard deviation"),
         "{e}"
     );
 }
@@ -308,7 +345,7 @@ fn the_loss_falls_on_a_fixed_batch() {
     let data =
         MultiTaskDataset::from_bop(dir.path(), "train", &[1, 2, 3, 4, 5, 6, 7], &r.input).unwrap();
     let labels: Vec<[f64; 7]> = data.samples.iter().map(|s| s.label).collect();
-    let weights = LabelWeights::from_labels(&labels, false).unwrap();
+    let weights = LabelWeights::from_labels(&labels, false, AxisWeighting::PerAxis).unwrap();
     let device = Device::flex().autodiff();
     device.seed(3);
     let mut model = r.model.init(&device);
@@ -492,4 +529,51 @@ fn pose_loss_by_hand_and_the_quaternion_sign() {
     )
     .into_scalar::<f32>() as f64;
     assert!((j - (lt + (s0 + s1) / 2.0)).abs() < 1e-6, "{j}");
+}
+
+#[test]
+fn the_error_split_scores_each_half_of_the_pose_with_the_other_true() {
+    let dir = tempfile::tempdir().unwrap();
+    write_dataset(dir.path());
+    let ids = [1, 2, 3, 4, 5, 6, 7];
+    let data = MultiTaskDataset::from_bop(dir.path(), "train", &ids, &tiny_input()).unwrap();
+    let n = data.samples.len();
+    assert!(n >= 3, "{n}");
+    // Every pose but the last: the true rotation, its translation 3 cm
+    // deeper and 4 cm to the side (5 cm off); the last has none.
+    let mut poses: Vec<std::result::Result<Pose, NoPose>> = data
+        .samples
+        .iter()
+        .map(|s| {
+            Ok(Pose::new(
+                s.pose.rotation,
+                s.pose.translation + Vector3::new(0.04, 0.0, 0.03),
+            ))
+        })
+        .collect();
+    poses[n - 1] = Err(NoPose::EmptyMask);
+    let split = PoseErrorSplit::of(&data, &poses);
+    for (k, (r, t)) in split
+        .add_true_rotation_m
+        .iter()
+        .zip(&split.add_true_translation_m)
+        .enumerate()
+    {
+        if k == n - 1 {
+            assert!(r.is_infinite() && t.is_infinite());
+        } else {
+            // A pure shift moves every point by its length; the true
+            // translation with the (true) rotation is exact.
+            assert!((r - 0.05).abs() < 1e-9, "{r}");
+            assert!(t.abs() < 1e-9, "{t}");
+        }
+    }
+    assert!((split.median_translation_m - 0.05).abs() < 1e-9);
+    assert!((split.median_depth_m - 0.03).abs() < 1e-9);
+    assert!((split.median_lateral_m - 0.04).abs() < 1e-9);
+    assert!(split.median_rotation_deg.abs() < 1e-6);
+    // The AUC of a 5 cm error over 0–10 cm is half, less the missed one.
+    let (_, _, all) = auc_of_add(&data, &split.add_true_rotation_m).unwrap();
+    let expect = 50.0 * (n - 1) as f64 / n as f64;
+    assert!((all - expect).abs() < 1.0, "{all} vs {expect}");
 }
