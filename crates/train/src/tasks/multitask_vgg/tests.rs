@@ -572,8 +572,15 @@ fn the_error_split_scores_each_half_of_the_pose_with_the_other_true() {
     assert!((split.median_depth_m - 0.03).abs() < 1e-9);
     assert!((split.median_lateral_m - 0.04).abs() < 1e-9);
     assert!(split.median_rotation_deg.abs() < 1e-6);
-    // The AUC of a 5 cm error over 0–10 cm is half, less the missed one.
+    // The pooled AUC counts the missed instance as a failure: that of n − 1
+    // errors of 5 cm and one infinite, below that of n errors of 5 cm.
     let (_, _, all) = auc_of_add(&data, &split.add_true_rotation_m).unwrap();
-    let expect = 50.0 * (n - 1) as f64 / n as f64;
-    assert!((all - expect).abs() < 1.0, "{all} vs {expect}");
+    let mut expect = vec![0.05; n - 1];
+    expect.push(f64::INFINITY);
+    let expect = 100.0 * posekit_metrics::ycb_auc(&expect, AUC_MAX_M).unwrap();
+    let full = 100.0 * posekit_metrics::ycb_auc(&vec![0.05; n], AUC_MAX_M).unwrap();
+    assert!(
+        (all - expect).abs() < 1e-9 && all < full - 1.0,
+        "{all} vs {expect}, {full}"
+    );
 }
