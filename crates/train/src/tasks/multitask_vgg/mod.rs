@@ -268,9 +268,8 @@ impl MultiTaskVggRun {
     /// [`Self::objects`]): `cpu_tiny`'s network for `epochs` epochs, the
     /// per-axis weights from the labels' spread
     /// ([`AxisWeighting::PerAxisSpread`]: the paper's, from their mean size,
-    /// weigh the depth a sixth of the image-plane components and the
-    /// narrow `q_w` of a restricted view range least; docs/results.md
-    /// measures the two), the quaternion scored against the
+    /// weigh the depth a sixth to a ninth of the image-plane components;
+    /// docs/results.md measures the two), the quaternion scored against the
     /// nearer of `q` and `−q` ([`MultiTaskLoss::quaternion_sign_invariant`]:
     /// views whose rotation nears 180° flip the canonical label's sign),
     /// and the rate decayed by a cosine to a twentieth (\[EXT\]: the paper
