@@ -38,9 +38,8 @@ use std::path::Path;
 
 use burn::module::Module;
 use clap::Parser;
-use posekit_data::bop::BopDataset;
+use posekit_data::synth::SplitSpec;
 use posekit_data::synth::meshes::BuiltinObject;
-use posekit_data::synth::{SplitSpec, SynthConfig};
 use posekit_metrics::{HeadlineReport, PoseMetricsConfig, PoseRow};
 use posekit_models::KeypointBackbone;
 use posekit_train::Output;
@@ -280,23 +279,7 @@ fn write_data(
         common::write_default_data(&data, &CLASSIC_SPLITS)?;
         return Ok((data, None));
     }
-    if !BuiltinObject::ASYMMETRIC.iter().any(|o| o.name() == object) {
-        return Err(format!(
-            "--object {object}: not one of the asymmetric built-in objects ({})",
-            BuiltinObject::ASYMMETRIC.map(|o| o.name()).join(", ")
-        )
-        .into());
-    }
-    let data = root.join(format!("data-{object}"));
-    let base = SynthConfig {
-        frames_per_scene: 10,
-        ..SynthConfig::linemod(object)
-    };
-    common::write_data(&data, &base, &LINEMOD_SPLITS)?;
-    let catalog = BopDataset::open(&data)?.catalog()?.unwrap_or_default();
-    let id = catalog
-        .id(object)
-        .ok_or_else(|| format!("{}: no object named {object}", data.display()))?;
+    let (data, id, _) = common::write_linemod_data(root, object, &LINEMOD_SPLITS)?;
     Ok((data, Some(id)))
 }
 

@@ -40,9 +40,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use clap::Parser;
-use posekit_data::bop::BopDataset;
-use posekit_data::synth::meshes::BuiltinObject;
-use posekit_data::synth::{SplitSpec, SynthConfig};
+use posekit_data::synth::SplitSpec;
 use posekit_metrics::{HeadlineReport, PoseMetricsConfig};
 use posekit_models::MaskInput;
 use posekit_train::Output;
@@ -128,24 +126,7 @@ fn write_data(root: &Path, cli: &Cli) -> common::Result<(PathBuf, Option<u32>, f
         let s = common::write_default_data(&data, &CLASSIC_SPLITS)?;
         return Ok((data, None, s));
     }
-    let object = &cli.object;
-    if !BuiltinObject::ASYMMETRIC.iter().any(|o| o.name() == object) {
-        return Err(format!(
-            "--object {object}: not one of the asymmetric built-in objects ({})",
-            BuiltinObject::ASYMMETRIC.map(|o| o.name()).join(", ")
-        )
-        .into());
-    }
-    let data = root.join(format!("data-{object}"));
-    let base = SynthConfig {
-        frames_per_scene: 10,
-        ..SynthConfig::linemod(object)
-    };
-    let s = common::write_data(&data, &base, &LINEMOD_SPLITS)?;
-    let catalog = BopDataset::open(&data)?.catalog()?.unwrap_or_default();
-    let id = catalog
-        .id(object)
-        .ok_or_else(|| format!("{}: no object named {object}", data.display()))?;
+    let (data, id, s) = common::write_linemod_data(root, &cli.object, &LINEMOD_SPLITS)?;
     Ok((data, Some(id), s))
 }
 

@@ -126,6 +126,38 @@ pub fn write_default_data(data: &Path, splits: &[SplitSpec<'_>]) -> Result<f64> 
     write_data(data, &base, splits)
 }
 
+/// Writes `splits` of the generator's `linemod` preset around `object`
+/// (one of the asymmetric built-in objects; 10 frames per scene) into
+/// `root/data-OBJECT`; returns that folder, the object's id and the
+/// seconds it took.
+pub fn write_linemod_data(
+    root: &Path,
+    object: &str,
+    splits: &[SplitSpec<'_>],
+) -> Result<(PathBuf, u32, f64)> {
+    use posekit_data::synth::meshes::BuiltinObject;
+    if !BuiltinObject::ASYMMETRIC.iter().any(|o| o.name() == object) {
+        return Err(format!(
+            "--object {object}: not one of the asymmetric built-in objects ({})",
+            BuiltinObject::ASYMMETRIC.map(|o| o.name()).join(", ")
+        )
+        .into());
+    }
+    let data = root.join(format!("data-{object}"));
+    let base = SynthConfig {
+        frames_per_scene: 10,
+        ..SynthConfig::linemod(object)
+    };
+    let s = write_data(&data, &base, splits)?;
+    let catalog = posekit_data::bop::BopDataset::open(&data)?
+        .catalog()?
+        .unwrap_or_default();
+    let id = catalog
+        .id(object)
+        .ok_or_else(|| format!("{}: no object named {object}", data.display()))?;
+    Ok((data, id, s))
+}
+
 /// Where an example works and what it has done so far.
 pub struct Setup {
     /// `target/posekit-examples/NAME`.

@@ -35,7 +35,7 @@ impl AxisWeights {
     /// No labels, labels of different lengths, a non-finite value, or a
     /// component whose mean absolute value is 0 (its weight would be infinite).
     pub fn from_labels<L: AsRef<[f64]>>(labels: &[L]) -> Result<Self, LossError> {
-        Self::inverse_of(labels, "mean absolute value", |values| {
+        Self::inverse_of(labels, "is zero in every label", |values| {
             values.iter().map(|v| v.abs()).sum::<f64>() / values.len() as f64
         })
     }
@@ -52,17 +52,22 @@ impl AxisWeights {
     /// # Errors
     /// As [`Self::from_labels`], and a component that never varies.
     pub fn from_label_spread<L: AsRef<[f64]>>(labels: &[L]) -> Result<Self, LossError> {
-        Self::inverse_of(labels, "standard deviation", |values| {
-            let n = values.len() as f64;
-            let mean = values.iter().sum::<f64>() / n;
-            (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt()
-        })
+        Self::inverse_of(
+            labels,
+            "has one value in every label (standard deviation 0)",
+            |values| {
+                let n = values.len() as f64;
+                let mean = values.iter().sum::<f64>() / n;
+                (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt()
+            },
+        )
     }
 
-    /// `1 / stat(component j's values)`, normalised to sum to 1.
+    /// `1 / stat(component j's values)`, normalised to sum to 1; a
+    /// component whose `stat` is 0 is an error "component j `zero`".
     fn inverse_of<L: AsRef<[f64]>>(
         labels: &[L],
-        stat_name: &str,
+        zero: &str,
         stat: impl Fn(&[f64]) -> f64,
     ) -> Result<Self, LossError> {
         let loss = "AxisWeights";
@@ -108,7 +113,7 @@ impl AxisWeights {
                 } else {
                     Err(LossError::Degenerate {
                         loss,
-                        message: format!("component {j} has a {stat_name} of 0 in the labels"),
+                        message: format!("component {j} {zero}"),
                     })
                 }
             })
