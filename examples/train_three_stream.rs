@@ -314,8 +314,8 @@ fn run() -> common::Result {
                 timing = t;
             }
             eprintln!(
-                "pose {name}, seed {seed}: ADD-S AUC {:.1} (own segmentation, iter), {:.1} (annotated masks, iter)",
-                s.rows[3].auc_add_s, s.rows[1].auc_add_s
+                "pose {name}, seed {seed}: ADD-S AUC on its own segmentation {:.1} (per), {:.1} (iter); on the annotated masks {:.1} (per), {:.1} (iter)",
+                s.rows[2].auc_add_s, s.rows[3].auc_add_s, s.rows[0].auc_add_s, s.rows[1].auc_add_s
             );
             scores.push(s);
         }
