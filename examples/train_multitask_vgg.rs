@@ -189,8 +189,11 @@ fn run() -> common::Result {
         let result = config.train(&data, &run_dir, false, Output::Auto)?;
         let train_s = t.elapsed().as_secs_f64();
         let trained = TrainedMultiTaskVgg::load(&run_dir, &device)?;
-        let rows = trained.predict_split(&data, "test", &device)?;
-        common::write_test_csv(&run_dir, &rows)?;
+        // One inference over the test instances serves both the BOP rows
+        // and the rotation and translation scored apart.
+        let samples = trained.samples(&data, "test")?;
+        let poses = predict_samples(&trained.model, &samples, &device)?.poses;
+        common::write_test_csv(&run_dir, &trained.results_of(&samples, &poses))?;
         let ids = obj_id.map(|id| vec![id]);
         let eval = evaluate_results_of(
             &data,
@@ -200,10 +203,8 @@ fn run() -> common::Result {
             ids.as_deref(),
         )?;
         eval.plot(&run_dir.join("accuracy.png"))?;
-        // The rotation and the translation apart, on the same test
-        // instances (each with the other half of the pose taken true).
-        let samples = trained.samples(&data, "test")?;
-        let poses = predict_samples(&trained.model, &samples, &device)?.poses;
+        // The rotation and the translation apart (each with the other
+        // half of the pose taken true).
         let split = PoseErrorSplit::of(&samples, &poses);
         let auc_true_r = auc_of_add(&samples, &split.add_true_rotation_m)?.2;
         let auc_true_t = auc_of_add(&samples, &split.add_true_translation_m)?.2;

@@ -512,12 +512,23 @@ impl TrainedMultiTaskVgg {
     ) -> Result<Vec<BopResult>> {
         let samples = self.samples(data, split)?;
         let poses = predict_samples(&self.model, &samples, device)?.poses;
-        Ok(samples
+        Ok(self.results_of(&samples, &poses))
+    }
+
+    /// The BOP result rows of `poses` (one per sample of `samples`, as
+    /// [`predict_samples`] returns them): a row per sample with a pose,
+    /// score 1.
+    pub fn results_of(
+        &self,
+        samples: &MultiTaskDataset,
+        poses: &[std::result::Result<Pose, NoPose>],
+    ) -> Vec<BopResult> {
+        samples
             .samples
             .iter()
             .zip(poses)
             .filter_map(|(s, pose)| {
-                let pose = pose.ok()?;
+                let pose = *pose.as_ref().ok()?;
                 let (scene_id, im_id) = samples.frames[s.frame].source;
                 Some(BopResult {
                     scene_id,
@@ -528,7 +539,7 @@ impl TrainedMultiTaskVgg {
                     time_s: -1.0,
                 })
             })
-            .collect())
+            .collect()
     }
 }
 
