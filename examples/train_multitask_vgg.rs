@@ -149,23 +149,19 @@ fn run() -> common::Result {
                  object) per object and their mean"
             .into(),
     };
-    let mut flags = String::new();
+    let mut flags = Vec::new();
     if cli.classic {
-        flags.push_str(" --classic");
+        flags.push("--classic".to_string());
     } else if cli.object != "duck" {
-        write!(flags, " --object {}", cli.object)?;
+        flags.push(format!("--object {}", cli.object));
     }
     if cli.ablation {
-        flags.push_str(" --ablation");
+        flags.push("--ablation".into());
     }
     if let Some(e) = cli.epochs {
-        write!(flags, " --epochs {e}")?;
+        flags.push(format!("--epochs {e}"));
     }
-    let flags = if flags.is_empty() {
-        flags
-    } else {
-        format!(" --{flags}")
-    };
+    let flags = common::flags_suffix(&flags);
     let mut md = format!(
         "# Multi-task VGG16 pose network on held-out synthetic scenes\n\n\
          `cargo run --release --example train_multitask_vgg{flags}`: {regime}. Data {data_s:.0} s.\n\n\

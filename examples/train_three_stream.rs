@@ -348,29 +348,23 @@ fn run() -> common::Result {
          L-bracket and mug, three to six upright on a table, 0.7–1.1 m, YCB-Video's camera; \
          the cup, the mug's look-alike, is left out"
     };
-    let mut flags = String::new();
-    for (on, flag) in [
-        (cli.ablation, " --ablation".to_string()),
-        (cli.classic, " --classic".into()),
-    ] {
-        if on {
-            flags.push_str(&flag);
-        }
+    let mut flags = Vec::new();
+    if cli.ablation {
+        flags.push("--ablation".to_string());
+    }
+    if cli.classic {
+        flags.push("--classic".into());
     }
     if cli.seeds > 1 {
-        write!(flags, " --seeds {}", cli.seeds)?;
+        flags.push(format!("--seeds {}", cli.seeds));
     }
     if let Some(e) = cli.seg_epochs {
-        write!(flags, " --seg-epochs {e}")?;
+        flags.push(format!("--seg-epochs {e}"));
     }
     if let Some(e) = cli.pose_epochs {
-        write!(flags, " --pose-epochs {e}")?;
+        flags.push(format!("--pose-epochs {e}"));
     }
-    let flags = if flags.is_empty() {
-        flags
-    } else {
-        format!(" --{flags}")
-    };
+    let flags = common::flags_suffix(&flags);
     writeln!(
         md,
         "# Hybrid three-stream network on held-out synthetic scenes\n\n\

@@ -158,6 +158,16 @@ pub fn write_linemod_data(
     Ok((data, id, s))
 }
 
+/// The part of an example's command line after its name, for its report:
+/// `""` without flags, else ` -- ` and the flags joined by spaces.
+pub fn flags_suffix(flags: &[String]) -> String {
+    if flags.is_empty() {
+        String::new()
+    } else {
+        format!(" -- {}", flags.join(" "))
+    }
+}
+
 /// Where an example works and what it has done so far.
 pub struct Setup {
     /// `target/posekit-examples/NAME`.
