@@ -44,7 +44,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 import torchvision
 
-from benchutil import measure
+from benchutil import measure, measure_inference, wanted
 
 EPS = 1e-4
 
@@ -207,20 +207,31 @@ def train_step_fn(objects=7, batch=8, h=128, w=160, variant="b0", width=64, repe
 def main():
     which = sys.argv[1:] or ["forward", "train"]
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    torch.manual_seed(0)
     if "forward" in which:
         x = torch.randn(1, 3, 480, 640)
         for name, variant, width, repeats in (("b0", "b0", 64, 3), ("b4", "b4", 224, 7)):
+            key = f"center_voting_forward_480x640_flex/{name}"
+            if not wanted(key, inference=True):
+                continue
             net = CenterVoting(variant, 8, width, repeats, (256, 128), 128).eval()
-            with torch.no_grad():
-                med, lo, hi = measure(lambda: net(x), runs=10, warmup=2)
+
+            def infer():
+                with torch.no_grad():
+                    return net(x)
+
+            med, lo, hi = measure_inference(key, infer, net, (x,), runs=10, warmup=2)
             print(f"forward 480x640 {name}: {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
     if "train" in which:
-        med, lo, hi = measure(train_step_fn(), runs=10, warmup=2)
-        print(f"cpu_tiny train step b8 160x128 (QLoss): {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
-        step = train_step_fn(batch=1, h=480, w=640, variant="b4", width=224, repeats=7, decoder=(256, 128), pad=128)
-        med, lo, hi = measure(step, runs=10, warmup=2)
-        print(f"paper train step b1 640x480 B4 (QLoss): {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
-
+        key = "center_voting_cpu_tiny_b8_flex/train_step_qloss"
+        if wanted(key):
+            med, lo, hi = measure(train_step_fn(), runs=10, warmup=2, key=key)
+            print(f"cpu_tiny train step b8 160x128 (QLoss): {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
+        key = "center_voting_paper_640x480_b1_flex/train_step_qloss"
+        if wanted(key):
+            step = train_step_fn(batch=1, h=480, w=640, variant="b4", width=224, repeats=7, decoder=(256, 128), pad=128)
+            med, lo, hi = measure(step, runs=10, warmup=2, key=key)
+            print(f"paper train step b1 640x480 B4 (QLoss): {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
 
 if __name__ == "__main__":
     main()

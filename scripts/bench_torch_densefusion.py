@@ -23,7 +23,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from benchutil import measure_ms
+from benchutil import measure_inference, measure_ms, wanted
 from twin_blocks import Ppm, Rrb
 
 BATCH = 8
@@ -345,6 +345,7 @@ def main():
         choose = (torch.arange(BATCH * n) * 7919 % (s * s)).view(BATCH, n)
         obj = torch.arange(BATCH) % OBJECTS
         symmetric = [i % 2 == 0 for i in range(BATCH)]
+        group = f"densefusion_{name}_b{BATCH}_flex"
         est, ref = PoseNet(c), Refiner(c)
         est.eval()
 
@@ -366,6 +367,17 @@ def main():
                 dq, dt = ref(framed, emb, obj)
                 return torch.einsum("bij,bj->bi", r0, dt) + t0, r0 @ quat_to_rot(dq)
 
+        for label, fn, module, args in [
+            ("estimator_forward", forward, est, (img, points, choose, obj)),
+            ("refiner_iteration", refine, None, ()),
+        ]:
+            r = measure_inference(f"{group}/{label}", fn, module, args, runs=10, warmup=2)
+            if r is not None:
+                print(f"densefusion {name} b{BATCH} {label}: median {r[0] * 1e3:.1f} ms "
+                      f"(min {r[1] * 1e3:.1f}, max {r[2] * 1e3:.1f})")
+
+        if not wanted(f"{group}/train_step"):
+            continue
         train_net = PoseNet(c)
         train_net.train()
         optim = torch.optim.Adam(train_net.parameters(), lr=1e-4)
@@ -376,10 +388,8 @@ def main():
             df_loss(q, points + t, conf, model_points, target, symmetric).backward()
             optim.step()
 
-        for label, fn in [("estimator_forward", forward), ("refiner_iteration", refine), ("train_step", train_step)]:
-            med, lo, hi = measure_ms(fn, runs=10, warmup=2)
-            print(f"densefusion {name} b{BATCH} {label}: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
-
+        med, lo, hi = measure_ms(train_step, runs=10, warmup=2, key=f"{group}/train_step")
+        print(f"densefusion {name} b{BATCH} train_step: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
 
 if __name__ == "__main__":
     main()

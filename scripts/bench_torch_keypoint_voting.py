@@ -34,7 +34,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from benchutil import measure
+from benchutil import measure, measure_inference, wanted
 from twin_blocks import ConvNormAct
 
 K = 8
@@ -262,17 +262,28 @@ def train_step_fn(objects=7, batch=8, h=128, w=160, width=64):
 
 def main():
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    torch.manual_seed(0)
     x = torch.randn(1, 3, 480, 640)
-    for name, net in (("resnet50v2_pyramid", Pyramid(1, 256, 256)), ("pvnet_resnet18", Pvnet(1))):
-        net.eval()
-        with torch.no_grad():
-            med, lo, hi = measure(lambda: net(x), runs=10, warmup=2)
-        print(f"forward 480x640 {name}: {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
-    med, lo, hi = measure(train_step_fn(), runs=10, warmup=2)
-    print(f"cpu_tiny train step b8 160x128: {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
-    med, lo, hi = measure(train_step_fn(objects=1, batch=1, h=480, w=640, width=256), runs=10, warmup=2)
-    print(f"paper train step b1 640x480: {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
+    for name, make in (("resnet50v2_pyramid", lambda: Pyramid(1, 256, 256)), ("pvnet_resnet18", lambda: Pvnet(1))):
+        key = f"keypoint_voting_forward_480x640_flex/{name}"
+        if not wanted(key, inference=True):
+            continue
+        net = make().eval()
 
+        def infer():
+            with torch.no_grad():
+                return net(x)
+
+        med, lo, hi = measure_inference(key, infer, net, (x,), runs=10, warmup=2)
+        print(f"forward 480x640 {name}: {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
+    key = "keypoint_voting_cpu_tiny_b8_flex/train_step"
+    if wanted(key):
+        med, lo, hi = measure(train_step_fn(), runs=10, warmup=2, key=key)
+        print(f"cpu_tiny train step b8 160x128: {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
+    key = "keypoint_voting_paper_640x480_b1_flex/train_step"
+    if wanted(key):
+        med, lo, hi = measure(train_step_fn(objects=1, batch=1, h=480, w=640, width=256), runs=10, warmup=2, key=key)
+        print(f"paper train step b1 640x480: {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
 
 if __name__ == "__main__":
     main()

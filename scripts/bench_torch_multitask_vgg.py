@@ -34,7 +34,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from benchutil import measure
+from benchutil import measure, measure_inference, wanted
 from twin_blocks import ConvNormAct
 
 VGG16 = [2, 2, 3, 3, 3]
@@ -143,13 +143,21 @@ def main():
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     for name, (cfg, b, h, w) in CONFIGS.items():
-        net = MultiTaskVgg(**cfg)
         rgb, mask, t, q = inputs(b, h, w)
-        net.eval()
-        with torch.no_grad():
-            med, lo, hi = measure(lambda: net(rgb, mask), runs=10, warmup=2)
-        print(f"inference {name}: {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
-        net.train()
+        key = f"multitask_vgg_inference_flex/{name}"
+        if wanted(key, inference=True):
+            net = MultiTaskVgg(**cfg).eval()
+
+            def infer():
+                with torch.no_grad():
+                    return net(rgb, mask)
+
+            med, lo, hi = measure_inference(key, infer, net, (rgb, mask), runs=10, warmup=2)
+            print(f"inference {name}: {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
+        key = f"multitask_vgg_train_step_flex/{name}"
+        if not wanted(key):
+            continue
+        net = MultiTaskVgg(**cfg).train()
         opt = torch.optim.RMSprop(net.parameters(), lr=1e-3, alpha=0.9, eps=1e-7)
         wt, wq = torch.full((3,), 1 / 3), torch.full((4,), 0.25)
 
@@ -161,9 +169,8 @@ def main():
             (100 * lt + 100 * lq + dice(torch.sigmoid(logits), mask)).backward()
             opt.step()
 
-        med, lo, hi = measure(step, runs=10, warmup=2)
+        med, lo, hi = measure(step, runs=10, warmup=2, key=key)
         print(f"train step {name}: {med * 1e3:.1f} ms (min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
-
 
 if __name__ == "__main__":
     main()

@@ -12,7 +12,7 @@ Usage: python3 scripts/bench_torch_resnet18.py
 import torch
 import torchvision
 
-from benchutil import measure_ms
+from benchutil import measure_inference, measure_ms, wanted
 
 
 def main():
@@ -34,9 +34,13 @@ def main():
         net_train(x).mean().backward()
 
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}")
-    for name, fn in [("forward", forward), ("forward_backward", forward_backward)]:
-        med, lo, hi = measure_ms(fn)
-        print(f"resnet18 8x3x128x128 {name}: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
+    group = "resnet18_8x3x128x128_flex"
+    r = measure_inference(f"{group}/forward", forward, net, (x,), runs=20, warmup=3)
+    if r is not None:
+        print(f"resnet18 8x3x128x128 forward: median {r[0] * 1e3:.1f} ms (min {r[1] * 1e3:.1f}, max {r[2] * 1e3:.1f})")
+    if wanted(f"{group}/forward_backward"):
+        med, lo, hi = measure_ms(forward_backward, key=f"{group}/forward_backward")
+        print(f"resnet18 8x3x128x128 forward_backward: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from benchutil import measure_ms
+from benchutil import measure_inference, measure_ms, wanted
 from twin_blocks import ConvNormAct
 
 CLASSES = 8
@@ -65,26 +65,32 @@ def main():
     depth = torch.rand(BATCH, 1, SIZE, SIZE)
     labels = torch.arange(BATCH) % CLASSES
     for name, batch_norm in [("default", True), ("spec_plain", False)]:
-        net = RgbdClassifier(batch_norm).eval()
+        group = f"rgbd_classifier_{name}_{SIZE}x{SIZE}_flex"
+        key = f"{group}/inference_b{BATCH}"
+        if wanted(key, inference=True):
+            net = RgbdClassifier(batch_norm).eval()
 
-        def inference():
-            with torch.no_grad():
-                net(color, depth).argmax(1)
+            def inference():
+                with torch.no_grad():
+                    net(color, depth).argmax(1)
 
-        train = RgbdClassifier(batch_norm).train()
-        optim = torch.optim.Adam(train.parameters(), lr=2e-3)
-        loss_fn = nn.CrossEntropyLoss()
+            med, lo, hi = measure_inference(key, inference, net, (color, depth), runs=20, warmup=3)
+            print(f"rgbd_classifier {name} {SIZE}x{SIZE} inference_b{BATCH}: median {med * 1e3:.1f} ms "
+                  f"(min {lo * 1e3:.1f}, max {hi * 1e3:.1f})")
+        key = f"{group}/train_step_b{BATCH}"
+        if wanted(key):
+            train = RgbdClassifier(batch_norm).train()
+            optim = torch.optim.Adam(train.parameters(), lr=2e-3)
+            loss_fn = nn.CrossEntropyLoss()
 
-        def step():
-            optim.zero_grad(set_to_none=True)
-            loss_fn(train(color, depth), labels).backward()
-            optim.step()
+            def step():
+                optim.zero_grad(set_to_none=True)
+                loss_fn(train(color, depth), labels).backward()
+                optim.step()
 
-        for what, fn in [(f"inference_b{BATCH}", inference), (f"train_step_b{BATCH}", step)]:
-            med, lo, hi = measure_ms(fn)
-            print(f"rgbd_classifier {name} {SIZE}x{SIZE} {what}: median {med:.1f} ms "
+            med, lo, hi = measure_ms(step, key=key)
+            print(f"rgbd_classifier {name} {SIZE}x{SIZE} train_step_b{BATCH}: median {med:.1f} ms "
                   f"(min {lo:.1f}, max {hi:.1f})")
-
 
 if __name__ == "__main__":
     main()

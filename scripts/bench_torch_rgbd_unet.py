@@ -27,7 +27,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from benchutil import measure
+from benchutil import measure, measure_inference, wanted
 from twin_blocks import ConvNormAct, Ppm, Rrb
 
 CLASSES = 8
@@ -82,28 +82,38 @@ class RgbdUnet(nn.Module):
 
 
 def bench(name, widths, bottleneck, h, w):
-    net = RgbdUnet(widths, bottleneck)
+    torch.manual_seed(0)
     rgb, depth = torch.randn(BATCH, 3, h, w), torch.randn(BATCH, 1, h, w)
-    labels = torch.zeros(BATCH, h, w, dtype=torch.long)
-    xs = torch.arange(w) * CLASSES // w
-    labels[:, h // 4:h // 2, :] = xs
-    weight = torch.tensor([0.05] + [1.0] * (CLASSES - 1))
-    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    group = f"rgbd_unet_{name}"
+    key = f"{group}/inference_1x{w}x{h}"
+    if wanted(key, inference=True):
+        net = RgbdUnet(widths, bottleneck).eval()
+        one = (rgb[:1], depth[:1])
 
-    def step():
-        opt.zero_grad(set_to_none=True)
-        loss = F.cross_entropy(net(rgb, depth), labels, weight=weight)
-        loss.backward()
-        opt.step()
+        def infer():
+            with torch.no_grad():
+                net(*one).argmax(1)
 
-    net.eval()
-    with torch.no_grad():
-        inf = measure(lambda: net(rgb[:1], depth[:1]).argmax(1), runs=10, warmup=2)
-    net.train()
-    train = measure(step, runs=10, warmup=2)
-    print(f"rgbd_unet_{name}: inference 1x{w}x{h} {inf[0] * 1e3:.1f} ms, "
-          f"train step {BATCH}x{w}x{h} {train[0] * 1e3:.1f} ms "
-          f"(min {train[1] * 1e3:.1f}, max {train[2] * 1e3:.1f}); threads {torch.get_num_threads()}")
+        inf = measure_inference(key, infer, net, one, runs=10, warmup=2)
+        print(f"{group}: inference 1x{w}x{h} {inf[0] * 1e3:.1f} ms (min {inf[1] * 1e3:.1f}, max {inf[2] * 1e3:.1f})")
+    key = f"{group}/train_step_{BATCH}x{w}x{h}"
+    if wanted(key):
+        net = RgbdUnet(widths, bottleneck).train()
+        labels = torch.zeros(BATCH, h, w, dtype=torch.long)
+        xs = torch.arange(w) * CLASSES // w
+        labels[:, h // 4:h // 2, :] = xs
+        weight = torch.tensor([0.05] + [1.0] * (CLASSES - 1))
+        opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+
+        def step():
+            opt.zero_grad(set_to_none=True)
+            loss = F.cross_entropy(net(rgb, depth), labels, weight=weight)
+            loss.backward()
+            opt.step()
+
+        train = measure(step, runs=10, warmup=2, key=key)
+        print(f"{group}: train step {BATCH}x{w}x{h} {train[0] * 1e3:.1f} ms "
+              f"(min {train[1] * 1e3:.1f}, max {train[2] * 1e3:.1f}); threads {torch.get_num_threads()}")
 
 
 if __name__ == "__main__":

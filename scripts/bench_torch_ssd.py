@@ -30,7 +30,7 @@ import torchvision
 from torchvision.models.detection.anchor_utils import DefaultBoxGenerator
 from torchvision.models.detection.ssd import SSD
 
-from benchutil import measure_ms
+from benchutil import measure_inference, measure_ms, wanted
 
 CLASSES = 7
 
@@ -111,36 +111,58 @@ def main():
         bench(name, div, bn)
 
 
+class TileNetwork(nn.Module):
+    """The network part of tiled detection (normalisation, backbone, heads),
+    what ONNX Runtime times; anchors, decoding and NMS stay on the host."""
+
+    def __init__(self, net):
+        super().__init__()
+        self.net = net
+        self.register_buffer("mean", torch.tensor(net.transform.image_mean).view(1, 3, 1, 1))
+        self.register_buffer("std", torch.tensor(net.transform.image_std).view(1, 3, 1, 1))
+
+    def forward(self, tiles):
+        head = self.net.head(list(self.net.backbone((tiles - self.mean) / self.std).values()))
+        return head["bbox_regression"], head["cls_logits"]
+
+
 def bench(name, div, bn):
     torch.manual_seed(0)
+    group = f"ssd300_{name}"
+    key = f"{group}/tiled_detection_960x1280"
+    if wanted(key, inference=True):
+        net = model(div, bn)
+        net.eval()
+        frame = torch.rand(3, 960, 1280)
+        xs = [0, 245, 490, 735, 980]
+        ys = [0, 220, 440, 660]
+        tiles = torch.stack([frame[:, y:y + 300, x:x + 300] for y in ys for x in xs])
+
+        @torch.no_grad()
+        def tiled():
+            images = (tiles - torch.tensor(net.transform.image_mean).view(1, 3, 1, 1)) / torch.tensor(
+                net.transform.image_std).view(1, 3, 1, 1)
+            feats = list(net.backbone(images).values())
+            head = net.head(feats)
+            image_list = torchvision.models.detection.image_list.ImageList(images, [(300, 300)] * len(xs) * len(ys))
+            anchors = net.anchor_generator(image_list, feats)
+            dets = net.postprocess_detections(head, anchors, image_list.image_sizes)
+            boxes, scores, labels = [], [], []
+            for i, d in enumerate(dets):
+                off = torch.tensor([xs[i % 5], ys[i // 5]] * 2, dtype=torch.float32)
+                boxes.append(d["boxes"] + off)
+                scores.append(d["scores"])
+                labels.append(d["labels"])
+            keep = torchvision.ops.batched_nms(torch.cat(boxes), torch.cat(scores), torch.cat(labels), 0.45)
+            return keep.numel()
+
+        med, lo, hi = measure_inference(key, tiled, TileNetwork(net), (tiles,), runs=10, warmup=2)
+        print(f"{name} tiled detection 1280x960 (20 tiles): {med * 1e3:.0f} ms [{lo * 1e3:.0f}, {hi * 1e3:.0f}]")
+
+    key = f"{group}/train_step_batch8"
+    if not wanted(key):
+        return
     net = model(div, bn)
-    net.eval()
-    frame = torch.rand(3, 960, 1280)
-    xs = [0, 245, 490, 735, 980]
-    ys = [0, 220, 440, 660]
-    tiles = torch.stack([frame[:, y:y + 300, x:x + 300] for y in ys for x in xs])
-
-    @torch.no_grad()
-    def tiled():
-        images = (tiles - torch.tensor(net.transform.image_mean).view(1, 3, 1, 1)) / torch.tensor(
-            net.transform.image_std).view(1, 3, 1, 1)
-        feats = list(net.backbone(images).values())
-        head = net.head(feats)
-        image_list = torchvision.models.detection.image_list.ImageList(images, [(300, 300)] * len(xs) * len(ys))
-        anchors = net.anchor_generator(image_list, feats)
-        dets = net.postprocess_detections(head, anchors, image_list.image_sizes)
-        boxes, scores, labels = [], [], []
-        for i, d in enumerate(dets):
-            off = torch.tensor([xs[i % 5], ys[i // 5]] * 2, dtype=torch.float32)
-            boxes.append(d["boxes"] + off)
-            scores.append(d["scores"])
-            labels.append(d["labels"])
-        keep = torchvision.ops.batched_nms(torch.cat(boxes), torch.cat(scores), torch.cat(labels), 0.45)
-        return keep.numel()
-
-    med, lo, hi = measure_ms(tiled, runs=10, warmup=2)
-    print(f"{name} tiled detection 1280x960 (20 tiles): {med:.0f} ms [{lo:.0f}, {hi:.0f}]")
-
     net.train()
     opt = torch.optim.Adam(net.parameters(), lr=1e-4)
     images = torch.rand(8, 3, 300, 300)
@@ -157,9 +179,8 @@ def bench(name, div, bn):
         loss.backward()
         opt.step()
 
-    med, lo, hi = measure_ms(step, runs=10, warmup=2)
+    med, lo, hi = measure_ms(step, runs=10, warmup=2, key=key)
     print(f"{name} training step batch 8: {med:.0f} ms [{lo:.0f}, {hi:.0f}]")
-
 
 if __name__ == "__main__":
     main()

@@ -35,7 +35,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from bench_torch_densefusion import OBJECTS, PoseNet, Refiner, ResNet18, Up, c1, df_loss, quat_to_rot
-from benchutil import measure_ms
+from benchutil import measure_inference, measure_ms, wanted
 from twin_blocks import ConvNormAct, Ppm
 
 # --- segmentation -----------------------------------------------------------
@@ -144,17 +144,22 @@ SEG = {
 def bench_seg():
     for name, c in SEG.items():
         w, h = c["size"]
-        net = ThreeStreamSeg(OBJECTS + 1, c["widths"], c["convs"]).eval()
-        rgb, dep = torch.randn(1, 3, h, w), torch.randn(1, 1, h, w)
+        group = f"three_stream_seg_{name}_{w}x{h}_flex"
+        key = f"{group}/segment_frame"
+        if wanted(key, inference=True):
+            net = ThreeStreamSeg(OBJECTS + 1, c["widths"], c["convs"]).eval()
+            rgb, dep = torch.randn(1, 3, h, w), torch.randn(1, 1, h, w)
 
-        def segment():
-            with torch.no_grad():
-                return net(rgb, dep).argmax(1)
+            def segment():
+                with torch.no_grad():
+                    return net(rgb, dep).argmax(1)
 
-        med, lo, hi = measure_ms(segment, runs=10, warmup=2)
-        print(f"three_stream_seg {name} {w}x{h} segment_frame: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
+            r = measure_inference(key, segment, net, (rgb, dep), runs=10, warmup=2)
+            print(f"three_stream_seg {name} {w}x{h} segment_frame: median {r[0] * 1e3:.1f} ms "
+                  f"(min {r[1] * 1e3:.1f}, max {r[2] * 1e3:.1f})")
         b = c["batch"]
-        if b is None:
+        key = f"{group}/train_step_b{b}"
+        if b is None or not wanted(key):
             continue
         train = ThreeStreamSeg(OBJECTS + 1, c["widths"], c["convs"]).train()
         optim = torch.optim.Adam(train.parameters(), lr=1e-4)
@@ -166,9 +171,8 @@ def bench_seg():
             F.cross_entropy(train(rgb, dep), labels).backward()
             optim.step()
 
-        med, lo, hi = measure_ms(step, runs=10, warmup=2)
+        med, lo, hi = measure_ms(step, runs=10, warmup=2, key=key)
         print(f"three_stream_seg {name} {w}x{h} train_step_b{b}: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
-
 
 # --- pose -------------------------------------------------------------------
 
@@ -287,24 +291,33 @@ def inputs(c, b):
 
 def bench_pose():
     for name, c in POSE.items():
-        est, ref = CbamPoseNet(c).eval(), Refiner(c).eval()
-        img, mask, points, choose, obj, _, _ = inputs(c, 4)
+        group = f"three_stream_pose_{name}_flex"
+        key = f"{group}/pose_4_objects_refined_x2"
+        if wanted(key, inference=True):
+            est, ref = CbamPoseNet(c).eval(), Refiner(c).eval()
+            img, mask, points, choose, obj, _, _ = inputs(c, 4)
 
-        def pose():
-            with torch.no_grad():
-                q, t, conf, emb = est(img, mask, points, choose, obj)
-                best = conf.argmax(1)
-                idx = torch.arange(4)
-                r, tt = quat_to_rot(q[idx, best]), (points + t)[idx, best]
-                for _ in range(2):
-                    framed = torch.einsum("bij,bni->bnj", r, points - tt.unsqueeze(1))
-                    dq, dt = ref(framed, emb, obj)
-                    tt = torch.einsum("bij,bj->bi", r, dt) + tt
-                    r = r @ quat_to_rot(dq)
-                return tt
+            def pose():
+                with torch.no_grad():
+                    q, t, conf, emb = est(img, mask, points, choose, obj)
+                    best = conf.argmax(1)
+                    idx = torch.arange(4)
+                    r, tt = quat_to_rot(q[idx, best]), (points + t)[idx, best]
+                    for _ in range(2):
+                        framed = torch.einsum("bij,bni->bnj", r, points - tt.unsqueeze(1))
+                        dq, dt = ref(framed, emb, obj)
+                        tt = torch.einsum("bij,bj->bi", r, dt) + tt
+                        r = r @ quat_to_rot(dq)
+                    return tt
 
-        med, lo, hi = measure_ms(pose, runs=10, warmup=2)
-        print(f"three_stream_pose {name} pose_4_objects_refined_x2: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
+            # Estimator and two refiner passes: no single module to export.
+            r = measure_inference(key, pose, runs=10, warmup=2)
+            if r is not None:
+                print(f"three_stream_pose {name} pose_4_objects_refined_x2: median {r[0] * 1e3:.1f} ms "
+                      f"(min {r[1] * 1e3:.1f}, max {r[2] * 1e3:.1f})")
+        key = f"{group}/train_step_b8"
+        if not wanted(key):
+            continue
         net = CbamPoseNet(c).train()
         optim = torch.optim.Adam(net.parameters(), lr=1e-4)
         img, mask, points, choose, obj, model_points, target = inputs(c, 8)
@@ -316,9 +329,8 @@ def bench_pose():
             df_loss(q, points + t, conf, model_points, target, symmetric).backward()
             optim.step()
 
-        med, lo, hi = measure_ms(step, runs=10, warmup=2)
+        med, lo, hi = measure_ms(step, runs=10, warmup=2, key=key)
         print(f"three_stream_pose {name} train_step_b8: median {med:.1f} ms (min {lo:.1f}, max {hi:.1f})")
-
 
 if __name__ == "__main__":
     torch.manual_seed(0)

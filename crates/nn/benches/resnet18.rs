@@ -30,24 +30,34 @@ use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{Criterion, criterion_group};
 use posekit_nn::backbones::{ResNetConfig, ResNetDepth};
 
+#[path = "../../train/benches/common/select.rs"]
+mod select;
+use select::selected;
+
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
 #[global_allocator]
 static ALLOC: posekit_nn::alloc::Allocator = posekit_nn::alloc::Allocator;
 
 fn resnet18(c: &mut Criterion) {
-    let mut group = c.benchmark_group("resnet18_8x3x128x128_flex");
-    group.sample_size(10);
+    let mut group = c.benchmark_group(GROUP);
+    select::configure(&mut group);
     let device = Device::flex();
     let net = ResNetConfig::new(ResNetDepth::R18)
         .with_num_classes(Some(1000))
         .init(&device);
     let x = Tensor::<4>::random([8, 3, 128, 128], Distribution::Normal(0.0, 1.0), &device);
-    group.bench_function("forward", |b| {
-        b.iter(|| {
-            let y = net.classify(x.clone()).unwrap();
-            y.into_data()
-        })
-    });
+    const GROUP: &str = "resnet18_8x3x128x128_flex";
+    if selected(GROUP, "forward") {
+        group.bench_function("forward", |b| {
+            b.iter(|| {
+                let y = net.classify(x.clone()).unwrap();
+                y.into_data()
+            })
+        });
+    }
+    if !selected(GROUP, "forward_backward") {
+        return;
+    }
     let ad = device.autodiff();
     let net_ad = net.clone().fork(&ad).train();
     let x_ad = Tensor::<4>::from_data(x.into_data(), &ad);
@@ -74,6 +84,7 @@ criterion_group! {
 fn main() {
     posekit_nn::ops::with_conv_kernels(posekit_nn::ops::ConvKernels::from_env(), || {
         benches();
+        select::report_peak_memory();
         Criterion::default().configure_from_args().final_summary();
     });
 }

@@ -32,8 +32,11 @@ use posekit_train::tasks::center_voting::{
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use std::hint::black_box;
 
+#[path = "common/select.rs"]
+mod select;
 #[path = "common/train_step.rs"]
 mod train_step;
+use select::{group_selected, selected};
 use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
@@ -44,13 +47,16 @@ const OBJECTS: usize = 8;
 
 fn forward(c: &mut Criterion) {
     let mut group = c.benchmark_group("center_voting_forward_480x640_flex");
-    group.sample_size(10);
+    select::configure(&mut group);
     let device = Device::flex();
     let x = Tensor::<4>::random([1, 3, 480, 640], Distribution::Normal(0.0, 1.0), &device);
     for (name, variant) in [
         ("b0", EfficientNetVariant::B0),
         ("b4", EfficientNetVariant::B4),
     ] {
+        if !selected("center_voting_forward_480x640_flex", name) {
+            continue;
+        }
         let model = CenterVotingConfig::new(OBJECTS)
             .with_variant(variant)
             .init(&device);
@@ -120,6 +126,9 @@ fn eight_objects(rng: &mut StdRng) -> (CenterHostOutput, Intrinsics) {
 }
 
 fn voting(c: &mut Criterion) {
+    if !group_selected("center_voting_layer") {
+        return;
+    }
     let mut rng = StdRng::seed_from_u64(1);
     let (out, k) = eight_objects(&mut rng);
     let config = CenterInference::default();
@@ -140,6 +149,7 @@ fn voting(c: &mut Criterion) {
 /// the first `run.train.batch_size` generated frames of `data`, timed as
 /// `group/name_*` for the shape-match loss and QLoss.
 fn bench_steps(c: &mut Criterion, group: &str, run: &CenterVotingRun, data: &CenterDataset) {
+    let group_name = group;
     let ad = Device::flex().autodiff();
     let config = posekit_models::CenterVotingConfig {
         num_objects: data.class_ids.len(),
@@ -150,11 +160,14 @@ fn bench_steps(c: &mut Criterion, group: &str, run: &CenterVotingRun, data: &Cen
     let batch = make_batch(data, &indices, config.head_layout, None, &mut rng, &ad);
     let weights = vec![1.0f32; data.class_ids.len() + 1];
     let mut group = c.benchmark_group(group);
-    group.sample_size(10);
+    select::configure(&mut group);
     for (name, rotation) in [
         ("train_step_shape_match", RotationLoss::ShapeMatch),
         ("train_step_qloss", RotationLoss::QLoss),
     ] {
+        if !selected(group_name, name) {
+            continue;
+        }
         let loss_config = CenterLossConfig {
             rotation,
             ..run.loss
@@ -177,6 +190,13 @@ fn bench_steps(c: &mut Criterion, group: &str, run: &CenterVotingRun, data: &Cen
 }
 
 fn train_step(c: &mut Criterion) {
+    let (tiny_group, paper_group) = (
+        "center_voting_cpu_tiny_b8_flex",
+        "center_voting_paper_640x480_b1_flex",
+    );
+    if !group_selected(tiny_group) && !group_selected(paper_group) {
+        return;
+    }
     let tiny = CenterVotingRun::cpu_tiny();
     let dir = tempfile::tempdir().expect("a temporary directory");
     let base = SynthConfig {
@@ -196,18 +216,17 @@ fn train_step(c: &mut Criterion) {
         CenterDataset::from_bop(dir.path(), "train", &class_ids, &run.input, run.loss_points)
             .expect("the generated frames load")
     };
-    bench_steps(c, "center_voting_cpu_tiny_b8_flex", &tiny, &load(&tiny));
+    if group_selected(tiny_group) {
+        bench_steps(c, tiny_group, &tiny, &load(&tiny));
+    }
     // The paper's sizes: B4, BiFPN 224 × 7, decoder 256 → 128, 640×480
     // (padded to 640×512), 500 loss points; batch 1 (the paper's batch is
     // not stated; a step of batch B costs about B times this one).
     let mut paper = CenterVotingRun::default();
     paper.train.batch_size = 1;
-    bench_steps(
-        c,
-        "center_voting_paper_640x480_b1_flex",
-        &paper,
-        &load(&paper),
-    );
+    if group_selected(paper_group) {
+        bench_steps(c, paper_group, &paper, &load(&paper));
+    }
 }
 
 criterion_group! {
@@ -223,6 +242,7 @@ criterion_group! {
 fn main() {
     posekit_nn::ops::with_conv_kernels(posekit_nn::ops::ConvKernels::from_env(), || {
         benches();
+        select::report_peak_memory();
         Criterion::default().configure_from_args().final_summary();
     });
 }

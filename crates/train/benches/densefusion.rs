@@ -16,14 +16,18 @@
 use burn::module::Module;
 use burn::optim::AdamConfig;
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
-use criterion::{Criterion, criterion_group};
+use criterion::measurement::WallTime;
+use criterion::{BenchmarkGroup, Criterion, criterion_group};
 use posekit_models::densefusion::{PoseBatch, best_hypotheses, object_indices};
 use posekit_train::Stage;
 use posekit_train::tasks::dense_pose::{DenseFusionBatch, densefusion_loss};
 use posekit_train::tasks::densefusion::DenseFusionRun;
 
+#[path = "common/select.rs"]
+mod select;
 #[path = "common/train_step.rs"]
 mod train_step;
+use select::selected;
 use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
@@ -66,64 +70,75 @@ fn densefusion(c: &mut Criterion) {
         ("cpu_tiny", DenseFusionRun::cpu_tiny()),
         ("paper", DenseFusionRun::default()),
     ] {
-        let mut group = c.benchmark_group(format!("densefusion_{name}_b{BATCH}_flex"));
-        group.sample_size(10);
+        let name = format!("densefusion_{name}_b{BATCH}_flex");
+        let mut group = c.benchmark_group(&name);
+        select::configure(&mut group);
         let device = Device::flex();
-        let model = run.model.init(OBJECTS, &device);
-        let b = batch(&run, &device);
-        group.bench_function("estimator_forward", |bench| {
-            bench.iter(|| {
-                let out = model.estimator.forward(
-                    b.image.clone(),
-                    b.points.clone(),
-                    b.choose.clone(),
-                    b.obj.clone(),
-                );
-                best_hypotheses(&out, b.points.clone())
-                    .translation
-                    .into_data()
-            })
-        });
-        let out = model.estimator.forward(
-            b.image.clone(),
-            b.points.clone(),
-            b.choose.clone(),
-            b.obj.clone(),
-        );
-        let start = best_hypotheses(&out, b.points.clone());
-        let start = PoseBatch {
-            rotation: start.rotation,
-            translation: start.translation,
-        };
-        group.bench_function("refiner_iteration", |bench| {
-            bench.iter(|| {
-                model
-                    .refiner
-                    .refine(
-                        b.points.clone(),
-                        out.color_embedding.clone(),
-                        b.obj.clone(),
-                        start.clone(),
-                        1,
-                    )
-                    .translation
-                    .into_data()
-            })
-        });
-        let ad = device.autodiff();
-        let mut trained = model.fork(&ad).train();
-        let mut optim = AdamConfig::new().init();
-        let b_ad = batch(&run, &ad);
-        bench_train_step(
-            &mut group,
-            "train_step",
-            &mut trained,
-            &mut optim,
-            1e-4,
-            |m| densefusion_loss(m, b_ad.clone(), &run.schedule, &Stage::default()),
-        );
+        if selected(&name, "estimator_forward") || selected(&name, "refiner_iteration") {
+            inference(&mut group, &run, &device);
+        }
+        if selected(&name, "train_step") {
+            let ad = device.autodiff();
+            let mut trained = run.model.init(OBJECTS, &ad).train();
+            let mut optim = AdamConfig::new().init();
+            let b_ad = batch(&run, &ad);
+            bench_train_step(
+                &mut group,
+                "train_step",
+                &mut trained,
+                &mut optim,
+                1e-4,
+                |m| densefusion_loss(m, b_ad.clone(), &run.schedule, &Stage::default()),
+            );
+        }
         group.finish();
     }
+}
+
+/// The estimator's forward pass and one refiner iteration of `run`'s
+/// network, as `estimator_forward` and `refiner_iteration` in `group`.
+fn inference(group: &mut BenchmarkGroup<'_, WallTime>, run: &DenseFusionRun, device: &Device) {
+    let model = run.model.init(OBJECTS, device);
+    let b = batch(run, device);
+    group.bench_function("estimator_forward", |bench| {
+        bench.iter(|| {
+            let out = model.estimator.forward(
+                b.image.clone(),
+                b.points.clone(),
+                b.choose.clone(),
+                b.obj.clone(),
+            );
+            best_hypotheses(&out, b.points.clone())
+                .translation
+                .into_data()
+        })
+    });
+    let out = model.estimator.forward(
+        b.image.clone(),
+        b.points.clone(),
+        b.choose.clone(),
+        b.obj.clone(),
+    );
+    let start = best_hypotheses(&out, b.points.clone());
+    let start = PoseBatch {
+        rotation: start.rotation,
+        translation: start.translation,
+    };
+    group.bench_function("refiner_iteration", |bench| {
+        bench.iter(|| {
+            model
+                .refiner
+                .refine(
+                    b.points.clone(),
+                    out.color_embedding.clone(),
+                    b.obj.clone(),
+                    start.clone(),
+                    1,
+                )
+                .translation
+                .into_data()
+        })
+    });
 }
 
 criterion_group! {
@@ -139,6 +154,7 @@ criterion_group! {
 fn main() {
     posekit_nn::ops::with_conv_kernels(posekit_nn::ops::ConvKernels::from_env(), || {
         benches();
+        select::report_peak_memory();
         Criterion::default().configure_from_args().final_summary();
     });
 }

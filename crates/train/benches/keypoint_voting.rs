@@ -26,8 +26,11 @@ use posekit_train::tasks::keypoint_voting::{
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use std::hint::black_box;
 
+#[path = "common/select.rs"]
+mod select;
 #[path = "common/train_step.rs"]
 mod train_step;
+use select::selected;
 use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
@@ -38,13 +41,16 @@ const KEYPOINTS: usize = 8;
 
 fn forward(c: &mut Criterion) {
     let mut group = c.benchmark_group("keypoint_voting_forward_480x640_flex");
-    group.sample_size(10);
+    select::configure(&mut group);
     let device = Device::flex();
     let x = Tensor::<4>::random([1, 3, 480, 640], Distribution::Normal(0.0, 1.0), &device);
     for (name, backbone) in [
         ("resnet50v2_pyramid", KeypointBackbone::ResNet50V2Pyramid),
         ("pvnet_resnet18", KeypointBackbone::PvnetResNet18),
     ] {
+        if !selected("keypoint_voting_forward_480x640_flex", name) {
+            continue;
+        }
         let model = KeypointVotingConfig::new(1)
             .with_backbone(backbone)
             .init(&device);
@@ -112,8 +118,11 @@ fn bench_step(
     classes: usize,
     batch: usize,
 ) {
+    if !selected(group, "train_step") {
+        return;
+    }
     let mut group = c.benchmark_group(group);
-    group.sample_size(10);
+    select::configure(&mut group);
     let ad = Device::flex().autodiff();
     let config = KeypointVotingConfig {
         num_objects: classes,
@@ -233,6 +242,7 @@ criterion_group! {
 fn main() {
     posekit_nn::ops::with_conv_kernels(posekit_nn::ops::ConvKernels::from_env(), || {
         benches();
+        select::report_peak_memory();
         Criterion::default().configure_from_args().final_summary();
     });
 }

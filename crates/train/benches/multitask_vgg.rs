@@ -20,8 +20,11 @@ use posekit_train::tasks::multitask_vgg::{
     LabelWeights, MultiTaskBatch, MultiTaskVggRun, multitask_loss,
 };
 
+#[path = "common/select.rs"]
+mod select;
 #[path = "common/train_step.rs"]
 mod train_step;
+use select::selected;
 use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
@@ -69,9 +72,12 @@ fn configs() -> [(&'static str, MultiTaskVggConfig, usize, usize, usize); 2] {
 
 fn inference(c: &mut Criterion) {
     let mut group = c.benchmark_group("multitask_vgg_inference_flex");
-    group.sample_size(10);
+    select::configure(&mut group);
     let device = Device::flex();
     for (name, config, h, w, b) in configs() {
+        if !selected("multitask_vgg_inference_flex", name) {
+            continue;
+        }
         let model = config.init(&device);
         let x = batch(b, h, w, &device);
         group.bench_function(name, |bench| {
@@ -89,7 +95,7 @@ fn inference(c: &mut Criterion) {
 fn train_step(c: &mut Criterion) {
     let run = MultiTaskVggRun::cpu_tiny();
     let mut group = c.benchmark_group("multitask_vgg_train_step_flex");
-    group.sample_size(10);
+    select::configure(&mut group);
     let ad = Device::flex().autodiff();
     // Uniform per-axis weights: the loss's cost does not depend on them.
     let weights = LabelWeights {
@@ -99,6 +105,9 @@ fn train_step(c: &mut Criterion) {
     // The loss weights λ (cpu_tiny's 100, the paper's 1) do not change the
     // cost.
     for (name, config, h, w, b) in configs() {
+        if !selected("multitask_vgg_train_step_flex", name) {
+            continue;
+        }
         let mut model = config.init(&ad).train();
         let mut optim = OptimizerChoice::keras_rmsprop().init(0.0, None);
         let x = batch(b, h, w, &ad);
@@ -122,6 +131,7 @@ criterion_group! {
 fn main() {
     posekit_nn::ops::with_conv_kernels(posekit_nn::ops::ConvKernels::from_env(), || {
         benches();
+        select::report_peak_memory();
         Criterion::default().configure_from_args().final_summary();
     });
 }

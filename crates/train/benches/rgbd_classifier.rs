@@ -18,8 +18,11 @@ use criterion::{Criterion, criterion_group};
 use posekit_models::rgbd_classifier::depth_channels;
 use posekit_train::tasks::rgbd_classifier::RgbdClassifierRun;
 
+#[path = "common/select.rs"]
+mod select;
 #[path = "common/train_step.rs"]
 mod train_step;
+use select::selected;
 use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
@@ -32,15 +35,23 @@ fn bench_run(c: &mut Criterion, name: &str, run: &RgbdClassifierRun) {
     let (batch, size) = (run.train.batch_size, run.crop.crop_size);
     let config = run.model.model_config(CLASSES, &run.crop);
     let d_in = depth_channels(&run.crop);
-    let mut g = c.benchmark_group(format!("rgbd_classifier_{name}_{size}x{size}_flex"));
-    g.sample_size(10);
+    let group = format!("rgbd_classifier_{name}_{size}x{size}_flex");
+    let mut g = c.benchmark_group(&group);
+    select::configure(&mut g);
     let device = Device::flex();
-    let net = config.init(&device);
     let color = Tensor::<4>::random([batch, 3, size, size], Distribution::Default, &device);
     let depth = Tensor::<4>::random([batch, d_in, size, size], Distribution::Default, &device);
-    g.bench_function(format!("inference_b{batch}"), |b| {
-        b.iter(|| net.predict(color.clone(), depth.clone()).into_data())
-    });
+    let inference = format!("inference_b{batch}");
+    if selected(&group, &inference) {
+        let net = config.init(&device);
+        g.bench_function(inference, |b| {
+            b.iter(|| net.predict(color.clone(), depth.clone()).into_data())
+        });
+    }
+    let train = format!("train_step_b{batch}");
+    if !selected(&group, &train) {
+        return;
+    }
     let ad = device.autodiff();
     let mut model = config.init(&ad);
     let mut optim = AdamConfig::new().init();
@@ -49,19 +60,12 @@ fn bench_run(c: &mut Criterion, name: &str, run: &RgbdClassifierRun) {
     let labels: Vec<i64> = (0..batch).map(|i| (i % CLASSES) as i64).collect();
     let labels = Tensor::<1, Int>::from_data(TensorData::new(labels, [batch]), &ad);
     let lr = run.train.learning_rate;
-    bench_train_step(
-        &mut g,
-        format!("train_step_b{batch}"),
-        &mut model,
-        &mut optim,
-        lr,
-        |model| {
-            let logits = model.forward(color.clone(), depth.clone()).logits;
-            CrossEntropyLossConfig::new()
-                .init(&ad)
-                .forward(logits, labels.clone())
-        },
-    );
+    bench_train_step(&mut g, train, &mut model, &mut optim, lr, |model| {
+        let logits = model.forward(color.clone(), depth.clone()).logits;
+        CrossEntropyLossConfig::new()
+            .init(&ad)
+            .forward(logits, labels.clone())
+    });
     g.finish();
 }
 
@@ -86,6 +90,7 @@ criterion_group! {
 fn main() {
     posekit_nn::ops::with_conv_kernels(posekit_nn::ops::ConvKernels::from_env(), || {
         benches();
+        select::report_peak_memory();
         Criterion::default().configure_from_args().final_summary();
     });
 }

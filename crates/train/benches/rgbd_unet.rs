@@ -17,8 +17,11 @@ use posekit_models::RgbdUnetConfig;
 use posekit_train::tasks::rgbd_unet::RgbdUnetRun;
 use posekit_train::tasks::segmentation::{SegBatch, segmentation_loss};
 
+#[path = "common/select.rs"]
+mod select;
 #[path = "common/train_step.rs"]
 mod train_step;
+use select::selected;
 use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
@@ -49,19 +52,27 @@ fn batch(h: usize, w: usize, device: &Device) -> SegBatch {
 
 fn bench_config(c: &mut Criterion, name: &str, config: &RgbdUnetConfig, [h, w]: [usize; 2]) {
     let device = Device::flex();
-    let mut g = c.benchmark_group(format!("rgbd_unet_{name}"));
-    g.sample_size(10);
-    let net = config.init(&device);
-    let one = batch(h, w, &device);
-    let rgb = one.rgb.clone().narrow(0, 0, 1);
-    let depth = one.depth.clone().narrow(0, 0, 1);
-    g.bench_function(format!("inference_1x{w}x{h}"), |b| {
-        b.iter(|| {
-            net.forward(rgb.clone(), depth.clone())
-                .argmax(1)
-                .into_data()
-        })
-    });
+    let group = format!("rgbd_unet_{name}");
+    let mut g = c.benchmark_group(&group);
+    select::configure(&mut g);
+    let inference = format!("inference_1x{w}x{h}");
+    if selected(&group, &inference) {
+        let net = config.init(&device);
+        let one = batch(h, w, &device);
+        let rgb = one.rgb.clone().narrow(0, 0, 1);
+        let depth = one.depth.clone().narrow(0, 0, 1);
+        g.bench_function(inference, |b| {
+            b.iter(|| {
+                net.forward(rgb.clone(), depth.clone())
+                    .argmax(1)
+                    .into_data()
+            })
+        });
+    }
+    let train = format!("train_step_{BATCH}x{w}x{h}");
+    if !selected(&group, &train) {
+        return;
+    }
     let ad = device.autodiff();
     let mut model = config.init(&ad);
     let mut optim = AdamConfig::new().init();
@@ -70,14 +81,9 @@ fn bench_config(c: &mut Criterion, name: &str, config: &RgbdUnetConfig, [h, w]: 
     let weights: Vec<f32> = (0..CLASSES)
         .map(|k| if k == 0 { 0.05 } else { 1.0 })
         .collect();
-    bench_train_step(
-        &mut g,
-        format!("train_step_{BATCH}x{w}x{h}"),
-        &mut model,
-        &mut optim,
-        1e-3,
-        |model| segmentation_loss(model, data.clone(), &weights, 0.0),
-    );
+    bench_train_step(&mut g, train, &mut model, &mut optim, 1e-3, |model| {
+        segmentation_loss(model, data.clone(), &weights, 0.0)
+    });
     g.finish();
 }
 
@@ -110,6 +116,7 @@ criterion_group! {
 fn main() {
     posekit_nn::ops::with_conv_kernels(posekit_nn::ops::ConvKernels::from_env(), || {
         benches();
+        select::report_peak_memory();
         Criterion::default().configure_from_args().final_summary();
     });
 }

@@ -20,8 +20,11 @@ use posekit_models::ssd::{DetectionClasses, PostprocessConfig, SsdArch, Trained}
 use posekit_nn::losses::MultiboxLossConfig;
 use std::collections::BTreeMap;
 
+#[path = "common/select.rs"]
+mod select;
 #[path = "common/train_step.rs"]
 mod train_step;
+use select::selected;
 use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
@@ -52,28 +55,34 @@ fn classes() -> DetectionClasses {
 fn bench_config(c: &mut Criterion, name: &str, arch: &SsdArch) {
     let device = Device::flex();
     let config = arch.model_config(CLASSES + 1).unwrap();
-    let det = Trained::new(
-        config.init(&device),
-        classes(),
-        false,
-        PostprocessConfig::default(),
-        &device,
-    )
-    .unwrap();
-    let image = frame();
-    let tiling = TilingConfig::default();
-    let tiles = detect_tiled(&det, &image, &tiling).unwrap().tiles.len();
-    println!("{name}: a 1280×960 frame is {tiles} tiles of 300×300");
-    let mut g = c.benchmark_group(format!("ssd300_{name}"));
-    g.sample_size(10);
-    g.bench_function("tiled_detection_960x1280", |b| {
-        b.iter(|| {
-            detect_tiled(&det, &image, &tiling)
-                .unwrap()
-                .detections
-                .len()
-        })
-    });
+    let group = format!("ssd300_{name}");
+    let mut g = c.benchmark_group(&group);
+    select::configure(&mut g);
+    if selected(&group, "tiled_detection_960x1280") {
+        let det = Trained::new(
+            config.init(&device),
+            classes(),
+            false,
+            PostprocessConfig::default(),
+            &device,
+        )
+        .unwrap();
+        let image = frame();
+        let tiling = TilingConfig::default();
+        let tiles = detect_tiled(&det, &image, &tiling).unwrap().tiles.len();
+        println!("{name}: a 1280×960 frame is {tiles} tiles of 300×300");
+        g.bench_function("tiled_detection_960x1280", |b| {
+            b.iter(|| {
+                detect_tiled(&det, &image, &tiling)
+                    .unwrap()
+                    .detections
+                    .len()
+            })
+        });
+    }
+    if !selected(&group, "train_step_batch8") {
+        return;
+    }
 
     let ad = device.clone().autodiff();
     let mut model = config.init(&ad);
@@ -135,6 +144,7 @@ criterion_group! {
 fn main() {
     posekit_nn::ops::with_conv_kernels(posekit_nn::ops::ConvKernels::from_env(), || {
         benches();
+        select::report_peak_memory();
         Criterion::default().configure_from_args().final_summary();
     });
 }

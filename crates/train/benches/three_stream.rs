@@ -20,15 +20,19 @@
 use burn::module::Module;
 use burn::optim::AdamConfig;
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
-use criterion::{Criterion, criterion_group};
+use criterion::measurement::WallTime;
+use criterion::{BenchmarkGroup, Criterion, criterion_group};
 use posekit_models::densefusion::{DensePoseModel, PoseBatch, best_hypotheses, object_indices};
 use posekit_train::Stage;
 use posekit_train::tasks::dense_pose::{DenseFusionBatch, densefusion_loss};
 use posekit_train::tasks::segmentation::{SegBatch, SegmenterConfig, segmentation_loss};
 use posekit_train::tasks::three_stream::{ThreeStreamPoseRun, ThreeStreamSegRun};
 
+#[path = "common/select.rs"]
+mod select;
 #[path = "common/train_step.rs"]
 mod train_step;
+use select::selected;
 use train_step::bench_train_step;
 
 /// mimalloc, keeping freed activation buffers for reuse (`posekit_nn::alloc`).
@@ -61,37 +65,33 @@ fn segmentation(c: &mut Criterion) {
         ("paper", paper_full, false),
     ] {
         let size = [run.input.width, run.input.height];
-        let mut group = c.benchmark_group(format!(
-            "three_stream_seg_{name}_{}x{}_flex",
-            size[0], size[1]
-        ));
-        group.sample_size(10);
+        let group_name = format!("three_stream_seg_{name}_{}x{}_flex", size[0], size[1]);
+        let mut group = c.benchmark_group(&group_name);
+        select::configure(&mut group);
         let device = Device::flex();
         let config = run.model_config(OBJECTS).unwrap();
-        let model = config.build(&device).valid();
-        let one = seg_batch(1, size, &device);
-        group.bench_function("segment_frame", |bench| {
-            bench.iter(|| {
-                model
-                    .forward(one.rgb.clone(), one.depth.clone())
-                    .argmax(1)
-                    .into_data()
-            })
-        });
-        if train {
+        if selected(&group_name, "segment_frame") {
+            let model = config.build(&device).valid();
+            let one = seg_batch(1, size, &device);
+            group.bench_function("segment_frame", |bench| {
+                bench.iter(|| {
+                    model
+                        .forward(one.rgb.clone(), one.depth.clone())
+                        .argmax(1)
+                        .into_data()
+                })
+            });
+        }
+        let step = format!("train_step_b{}", run.train.batch_size);
+        if train && selected(&group_name, &step) {
             let ad = device.autodiff();
             let mut net = config.build(&ad).train();
             let mut optim = AdamConfig::new().init();
             let b = seg_batch(run.train.batch_size, size, &ad);
             let weights = vec![1.0f32; OBJECTS + 1];
-            bench_train_step(
-                &mut group,
-                format!("train_step_b{}", run.train.batch_size),
-                &mut net,
-                &mut optim,
-                1e-4,
-                |net| segmentation_loss(net, b.clone(), &weights, 0.0),
-            );
+            bench_train_step(&mut group, step, &mut net, &mut optim, 1e-4, |net| {
+                segmentation_loss(net, b.clone(), &weights, 0.0)
+            });
         }
         group.finish();
     }
@@ -138,32 +138,18 @@ fn pose(c: &mut Criterion) {
         ("cpu_tiny", ThreeStreamPoseRun::cpu_tiny()),
         ("paper", paper),
     ] {
-        let mut group = c.benchmark_group(format!("three_stream_pose_{name}_flex"));
-        group.sample_size(10);
+        let group_name = format!("three_stream_pose_{name}_flex");
+        let mut group = c.benchmark_group(&group_name);
+        select::configure(&mut group);
         let device = Device::flex();
-        let model = run.model.init(OBJECTS, &device).unwrap().valid();
-        let frame = pose_batch(&run, 4, &device);
         let iterations = run.schedule.refine_iterations;
-        group.bench_function(format!("pose_4_objects_refined_x{iterations}"), |bench| {
-            bench.iter(|| {
-                let out = model.hypotheses(frame.input());
-                let best = best_hypotheses(&out, frame.points.clone());
-                model
-                    .refiner()
-                    .refine(
-                        frame.points.clone(),
-                        out.color_embedding,
-                        frame.obj.clone(),
-                        PoseBatch {
-                            rotation: best.rotation,
-                            translation: best.translation,
-                        },
-                        iterations,
-                    )
-                    .translation
-                    .into_data()
-            })
-        });
+        let inference = format!("pose_4_objects_refined_x{iterations}");
+        if selected(&group_name, &inference) {
+            pose_inference(&mut group, inference, &run, &device);
+        }
+        if !selected(&group_name, "train_step_b8") {
+            continue;
+        }
         let ad = device.autodiff();
         let mut net = run.model.init(OBJECTS, &ad).unwrap().train();
         let mut optim = AdamConfig::new().init();
@@ -180,6 +166,40 @@ fn pose(c: &mut Criterion) {
     }
 }
 
+/// Four objects' poses from one frame with `run`'s network: the
+/// estimator, the best hypothesis of each, and the refiner's iterations,
+/// timed as `name` in `group`.
+fn pose_inference(
+    group: &mut BenchmarkGroup<'_, WallTime>,
+    name: String,
+    run: &ThreeStreamPoseRun,
+    device: &Device,
+) {
+    let model = run.model.init(OBJECTS, device).unwrap().valid();
+    let frame = pose_batch(run, 4, device);
+    let iterations = run.schedule.refine_iterations;
+    group.bench_function(name, |bench| {
+        bench.iter(|| {
+            let out = model.hypotheses(frame.input());
+            let best = best_hypotheses(&out, frame.points.clone());
+            model
+                .refiner()
+                .refine(
+                    frame.points.clone(),
+                    out.color_embedding,
+                    frame.obj.clone(),
+                    PoseBatch {
+                        rotation: best.rotation,
+                        translation: best.translation,
+                    },
+                    iterations,
+                )
+                .translation
+                .into_data()
+        })
+    });
+}
+
 criterion_group! {
     name = benches;
     config = {
@@ -193,6 +213,7 @@ criterion_group! {
 fn main() {
     posekit_nn::ops::with_conv_kernels(posekit_nn::ops::ConvKernels::from_env(), || {
         benches();
+        select::report_peak_memory();
         Criterion::default().configure_from_args().final_summary();
     });
 }

@@ -26,9 +26,10 @@ pub enum ResizeMode {
 
 /// Resizes `x` to `[h, w]`; returns `x` unchanged when it already has that size.
 ///
-/// Bilinear modes are computed here as two separable gathers with weights
-/// (torch's source-index rule: `(i + ½)·in/out − ½` clamped at 0, or
-/// `i·(in − 1)/(out − 1)` with aligned corners), not with burn's
+/// Bilinear modes follow torch's source-index rule (`(i + ½)·in/out − ½`
+/// clamped at 0, or `i·(in − 1)/(out − 1)` with aligned corners). On flex
+/// they run posekit's kernel ([`crate::ops::bilinear_resize`], one pass each
+/// way); elsewhere they are two separable gathers with weights, not burn's
 /// `interpolate`: its bilinear backward is missing on ndarray and on the
 /// CubeCL backends (wgpu, cuda) in burn 0.22.1, and gathers differentiate on
 /// every backend. Nearest uses `interpolate` (backward available everywhere).
@@ -48,6 +49,9 @@ pub fn resize(x: Tensor<4>, [h, w]: [usize; 2], mode: ResizeMode) -> Tensor<4> {
         }
         ResizeMode::Bilinear | ResizeMode::BilinearAlignCorners => {
             let align = mode == ResizeMode::BilinearAlignCorners;
+            if let Some(y) = crate::ops::bilinear_resize(&x, [h, w], align) {
+                return y;
+            }
             let x = linear_along(x, 2, h, align);
             linear_along(x, 3, w, align)
         }
@@ -251,6 +255,40 @@ mod tests {
         let v: Vec<f32> = al.narrow(2, 0, 1).into_data().try_into_vec().unwrap();
         for (a, b) in v.iter().zip([0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0]) {
             assert!((a - b).abs() < 1e-6, "{v:?}");
+        }
+    }
+
+    #[test]
+    fn flex_kernel_matches_the_gather_form_in_values_and_gradients() {
+        use crate::ops::{ConvKernels, with_conv_kernels};
+        let ad = test_device().autodiff();
+        let values: Vec<f32> = (0..2 * 3 * 7 * 9)
+            .map(|i| ((i * 29) % 31) as f32 * 0.1 - 1.5)
+            .collect();
+        let weights: Vec<f32> = (0..2 * 3 * 12 * 5)
+            .map(|i| ((i * 11) % 13) as f32 * 0.2 - 1.0)
+            .collect();
+        for mode in [ResizeMode::Bilinear, ResizeMode::BilinearAlignCorners] {
+            // Up along the rows, down along the columns.
+            let run = |kernels| {
+                with_conv_kernels(kernels, || {
+                    let x =
+                        Tensor::<4>::from_data(TensorData::new(values.clone(), [2, 3, 7, 9]), &ad)
+                            .require_grad();
+                    let w = Tensor::<4>::from_data(
+                        TensorData::new(weights.clone(), [2, 3, 12, 5]),
+                        &ad,
+                    );
+                    let y = resize(x.clone(), [12, 5], mode);
+                    let grads = (y.clone() * w).sum().backward();
+                    let dx = x.grad(&grads).unwrap();
+                    (y.into_data(), dx.into_data())
+                })
+            };
+            let (y_fast, dx_fast) = run(ConvKernels::Posekit);
+            let (y_gather, dx_gather) = run(ConvKernels::Burn);
+            y_fast.assert_approx_eq::<f32>(&y_gather, Tolerance::rel_abs(1e-6, 1e-6));
+            dx_fast.assert_approx_eq::<f32>(&dx_gather, Tolerance::rel_abs(1e-5, 1e-5));
         }
     }
 

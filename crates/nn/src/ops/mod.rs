@@ -35,16 +35,21 @@
 //!
 //! [`max_pool2d`] is burn's `max_pool2d` on the same terms (symmetric
 //! padding, no partial windows in ceil mode; otherwise burn's), with the
-//! same switch; [`silu`] is burn's `silu` as one pass each way.
+//! same switch; [`silu`] is burn's `silu` as one pass each way, and
+//! [`bilinear_resize`] the bilinear resizing of `blocks::resize` as one
+//! pass each way instead of two gathers and three element-wise passes per
+//! axis.
 
 mod batch_norm;
 pub mod conv_kernels;
 mod max_pool;
 pub mod norm_kernels;
+pub mod resize;
 mod silu;
 
 pub use batch_norm::{batch_norm, batch_norm_relu};
 pub use max_pool::max_pool2d;
+pub use resize::bilinear_resize;
 pub use silu::{silu, silu_backward, silu_forward};
 
 use std::cell::Cell;
