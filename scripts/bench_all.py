@@ -23,9 +23,10 @@ and torch's libraries (`--baseline` prints what they take alone).
 
 The table (min and median over the rounds of each side's median, the
 ratio of the medians, the peak memory) goes to `docs/benchmarks.md` between
-the `bench_all` markers, with the host, date, thread count, commit, the
-load before the run and the CPU time the hypervisor took during it
-(`steal`); the raw figures to `target/bench-all/results.json`.
+the `bench_all SIZES` markers (one table for each `--sizes`), with the
+host, date, thread count, commit, the load before the run and the CPU time
+the hypervisor took during it (`steal`); the raw figures to
+`target/bench-all/results-SIZES.json`.
 
 Usage: python3 scripts/bench_all.py [--rounds N] [--sizes tiny|paper|all]
        [--only SUBSTRING] [--no-onnx] [--no-docs] [--baseline]
@@ -45,7 +46,11 @@ from dataclasses import dataclass, field
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = os.path.join(ROOT, "scripts")
 DOC = os.path.join(ROOT, "docs", "benchmarks.md")
-BEGIN, END = "<!-- bench_all:begin -->", "<!-- bench_all:end -->"
+
+
+def markers(sizes):
+    """The comment lines around the table of one `--sizes` in docs/benchmarks.md."""
+    return f"<!-- bench_all {sizes}:begin -->", f"<!-- bench_all {sizes}:end -->"
 
 
 @dataclass
@@ -281,15 +286,16 @@ def table(entries):
     return "\n".join(lines)
 
 
-def write_doc(text):
+def write_doc(text, sizes):
+    begin, end = markers(sizes)
     with open(DOC) as f:
         doc = f.read()
-    if BEGIN not in doc or END not in doc:
-        raise RuntimeError(f"{DOC} has no {BEGIN} … {END} section")
-    head, rest = doc.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
+    if begin not in doc or end not in doc:
+        raise RuntimeError(f"{DOC} has no {begin} … {end} section")
+    head, rest = doc.split(begin, 1)
+    _, tail = rest.split(end, 1)
     with open(DOC, "w") as f:
-        f.write(head + BEGIN + "\n" + text.strip() + "\n" + END + tail)
+        f.write(head + begin + "\n" + text.strip() + "\n" + end + tail)
 
 
 def main():
@@ -354,10 +360,10 @@ def main():
     raw = [{"network": e["row"].network, "configuration": e["row"].configuration, "workload": e["row"].workload,
             "key": e["row"].key, **{s: results[e["row"].key + "|" + e["row"].workload][s] for s in ("posekit", "torch", "onnx")}}
            for e in entries]
-    with open(os.path.join(ROOT, "target", "bench-all", "results.json"), "w") as f:
+    with open(os.path.join(ROOT, "target", "bench-all", f"results-{args.sizes}.json"), "w") as f:
         json.dump({"header": header, "rows": raw}, f, indent=1)
     if not args.no_docs:
-        write_doc(text)
+        write_doc(text, args.sizes)
         print(f"\nwrote the table into {os.path.relpath(DOC, ROOT)}")
 
 

@@ -13,9 +13,13 @@ process of the comparison table:
 - POSEKIT_BENCH_ENGINE=onnxruntime: inference workloads that name their
   module (`measure_inference`) are exported with `torch.onnx.export` and
   timed in ONNX Runtime instead of PyTorch, on as many threads as PyTorch
-  uses; training workloads are skipped.
+  uses; training workloads are skipped;
+- POSEKIT_BENCH_PROFILE=FILE: the timed calls of the selected workload run
+  under `torch.profiler`, and FILE gets each operator's self CPU time
+  (scripts/profile_ops.py).
 """
 import atexit
+import collections
 import json
 import os
 import statistics
@@ -26,6 +30,7 @@ import time
 ONLY = os.environ.get("POSEKIT_BENCH_ONLY")
 JSON = os.environ.get("POSEKIT_BENCH_JSON") == "1"
 ENGINE = os.environ.get("POSEKIT_BENCH_ENGINE", "torch")
+PROFILE = os.environ.get("POSEKIT_BENCH_PROFILE")
 
 
 def peak_rss_kb():
@@ -68,9 +73,27 @@ def _emit(key, times):
         print("BENCH_JSON " + json.dumps({"key": key, "engine": ENGINE, "times_s": times}), flush=True)
 
 
+def _profiled_times(fn, runs, warmup):
+    import torch.profiler
+
+    for _ in range(warmup):
+        fn()
+    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
+        times = _times(fn, runs, 0)
+    self_us = collections.Counter()
+    for event in prof.key_averages():
+        self_us[event.key] += event.self_cpu_time_total
+    with open(PROFILE, "w") as f:
+        json.dump({"self_cpu_us": dict(self_us), "per_call_s": statistics.median(times)}, f)
+    return times
+
+
 def measure(fn, runs=20, warmup=3, key=None):
     """Median, min and max wall time of `fn` in seconds over `runs` calls after `warmup`."""
-    times = _times(fn, runs, warmup)
+    if PROFILE and key is not None and ONLY == key:
+        times = _profiled_times(fn, runs, warmup)
+    else:
+        times = _times(fn, runs, warmup)
     _emit(key, times)
     return statistics.median(times), min(times), max(times)
 
