@@ -134,6 +134,6 @@ fn run_both() {
             "{name}: the resident size grew from {settled} kB after step {SETTLED} to {last} kB after step {STEPS}"
         );
     }
-    // The model stays usable (its parameters are finite after 200 steps).
+    // The trained model is read after the loop, so its last step's value is used.
     let _ = model.num_params();
 }
